@@ -1,0 +1,94 @@
+"""Optimality certificates, computed the same way for every solver.
+
+The certificate of a point ``w`` is an upper bound on ``objective(w) − objective(w*)``
+where a dual-feasible point can be built from the residual (L1 kinds with positive
+weights, ridge with ``λ > 0``), and otherwise the KKT residual of the smooth part.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._problems import Problem
+
+__all__ = ["certificate", "dual_point"]
+
+
+def _project_out(A_Z: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Project ``r`` onto the orthogonal complement of the range of ``A_Z``."""
+    if A_Z.shape[1] == 0:
+        return r
+    coef, *_ = np.linalg.lstsq(A_Z, r, rcond=None)
+    return r - A_Z @ coef
+
+
+def dual_point(problem: Problem, w) -> np.ndarray:
+    r"""A dual-feasible point built from the residual ``r = b − Aw``.
+
+    Square-root kinds (ERRATA item 15): ``u = r / max(‖r‖, maxᵢ |aᵢᵀr|/λᵢ)``, feasible
+    for :math:`\max_u b^\top u` s.t. :math:`\|u\|_2 \le 1,\ |a_i^\top u| \le \lambda_i`.
+    Squared-loss L1 kind: ``θ = 2r·min(1, minᵢ λᵢ/|2aᵢᵀr|)``, feasible for
+    :math:`\max_\theta b^\top\theta - \|\theta\|^2/4` s.t. :math:`|a_i^\top\theta| \le \lambda_i`.
+    Columns with zero weight must satisfy ``aᵢᵀu = 0``: ``r`` is first projected
+    onto the orthogonal complement of their span (a no-op at the optimum).
+    """
+    w = problem._check_w(w)
+    A = problem.A
+    r = problem.b - A @ w
+    lam = problem.weights
+    zero = lam <= 0
+    r = _project_out(A[:, zero], r) if np.any(zero) else r
+    corr = np.abs(A[:, ~zero].T @ r)
+    ratio = float(np.max(corr / lam[~zero])) if np.any(~zero) else 0.0
+    if problem.sqrt_loss:
+        scale = max(float(np.linalg.norm(r)), ratio)
+        return r / scale if scale > 0 else np.zeros_like(r)
+    theta = 2.0 * r
+    if ratio > 0:
+        theta *= min(1.0, 1.0 / (2.0 * ratio))
+    return theta
+
+
+def certificate(problem: Problem, w) -> float:
+    r"""Optimality certificate of ``w`` for ``problem`` (``≥ 0``; 0 at the optimum).
+
+    Parameters
+    ----------
+    problem : Problem
+    w : array_like of shape (p,)
+
+    Returns
+    -------
+    float
+        * ``sqrt-lasso``, ``wsqrt-lasso`` (some weight > 0): the duality gap
+          :math:`\|r\| + \sum_i\lambda_i|w_i| - b^\top u` with ``u`` from
+          :func:`dual_point` (ERRATA item 15). It is an upper bound on the
+          suboptimality of ``w``; when ``r = 0`` the scaled point is ``u = 0`` and the
+          bound is the whole penalty (honest, but loose).
+        * ``lasso`` (some weight > 0): the duality gap :math:`P(w) - (b^\top\theta - \|\theta\|^2/4)`.
+        * ``ridge`` with ``λ > 0``: the duality gap with the dual
+          :math:`b^\top\theta - \|\theta\|^2/4 - \|A^\top\theta\|^2/(4\lambda)` at ``θ = 2r``.
+        * ``least-squares`` (and every kind with all weights 0): the KKT residual
+          :math:`\|\nabla_w \mathrm{loss}\|_\infty` — ``‖2Aᵀr‖∞`` for squared losses,
+          ``‖Aᵀr‖∞/‖r‖`` for the unsquared norm.
+    """
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be a solvers.Problem, got {type(problem).__name__}")
+    w = problem._check_w(w)
+    A, b = problem.A, problem.b
+    r = b - A @ w
+    primal = problem.objective(w)
+    if problem.l1 and np.any(problem.weights > 0):
+        u = dual_point(problem, w)
+        dual = float(b @ u) if problem.sqrt_loss else float(b @ u - 0.25 * (u @ u))
+        return max(primal - dual, 0.0)
+    if problem.ridge > 0:
+        theta = 2.0 * r
+        At = A.T @ theta
+        dual = float(b @ theta - 0.25 * (theta @ theta) - (At @ At) / (4.0 * problem.ridge))
+        return max(primal - dual, 0.0)
+    grad = A.T @ r
+    if problem.sqrt_loss:
+        nr = float(np.linalg.norm(r))
+        return float(np.max(np.abs(grad)) / nr) if nr > 0 else 0.0
+    return float(2.0 * np.max(np.abs(grad)))

@@ -1,0 +1,340 @@
+"""Problem types: *what* is minimized, independent of *how*.
+
+Every problem is a regression on a pair ``(A, b)`` with ``A`` of shape (n, p) (n rows =
+samples or equations, p columns = features) and ``b`` of length n. The problems are
+immutable; their arrays are read-only float64 copies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from numbers import Real
+
+import numpy as np
+
+__all__ = [
+    "Problem",
+    "LeastSquares",
+    "Ridge",
+    "Lasso",
+    "SqrtLasso",
+    "WeightedSqrtLasso",
+    "Gram",
+    "spice_weights",
+]
+
+
+def _as_matrix(A, name: str = "A") -> np.ndarray:
+    if isinstance(A, (str, bytes)) or A is None:
+        raise TypeError(f"{name} must be a 2-D array of real numbers, got {type(A).__name__}")
+    try:
+        arr = np.array(A, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a 2-D array of real numbers, got {type(A).__name__}") from exc
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be 2-D of shape (n, p), got an array with shape {arr.shape}")
+    if arr.shape[0] == 0 or arr.shape[1] == 0:
+        raise ValueError(f"{name} must have at least one row and one column, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
+        raise ValueError(f"{name} must contain only finite values, got {bad} NaN/inf entries")
+    arr.flags.writeable = False
+    return arr
+
+
+def _as_vector(b, length: int, name: str, what: str) -> np.ndarray:
+    if isinstance(b, (str, bytes)) or b is None:
+        raise TypeError(f"{name} must be a 1-D array of real numbers, got {type(b).__name__}")
+    try:
+        arr = np.array(b, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a 1-D array of real numbers, got {type(b).__name__}") from exc
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be 1-D of length {length} ({what}), got an array with shape {arr.shape}")
+    if arr.shape[0] != length:
+        raise ValueError(f"{name} must have length {length} ({what}), got length {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must contain only finite values, got NaN/inf")
+    arr.flags.writeable = False
+    return arr
+
+
+def _as_lam(lam, name: str = "lam") -> float:
+    if isinstance(lam, bool) or not isinstance(lam, (Real, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a non-negative real number, got {type(lam).__name__} {lam!r}")
+    lam = float(lam)
+    if not np.isfinite(lam) or lam < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {lam!r}")
+    return lam
+
+
+def spice_weights(A) -> np.ndarray:
+    """SPICE weights ``λᵢ = ‖aᵢ‖₂ / √n`` of the weighted square-root LASSO.
+
+    Parameters
+    ----------
+    A : array_like of shape (n, p)
+
+    Returns
+    -------
+    ndarray of shape (p,)
+
+    Notes
+    -----
+    n is the number of **rows** (ERRATA item 8, Algorithm 1 line 2). The weighted
+    problem is then invariant to column scaling: ``A → A·diag(s)`` gives ``w → w/s``.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    return np.linalg.norm(A, axis=0) / np.sqrt(A.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class Gram:
+    """Sufficient statistics of ``‖b − Aw‖²`` for Gram-based solvers.
+
+    ``G = AᵀA`` (p × p), ``Atb = Aᵀb`` (p,), ``bb = bᵀb``, ``n`` rows.
+    """
+
+    G: np.ndarray
+    Atb: np.ndarray
+    bb: float
+    n: int
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """Base class of all regression problems on ``(A, b)``.
+
+    Subclasses define :attr:`kind`, :meth:`objective` and :meth:`to_cvxpy`.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+
+    kind = "abstract"
+    #: True for the problems whose loss is the (unsquared) norm ‖b − Aw‖.
+    sqrt_loss = False
+    #: True for problems with an L1 penalty Σ weights_i |w_i|.
+    l1 = False
+
+    def __post_init__(self):
+        A = _as_matrix(self.A, "A")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", _as_vector(self.b, A.shape[0], "b", "the number of rows of A"))
+
+    # -- shape -----------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of rows of ``A`` (samples / equations)."""
+        return self.A.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of columns of ``A`` (features)."""
+        return self.A.shape[1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.A.shape
+
+    # -- penalty ---------------------------------------------------------------------
+    @property
+    def weights(self) -> np.ndarray:
+        """Per-coordinate L1 weights (zeros for problems without an L1 penalty)."""
+        return np.zeros(self.p)
+
+    @property
+    def ridge(self) -> float:
+        """Coefficient of ``‖w‖²`` (0 unless the problem is a ridge)."""
+        return 0.0
+
+    @cached_property
+    def gram(self) -> Gram:
+        """Cached :class:`Gram` statistics (computed once per problem)."""
+        A, b = self.A, self.b
+        G = A.T @ A
+        G = 0.5 * (G + G.T)
+        G.flags.writeable = False
+        Atb = A.T @ b
+        Atb.flags.writeable = False
+        return Gram(G=G, Atb=Atb, bb=float(b @ b), n=self.n)
+
+    # -- evaluation ------------------------------------------------------------------
+    def residual(self, w) -> np.ndarray:
+        """``b − A w``."""
+        return self.b - self.A @ self._check_w(w)
+
+    def _check_w(self, w, name: str = "w") -> np.ndarray:
+        try:
+            w = np.asarray(w, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"{name} must be a 1-D array of length {self.p}, got {type(w).__name__}") from exc
+        if w.shape != (self.p,):
+            raise ValueError(f"{name} must have shape ({self.p},) (the number of columns of A), got shape {w.shape}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError(f"{name} must contain only finite values, got NaN/inf")
+        return w
+
+    def loss(self, w) -> float:
+        r = self.residual(w)
+        return float(np.linalg.norm(r)) if self.sqrt_loss else float(r @ r)
+
+    def penalty(self, w) -> float:
+        w = self._check_w(w)
+        return float(self.weights @ np.abs(w) + self.ridge * (w @ w))
+
+    def objective(self, w) -> float:
+        """Value of the objective at ``w``."""
+        return self.loss(w) + self.penalty(w)
+
+    def to_cvxpy(self):
+        """The same objective as a cvxpy problem.
+
+        Returns
+        -------
+        problem : cvxpy.Problem
+        w : cvxpy.Variable of shape (p,)
+        """
+        import cvxpy as cp
+
+        w = cp.Variable(self.p, name="w")
+        r = self.b - self.A @ w
+        loss = cp.norm2(r) if self.sqrt_loss else cp.sum_squares(r)
+        terms = [loss]
+        if self.l1:
+            terms.append(cp.sum(cp.multiply(self.weights, cp.abs(w))))
+        if self.ridge > 0:
+            terms.append(self.ridge * cp.sum_squares(w))
+        return cp.Problem(cp.Minimize(cp.sum(cp.hstack(terms)) if len(terms) > 1 else terms[0])), w
+
+    def __repr__(self) -> str:
+        extra = self._repr_extra()
+        return f"{type(self).__name__}(n={self.n}, p={self.p}{extra})"
+
+    def _repr_extra(self) -> str:
+        return ""
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class LeastSquares(Problem):
+    r"""Ordinary least squares.
+
+    .. math:: \min_w \; \|b - A w\|_2^2
+    """
+
+    kind = "least-squares"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Ridge(Problem):
+    r"""Ridge regression (thesis eq. 4.4–4.5, with the sign of ERRATA item 6).
+
+    .. math:: \min_w \; \|b - A w\|_2^2 + \lambda \|w\|_2^2,
+              \qquad \hat w = (A^\top A + \lambda I)^{-1} A^\top b
+    """
+
+    lam: float = 1.0
+    kind = "ridge"
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "lam", _as_lam(self.lam))
+
+    @property
+    def ridge(self) -> float:
+        return self.lam
+
+    def _repr_extra(self) -> str:
+        return f", lam={self.lam:g}"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Lasso(Problem):
+    r"""LASSO with a squared loss (thesis eq. 4.6).
+
+    .. math:: \min_w \; \|b - A w\|_2^2 + \lambda \|w\|_1
+    """
+
+    lam: float = 1.0
+    kind = "lasso"
+    l1 = True
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "lam", _as_lam(self.lam))
+
+    @property
+    def weights(self) -> np.ndarray:
+        return np.full(self.p, self.lam)
+
+    def _repr_extra(self) -> str:
+        return f", lam={self.lam:g}"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SqrtLasso(Problem):
+    r"""Square-root LASSO (thesis eq. 4.7, ERRATA item 7).
+
+    .. math:: \min_w \; \|b - A w\|_2 + \lambda \|w\|_1
+    """
+
+    lam: float = 1.0
+    kind = "sqrt-lasso"
+    l1 = True
+    sqrt_loss = True
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "lam", _as_lam(self.lam))
+
+    @property
+    def weights(self) -> np.ndarray:
+        return np.full(self.p, self.lam)
+
+    def _repr_extra(self) -> str:
+        return f", lam={self.lam:g}"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class WeightedSqrtLasso(Problem):
+    r"""Weighted square-root LASSO with SPICE weights (thesis eq. 4.8, ERRATA item 8).
+
+    .. math:: \min_w \; \|b - A w\|_2 + \sum_i \lambda_i |w_i|,
+              \qquad \lambda_i = \|a_i\|_2 / \sqrt{n}
+
+    Parameters
+    ----------
+    A : array_like of shape (n, p)
+    b : array_like of shape (n,)
+    weights : array_like of shape (p,), optional
+        Per-coordinate weights ``λᵢ ≥ 0``. Default: the hyper-parameter-free SPICE
+        weights of :func:`spice_weights` (n = number of rows).
+    """
+
+    _weights: np.ndarray | None = field(default=None, repr=False)
+    kind = "wsqrt-lasso"
+    l1 = True
+    sqrt_loss = True
+
+    def __init__(self, A, b, weights=None):
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "_weights", weights)
+        self.__post_init__()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self._weights is None:
+            wts = spice_weights(self.A)
+        else:
+            wts = _as_vector(self._weights, self.p, "weights", "the number of columns of A")
+            if np.any(wts < 0):
+                raise ValueError(f"weights must be >= 0, got minimum {wts.min():g}")
+            wts = wts.copy()
+        wts.flags.writeable = False
+        object.__setattr__(self, "_weights", wts)
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self._weights

@@ -1,0 +1,148 @@
+"""Solver registry and the public :func:`solve` entry point."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import time
+from typing import Any
+
+import numpy as np
+
+from ._base import Solver
+from ._certificate import certificate
+from ._problems import Problem
+from ._solution import Solution, Status
+
+__all__ = ["solve", "get_solver", "register_solver", "available_solvers"]
+
+# Built-in solvers, imported lazily ("module:attribute") so that importing ``solvers``
+# does not import numba, osqp or cvxpy.
+_BUILTIN: dict[str, str] = {
+    "clarabel": "solvers.reference:ClarabelSolver",
+    "osqp": "solvers.osqp_solver:OSQPSolver",
+    "closed-form": "solvers.closed_form:ClosedFormSolver",
+    "cd": "solvers.cd:CoordinateDescent",
+}
+_INSTANCES: dict[str, Solver] = {}
+
+
+def register_solver(name: str, solver: Solver, *, overwrite: bool = False) -> None:
+    """Register ``solver`` under ``name`` so that ``solve(..., solver=name)`` finds it.
+
+    Parameters
+    ----------
+    name : str
+        Registry key (lowercase, hyphens). ``"cvxpy:..."`` is reserved.
+    solver : Solver
+        An object with ``name``, ``supports(problem)`` and ``solve(problem, *, warm_start=None, **options)``.
+    overwrite : bool, default False
+        Replace an existing registration of the same name.
+    """
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"name must be a non-empty str, got {name!r}")
+    if name.startswith("cvxpy:"):
+        raise ValueError(f"name must not start with 'cvxpy:' (reserved for cvxpy backends), got {name!r}")
+    if not isinstance(solver, Solver):
+        raise TypeError(
+            "solver must implement the Solver protocol (attributes name, supports(problem), "
+            f"solve(problem, *, warm_start=None, **options)), got {type(solver).__name__}"
+        )
+    if not overwrite and (name in _INSTANCES or name in _BUILTIN):
+        raise ValueError(f"a solver named {name!r} is already registered; pass overwrite=True to replace it")
+    _INSTANCES[name] = solver
+
+
+def get_solver(solver: str | Solver) -> Solver:
+    """Return the solver registered as ``solver`` (or ``solver`` itself if it is an instance).
+
+    ``"cvxpy:NAME"`` gives cvxpy with any installed backend ``NAME`` (e.g. ``"cvxpy:SCS"``).
+    """
+    if isinstance(solver, str):
+        if solver in _INSTANCES:
+            return _INSTANCES[solver]
+        if solver in _BUILTIN:
+            module_name, attr = _BUILTIN[solver].split(":")
+            inst = getattr(importlib.import_module(module_name), attr)()
+            _INSTANCES[solver] = inst
+            return inst
+        if solver.startswith("cvxpy:"):
+            from .reference import CvxpySolver
+
+            return CvxpySolver(solver.split(":", 1)[1])
+        raise ValueError(f"solver must be one of {available_solvers()} or 'cvxpy:NAME', got {solver!r}")
+    if isinstance(solver, Solver):
+        return solver
+    raise TypeError(f"solver must be a registered name (str) or a Solver instance, got {type(solver).__name__}")
+
+
+def available_solvers(problem: Problem | None = None) -> list[str]:
+    """Names of the registered solvers (that support ``problem``, if given)."""
+    names = sorted(set(_BUILTIN) | set(_INSTANCES))
+    if problem is None:
+        return names
+    out = []
+    for name in names:
+        try:
+            if get_solver(name).supports(problem):
+                out.append(name)
+        except ImportError:
+            continue
+    return out
+
+
+def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, **options: Any) -> Solution:
+    """Solve a regression problem with a registered solver.
+
+    Parameters
+    ----------
+    problem : Problem
+        ``LeastSquares``, ``Ridge``, ``Lasso``, ``SqrtLasso`` or ``WeightedSqrtLasso``.
+    solver : str or Solver, default "clarabel"
+        Registry name (see :func:`available_solvers`), ``"cvxpy:NAME"``, or a solver instance.
+    warm_start : array_like of shape (p,), optional
+        Initial point (used by iterative solvers, ignored by the others).
+    **options
+        Passed to the solver (e.g. ``tol``, ``max_iter``).
+
+    Returns
+    -------
+    Solution
+        ``objective`` and ``gap`` are recomputed here from ``w`` by the problem and by
+        :func:`certificate`, so they mean the same for every solver.
+
+    Raises
+    ------
+    TypeError
+        ``problem`` is not a :class:`Problem`, or ``solver`` is neither a name nor a Solver.
+    ValueError
+        Unknown solver name, a solver that does not support the problem's kind (the
+        message lists those that do), or a malformed ``warm_start``.
+    SolverError
+        The backend failed; carries its raw status.
+    """
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be a solvers.Problem (e.g. solvers.Lasso(A, b, lam=0.1)), got {type(problem).__name__}")
+    impl = get_solver(solver)
+    name = getattr(impl, "name", type(impl).__name__)
+    if not impl.supports(problem):
+        able = available_solvers(problem)
+        raise ValueError(f"solver {name!r} does not support {problem.kind!r} problems; solvers that do: {able}")
+    if warm_start is not None:
+        warm_start = problem._check_w(warm_start, "warm_start")
+    t0 = time.perf_counter()
+    sol = impl.solve(problem, warm_start=warm_start, **options)
+    elapsed = time.perf_counter() - t0
+    if not isinstance(sol, Solution):
+        raise TypeError(f"solver {name!r} must return a solvers.Solution, got {type(sol).__name__}")
+    w = np.asarray(sol.w, dtype=np.float64)
+    if w.shape != (problem.p,) or not np.all(np.isfinite(w)):
+        return dataclasses.replace(sol, status=Status.ERROR, objective=float("nan"), gap=float("inf"))
+    return dataclasses.replace(
+        sol,
+        w=w,
+        status=Status(sol.status),
+        objective=problem.objective(w),
+        gap=certificate(problem, w),
+        solve_time=sol.solve_time if sol.solve_time > 0 else elapsed,
+    )
