@@ -1,0 +1,709 @@
+"""Exact oracle for the discounted linear-quadratic regulator (any dimension).
+
+The model is
+
+.. math::
+
+    s_{t+1} = A s_t + B a_t + w_t, \\qquad w_t \\sim \\mathcal N(0, \\Sigma),
+    \\qquad r(s, a) = -(s^\\top Q s + a^\\top R a),
+
+with discount :math:`\\gamma \\in [0, 1)` and linear policies :math:`a = -K s`.
+
+Naming: the thesis (Ch. 5) calls the weights :math:`Z_1, Z_2` and the gain
+:math:`L` (``a = -L s``); we follow python-control and write ``Q``, ``R`` and
+``K`` (``a = -K s``).  The thesis' value constant :math:`\\sigma` (5.21) is called
+``c`` here so that it is not confused with the noise variance.
+
+Everything is computed with python-control (:func:`control.dlyap`,
+:func:`control.dare`) on the :math:`\\sqrt\\gamma`-scaled system, following the
+recipe at the end of ``ERRATA.md`` (items 18-22).  This module is pure linear
+algebra: it does not import gymnasium (see :mod:`cvxlspi.envs.lqr_env` for the
+environment).
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+__all__ = [
+    "LQR",
+    "InfiniteValueError",
+    "PolicyValue",
+    "QFunction",
+    "PolicyIterationResult",
+]
+
+_SYM_RTOL = 1e-10
+
+
+class InfiniteValueError(ValueError):
+    """The discounted value of a linear policy is infinite.
+
+    Raised when :math:`\\rho(\\sqrt\\gamma(A - BK)) \\ge 1` (ERRATA item 22).  The
+    attribute ``spectral_radius`` holds that discounted spectral radius.
+    """
+
+    def __init__(self, message: str, spectral_radius: float):
+        super().__init__(message)
+        self.spectral_radius = float(spectral_radius)
+
+
+def _frozen(x: np.ndarray) -> np.ndarray:
+    x = np.array(x, dtype=np.float64, copy=True)
+    x.setflags(write=False)
+    return x
+
+
+@dataclass(frozen=True)
+class PolicyValue:
+    """Value of the linear policy ``a = -K s``: :math:`V(s) = -(s^\\top P s + c)`.
+
+    Attributes
+    ----------
+    K : ndarray, shape (m, n)
+        The gain whose value this is.
+    P : ndarray, shape (n, n)
+        Symmetric positive semidefinite solution of the discounted Lyapunov
+        equation :math:`P = Q + K^\\top R K + \\gamma (A-BK)^\\top P (A-BK)`
+        (thesis 5.20).
+    c : float
+        Constant :math:`c = \\frac{\\gamma}{1-\\gamma}\\operatorname{tr}(\\Sigma P)`
+        (thesis 5.21, called :math:`\\sigma` there).
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    c: float
+
+    def __call__(self, states) -> np.ndarray:
+        """Evaluate :math:`V(s) = -(s^\\top P s + c)` row-wise; states (N, n) or (n,)."""
+        S = _as_rows(states, self.P.shape[0], "states")
+        return -(np.einsum("ij,jk,ik->i", S, self.P, S) + self.c)
+
+
+@dataclass(frozen=True)
+class QFunction:
+    """Q-function of a linear policy as a quadratic form in :math:`z = [s; a]`.
+
+    :math:`Q(s, a) = -(z^\\top H z + c)` with (thesis 5.24, ERRATA item 19)
+
+    .. math::
+
+        H = \\begin{bmatrix} Q + \\gamma A^\\top P A & \\gamma A^\\top P B \\\\
+                             \\gamma B^\\top P A & R + \\gamma B^\\top P B \\end{bmatrix},
+        \\qquad c = \\frac{\\gamma}{1-\\gamma}\\operatorname{tr}(\\Sigma P).
+
+    Attributes
+    ----------
+    H : ndarray, shape (n + m, n + m)
+        Symmetric matrix of the form.
+    c : float
+        Constant (equal to the value constant of the evaluated policy).
+    state_dim, action_dim : int
+        n and m.
+    """
+
+    H: np.ndarray
+    c: float
+    state_dim: int
+    action_dim: int
+
+    @property
+    def H_ss(self) -> np.ndarray:
+        """State block ``H[:n, :n]``."""
+        return self.H[: self.state_dim, : self.state_dim]
+
+    @property
+    def H_as(self) -> np.ndarray:
+        """Action-state block ``H[n:, :n]`` (shape (m, n))."""
+        return self.H[self.state_dim :, : self.state_dim]
+
+    @property
+    def H_aa(self) -> np.ndarray:
+        """Action block ``H[n:, n:]`` (shape (m, m))."""
+        return self.H[self.state_dim :, self.state_dim :]
+
+    def greedy_gain(self) -> np.ndarray:
+        """Gain of the greedy policy :math:`\\arg\\max_a Q(s, a) = -H_{aa}^{-1} H_{as} s`."""
+        return np.linalg.solve(self.H_aa, self.H_as)
+
+    def __call__(self, states, actions) -> np.ndarray:
+        """Evaluate :math:`Q(s, a)` row-wise; states (N, n), actions (N, m)."""
+        S = _as_rows(states, self.state_dim, "states")
+        U = _as_rows(actions, self.action_dim, "actions")
+        if S.shape[0] != U.shape[0]:
+            raise ValueError(
+                f"states and actions must have the same number of rows, got "
+                f"{S.shape[0]} and {U.shape[0]}"
+            )
+        Z = np.hstack([S, U])
+        return -(np.einsum("ij,jk,ik->i", Z, self.H, Z) + self.c)
+
+
+@dataclass(frozen=True)
+class PolicyIterationResult:
+    """Sequence of gains of exact (Hewer) policy iteration.
+
+    Attributes
+    ----------
+    gains : ndarray, shape (k + 1, m, n)
+        ``gains[0]`` is the initial gain ``K0``, ``gains[i]`` the gain after ``i``
+        improvement steps.
+    converged : bool
+        Whether the last step changed the gain by at most ``tol`` (relative).
+    n_iter : int
+        Number of improvement steps performed (``len(gains) - 1``).
+    """
+
+    gains: np.ndarray
+    converged: bool
+    n_iter: int
+
+    @property
+    def K(self) -> np.ndarray:
+        """The last gain of the sequence."""
+        return self.gains[-1]
+
+    def __len__(self) -> int:
+        return len(self.gains)
+
+    def __getitem__(self, i):
+        return self.gains[i]
+
+    def __iter__(self):
+        return iter(self.gains)
+
+
+def _as_rows(x, dim: int, name: str) -> np.ndarray:
+    X = np.asarray(x, dtype=np.float64)
+    if X.ndim == 0 and dim == 1:
+        X = X.reshape(1, 1)
+    elif X.ndim == 1:
+        X = X.reshape(-1, 1) if dim == 1 else X.reshape(1, -1)
+    if X.ndim != 2 or X.shape[1] != dim:
+        raise ValueError(f"{name} must have shape (N, {dim}), got {np.shape(x)}")
+    return X
+
+
+def _as_matrix(x, name: str, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Convert to a finite float64 2-D array; scalars and vectors are promoted."""
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"{name} must be an array of real numbers, got {type(x).__name__}")
+    try:
+        arr = np.asarray(x)
+    except Exception as exc:  # ragged lists etc.
+        raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from exc
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating)
+        or np.issubdtype(arr.dtype, np.integer)
+        or np.issubdtype(arr.dtype, np.bool_)
+    ):
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1 and shape is not None:
+        if shape[0] == 1 and arr.shape[0] == shape[1]:
+            arr = arr.reshape(1, -1)
+        elif shape[1] == 1 and arr.shape[0] == shape[0]:
+            arr = arr.reshape(-1, 1)
+    if arr.ndim != 2:
+        expected = f"{shape}" if shape is not None else "a 2-D array"
+        raise ValueError(f"{name} must have shape {expected}, got shape {np.shape(x)}")
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got non-finite entries")
+    return arr
+
+
+def _check_sym(X: np.ndarray, name: str, definite: bool) -> np.ndarray:
+    scale = max(1.0, float(np.max(np.abs(X))))
+    asym = float(np.max(np.abs(X - X.T)))
+    if asym > _SYM_RTOL * scale:
+        raise ValueError(
+            f"{name} must be symmetric, got max |{name} - {name}.T| = {asym:.3g}"
+        )
+    X = (X + X.T) / 2
+    lam_min = float(np.linalg.eigvalsh(X).min())
+    if definite and lam_min <= 0:
+        raise ValueError(
+            f"{name} must be positive definite, got minimum eigenvalue {lam_min:.6g}"
+        )
+    if not definite and lam_min < -_SYM_RTOL * scale:
+        raise ValueError(
+            f"{name} must be positive semidefinite, got minimum eigenvalue {lam_min:.6g}"
+        )
+    return X
+
+
+def _check_gamma(gamma) -> float:
+    if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):
+        raise TypeError(f"gamma must be a real number, got {type(gamma).__name__}")
+    g = float(gamma)
+    if not (0.0 <= g < 1.0):
+        raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+    return g
+
+
+def _psd_factor(S: np.ndarray) -> np.ndarray:
+    """F with F F^T = S for a symmetric PSD S (works for singular S)."""
+    lam, U = np.linalg.eigh(S)
+    return U * np.sqrt(np.clip(lam, 0.0, None))
+
+
+class LQR:
+    """Discounted linear-quadratic regulator with exact value functions.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix.
+    B : array_like, shape (n, m)
+        Input matrix.
+    Q : array_like, shape (n, n)
+        Symmetric positive semidefinite state weight (thesis :math:`Z_1`).
+    R : array_like, shape (m, m)
+        Symmetric positive definite action weight (thesis :math:`Z_2`).
+    gamma : float, default 0.99
+        Discount factor in [0, 1).
+    noise_cov : array_like, shape (n, n), optional
+        Covariance :math:`\\Sigma` of the process noise (symmetric PSD).  ``None``
+        means no noise (:math:`\\Sigma = 0`).
+
+    Scalars are accepted for one-dimensional systems.
+
+    Raises
+    ------
+    TypeError
+        If an argument is not numeric.
+    ValueError
+        If a shape does not match (the message names both shapes), a matrix is
+        not finite/symmetric/(semi)definite, or ``gamma`` is outside [0, 1).
+
+    Notes
+    -----
+    Policies are linear, :math:`a = -K s` (thesis (5.4) with :math:`L = K`).  The
+    value of ``K`` is finite iff :math:`\\rho(\\sqrt\\gamma (A-BK)) < 1`; closed-loop
+    stability :math:`\\rho(A - BK) < 1` is a different (stronger) condition
+    (ERRATA item 22), reported by :meth:`is_stable`.
+
+    References
+    ----------
+    Thesis Sec. 5.1, eqs. (5.1)-(5.32); ERRATA items 18-22.
+    G. Hewer, "An iterative technique for the computation of the steady state
+    gains for the discrete optimal regulator", IEEE TAC 16(4), 1971.
+
+    Examples
+    --------
+    >>> m = LQR.thesis_1d()
+    >>> round(float(m.optimal_gain()[0, 0]), 10)
+    0.5351587706
+    """
+
+    def __init__(self, A, B, Q, R, gamma=0.99, noise_cov=None):
+        A = _as_matrix(A, "A")
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ValueError(f"A must be square, got shape {A.shape}")
+        B_raw = np.asarray(B) if not isinstance(B, (str, bytes)) else B
+        if isinstance(B_raw, np.ndarray) and B_raw.ndim == 1 and B_raw.shape[0] == n:
+            B_shape = (n, 1)
+        elif isinstance(B_raw, np.ndarray) and B_raw.ndim == 0:
+            B_shape = (n, 1)
+        else:
+            B_shape = None
+        B = _as_matrix(B, "B", B_shape)
+        if B.shape[0] != n:
+            raise ValueError(
+                f"B must have as many rows as A, got A.shape = {A.shape} and "
+                f"B.shape = {B.shape}"
+            )
+        m = B.shape[1]
+        Q = _as_matrix(Q, "Q")
+        if Q.shape != (n, n):
+            raise ValueError(
+                f"Q must have shape {(n, n)} to match A.shape = {A.shape}, got "
+                f"Q.shape = {Q.shape}"
+            )
+        R = _as_matrix(R, "R")
+        if R.shape != (m, m):
+            raise ValueError(
+                f"R must have shape {(m, m)} to match B.shape = {B.shape}, got "
+                f"R.shape = {R.shape}"
+            )
+        Q = _check_sym(Q, "Q", definite=False)
+        R = _check_sym(R, "R", definite=True)
+        if noise_cov is None:
+            S = np.zeros((n, n))
+        else:
+            S = _as_matrix(noise_cov, "noise_cov")
+            if S.shape != (n, n):
+                raise ValueError(
+                    f"noise_cov must have shape {(n, n)} to match A.shape = "
+                    f"{A.shape}, got noise_cov.shape = {S.shape}"
+                )
+            S = _check_sym(S, "noise_cov", definite=False)
+        self._gamma = _check_gamma(gamma)
+        self._A, self._B, self._Q, self._R, self._S = map(_frozen, (A, B, Q, R, S))
+        self._noise_factor = _frozen(_psd_factor(S))
+        self._optimal: PolicyValue | None = None
+
+    # ------------------------------------------------------------------ basics
+    A = property(lambda self: self._A, doc="State matrix, shape (n, n) (read-only).")
+    B = property(lambda self: self._B, doc="Input matrix, shape (n, m) (read-only).")
+    Q = property(lambda self: self._Q, doc="State weight (thesis Z1), shape (n, n).")
+    R = property(lambda self: self._R, doc="Action weight (thesis Z2), shape (m, m).")
+    noise_cov = property(lambda self: self._S, doc="Noise covariance Sigma, (n, n).")
+    gamma = property(lambda self: self._gamma, doc="Discount factor in [0, 1).")
+
+    @property
+    def state_dim(self) -> int:
+        """n, the state dimension."""
+        return self._A.shape[0]
+
+    @property
+    def action_dim(self) -> int:
+        """m, the action dimension."""
+        return self._B.shape[1]
+
+    def __repr__(self) -> str:
+        return (
+            f"LQR(state_dim={self.state_dim}, action_dim={self.action_dim}, "
+            f"gamma={self._gamma}, noise={'yes' if np.any(self._S) else 'no'})"
+        )
+
+    @classmethod
+    def thesis_1d(cls) -> "LQR":
+        """The 1-D example of thesis Sec. 6.1.
+
+        :math:`s' = 0.9 s + a + w`, :math:`\\operatorname{Var} w = 0.01`,
+        :math:`\\gamma = 0.99`, :math:`Q = R = 1` (ERRATA item 23).
+        """
+        return cls(0.9, 1.0, 1.0, 1.0, gamma=0.99, noise_cov=0.01)
+
+    @classmethod
+    def dean_3d(cls, noise_std: float = 1.0, gamma: float = 0.99) -> "LQR":
+        """The 3-state graph-Laplacian system of Dean et al. (2019).
+
+        ``A = [[1.01, 0.01, 0], [0.01, 1.01, 0.01], [0, 0.01, 1.01]]``, ``B = I``.
+        Dean et al. use ``Q = 1e-3 I, R = I`` and ``Q = I, R = 1e3 I``; we choose
+        ``Q = R = I`` (an in-between, well-conditioned choice), noise
+        :math:`\\Sigma = \\sigma^2 I` with ``sigma = noise_std`` and the given
+        ``gamma``.  The open loop is unstable (eigenvalues up to 1.024).
+
+        References
+        ----------
+        S. Dean, H. Mania, N. Matni, B. Recht, S. Tu, "On the sample complexity
+        of the linear quadratic regulator", Found. Comput. Math., 2019.
+        """
+        if isinstance(noise_std, bool) or not isinstance(noise_std, numbers.Real):
+            raise TypeError(f"noise_std must be a real number, got {type(noise_std).__name__}")
+        if not (np.isfinite(noise_std) and noise_std >= 0):
+            raise ValueError(f"noise_std must be finite and >= 0, got {noise_std}")
+        A = np.array([[1.01, 0.01, 0.0], [0.01, 1.01, 0.01], [0.0, 0.01, 1.01]])
+        eye = np.eye(3)
+        return cls(A, eye, eye, eye, gamma=gamma, noise_cov=float(noise_std) ** 2 * eye)
+
+    def _gain(self, K, name: str = "K") -> np.ndarray:
+        m, n = self.action_dim, self.state_dim
+        arr = np.asarray(K) if not isinstance(K, (str, bytes)) else K
+        shape = (m, n)
+        if isinstance(arr, np.ndarray) and arr.ndim == 0 and (m, n) != (1, 1):
+            raise ValueError(f"{name} must have shape {shape}, got a scalar")
+        return _as_matrix(K, name, shape)
+
+    # ---------------------------------------------------------- spectral tests
+    def spectral_radius(self, K, discounted: bool = False) -> float:
+        """Spectral radius of the closed loop :math:`A - BK`.
+
+        Parameters
+        ----------
+        K : array_like, shape (m, n)
+            Gain of the policy ``a = -K s``.
+        discounted : bool, default False
+            If True, return :math:`\\rho(\\sqrt\\gamma (A - BK))`, the quantity that
+            decides whether the discounted value is finite.
+        """
+        K = self._gain(K)
+        rho = float(np.max(np.abs(np.linalg.eigvals(self._A - self._B @ K))))
+        return float(np.sqrt(self._gamma)) * rho if discounted else rho
+
+    def is_stable(self, K) -> bool:
+        """Whether the closed loop is stable, :math:`\\rho(A - BK) < 1` (Sec. 5.1.1)."""
+        return self.spectral_radius(K) < 1.0
+
+    def finite_value(self, K) -> bool:
+        """Whether the discounted value of ``K`` is finite, :math:`\\rho(\\sqrt\\gamma(A-BK)) < 1`.
+
+        Weaker than :meth:`is_stable` (ERRATA item 22).
+        """
+        return self.spectral_radius(K, discounted=True) < 1.0
+
+    # ------------------------------------------------------------ evaluation
+    def policy_value(self, K) -> PolicyValue:
+        """Exact value of the policy ``a = -K s``.
+
+        Parameters
+        ----------
+        K : array_like, shape (m, n)
+            Gain (a scalar for 1-D systems).
+
+        Returns
+        -------
+        PolicyValue
+            ``P`` and ``c`` with :math:`V(s) = -(s^\\top P s + c)`.
+
+        Raises
+        ------
+        InfiniteValueError
+            If :math:`\\rho(\\sqrt\\gamma(A-BK)) \\ge 1` (the value is infinite).
+
+        Notes
+        -----
+        Solves (thesis 5.20-5.21, ERRATA item 18)
+
+        .. math::
+
+            P = Q + K^\\top R K + \\gamma (A-BK)^\\top P (A-BK), \\qquad
+            c = \\frac{\\gamma}{1-\\gamma} \\operatorname{tr}(\\Sigma P)
+
+        as ``control.dlyap(F.T, Q + K.T R K)`` with :math:`F = \\sqrt\\gamma(A-BK)`
+        (dlyap solves :math:`X = F^\\top X F + \\ldots` only with the transpose).
+        """
+        K = self._gain(K)
+        rho = self.spectral_radius(K, discounted=True)
+        if not rho < 1.0:
+            raise InfiniteValueError(
+                f"the value of K is infinite: the discounted closed-loop spectral "
+                f"radius rho(sqrt(gamma)(A - B K)) = {rho:.6g} must be < 1 "
+                f"(closed-loop stability rho(A - B K) < 1 is a separate question)",
+                rho,
+            )
+        F = np.sqrt(self._gamma) * (self._A - self._B @ K)
+        QK = self._Q + K.T @ self._R @ K
+        P = np.asarray(control.dlyap(F.T, QK), dtype=np.float64)
+        P = (P + P.T) / 2
+        c = self._gamma / (1.0 - self._gamma) * float(np.trace(self._S @ P))
+        return PolicyValue(K=_frozen(K), P=_frozen(P), c=c)
+
+    def q_matrix(self, K) -> QFunction:
+        """Exact Q-function of ``a = -K s`` as a quadratic form (thesis 5.24).
+
+        Returns
+        -------
+        QFunction
+            ``H`` (shape (n+m, n+m)) and ``c`` with
+            :math:`Q(s, a) = -([s;a]^\\top H [s;a] + c)`.
+
+        Raises
+        ------
+        InfiniteValueError
+            If the value of ``K`` is infinite.
+
+        Notes
+        -----
+        ERRATA item 19: the reward enters with a minus sign and
+        :math:`+\\gamma\\mathbb E[V(s')]` outside the bracket; (5.24) itself is right.
+        """
+        v = self.policy_value(K)
+        A, B, P, g = self._A, self._B, v.P, self._gamma
+        H = np.block(
+            [
+                [self._Q + g * A.T @ P @ A, g * A.T @ P @ B],
+                [g * B.T @ P @ A, self._R + g * B.T @ P @ B],
+            ]
+        )
+        H = (H + H.T) / 2
+        return QFunction(H=_frozen(H), c=v.c, state_dim=self.state_dim, action_dim=self.action_dim)
+
+    def greedy_gain(self, K) -> np.ndarray:
+        """Policy-improvement step: the gain greedy w.r.t. the Q-function of ``K``.
+
+        .. math::
+
+            K^+ = \\gamma (R + \\gamma B^\\top P_K B)^{-1} B^\\top P_K A
+
+        (thesis 5.31 corrected: the printed formula has :math:`Z_2` twice, ERRATA
+        item 20).
+
+        Raises
+        ------
+        InfiniteValueError
+            If the value of ``K`` is infinite.
+        """
+        P = self.policy_value(K).P
+        B, g = self._B, self._gamma
+        return g * np.linalg.solve(self._R + g * B.T @ P @ B, B.T @ P @ self._A)
+
+    # --------------------------------------------------------------- optimum
+    def optimal_value(self) -> PolicyValue:
+        """Value of the optimal policy (discounted Riccati equation 5.32).
+
+        Raises
+        ------
+        ValueError
+            If the discounted Riccati equation has no stabilizing solution, e.g.
+            when :math:`(\\sqrt\\gamma A, \\sqrt\\gamma B)` is not stabilizable.
+        """
+        if self._optimal is None:
+            sg = np.sqrt(self._gamma)
+            try:
+                X, _, G = control.dare(sg * self._A, sg * self._B, self._Q, self._R)
+            except Exception as exc:  # python-control / scipy raise various types
+                raise ValueError(
+                    "the discounted Riccati equation (5.32) has no stabilizing "
+                    "solution; (sqrt(gamma) A, sqrt(gamma) B) must be stabilizable "
+                    f"and (sqrt(gamma) A, Q) detectable ({type(exc).__name__}: {exc})"
+                ) from exc
+            X = np.asarray(X, dtype=np.float64)
+            X = (X + X.T) / 2
+            c = self._gamma / (1.0 - self._gamma) * float(np.trace(self._S @ X))
+            self._optimal = PolicyValue(K=_frozen(np.asarray(G)), P=_frozen(X), c=c)
+        return self._optimal
+
+    def optimal_gain(self) -> np.ndarray:
+        """Optimal gain :math:`K^* = \\gamma (R + \\gamma B^\\top P^* B)^{-1} B^\\top P^* A`.
+
+        :math:`P^*` solves the discounted DARE (thesis 5.32, ERRATA item 21),
+        i.e. the standard DARE of :math:`(\\sqrt\\gamma A, \\sqrt\\gamma B, Q, R)`.
+        The optimal closed loop can be unstable although its value is finite
+        (ERRATA item 22).
+        """
+        return np.array(self.optimal_value().K)
+
+    def policy_iteration(self, K0, n_iter: int = 50, tol: float = 1e-12) -> PolicyIterationResult:
+        """Exact policy iteration (Hewer's algorithm) from ``K0``.
+
+        Parameters
+        ----------
+        K0 : array_like, shape (m, n)
+            Initial gain; its value must be finite.
+        n_iter : int, default 50
+            Maximum number of improvement steps.
+        tol : float, default 1e-12
+            Stop when :math:`\\|K_{i+1} - K_i\\|_F \\le tol \\cdot \\max(1, \\|K_i\\|_F)`.
+
+        Returns
+        -------
+        PolicyIterationResult
+            ``gains[0] = K0``, ``gains[i]`` after ``i`` steps (:meth:`greedy_gain`).
+
+        Raises
+        ------
+        InfiniteValueError
+            If the value of ``K0`` is infinite.
+
+        Notes
+        -----
+        Every iterate has finite value and the sequence of value matrices
+        :math:`P_{K_i}` is non-increasing, converging quadratically to :math:`P^*`
+        (Hewer 1971, applied to the :math:`\\sqrt\\gamma`-scaled system).
+        """
+        if isinstance(n_iter, bool) or not isinstance(n_iter, numbers.Integral):
+            raise TypeError(f"n_iter must be an int, got {type(n_iter).__name__}")
+        if n_iter < 0:
+            raise ValueError(f"n_iter must be >= 0, got {n_iter}")
+        if isinstance(tol, bool) or not isinstance(tol, numbers.Real):
+            raise TypeError(f"tol must be a real number, got {type(tol).__name__}")
+        if not tol >= 0:
+            raise ValueError(f"tol must be >= 0, got {tol}")
+        K = self._gain(K0, "K0")
+        self.policy_value(K)  # raises InfiniteValueError for a bad start
+        gains = [K]
+        converged = False
+        for _ in range(n_iter):
+            K_new = self.greedy_gain(K)
+            gains.append(K_new)
+            step = np.linalg.norm(K_new - K)
+            K = K_new
+            if step <= tol * max(1.0, float(np.linalg.norm(gains[-2]))):
+                converged = True
+                break
+        return PolicyIterationResult(
+            gains=_frozen(np.stack(gains)), converged=converged, n_iter=len(gains) - 1
+        )
+
+    def cost_gap(self, K, s0_cov=None) -> float:
+        """Expected loss of value of ``K`` against the optimum.
+
+        .. math::
+
+            \\Delta(K) = \\mathbb E_{s_0 \\sim \\mathcal N(0, S_0)}[V^*(s_0) - V_K(s_0)]
+            = \\operatorname{tr}(S_0 (P_K - P^*)) + c_K - c^* \\;\\ge 0.
+
+        Parameters
+        ----------
+        K : array_like, shape (m, n)
+            Gain to assess.
+        s0_cov : array_like, shape (n, n), optional
+            Second moment :math:`S_0` of the initial state (symmetric PSD); only
+            :math:`\\mathbb E[s_0 s_0^\\top]` matters.  Default: the identity.
+
+        Returns
+        -------
+        float
+            :math:`\\Delta(K) \\ge 0`; 0 exactly at :math:`K^*`.  Values below 0 by
+            round-off are clipped to 0.
+
+        Raises
+        ------
+        InfiniteValueError
+            If the value of ``K`` is infinite (the gap would be infinite).
+        """
+        n = self.state_dim
+        if s0_cov is None:
+            S0 = np.eye(n)
+        else:
+            S0 = _as_matrix(s0_cov, "s0_cov")
+            if S0.shape != (n, n):
+                raise ValueError(
+                    f"s0_cov must have shape {(n, n)} to match A.shape = "
+                    f"{self._A.shape}, got s0_cov.shape = {S0.shape}"
+                )
+            S0 = _check_sym(S0, "s0_cov", definite=False)
+        vK = self.policy_value(K)
+        vs = self.optimal_value()
+        gap = float(np.trace(S0 @ (vK.P - vs.P))) + vK.c - vs.c
+        return max(gap, 0.0)
+
+    # -------------------------------------------------------------- sampling
+    def reward(self, states, actions) -> np.ndarray:
+        """Rewards :math:`-(s^\\top Q s + a^\\top R a)` row-wise."""
+        S = _as_rows(states, self.state_dim, "states")
+        U = _as_rows(actions, self.action_dim, "actions")
+        if S.shape[0] != U.shape[0]:
+            raise ValueError(
+                f"states and actions must have the same number of rows, got "
+                f"{S.shape[0]} and {U.shape[0]}"
+            )
+        return -(np.einsum("ij,jk,ik->i", S, self._Q, S) + np.einsum("ij,jk,ik->i", U, self._R, U))
+
+    def sample(self, states, actions, rng=None) -> np.ndarray:
+        """Draw next states :math:`s' = A s + B a + w`, one per row.
+
+        Parameters
+        ----------
+        states : array_like, shape (N, n)
+        actions : array_like, shape (N, m)
+        rng : numpy.random.Generator or int or None
+            Source of the noise :math:`w \\sim \\mathcal N(0, \\Sigma)`.
+
+        Returns
+        -------
+        ndarray, shape (N, n)
+        """
+        S = _as_rows(states, self.state_dim, "states")
+        U = _as_rows(actions, self.action_dim, "actions")
+        if S.shape[0] != U.shape[0]:
+            raise ValueError(
+                f"states and actions must have the same number of rows, got "
+                f"{S.shape[0]} and {U.shape[0]}"
+            )
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        W = rng.standard_normal(S.shape) @ self._noise_factor.T
+        return S @ self._A.T + U @ self._B.T + W
