@@ -49,13 +49,35 @@ def dual_point(problem: Problem, w) -> np.ndarray:
     return theta
 
 
-def certificate(problem: Problem, w) -> float:
+def _scaled_dual_gap(problem: Problem, w: np.ndarray, u: np.ndarray, primal: float) -> float:
+    """Gap at a candidate dual point ``u`` after scaling it into the feasible set."""
+    A, b, lam = problem.A, problem.b, problem.weights
+    zero = lam <= 0
+    if np.any(zero):
+        u = _project_out(A[:, zero], u)
+    corr = np.abs(A[:, ~zero].T @ u)
+    ratio = float(np.max(corr / lam[~zero])) if np.any(~zero) else 0.0
+    if problem.sqrt_loss:
+        scale = max(1.0, float(np.linalg.norm(u)), ratio)
+        u = u / scale
+        return max(primal - float(b @ u), 0.0)
+    u = u / max(1.0, ratio)
+    return max(primal - float(b @ u - 0.25 * (u @ u)), 0.0)
+
+
+def certificate(problem: Problem, w, dual=None) -> float:
     r"""Optimality certificate of ``w`` for ``problem`` (``≥ 0``; 0 at the optimum).
 
     Parameters
     ----------
     problem : Problem
     w : array_like of shape (p,)
+    dual : array_like of shape (n,), optional
+        A candidate dual point offered by the solver (L1 kinds only). It is scaled into
+        the dual feasible set by the same rule and the smaller of the two gaps is
+        returned. This matters when ``r = b − Aw`` is (numerically) zero: the
+        residual-based point is then ``u = 0`` and certifies nothing, while e.g. the
+        limit of the smoothed residuals ``r/√(‖r‖² + μ²)`` of a continuation still can.
 
     Returns
     -------
@@ -80,8 +102,14 @@ def certificate(problem: Problem, w) -> float:
     primal = problem.objective(w)
     if problem.l1 and np.any(problem.weights > 0):
         u = dual_point(problem, w)
-        dual = float(b @ u) if problem.sqrt_loss else float(b @ u - 0.25 * (u @ u))
-        return max(primal - dual, 0.0)
+        value = float(b @ u) if problem.sqrt_loss else float(b @ u - 0.25 * (u @ u))
+        gap = max(primal - value, 0.0)
+        if dual is not None:
+            cand = np.asarray(dual, dtype=np.float64)
+            if cand.shape != (problem.n,) or not np.all(np.isfinite(cand)):
+                raise ValueError(f"dual must be a finite array of shape ({problem.n},), got shape {cand.shape}")
+            gap = min(gap, _scaled_dual_gap(problem, w, cand, primal))
+        return gap
     if problem.ridge > 0:
         theta = 2.0 * r
         At = A.T @ theta

@@ -143,6 +143,6 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
         w=w,
         status=Status(sol.status),
         objective=problem.objective(w),
-        gap=certificate(problem, w),
+        gap=certificate(problem, w, dual=sol.info.get("dual") if problem.l1 else None),
         solve_time=sol.solve_time if sol.solve_time > 0 else elapsed,
     )
