@@ -486,6 +486,7 @@ class LQR:
             )
         F = np.sqrt(self._gamma) * (self._A - self._B @ K)
         QK = self._Q + K.T @ self._R @ K
+        QK = (QK + QK.T) / 2  # dlyap checks symmetry exactly
         P = np.asarray(control.dlyap(F.T, QK), dtype=np.float64)
         P = (P + P.T) / 2
         c = self._gamma / (1.0 - self._gamma) * float(np.trace(self._S @ P))
