@@ -1,0 +1,126 @@
+"""Small, generic input-validation helpers shared inside :mod:`cvxlspi`.
+
+Every helper raises ``TypeError`` for a wrong type and ``ValueError`` for a bad value,
+with a message that names the argument, what was expected and what was received, e.g.
+``ValueError("states must have 2 columns (state_dim), got shape (10, 3)")``.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+__all__ = [
+    "check_int",
+    "check_positive_float",
+    "check_matrix",
+    "check_vector",
+    "check_finite",
+]
+
+
+def _shape(x) -> str:
+    return str(tuple(np.shape(x)))
+
+
+def check_int(value, name: str, *, minimum: int | None = None) -> int:
+    """Return ``value`` as an ``int``; reject bools, floats and values below ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
+    return value
+
+
+def check_finite(x: np.ndarray, name: str) -> np.ndarray:
+    """Raise ``ValueError`` if ``x`` holds NaN or infinite entries (says where and which)."""
+    if x.size and not np.all(np.isfinite(x)):
+        bad = np.argwhere(~np.isfinite(x))[0]
+        where = tuple(int(i) for i in bad)
+        raise ValueError(
+            f"{name} must be finite, got {x[tuple(bad)]!r} at index {where if len(where) > 1 else where[0]}"
+        )
+    return x
+
+
+def _as_float_array(x, name: str) -> np.ndarray:
+    if x is None:
+        raise TypeError(f"{name} must be an array of numbers, got None")
+    try:
+        arr = np.asarray(x)
+    except Exception as exc:  # ragged lists and the like
+        raise TypeError(f"{name} must be an array of numbers, got {type(x).__name__}: {exc}") from None
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {arr.dtype}")
+    if np.issubdtype(arr.dtype, np.complexfloating):
+        raise TypeError(f"{name} must be real, got dtype {arr.dtype}")
+    return arr.astype(np.float64, copy=False)
+
+
+def check_vector(x, name: str, *, length: int | None = None, finite: bool = True) -> np.ndarray:
+    """Return ``x`` as a 1-D float64 array (a scalar becomes length 1 only if ``length`` allows it).
+
+    ``length`` fixes the expected length; a scalar is broadcast to ``length``.
+    """
+    arr = _as_float_array(x, name)
+    if arr.ndim == 0:
+        arr = np.full(1 if length is None else length, float(arr))
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array, got shape {_shape(arr)}")
+    if length is not None and arr.shape[0] != length:
+        raise ValueError(f"{name} must have length {length}, got length {arr.shape[0]}")
+    if finite:
+        check_finite(arr, name)
+    return arr
+
+
+def check_positive_float(x, name: str, *, length: int | None = None) -> np.ndarray:
+    """Return ``x`` as a 1-D array of strictly positive finite floats (scalar broadcast to ``length``)."""
+    arr = check_vector(x, name, length=length)
+    if np.any(arr <= 0):
+        bad = arr[arr <= 0][0]
+        raise ValueError(f"{name} must be > 0, got {bad!r}")
+    return arr
+
+
+def check_matrix(
+    x,
+    name: str,
+    *,
+    n_cols: int | None = None,
+    n_rows: int | None = None,
+    cols_label: str = "",
+    finite: bool = True,
+    allow_empty: bool = True,
+) -> np.ndarray:
+    """Return ``x`` as a 2-D float64 array of shape ``(n, n_cols)``.
+
+    A 1-D array of length ``n`` is accepted as ``(n, 1)`` when ``n_cols`` is 1 or unknown
+    (``None``), following the convention that 1-D states/actions of dimension 1 are reshaped.
+    ``cols_label`` names what the column count stands for in error messages (e.g. ``"state_dim"``).
+    """
+    arr = _as_float_array(x, name)
+    label = f" ({cols_label})" if cols_label else ""
+    if arr.ndim == 0:
+        raise ValueError(f"{name} must be a 2-D array of shape (n, {n_cols if n_cols is not None else 'd'}), got a scalar")
+    if arr.ndim == 1:
+        if n_cols is None or n_cols == 1:
+            arr = arr[:, None]
+        else:
+            raise ValueError(
+                f"{name} must have shape (n, {n_cols}){label}, got shape {_shape(arr)}; "
+                "1-D input is only accepted when the dimension is 1"
+            )
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D array, got shape {_shape(arr)}")
+    if n_cols is not None and arr.shape[1] != n_cols:
+        raise ValueError(f"{name} must have {n_cols} columns{label}, got shape {_shape(arr)}")
+    if n_rows is not None and arr.shape[0] != n_rows:
+        raise ValueError(f"{name} must have {n_rows} rows, got shape {_shape(arr)}")
+    if not allow_empty and arr.shape[0] == 0:
+        raise ValueError(f"{name} must have at least one row, got shape {_shape(arr)}")
+    if finite:
+        check_finite(arr, name)
+    return arr
