@@ -1,0 +1,131 @@
+"""Cart-Pole as the thesis uses it (``cvxlspi/CartPoleBalance-v0``)."""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+
+from cvxlspi.envs.lqr_env import _check_max_steps
+
+__all__ = ["CartPoleBalance"]
+
+
+class CartPoleBalance(gym.Env):
+    """Gymnasium's CartPole-v1 dynamics seen through the thesis' eyes (Sec. 5.2, 6.2).
+
+    Observation :math:`[\\theta, \\dot\\theta]`, reward :math:`-\\theta^2`, actions
+    ``Discrete(2)``: 0 = push left (-10 N), 1 = push right (+10 N) (the thesis'
+    {-1, +1}).
+
+    Parameters
+    ----------
+    max_episode_steps : int or None, default 200
+        Time limit: ``truncated=True`` once this many steps were taken (the
+        thesis' success criterion is 200 steps; CartPole-v1's limit is 500).
+        None = no limit.
+    theta_threshold_deg : float, default 12.0
+        Pole angle at which the episode terminates.  Gymnasium uses 12°; the
+        thesis text says 15° but its sample counts match 12° (ERRATA item 25).
+        The cart-position limit :math:`|x| > 2.4` is gymnasium's.
+    reward_timing : {"next", "current"}, default "next"
+        Whether the reward uses the angle of the state reached by the step
+        (:math:`-\\theta_{t+1}^2`) or of the state it started from
+        (:math:`-\\theta_t^2`).  The thesis does not say (ERRATA item 26).
+    dtype : numpy float dtype, default float64
+        dtype of the observations.
+    render_mode : None or "rgb_array" or "human"
+        Passed to gymnasium's CartPole renderer.
+
+    Notes
+    -----
+    The dynamics, termination rule and start distribution :math:`U(-0.05, 0.05)^4`
+    are gymnasium's ``CartPoleEnv`` (Euler, :math:`\\tau = 0.02` s); the start state
+    is drawn from this env's ``np_random``.  ``terminated`` is the pole/cart
+    failure; ``truncated`` only the time limit.  ``info["state"]`` holds the full
+    state :math:`[x, \\dot x, \\theta, \\dot\\theta]` (float64) after the step.
+
+    With ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=k)``
+    gymnasium adds its own ``TimeLimit(k)`` *on top of* this env's limit, so
+    only ``k < 200`` shortens episodes; pass the limit to the constructor
+    (e.g. ``CartPoleBalance(max_episode_steps=500)``) to lengthen them.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        max_episode_steps: int | None = 200,
+        theta_threshold_deg: float = 12.0,
+        reward_timing: str = "next",
+        dtype=np.float64,
+        render_mode: str | None = None,
+    ):
+        if isinstance(theta_threshold_deg, bool) or not isinstance(theta_threshold_deg, numbers.Real):
+            raise TypeError(
+                f"theta_threshold_deg must be a real number, got {type(theta_threshold_deg).__name__}"
+            )
+        if not (0 < theta_threshold_deg < 90):
+            raise ValueError(f"theta_threshold_deg must be in (0, 90), got {theta_threshold_deg}")
+        if reward_timing not in ("next", "current"):
+            raise ValueError(f"reward_timing must be 'next' or 'current', got {reward_timing!r}")
+        dtype = np.dtype(dtype)
+        if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        self.max_episode_steps = _check_max_steps(max_episode_steps)
+        self.reward_timing = reward_timing
+        self.render_mode = render_mode
+        self._cp = CartPoleEnv(render_mode=render_mode)
+        self._cp.theta_threshold_radians = float(theta_threshold_deg) * 2 * math.pi / 360
+        self.theta_threshold_radians = self._cp.theta_threshold_radians
+        self.x_threshold = self._cp.x_threshold
+        self._dtype = dtype
+        # after a failure |theta| exceeds the threshold by one Euler step at most
+        high = np.array([2 * self.theta_threshold_radians, np.inf], dtype=dtype)
+        self.observation_space = spaces.Box(-high, high, dtype=dtype)
+        self.action_space = spaces.Discrete(2)
+        self._t = 0
+
+    @property
+    def state(self) -> np.ndarray | None:
+        """Full CartPole state ``[x, x_dot, theta, theta_dot]`` (a copy)."""
+        return None if self._cp.state is None else np.array(self._cp.state, dtype=np.float64)
+
+    def _obs(self) -> np.ndarray:
+        return np.array(self._cp.state[2:4], dtype=self._dtype)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        # gymnasium's CartPoleEnv.reset, but drawn from this env's generator
+        self._cp.state = self.np_random.uniform(low=-0.05, high=0.05, size=(4,))
+        self._cp.steps_beyond_terminated = None
+        self._t = 0
+        if self.render_mode == "human":
+            self._cp.render()
+        return self._obs(), {"state": self.state}
+
+    def step(self, action):
+        if self._cp.state is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be 0 (push left) or 1 (push right), got {action!r}")
+        theta_before = float(self._cp.state[2])
+        _, _, terminated, _, _ = self._cp.step(int(action))
+        self._t += 1
+        theta = float(self._cp.state[2]) if self.reward_timing == "next" else theta_before
+        truncated = self.max_episode_steps is not None and self._t >= self.max_episode_steps
+        return self._obs(), -(theta**2), bool(terminated), bool(truncated), {"state": self.state}
+
+    def render(self):
+        return self._cp.render()
+
+    def close(self):
+        self._cp.close()

@@ -1,0 +1,195 @@
+"""Gymnasium environment for the discounted LQR model (``cvxlspi/LQR-v0``)."""
+
+from __future__ import annotations
+
+import numbers
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from cvxlspi.lqr import LQR, _as_matrix, _check_sym
+
+__all__ = ["LQREnv"]
+
+
+def _check_max_steps(max_episode_steps):
+    if max_episode_steps is None:
+        return None
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, numbers.Integral):
+        raise TypeError(
+            f"max_episode_steps must be an int or None, got {type(max_episode_steps).__name__}"
+        )
+    if max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+    return int(max_episode_steps)
+
+
+class LQREnv(gym.Env):
+    """Linear dynamics with quadratic reward: :math:`s' = As + Ba + w`.
+
+    The reward of a step is :math:`r = -(s^\\top Q s + a^\\top R a)` for the state
+    ``s`` *before* the step and the action taken (thesis eq. 5.2); episodes never
+    terminate, they are truncated only by the optional time limit.
+
+    Parameters
+    ----------
+    model : LQR, optional
+        The model.  If omitted it is built from ``A, B, Q, R, gamma, noise_cov``
+        (defaults: the thesis' 1-D example, :meth:`cvxlspi.lqr.LQR.thesis_1d`:
+        :math:`s' = 0.9 s + a + w`, Var w = 0.01, :math:`\\gamma = 0.99`, Q = R = 1).
+    A, B, Q, R, gamma, noise_cov
+        Passed to :class:`~cvxlspi.lqr.LQR` when ``model`` is None.  Giving both
+        ``model`` and any of these is an error.
+    init_cov : array_like, shape (n, n), optional
+        Covariance of the initial state, :math:`s_0 \\sim \\mathcal N(0, S_0)`.
+        Default: the identity.  ``reset(options={"state": s})`` starts at ``s``
+        instead.
+    max_episode_steps : int or None, default None
+        Time limit (``truncated=True`` after this many steps); None = never.  The
+        thesis' data set is a single 2000-step trajectory, i.e. no time limit.
+    render_mode : None
+        No rendering is implemented.
+
+    Attributes
+    ----------
+    model : LQR
+    gamma : float
+        The model's discount (informational; the env itself does not discount).
+
+    Notes
+    -----
+    Spaces are unbounded float64 ``Box`` es of shapes (n,) and (m,); the noise
+    is drawn from ``self.np_random`` so ``reset(seed=...)`` fixes the whole
+    trajectory.  :meth:`sample_next` draws further independent next states from
+    the same (s, a) for double sampling (ERRATA item 5).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        model: LQR | None = None,
+        *,
+        A=None,
+        B=None,
+        Q=None,
+        R=None,
+        gamma=None,
+        noise_cov=None,
+        init_cov=None,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+    ):
+        given = {k: v for k, v in dict(A=A, B=B, Q=Q, R=R, gamma=gamma, noise_cov=noise_cov).items() if v is not None}
+        if model is not None:
+            if not isinstance(model, LQR):
+                raise TypeError(f"model must be a cvxlspi.lqr.LQR, got {type(model).__name__}")
+            if given:
+                raise ValueError(
+                    f"give either model or A, B, Q, R, gamma, noise_cov, got model and {sorted(given)}"
+                )
+        elif not given:
+            model = LQR.thesis_1d()
+        else:
+            if A is None or B is None:
+                raise ValueError("A and B are required when model is not given")
+            n = _as_matrix(A, "A").shape[0]
+            m = 1 if np.ndim(B) < 2 else np.shape(B)[1]
+            model = LQR(
+                A,
+                B,
+                np.eye(n) if Q is None else Q,
+                np.eye(m) if R is None else R,
+                gamma=0.99 if gamma is None else gamma,
+                noise_cov=noise_cov,
+            )
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
+        self.render_mode = None
+        self.model = model
+        self.gamma = model.gamma
+        n, m = model.state_dim, model.action_dim
+        if init_cov is None:
+            S0 = np.eye(n)
+        else:
+            S0 = _as_matrix(init_cov, "init_cov")
+            if S0.shape != (n, n):
+                raise ValueError(
+                    f"init_cov must have shape {(n, n)} to match the state dimension, "
+                    f"got init_cov.shape = {S0.shape}"
+                )
+            S0 = _check_sym(S0, "init_cov", definite=False)
+        lam, U = np.linalg.eigh(S0)
+        self._init_factor = U * np.sqrt(np.clip(lam, 0.0, None))
+        self.init_cov = S0
+        self.max_episode_steps = _check_max_steps(max_episode_steps)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
+        self.action_space = spaces.Box(-np.inf, np.inf, shape=(m,), dtype=np.float64)
+        self._state: np.ndarray | None = None
+        self._t = 0
+
+    def _action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        m = self.model.action_dim
+        if a.size != m or a.ndim > 1:
+            raise ValueError(f"action must have shape ({m},), got shape {a.shape}")
+        a = a.reshape(m)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a}")
+        return a
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode at :math:`s_0 \\sim \\mathcal N(0, S_0)` (or ``options["state"]``)."""
+        super().reset(seed=seed)
+        n = self.model.state_dim
+        if options and options.get("state") is not None:
+            s = np.asarray(options["state"], dtype=np.float64).reshape(-1)
+            if s.shape != (n,) or not np.all(np.isfinite(s)):
+                raise ValueError(f"options['state'] must be a finite array of shape ({n},), got {options['state']!r}")
+        else:
+            s = self._init_factor @ self.np_random.standard_normal(n)
+        self._state = s
+        self._t = 0
+        return s.copy(), {}
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        a = self._action(action)
+        s = self._state
+        reward = float(self.model.reward(s[None, :], a[None, :])[0])
+        s_next = self.model.sample(s[None, :], a[None, :], self.np_random)[0]
+        self._state = s_next
+        self._t += 1
+        truncated = self.max_episode_steps is not None and self._t >= self.max_episode_steps
+        return s_next.copy(), reward, False, bool(truncated), {}
+
+    def sample_next(self, state, action, rng=None) -> np.ndarray:
+        """Another independent next state from ``(state, action)`` (double sampling).
+
+        Parameters
+        ----------
+        state : array_like, shape (n,) or (N, n)
+        action : array_like, shape (m,) or (N, m)
+        rng : numpy.random.Generator or int or None
+            Source of the noise; independent of the env's own ``np_random``
+            (which is left untouched).
+
+        Returns
+        -------
+        ndarray, shape (n,) or (N, n)
+        """
+        n, m = self.model.state_dim, self.model.action_dim
+        s = np.asarray(state, dtype=np.float64)
+        a = np.asarray(action, dtype=np.float64)
+        single = s.ndim <= 1
+        if single:
+            if s.size != n or a.size != m:
+                raise ValueError(
+                    f"state and action must have shapes ({n},) and ({m},), got "
+                    f"{s.shape} and {a.shape}"
+                )
+            s, a = s.reshape(1, n), a.reshape(1, m)
+        out = self.model.sample(s, a, rng)
+        return out[0] if single else out
