@@ -40,7 +40,7 @@ def check_finite(x: np.ndarray, name: str) -> np.ndarray:
         bad = np.argwhere(~np.isfinite(x))[0]
         where = tuple(int(i) for i in bad)
         raise ValueError(
-            f"{name} must be finite, got {x[tuple(bad)]!r} at index {where if len(where) > 1 else where[0]}"
+            f"{name} must be finite, got {float(x[tuple(bad)])!r} at index {where if len(where) > 1 else where[0]}"
         )
     return x
 
@@ -81,7 +81,7 @@ def check_positive_float(x, name: str, *, length: int | None = None) -> np.ndarr
     arr = check_vector(x, name, length=length)
     if np.any(arr <= 0):
         bad = arr[arr <= 0][0]
-        raise ValueError(f"{name} must be > 0, got {bad!r}")
+        raise ValueError(f"{name} must be > 0, got {float(bad)!r}")
     return arr
 
 

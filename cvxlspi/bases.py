@@ -623,9 +623,9 @@ class Quadratic(_MonomialBasis):
         eig = np.linalg.eigvalsh(form.H_aa)
         if not eig.max() < 0:
             detail = (
-                f"the a^2 weight w must be < 0, got {form.H_aa[0, 0]!r}"
+                f"the a^2 weight w must be < 0, got {float(form.H_aa[0, 0])!r}"
                 if form.action_dim == 1
-                else f"its largest eigenvalue is {eig.max()!r}"
+                else f"its largest eigenvalue is {float(eig.max()):.6g}"
             )
             raise ValueError(
                 "greedy step undefined: H_aa (the action block of the quadratic form) must be negative "
@@ -649,7 +649,7 @@ def _check_box(low, high) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"low and high must have the same length, got {lo.size} and {hi.size}")
     if np.any(hi <= lo):
         j = int(np.flatnonzero(hi <= lo)[0])
-        raise ValueError(f"high must be > low in every dimension, got low[{j}]={lo[j]!r}, high[{j}]={hi[j]!r}")
+        raise ValueError(f"high must be > low in every dimension, got low[{j}]={float(lo[j])!r}, high[{j}]={float(hi[j])!r}")
     return lo, hi
 
 
@@ -1031,7 +1031,7 @@ class ActionBlocks(Basis):
         elif np.issubdtype(arr.dtype, np.floating):
             if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
                 bad = arr[~np.isfinite(arr) | (arr != np.round(arr))][0]
-                raise ValueError(f"actions must be integer action indices, got {bad!r}")
+                raise ValueError(f"actions must be integer action indices, got {float(bad)!r}")
             idx = arr.astype(np.int64)
         else:
             raise TypeError(f"actions must be an integer array, got dtype {arr.dtype}")
