@@ -1,0 +1,438 @@
+"""Batches of transitions ``(s, a, r, s', terminated, truncated)`` and their collection."""
+
+from __future__ import annotations
+
+import numbers
+import os
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+
+__all__ = ["Transitions", "collect", "FORMAT_VERSION"]
+
+#: Version of the ``.npz`` layout written by :meth:`Transitions.save`.
+FORMAT_VERSION = 1
+
+_FIELDS = ("states", "actions", "rewards", "next_states", "terminated", "truncated")
+
+
+def _readonly(x: np.ndarray) -> np.ndarray:
+    x = np.array(x, copy=True)
+    x.setflags(write=False)
+    return x
+
+
+def _float_rows(x, name: str, n: int | None = None, dim: int | None = None) -> np.ndarray:
+    arr = np.asarray(x)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise TypeError(f"{name} must be a real-valued array, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must have shape (n, dim) or (n,), got shape {np.shape(x)}")
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name} must have {n} rows (len(states)), got shape {arr.shape}")
+    if dim is not None and arr.shape[1] != dim:
+        raise ValueError(f"{name} must have shape ({arr.shape[0]}, {dim}), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise ValueError(f"{name} must be finite, got a non-finite value in row {bad}")
+    return arr
+
+
+def _flags(x, name: str, n: int) -> np.ndarray:
+    arr = np.asarray(x)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got shape {np.shape(x)}")
+    if arr.dtype == np.bool_:
+        return arr.copy()
+    if np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1)):
+        return arr.astype(bool)
+    raise TypeError(f"{name} must be a boolean array, got dtype {arr.dtype}")
+
+
+class _hybridmethod:
+    """``Transitions.concatenate([t1, t2])`` and ``t1.concatenate(t2, ...)``."""
+
+    def __init__(self, func):
+        self.func = func
+        self.__doc__ = func.__doc__
+
+    def __get__(self, obj, cls):
+        if obj is None:
+            return lambda items: self.func(cls, items)
+        return lambda *others: self.func(
+            cls, [obj, *(others[0] if len(others) == 1 and isinstance(others[0], (list, tuple)) else others)]
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Transitions:
+    """A validated, immutable batch of transitions.
+
+    Parameters
+    ----------
+    states : array_like, shape (n, ds) or (n,)
+        States :math:`s_i` (float64; 1-D input means ``ds = 1``).
+    actions : array_like, shape (n,) int or (n, da) float
+        Integer dtype means discrete actions (stored as int64, shape (n,), values
+        >= 0); float dtype means continuous actions (stored (n, da); 1-D input
+        means ``da = 1``).
+    rewards : array_like, shape (n,)
+    next_states : array_like, shape (n, ds)
+        :math:`s'_i`.
+    terminated : array_like of bool, shape (n,)
+        True when :math:`s'_i` is terminal (no bootstrapping, ERRATA item 26).
+    truncated : array_like of bool, shape (n,)
+        True when the episode was cut after this transition by a time limit
+        (bootstrap as usual).
+    next_states2 : array_like, shape (n, ds), optional
+        A second next state drawn independently from the same
+        :math:`(s_i, a_i)`, for double-sampled Bellman residuals (ERRATA item 5).
+
+    Raises
+    ------
+    TypeError
+        For non-numeric arrays or non-boolean flags.
+    ValueError
+        For an empty batch, mismatched shapes, non-finite values or negative
+        discrete actions.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_states: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    next_states2: np.ndarray | None = None
+
+    def __post_init__(self):
+        S = _float_rows(self.states, "states")
+        n, ds = S.shape
+        if n == 0:
+            raise ValueError("states must hold at least one transition, got an empty batch")
+        acts = np.asarray(self.actions)
+        if np.issubdtype(acts.dtype, np.integer) or acts.dtype == np.bool_:
+            if acts.ndim == 2 and acts.shape[1] == 1:
+                acts = acts[:, 0]
+            if acts.shape != (n,):
+                raise ValueError(
+                    f"discrete actions must have shape ({n},), got shape {np.shape(self.actions)}"
+                )
+            acts = acts.astype(np.int64)
+            if np.any(acts < 0):
+                raise ValueError(f"discrete actions must be >= 0, got minimum {acts.min()}")
+        else:
+            acts = _float_rows(acts, "actions", n=n)
+        R = np.asarray(self.rewards)
+        if R.ndim == 2 and R.shape[1] == 1:
+            R = R[:, 0]
+        if R.ndim != 1:
+            raise ValueError(f"rewards must have shape ({n},), got shape {np.shape(self.rewards)}")
+        R = _float_rows(R, "rewards", n=n)[:, 0]
+        Sn = _float_rows(self.next_states, "next_states", n=n, dim=ds)
+        term = _flags(self.terminated, "terminated", n)
+        trunc = _flags(self.truncated, "truncated", n)
+        Sn2 = None
+        if self.next_states2 is not None:
+            Sn2 = _readonly(_float_rows(self.next_states2, "next_states2", n=n, dim=ds))
+        for name, value in zip(_FIELDS, (S, acts, R, Sn, term, trunc)):
+            object.__setattr__(self, name, _readonly(value))
+        object.__setattr__(self, "next_states2", Sn2)
+
+    # ---------------------------------------------------------- properties
+    def __len__(self) -> int:
+        return self.states.shape[0]
+
+    @property
+    def n_states_dim(self) -> int:
+        """State dimension ``ds``."""
+        return self.states.shape[1]
+
+    state_dim = n_states_dim
+
+    @property
+    def discrete(self) -> bool:
+        """True for integer (discrete) actions."""
+        return self.actions.ndim == 1
+
+    @property
+    def action_dim(self) -> int:
+        """``da`` for continuous actions, 1 for discrete actions."""
+        return 1 if self.discrete else self.actions.shape[1]
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of episodes touched: ended ones plus an unfinished last one."""
+        ends = self.terminated | self.truncated
+        return int(ends.sum()) + int(not ends[-1])
+
+    def __getitem__(self, index) -> "Transitions":
+        """Sub-batch by slice, integer array or boolean mask."""
+        if isinstance(index, numbers.Integral):
+            index = slice(index, index + 1 if index != -1 else None)
+        pick = lambda x: None if x is None else x[index]  # noqa: E731
+        return Transitions(*(pick(getattr(self, f)) for f in _FIELDS), next_states2=pick(self.next_states2))
+
+    def __repr__(self) -> str:
+        kind = "discrete" if self.discrete else f"continuous(dim={self.action_dim})"
+        extra = ", double-sampled" if self.next_states2 is not None else ""
+        return f"Transitions(n={len(self)}, state_dim={self.n_states_dim}, actions={kind}{extra})"
+
+    # ------------------------------------------------------------ combining
+    @_hybridmethod
+    def concatenate(cls, items: Iterable["Transitions"]) -> "Transitions":
+        """Concatenate batches: ``Transitions.concatenate([a, b])`` or ``a.concatenate(b)``.
+
+        All batches must agree on the state dimension, the action kind and
+        dimension, and on whether ``next_states2`` is present.
+        """
+        items = list(items)
+        if not items:
+            raise ValueError("concatenate needs at least one Transitions, got none")
+        for i, t in enumerate(items):
+            if not isinstance(t, Transitions):
+                raise TypeError(f"item {i} must be a Transitions, got {type(t).__name__}")
+        t0 = items[0]
+        for i, t in enumerate(items[1:], start=1):
+            if t.n_states_dim != t0.n_states_dim:
+                raise ValueError(
+                    f"item {i} has state_dim {t.n_states_dim}, item 0 has {t0.n_states_dim}"
+                )
+            if t.discrete != t0.discrete or t.action_dim != t0.action_dim:
+                raise ValueError(f"item {i} has actions {t!r}, item 0 has {t0!r}")
+            if (t.next_states2 is None) != (t0.next_states2 is None):
+                raise ValueError(f"item {i} and item 0 differ in having next_states2")
+        cat = {f: np.concatenate([getattr(t, f) for t in items]) for f in _FIELDS}
+        ns2 = None if t0.next_states2 is None else np.concatenate([t.next_states2 for t in items])
+        return cls(**cat, next_states2=ns2)
+
+    # ---------------------------------------------------------------- I/O
+    def save(self, path) -> str:
+        """Write an uncompressed ``.npz`` (no pickle); returns the path written.
+
+        numpy appends ``.npz`` when ``path`` does not end with it.
+        """
+        path = os.fspath(path)
+        if not path.endswith(".npz"):
+            path = path + ".npz"
+        arrays = {f: getattr(self, f) for f in _FIELDS}
+        if self.next_states2 is not None:
+            arrays["next_states2"] = self.next_states2
+        np.savez(path, format_version=np.int64(FORMAT_VERSION), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Transitions":
+        """Read a file written by :meth:`save` (``allow_pickle=False``).
+
+        Raises
+        ------
+        ValueError
+            If the file lacks a field or has an unknown format version.
+        """
+        with np.load(os.fspath(path), allow_pickle=False) as data:
+            if "format_version" not in data.files:
+                raise ValueError(f"{path} is not a Transitions file: no format_version entry")
+            version = int(data["format_version"])
+            if version != FORMAT_VERSION:
+                raise ValueError(
+                    f"unsupported Transitions format_version {version}, expected {FORMAT_VERSION}"
+                )
+            missing = [f for f in _FIELDS if f not in data.files]
+            if missing:
+                raise ValueError(f"{path} lacks the field(s) {missing}")
+            fields = {f: data[f] for f in _FIELDS}
+            ns2 = data["next_states2"] if "next_states2" in data.files else None
+        return cls(**fields, next_states2=ns2)
+
+    def summary(self) -> str:
+        """Human-readable overview: sizes, episodes, reward and state ranges."""
+        ends_t, ends_tr = int(self.terminated.sum()), int((self.truncated & ~self.terminated).sum())
+        lines = [
+            repr(self),
+            f"  episodes: {self.n_episodes} ({ends_t} terminated, {ends_tr} truncated, "
+            f"{int(not (self.terminated[-1] or self.truncated[-1]))} unfinished)",
+            f"  reward: mean {self.rewards.mean():.6g}, min {self.rewards.min():.6g}, "
+            f"max {self.rewards.max():.6g}",
+        ]
+        lo, hi = self.states.min(axis=0), self.states.max(axis=0)
+        lines.append(
+            "  states: " + ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(lo, hi))
+        )
+        if self.discrete:
+            vals, counts = np.unique(self.actions, return_counts=True)
+            lines.append("  actions: " + ", ".join(f"{v}: {c}" for v, c in zip(vals, counts)))
+        else:
+            lo, hi = self.actions.min(axis=0), self.actions.max(axis=0)
+            lines.append("  actions: " + ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(lo, hi)))
+        return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ collect
+def _positive_int(x, name: str) -> int:
+    if isinstance(x, bool) or not isinstance(x, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(x).__name__}")
+    if x < 1:
+        raise ValueError(f"{name} must be >= 1, got {x}")
+    return int(x)
+
+
+def _has_time_limit(env) -> bool:
+    import gymnasium as gym
+
+    e = env
+    while isinstance(e, gym.Wrapper):
+        if isinstance(e, gym.wrappers.TimeLimit):
+            return True
+        e = e.env
+    return getattr(e, "max_episode_steps", "unknown") is not None
+
+
+def _random_policy(space, rng: np.random.Generator, seed) -> Callable:
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Discrete):
+        n, start = int(space.n), int(space.start)
+        return lambda obs: start + int(rng.integers(n))
+    if isinstance(space, spaces.Box):
+        low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+        return lambda obs: np.clip(rng.standard_normal(space.shape), low, high).astype(space.dtype)
+    space.seed(None if seed is None else int(rng.integers(2**31)))
+    return lambda obs: space.sample()
+
+
+def collect(
+    env,
+    n_steps: int | None = None,
+    n_episodes: int | None = None,
+    policy: Callable | None = None,
+    seed: int | None = None,
+    double_sample: bool = False,
+) -> Transitions:
+    """Run a policy in a gymnasium environment and record the transitions.
+
+    Parameters
+    ----------
+    env : gymnasium.Env or str
+        An environment, or an id for :func:`gymnasium.make` (e.g.
+        ``"cvxlspi/CartPoleBalance-v0"``; an env made here is closed afterwards).
+    n_steps, n_episodes : int, optional
+        Exactly one must be given: the number of transitions, or of episodes
+        (ended by ``terminated`` or ``truncated``).  With ``n_steps`` the last
+        episode may be unfinished (neither flag set).
+    policy : callable, optional
+        ``policy(observation) -> action``.  Default: random actions, uniform for
+        ``Discrete`` spaces and :math:`\\mathcal N(0, I)` clipped to the bounds
+        for ``Box`` spaces (as in the thesis, Sec. 6).
+    seed : int or None
+        Seeds the first ``env.reset``, the random policy and the double
+        sampling, each from its own stream; the same seed gives an identical
+        batch.  Later resets continue the env's own generator.
+    double_sample : bool, default False
+        Also draw ``next_states2`` with ``env.unwrapped.sample_next(s, a, rng)``
+        (an independent second next state; ERRATA item 5).
+
+    Returns
+    -------
+    Transitions
+
+    Raises
+    ------
+    ValueError
+        If not exactly one of ``n_steps``/``n_episodes`` is given, if
+        ``n_episodes`` is asked of an env without a time limit that never
+        terminates (e.g. ``LQREnv`` with ``max_episode_steps=None``), or if
+        ``double_sample`` is asked of an env without ``sample_next``.
+
+    Examples
+    --------
+    The thesis' LQR data set, one 2000-step trajectory with a ~ N(0, 1):
+
+    >>> from cvxlspi.envs import LQREnv
+    >>> t = collect(LQREnv(), n_steps=2000, seed=0)
+    >>> len(t), t.n_episodes
+    (2000, 1)
+    """
+    import gymnasium as gym
+
+    import cvxlspi  # noqa: F401  (registers the cvxlspi/* ids)
+
+    if (n_steps is None) == (n_episodes is None):
+        raise ValueError(
+            f"give exactly one of n_steps and n_episodes, got n_steps={n_steps}, n_episodes={n_episodes}"
+        )
+    if n_steps is not None:
+        n_steps = _positive_int(n_steps, "n_steps")
+    else:
+        n_episodes = _positive_int(n_episodes, "n_episodes")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)):
+        raise TypeError(f"seed must be an int or None, got {type(seed).__name__}")
+    if policy is not None and not callable(policy):
+        raise TypeError(f"policy must be callable, got {type(policy).__name__}")
+    owned = isinstance(env, str)
+    if owned:
+        env = gym.make(env)
+    elif not isinstance(env, gym.Env):
+        raise TypeError(f"env must be a gymnasium.Env or an env id string, got {type(env).__name__}")
+    try:
+        if n_episodes is not None and not _has_time_limit(env):
+            raise ValueError(
+                "n_episodes needs episodes that end, but the env has max_episode_steps=None "
+                "and no TimeLimit wrapper; use n_steps or set a time limit"
+            )
+        sampler = getattr(env.unwrapped, "sample_next", None)
+        if double_sample and not callable(sampler):
+            raise ValueError(
+                f"double_sample=True needs env.unwrapped.sample_next(s, a, rng), which "
+                f"{type(env.unwrapped).__name__} does not have"
+            )
+        ss = np.random.SeedSequence(seed)
+        env_ss, pol_ss, ds_ss = ss.spawn(3)
+        env_seed = int(env_ss.generate_state(1)[0])
+        pol_rng, ds_rng = np.random.default_rng(pol_ss), np.random.default_rng(ds_ss)
+        if policy is None:
+            policy = _random_policy(env.action_space, pol_rng, seed)
+        discrete = isinstance(env.action_space, gym.spaces.Discrete)
+
+        S, A, R, Sn, Sn2, TE, TR = [], [], [], [], [], [], []
+        obs, _ = env.reset(seed=env_seed)
+        episodes = 0
+        while True:
+            a = policy(obs)
+            obs_next, r, terminated, truncated, _ = env.step(a)
+            S.append(np.asarray(obs, dtype=np.float64).reshape(-1))
+            A.append(int(a) if discrete else np.asarray(a, dtype=np.float64).reshape(-1))
+            R.append(float(r))
+            Sn.append(np.asarray(obs_next, dtype=np.float64).reshape(-1))
+            TE.append(bool(terminated))
+            TR.append(bool(truncated))
+            if double_sample:
+                Sn2.append(np.asarray(sampler(obs, a, ds_rng), dtype=np.float64).reshape(-1))
+            obs = obs_next
+            if terminated or truncated:
+                episodes += 1
+                if n_episodes is not None and episodes >= n_episodes:
+                    break
+                obs, _ = env.reset()
+            if n_steps is not None and len(S) >= n_steps:
+                break
+    finally:
+        if owned:
+            env.close()
+    return Transitions(
+        states=np.array(S),
+        actions=np.array(A, dtype=np.int64) if discrete else np.array(A),
+        rewards=np.array(R),
+        next_states=np.array(Sn),
+        terminated=np.array(TE, dtype=bool),
+        truncated=np.array(TR, dtype=bool),
+        next_states2=np.array(Sn2) if double_sample else None,
+    )
