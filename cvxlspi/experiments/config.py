@@ -1,0 +1,324 @@
+r"""Frozen configurations of the thesis' experiments (chapter 6), one object per learning run.
+
+A configuration says *what* is learned (environment, evaluation method, basis, regularizer,
+solver, budgets); *which data* is a separate choice, the dataset index of a sweep task
+(:mod:`cvxlspi.experiments.sweep`). Every field has the value used by ``cvxlspi reproduce``
+unless a grid overrides it, so a reader can follow one run from the defaults below.
+
+Labels follow the thesis' figures and Table 6.1: ``None``, ``WL1`` (weighted square-root
+LASSO, no parameter, ERRATA 8), ``L1-λ`` (square-root LASSO (4.7), ERRATA 26) and ``L2-λ``
+(ridge), then the basis and its size.
+
+References
+----------
+Thesis §6.1 (LQR), §6.2 (Cart-Pole), Table 6.1; ERRATA items 17, 23–26.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass
+
+__all__ = [
+    "LQRConfig",
+    "CartPoleConfig",
+    "REGULARIZERS",
+    "EVALUATIONS",
+    "regularizer_label",
+    "default_solver",
+    "config_to_dict",
+    "config_from_dict",
+]
+
+#: regularizers of the policy-evaluation problem (names of :class:`cvxlspi.LSPI`)
+REGULARIZERS = ("none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
+#: policy evaluation: LSTD-Q fixed point (LSPI), Bellman residual (BRPI), double-sampled BRM
+EVALUATIONS = ("lstdq", "brm", "brm-double")
+_METHOD = {"lstdq": "LSPI", "brm": "BRPI", "brm-double": "BRPI-DS"}
+_REG_LABEL = {"none": "None", "wsqrt-lasso": "WL1", "sqrt-lasso": "L1", "ridge": "L2", "lasso": "Lasso"}
+
+
+def regularizer_label(regularizer: str, lam: float | None) -> str:
+    """Thesis-style label: ``None``, ``WL1``, ``L1-0.01``, ``L2-0.1``."""
+    base = _REG_LABEL[regularizer]
+    return base if lam is None else f"{base}-{lam:g}"
+
+
+def default_solver(regularizer: str) -> str:
+    """The fast solver per regularizer: ``"closed-form"`` for none/ridge, ``"cd"`` otherwise."""
+    return "closed-form" if regularizer in ("none", "ridge") else "cd"
+
+
+def _check_choice(value, name, choices):
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a str, got {type(value).__name__} {value!r}")
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+
+
+def _check_int(value, name, minimum):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
+
+
+def _check_real(value, name, low=None, high=None, low_open=False, high_open=False):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    bad = not math.isfinite(v)
+    if low is not None:
+        bad |= v <= low if low_open else v < low
+    if high is not None:
+        bad |= v >= high if high_open else v > high
+    if bad:
+        lo = "(" if low_open else "["
+        hi = ")" if high_open else "]"
+        raise ValueError(f"{name} must be in {lo}{low}, {high}{hi}, got {value!r}")
+
+
+def _check_common(cfg) -> None:
+    _check_choice(cfg.evaluation, "evaluation", EVALUATIONS)
+    _check_choice(cfg.regularizer, "regularizer", REGULARIZERS)
+    if cfg.regularizer in ("none", "wsqrt-lasso"):
+        if cfg.lam is not None:
+            raise ValueError(f"lam must be None for regularizer={cfg.regularizer!r} (it has no parameter), got {cfg.lam!r}")
+    else:
+        if cfg.lam is None:
+            raise ValueError(f"lam is required for regularizer={cfg.regularizer!r}, got None")
+        _check_real(cfg.lam, "lam", low=0.0, low_open=True)
+    if not isinstance(cfg.solver, str):
+        raise TypeError(f"solver must be a str, got {type(cfg.solver).__name__}")
+    _check_real(cfg.gamma, "gamma", 0.0, 1.0, high_open=True)
+    _check_int(cfg.max_iter, "max_iter", 1)
+
+
+@dataclass(frozen=True)
+class LQRConfig:
+    r"""One learning run on the 1-D LQR of thesis §6.1.
+
+    :math:`s' = 0.9s + a + w`, :math:`\operatorname{Var} w = 0.01`, :math:`r = -(s^2 + a^2)`,
+    :math:`\gamma = 0.99`; data: one trajectory of ``n_samples`` steps from :math:`s_0 = 0`
+    with random actions :math:`a_t \sim \mathcal N(0, 1)` (ERRATA 23).
+
+    Parameters
+    ----------
+    evaluation : {"lstdq", "brm", "brm-double"}
+        LSPI (LSTD-Q), BRPI (Bellman residual) or double-sampled BRM (ERRATA 5).
+    basis : {"quadratic", "rbf", "laplace"}
+        Exact basis (1, s², a², sa) (eq. 6.3), Gaussian RBFs on [s, a] or Laplace functions.
+    size : int
+        RBF: number of centers (thesis 100/200/500; no constant feature, so the count is the
+        label); Laplace: M (M² + 1 features: 26/101/401/901); ignored for "quadratic".
+    regularizer, lam :
+        ``"none"``/``"wsqrt-lasso"`` take ``lam=None``; ``"ridge"``/``"sqrt-lasso"``/``"lasso"`` a λ > 0.
+    solver : str
+        ``"auto"`` = :func:`default_solver` (closed form for none/ridge, coordinate descent for
+        the square-root LASSO family); any name of :func:`solvers.available_solvers`.
+    gamma : float, default 0.99
+    n_samples : int, default 2000
+    max_iter : int, default 20
+        Cap on policy-iteration steps (non-convergence is reported, not hidden).
+    n_actions : int, default 201
+        Greedy step over a uniform grid of ``n_actions`` in ``[action_low, action_high]``
+        (thesis §6.1.2: 201 points in [−3, 3]); the quadratic basis uses its closed form.
+    rbf_low, rbf_high : tuple
+        Box of the uniform RBF centers over (s, a) (thesis: [−8, 8] × [−4, 4]).
+    rbf_width_factor : float, default 1.0
+        RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
+        the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
+    """
+
+    evaluation: str = "lstdq"
+    basis: str = "quadratic"
+    size: int = 0
+    regularizer: str = "none"
+    lam: float | None = None
+    solver: str = "auto"
+    gamma: float = 0.99
+    n_samples: int = 2000
+    max_iter: int = 20
+    n_actions: int = 201
+    action_low: float = -3.0
+    action_high: float = 3.0
+    rbf_low: tuple = (-8.0, -4.0)
+    rbf_high: tuple = (8.0, 4.0)
+    rbf_width_factor: float = 1.0
+
+    env = "lqr"
+
+    def __post_init__(self):
+        _check_common(self)
+        _check_choice(self.basis, "basis", ("quadratic", "rbf", "laplace"))
+        if self.basis != "quadratic":
+            _check_int(self.size, "size", 1)
+        _check_int(self.n_samples, "n_samples", 2)
+        _check_int(self.n_actions, "n_actions", 2)
+        _check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
+        if not self.action_low < self.action_high:
+            raise ValueError(f"action_low must be < action_high, got {self.action_low} and {self.action_high}")
+
+    @property
+    def method(self) -> str:
+        return _METHOD[self.evaluation]
+
+    @property
+    def n_features(self) -> int:
+        if self.basis == "quadratic":
+            return 4
+        if self.basis == "rbf":
+            return self.size
+        return self.size**2 + 1
+
+    @property
+    def basis_label(self) -> str:
+        return {"quadratic": "quadratic", "rbf": f"RBF{self.size}", "laplace": f"Laplace{self.n_features}"}[self.basis]
+
+    @property
+    def label(self) -> str:
+        """Thesis-style label, e.g. ``LSPI L2-0.01-500`` (the size is the number of features)."""
+        reg = regularizer_label(self.regularizer, self.lam)
+        return f"{self.method} {reg}-{self.basis_label}"
+
+    @property
+    def resolved_solver(self) -> str:
+        return default_solver(self.regularizer) if self.solver == "auto" else self.solver
+
+    @property
+    def key(self) -> str:
+        """Canonical identity (every field), used for seeds and for result tables."""
+        return "lqr:" + ",".join(f"{k}={v}" for k, v in config_to_dict(self).items() if k != "env")
+
+
+@dataclass(frozen=True)
+class CartPoleConfig:
+    r"""One learning run on Cart-Pole balancing (thesis §6.2, ERRATA 25).
+
+    ``cvxlspi/CartPoleBalance-v0``: state :math:`s = [\theta, \dot\theta]`, two actions,
+    reward :math:`-\theta^2`; data: ``n_episodes`` episodes of the uniformly random policy.
+
+    Parameters
+    ----------
+    evaluation, regularizer, lam, solver, max_iter :
+        As in :class:`LQRConfig`.
+    basis : {"rbf", "laplace"}
+        State basis inside :class:`~cvxlspi.bases.ActionBlocks` (one block per action).
+    size : int
+        Number of **features** as in Table 6.1: RBF 200/400/800 (= 2 × 100/200/400 centers,
+        no constant), Laplace 202/802 (= 2 × (M² + 1), M = 10/20; ERRATA 17).
+    gamma : float, default 0.95
+        Not given by the thesis (ERRATA 26); 0.95 as in Lagoudakis & Parr's pendulum.
+    terminal : {"bootstrap", "zero"}, default "bootstrap"
+        ``"zero"``: the standard Q(terminal) = 0 (terminated rows of Φ' are zero).
+        ``"bootstrap"``: treat terminations like time limits (bootstrap from the post-failure
+        state). With r = −θ² ≤ 0, zeroing makes failing early attractive (ERRATA 26).
+    n_episodes : int, default 200
+    n_test : int, default 10
+        Greedy test episodes per learned policy (seeded, the same for every configuration).
+    test_steps : int, default 500
+        Episode limit of the test (CartPole-v1's); success at 200 (thesis) and 500 reported.
+    rbf_width_factor : float, default 1.0
+        Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
+        per dimension = factor × box side / n_centers^{1/2}.
+    """
+
+    evaluation: str = "brm"
+    basis: str = "laplace"
+    size: int = 202
+    regularizer: str = "none"
+    lam: float | None = None
+    solver: str = "auto"
+    gamma: float = 0.95
+    terminal: str = "bootstrap"
+    n_episodes: int = 200
+    max_iter: int = 20
+    n_test: int = 10
+    test_steps: int = 500
+    rbf_width_factor: float = 1.0
+
+    env = "cartpole"
+
+    def __post_init__(self):
+        _check_common(self)
+        _check_choice(self.basis, "basis", ("rbf", "laplace"))
+        _check_choice(self.terminal, "terminal", ("bootstrap", "zero"))
+        _check_int(self.size, "size", 2)
+        if self.basis == "laplace":
+            M = math.isqrt(self.size // 2 - 1) if self.size >= 4 else 0
+            if self.size % 2 or M < 1 or 2 * (M * M + 1) != self.size:
+                raise ValueError(f"size must be 2*(M**2 + 1) for a Laplace basis (e.g. 202, 802), got {self.size}")
+        elif self.size % 2:
+            raise ValueError(f"size must be even for an RBF basis (2 actions × centers), got {self.size}")
+        _check_int(self.n_episodes, "n_episodes", 1)
+        _check_int(self.n_test, "n_test", 1)
+        _check_int(self.test_steps, "test_steps", 1)
+        _check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
+
+    @property
+    def method(self) -> str:
+        return _METHOD[self.evaluation]
+
+    @property
+    def M(self) -> int:
+        """Laplace resolution: size = 2 (M² + 1)."""
+        return math.isqrt(self.size // 2 - 1)
+
+    @property
+    def n_centers(self) -> int:
+        """RBF centers per action block."""
+        return self.size // 2
+
+    @property
+    def n_features(self) -> int:
+        return self.size
+
+    @property
+    def basis_label(self) -> str:
+        return f"{'RBF' if self.basis == 'rbf' else 'Laplace'}{self.size}"
+
+    @property
+    def label(self) -> str:
+        """Thesis-style label, e.g. ``BRPI L1-0.01-Laplace802``."""
+        return f"{self.method} {regularizer_label(self.regularizer, self.lam)}-{self.basis_label}"
+
+    @property
+    def resolved_solver(self) -> str:
+        return default_solver(self.regularizer) if self.solver == "auto" else self.solver
+
+    @property
+    def key(self) -> str:
+        return "cartpole:" + ",".join(f"{k}={v}" for k, v in config_to_dict(self).items() if k != "env")
+
+
+_CONFIGS = {"lqr": LQRConfig, "cartpole": CartPoleConfig}
+
+
+def config_to_dict(cfg) -> dict:
+    """JSON-able dict of a configuration, with ``env`` first."""
+    d = {"env": cfg.env}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        d[f.name] = list(v) if isinstance(v, tuple) else v
+    return d
+
+
+def config_from_dict(d: dict):
+    """Inverse of :func:`config_to_dict` (validates through the dataclass)."""
+    if not isinstance(d, dict):
+        raise TypeError(f"config must be a dict, got {type(d).__name__}")
+    d = dict(d)
+    env = d.pop("env", None)
+    if env not in _CONFIGS:
+        raise ValueError(f"config['env'] must be one of {tuple(_CONFIGS)}, got {env!r}")
+    cls = _CONFIGS[env]
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"unknown fields for env={env!r}: {unknown}; expected a subset of {sorted(names)}")
+    for k in ("rbf_low", "rbf_high"):
+        if k in d and isinstance(d[k], list):
+            d[k] = tuple(d[k])
+    return cls(**d)
