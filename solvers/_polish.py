@@ -1,0 +1,140 @@
+"""Active-set Newton polishing of an approximate minimizer.
+
+Interior-point methods stop at a duality gap ε; where the optimum is smooth in the
+active coordinates the objective grows quadratically away from it, so the iterate is
+only :math:`O(\\sqrt{\\varepsilon})` accurate in ``w`` (measured on the ERRATA fixed
+instance: gap 1e-10 ⇒ ``w`` off by 1.5e-5). Polishing guesses the active set and the
+signs from the iterate, solves the reduced *smooth* problem by (a few steps of) Newton's
+method, and keeps the result only if it is verifiably better: sign-consistent, an
+objective no higher, and a strictly smaller :func:`~solvers.certificate`. The same idea
+as OSQP's solution polishing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from ._certificate import certificate
+from ._problems import Problem
+
+__all__ = ["polish"]
+
+_THRESHOLDS = (1e-10, 1e-8, 1e-6, 1e-4)
+
+
+def _solve_sym(H: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Minimum-norm solution of ``H x = g`` (``H`` symmetric positive semi-definite)."""
+    x, *_ = scipy.linalg.lstsq(H, g, lapack_driver="gelsd", check_finite=False)
+    return x
+
+
+def _newton(problem: Problem, w0: np.ndarray, S: np.ndarray, sigma: np.ndarray, max_iter: int = 8) -> np.ndarray | None:
+    """Minimize the objective restricted to ``w_i = 0`` (i ∉ S), ``sign(w_i) = σ_i`` (σ_i ≠ 0)."""
+    A, b = problem.A, problem.b
+    A_S = A[:, S]
+    G_S = problem.gram.G[np.ix_(S, S)]
+    lam_S = problem.weights[S] * sigma  # linear part of the penalty on the orthant
+    ridge = problem.ridge
+    v = w0[S].copy()
+    nb = float(np.linalg.norm(b)) or 1.0
+
+    def f(v):
+        r = b - A_S @ v
+        loss = float(np.linalg.norm(r)) if problem.sqrt_loss else float(r @ r)
+        return loss + float(lam_S @ v) + ridge * float(v @ v)
+
+    fv = f(v)
+    for _ in range(max_iter):
+        r = b - A_S @ v
+        if problem.sqrt_loss:
+            nr = float(np.linalg.norm(r))
+            if nr <= 1e-9 * nb:  # the loss is not smooth at r = 0
+                return None
+            Atu = A_S.T @ r / nr
+            g = -Atu + lam_S
+            H = (G_S - np.outer(Atu, Atu)) / nr
+        else:
+            g = -2.0 * (A_S.T @ r) + lam_S + 2.0 * ridge * v
+            H = 2.0 * G_S
+            if ridge > 0:
+                H = H + 2.0 * ridge * np.eye(S.size)
+        step = _solve_sym(H, -g)
+        if not np.all(np.isfinite(step)):
+            return None
+        t = 1.0
+        while t > 1e-4:
+            cand = v + t * step
+            fc = f(cand)
+            if fc <= fv + 1e-16 * abs(fv):
+                break
+            t *= 0.5
+        else:
+            break
+        moved = float(np.max(np.abs(cand - v))) if cand.size else 0.0
+        v, fv = cand, fc
+        if moved <= 1e-15 * (1.0 + float(np.max(np.abs(v)))):
+            break
+    out = np.zeros(problem.p)
+    out[S] = v
+    return out
+
+
+def polish(problem: Problem, w, gap: float | None = None) -> tuple[np.ndarray, dict]:
+    """Polish ``w``; return the better point and a small report.
+
+    Parameters
+    ----------
+    problem : Problem
+    w : ndarray of shape (p,)
+        Approximate minimizer (e.g. from an interior-point method).
+    gap : float, optional
+        Certificate of ``w`` if already known.
+
+    Returns
+    -------
+    w : ndarray of shape (p,)
+        The polished point if it was accepted, else ``w`` unchanged.
+    report : dict
+        ``{"polished": bool, "gap_before": float, "gap_after": float, "support": int}``.
+    """
+    w = np.asarray(w, dtype=np.float64)
+    f0 = problem.objective(w)
+    g0 = certificate(problem, w) if gap is None else gap
+    best, best_gap, best_f, best_support = w, g0, f0, None
+    lam = problem.weights
+    scale = np.abs(w) * np.linalg.norm(problem.A, axis=0)
+    top = float(scale.max()) if scale.size else 0.0
+    seen = set()
+    for tau in _THRESHOLDS if problem.l1 else (0.0,):
+        if problem.l1:
+            S_mask = (lam <= 0) | (scale > tau * top)
+        else:
+            S_mask = np.ones(problem.p, dtype=bool)
+        key = S_mask.tobytes()
+        if key in seen or not S_mask.any():
+            continue
+        seen.add(key)
+        S = np.flatnonzero(S_mask)
+        sigma = np.where(lam[S] > 0, np.sign(w[S]), 0.0)
+        try:
+            cand = _newton(problem, w, S, sigma)
+        except (np.linalg.LinAlgError, ValueError):
+            cand = None
+        if cand is None or not np.all(np.isfinite(cand)):
+            continue
+        pos = lam[S] > 0
+        if np.any(np.sign(cand[S][pos]) * sigma[pos] < 0):
+            continue  # left the orthant: the active-set guess was wrong
+        fc = problem.objective(cand)
+        if fc > best_f + 1e-14 * max(abs(best_f), 1.0):
+            continue
+        gc = certificate(problem, cand)
+        if gc < best_gap:
+            best, best_gap, best_f, best_support = cand, gc, fc, int(S.size)
+    return best, {
+        "polished": best is not w,
+        "gap_before": float(g0),
+        "gap_after": float(best_gap),
+        "support": best_support,
+    }

@@ -1,0 +1,382 @@
+r"""Reference solvers: cvxpy with any backend, and Clarabel at tight tolerances.
+
+``ClarabelSolver`` (registry name ``"clarabel"``) is the reference every fast solver is
+cross-validated against. Two exact formulations are offered:
+
+``formulation="stated"``
+    :meth:`Problem.to_cvxpy` as is, solved by cvxpy + Clarabel — the reference of record.
+``formulation="compressed"`` (default)
+    The same problem stated directly to Clarabel's own API after compressing ``A``.
+    For ``n > p`` a thin QR factorization ``A = QR`` gives, for every ``w``,
+
+    .. math:: \|b - Aw\|_2^2 = \|Rw - z\|_2^2 + c^2, \qquad z = Q^\top b,\; c = \|b - Qz\|_2,
+
+    so the loss only needs ``p + 1`` rows instead of ``n`` (a second-order cone of
+    dimension ``p + 2`` for the square-root kinds; ``p`` equality rows ``Rw − y = z`` and
+    the objective ``‖y‖² + c²`` for the QP kinds). For ``n ≤ p`` the factor is ``A`` itself.
+    The QR factor (not the Gram matrix) is used so that the conditioning is not squared.
+    On a 4100 × 802 design this is about 15× faster than the stated form, and the tests
+    (``tests/test_solvers_reference.py``) prove both forms give the same optimum.
+    It also returns Clarabel's dual point of the loss cone, which certifies optima with a
+    zero residual (``b`` in the range of ``A``) where the residual-based dual point of
+    :func:`solvers.certificate` is ``u = 0`` (ERRATA item 15).
+
+Both are followed (``polish=True``, default) by an active-set Newton polish that is kept
+only if it lowers the certificate (see :mod:`solvers._polish`): the interior point stops
+at a duality gap ε and is then only :math:`O(\sqrt\varepsilon)` accurate in ``w``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._base import BaseSolver
+from ._exceptions import ConvergenceWarning, SolverError
+from ._polish import polish as _polish
+from ._problems import Problem
+from ._solution import Solution, Status
+
+__all__ = ["CvxpySolver", "ClarabelSolver", "CLARABEL_TIGHT"]
+
+ALL_KINDS = frozenset({"least-squares", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"})
+
+#: Clarabel settings of the reference. 1e-10 is the tightest value at which Clarabel
+#: still reports ``Solved`` on the ERRATA instance (1e-12 ends ``AlmostSolved``).
+CLARABEL_TIGHT: dict[str, Any] = {
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-10,
+    "tol_ktratio": 1e-8,
+    "max_iter": 500,
+}
+
+
+def _cvxpy_status_map():
+    import cvxpy as cp
+
+    return {
+        cp.OPTIMAL: Status.OPTIMAL,
+        cp.OPTIMAL_INACCURATE: Status.OPTIMAL_INACCURATE,
+        cp.USER_LIMIT: Status.MAX_ITER,
+    }
+
+
+def _warn(solver: str, status: Status, raw: str, hint: str) -> None:
+    warnings.warn(
+        f"[{solver}] stopped with status {status.value!r} (backend status {raw!r}); "
+        f"the best iterate is returned. {hint}",
+        ConvergenceWarning,
+        stacklevel=4,
+    )
+
+
+class CvxpySolver(BaseSolver):
+    """Solve :meth:`Problem.to_cvxpy` with any installed cvxpy backend.
+
+    Parameters
+    ----------
+    backend : str
+        A cvxpy solver name (``cvxpy.installed_solvers()``), e.g. ``"SCS"``, ``"ECOS"``,
+        ``"CLARABEL"``. Case-insensitive.
+    **defaults
+        Default keyword arguments of ``cvxpy.Problem.solve`` (overridden per call).
+
+    Notes
+    -----
+    Status map: cvxpy ``optimal`` → ``optimal``; ``optimal_inaccurate`` →
+    ``optimal_inaccurate`` and ``user_limit`` (iteration/time limit) → ``max_iter``, both
+    with a :class:`~solvers.ConvergenceWarning`; ``infeasible``/``unbounded`` (these
+    problems are always feasible and bounded, so this is a backend failure), a cvxpy
+    ``SolverError`` or no solution → :class:`~solvers.SolverError` with the raw status.
+    ``warm_start`` is passed to cvxpy (used by backends that support it, e.g. SCS, OSQP).
+    """
+
+    kinds = ALL_KINDS
+
+    def __init__(self, backend: str, **defaults: Any):
+        if not isinstance(backend, str) or not backend:
+            raise TypeError(f"backend must be a non-empty str (a cvxpy solver name), got {backend!r}")
+        self.backend = backend.upper()
+        self.name = f"cvxpy:{self.backend}"
+        self.defaults = dict(defaults)
+
+    def _check_installed(self) -> None:
+        import cvxpy as cp
+
+        installed = cp.installed_solvers()
+        if self.backend not in installed:
+            raise ValueError(f"backend must be an installed cvxpy solver, one of {installed}, got {self.backend!r}")
+
+    def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
+        import cvxpy as cp
+
+        self._check_installed()
+        opts = {**self.defaults, **options}
+        t0 = time.perf_counter()
+        prob, w = problem.to_cvxpy()
+        if warm_start is not None:
+            w.value = np.asarray(warm_start, dtype=np.float64)
+            opts.setdefault("warm_start", True)
+        try:
+            prob.solve(solver=self.backend, **opts)
+        except cp.error.SolverError as exc:
+            raise SolverError(f"cvxpy backend {self.backend} failed: {exc}", solver=self.name, raw_status="solver_error") from exc
+        except TypeError as exc:  # an unknown option reaches the backend
+            raise TypeError(f"options for {self.name} were rejected by the backend: {exc}") from exc
+        elapsed = time.perf_counter() - t0
+        raw = str(prob.status)
+        status = _cvxpy_status_map().get(raw)
+        if status is None or w.value is None or not np.all(np.isfinite(w.value)):
+            raise SolverError(f"cvxpy backend {self.backend} returned no usable solution", solver=self.name, raw_status=raw)
+        if status is not Status.OPTIMAL:
+            _warn(self.name, status, raw, "Increase the iteration limit or loosen the tolerances.")
+        stats = prob.solver_stats
+        iters = int(stats.num_iters) if stats is not None and stats.num_iters is not None else 0
+        return Solution(
+            w=np.array(w.value, dtype=np.float64).reshape(problem.p),
+            objective=float(problem.objective(np.asarray(w.value).reshape(problem.p))),
+            status=status,
+            solver=self.name,
+            iterations=iters,
+            gap=float("nan"),
+            solve_time=elapsed,
+            raw_status=raw,
+            info={"backend": self.backend, "warm_start": warm_start is not None},
+        )
+
+    def __repr__(self) -> str:
+        return f"CvxpySolver(backend={self.backend!r})"
+
+
+# --------------------------------------------------------------------------------------
+# Clarabel
+
+
+def _compress(problem: Problem):
+    """Factor ``M`` (k × p), ``z``, ``c`` with ``‖b − Aw‖² = ‖Mw − z‖² + c²`` for all ``w``.
+
+    Returns also ``Q`` (n × k, or None when ``M = A``) and the unit vector ``e⊥`` along
+    ``b − QQᵀb`` (or None) to map duals back to the original space.
+    """
+    A, b = problem.A, problem.b
+    if problem.n > problem.p:
+        Q, R = np.linalg.qr(A, mode="reduced")
+        z = Q.T @ b
+        e = b - Q @ z
+        e -= Q @ (Q.T @ e)  # re-orthogonalize: e⊥ must be orthogonal to range(A) to round-off
+        c = float(np.linalg.norm(e))
+        if c <= 1e-14 * max(float(np.linalg.norm(b)), 1e-300):
+            # b is in range(A) to round-off: dropping c changes the loss by at most c
+            return R, z, 0.0, Q, None
+        return R, z, c, Q, e / c
+    return A, b, 0.0, None, None
+
+
+_CLARABEL_STATUS = {
+    "Solved": Status.OPTIMAL,
+    "AlmostSolved": Status.OPTIMAL_INACCURATE,
+    "InsufficientProgress": Status.OPTIMAL_INACCURATE,
+    "MaxIterations": Status.MAX_ITER,
+    "MaxTime": Status.MAX_ITER,
+}
+
+
+class ClarabelSolver(BaseSolver):
+    """The reference solver: Clarabel at tight tolerances (registry name ``"clarabel"``).
+
+    Parameters
+    ----------
+    formulation : {"compressed", "stated"}, default "compressed"
+        See the module docstring. ``"stated"`` solves :meth:`Problem.to_cvxpy` through
+        cvxpy; ``"compressed"`` states the equivalent ``(p+1)``-row problem directly to
+        ``clarabel.DefaultSolver``.
+    polish : bool, default True
+        Run the active-set Newton polish (kept only when it lowers the certificate).
+    **settings
+        Clarabel settings overriding :data:`CLARABEL_TIGHT` (``tol_gap_abs``,
+        ``tol_gap_rel``, ``tol_feas``, ``max_iter``, ``verbose``, ...).
+
+    Notes
+    -----
+    Every option can also be given per call: ``solve(p, "clarabel", formulation="stated",
+    tol_gap_abs=1e-8)``. Clarabel has no warm start; ``warm_start`` is ignored (recorded
+    in ``info["warm_start"]``). Status map: ``Solved`` → optimal; ``AlmostSolved`` and
+    ``InsufficientProgress`` → optimal_inaccurate, ``MaxIterations``/``MaxTime`` →
+    max_iter (both with a :class:`~solvers.ConvergenceWarning`); anything else (numerical
+    error, infeasibility, which these always-feasible problems cannot have) →
+    :class:`~solvers.SolverError` with Clarabel's raw status.
+    ``info`` holds ``formulation``, ``polished``, ``gap_before_polish``, ``ipm_w`` (the raw
+    interior-point iterate) and, for the compressed square-root kinds, ``dual``.
+    """
+
+    name = "clarabel"
+    kinds = ALL_KINDS
+
+    def __init__(self, formulation: str = "compressed", polish: bool = True, **settings: Any):
+        self.formulation = self._check_formulation(formulation)
+        if not isinstance(polish, bool):
+            raise TypeError(f"polish must be a bool, got {type(polish).__name__}")
+        self.polish = polish
+        self.settings = {**CLARABEL_TIGHT, **settings}
+        self._check_settings(self.settings)
+
+    @staticmethod
+    def _check_formulation(formulation) -> str:
+        if formulation not in ("compressed", "stated"):
+            raise ValueError(f"formulation must be 'compressed' or 'stated', got {formulation!r}")
+        return formulation
+
+    @staticmethod
+    def _check_settings(settings: dict) -> None:
+        import clarabel
+
+        known = clarabel.DefaultSettings()
+        bad = sorted(k for k in settings if not hasattr(known, k))
+        if bad:
+            raise ValueError(f"unknown Clarabel settings {bad}; valid names are the attributes of clarabel.DefaultSettings()")
+
+    # -- public -------------------------------------------------------------------------
+    def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
+        formulation = self._check_formulation(options.pop("formulation", self.formulation))
+        polish = options.pop("polish", self.polish)
+        settings = {**self.settings, **options}
+        self._check_settings(settings)
+        t0 = time.perf_counter()
+        if formulation == "stated":
+            w, raw, iters, dual = self._solve_stated(problem, settings)
+        else:
+            w, raw, iters, dual = self._solve_compressed(problem, settings)
+        ipm_w = w
+        report = {"polished": False, "gap_before": float("nan"), "gap_after": float("nan"), "support": None}
+        if polish:
+            w, report = _polish(problem, w)
+        elapsed = time.perf_counter() - t0
+        status = _CLARABEL_STATUS[raw]
+        if status is not Status.OPTIMAL:
+            _warn(self.name, status, raw, "Loosen tol_gap_abs/tol_gap_rel/tol_feas or raise max_iter.")
+        info: dict[str, Any] = {
+            "formulation": formulation,
+            "polished": report["polished"],
+            "gap_before_polish": report["gap_before"],
+            "ipm_w": ipm_w,
+            "warm_start": "ignored" if warm_start is not None else None,
+        }
+        if dual is not None:
+            info["dual"] = dual
+        return Solution(
+            w=w,
+            objective=problem.objective(w),
+            status=status,
+            solver=self.name,
+            iterations=iters,
+            gap=float("nan"),
+            solve_time=elapsed,
+            raw_status=raw,
+            info=info,
+        )
+
+    # -- formulations -------------------------------------------------------------------
+    def _solve_stated(self, problem: Problem, settings: dict):
+        import cvxpy as cp
+
+        prob, w = problem.to_cvxpy()
+        try:
+            prob.solve(solver=cp.CLARABEL, **settings)
+        except cp.error.SolverError as exc:
+            raise SolverError(f"cvxpy + Clarabel failed: {exc}", solver=self.name, raw_status="solver_error") from exc
+        raw_cvx = str(prob.status)
+        # recover Clarabel's own status word for an honest raw_status
+        extra = getattr(prob.solver_stats, "extra_stats", None)
+        raw = str(getattr(extra, "status", "")) if extra is not None else ""
+        if raw not in _CLARABEL_STATUS:
+            raw = {cp.OPTIMAL: "Solved", cp.OPTIMAL_INACCURATE: "AlmostSolved", cp.USER_LIMIT: "MaxIterations"}.get(raw_cvx, raw or raw_cvx)
+        if raw not in _CLARABEL_STATUS or w.value is None or not np.all(np.isfinite(w.value)):
+            raise SolverError("cvxpy + Clarabel returned no usable solution", solver=self.name, raw_status=raw or raw_cvx)
+        iters = int(prob.solver_stats.num_iters or 0)
+        return np.array(w.value, dtype=np.float64).reshape(problem.p), raw, iters, None
+
+    def _solve_compressed(self, problem: Problem, settings: dict):
+        import clarabel
+
+        M, z, c, Q, e_perp = _compress(problem)
+        k, p = M.shape
+        lam = problem.weights
+        l1 = problem.l1 and bool(np.any(lam > 0))
+        Ms = sp.csc_matrix(M)
+        Ip = sp.identity(p, format="csc")
+        blocks_A, blocks_b, cones = [], [], []
+        if problem.sqrt_loss:
+            # x = [w (p), s (p, if l1), t]; min t + λᵀs ; (t, z − Mw, c) ∈ SOC ; |w| ≤ s
+            ns = p if l1 else 0
+            nx = p + ns + 1
+            q = np.zeros(nx)
+            q[-1] = 1.0
+            if l1:
+                q[p : p + ns] = lam
+            P = sp.csc_matrix((nx, nx))
+            soc_rows = [sp.csc_matrix(([-1.0], ([0], [nx - 1])), shape=(1, nx)), sp.hstack([Ms, sp.csc_matrix((k, nx - p))])]
+            soc_b = [np.zeros(1), z]
+            if c > 0:
+                soc_rows.append(sp.csc_matrix((1, nx)))
+                soc_b.append(np.array([c]))
+        else:
+            # x = [w (p), y (k), s (p, if l1)]; min ‖y‖² + ridge‖w‖² + λᵀs ; Mw − y = z ; |w| ≤ s
+            ns = p if l1 else 0
+            nx = p + k + ns
+            q = np.zeros(nx)
+            if l1:
+                q[p + k :] = lam
+            diag = np.concatenate([np.full(p, 2.0 * problem.ridge), np.full(k, 2.0), np.zeros(ns)])
+            P = sp.diags(diag, format="csc")
+            blocks_A.append(sp.hstack([Ms, -sp.identity(k), sp.csc_matrix((k, ns))]))
+            blocks_b.append(z)
+            cones.append(clarabel.ZeroConeT(k))
+        if l1:
+            off = nx - ns - (1 if problem.sqrt_loss else 0)
+            left = sp.csc_matrix((p, off - p))
+            right = sp.csc_matrix((p, nx - off - ns))
+            # w − s ≤ 0 and −w − s ≤ 0, as Ax + slack = 0, slack ≥ 0
+            blocks_A.append(sp.hstack([Ip, left, -Ip, right]))
+            blocks_A.append(sp.hstack([-Ip, left, -Ip, right]))
+            blocks_b += [np.zeros(p), np.zeros(p)]
+            cones.append(clarabel.NonnegativeConeT(2 * p))
+        if problem.sqrt_loss:
+            blocks_A += soc_rows
+            blocks_b += soc_b
+            cones.append(clarabel.SecondOrderConeT(1 + k + (1 if c > 0 else 0)))
+        Acon = sp.vstack(blocks_A, format="csc")
+        bcon = np.concatenate(blocks_b)
+        cs = clarabel.DefaultSettings()
+        cs.verbose = False
+        for key, val in settings.items():
+            setattr(cs, key, val)
+        try:
+            res = clarabel.DefaultSolver(sp.triu(P, format="csc"), q, Acon, bcon, cones, cs).solve()
+        except Exception as exc:  # Clarabel raises plain exceptions on bad data
+            raise SolverError(f"Clarabel failed: {exc}", solver=self.name, raw_status="exception") from exc
+        raw = str(res.status)
+        x = np.asarray(res.x, dtype=np.float64)
+        if raw not in _CLARABEL_STATUS or x.size != nx or not np.all(np.isfinite(x)):
+            raise SolverError("Clarabel returned no usable solution", solver=self.name, raw_status=raw)
+        dual = None
+        if problem.sqrt_loss:
+            zd = np.asarray(res.z, dtype=np.float64)[-(1 + k + (1 if c > 0 else 0)) :]
+            # Clarabel's dual of the cone slack (t, z − Mw, c) is (1, −u_k, −u_c) (Aᵀy + q = 0
+            # with the slack rows −t and +Mw); in the original space u = Q u_k + e⊥ u_c.
+            zd = -zd
+            u = zd[1 : 1 + k]
+            if Q is not None:
+                full = Q @ u
+                if e_perp is not None:
+                    full = full + e_perp * zd[-1]
+                u = full
+            dual = u
+        return x[:p].copy(), raw, int(res.iterations), dual
+
+    def __repr__(self) -> str:
+        return f"ClarabelSolver(formulation={self.formulation!r}, polish={self.polish})"
