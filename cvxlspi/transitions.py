@@ -91,7 +91,8 @@ class Transitions:
         True when :math:`s'_i` is terminal (no bootstrapping, ERRATA item 26).
     truncated : array_like of bool, shape (n,)
         True when the episode was cut after this transition by a time limit
-        (bootstrap as usual).
+        (bootstrap as usual).  Both flags can be True on the same row (failure on
+        the last allowed step); ``terminated`` then decides.
     next_states2 : array_like, shape (n, ds), optional
         A second next state drawn independently from the same
         :math:`(s_i, a_i)`, for double-sampled Bellman residuals (ERRATA item 5).

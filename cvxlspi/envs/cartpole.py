@@ -46,7 +46,8 @@ class CartPoleBalance(gym.Env):
     The dynamics, termination rule and start distribution :math:`U(-0.05, 0.05)^4`
     are gymnasium's ``CartPoleEnv`` (Euler, :math:`\\tau = 0.02` s); the start state
     is drawn from this env's ``np_random``.  ``terminated`` is the pole/cart
-    failure; ``truncated`` only the time limit.  ``info["state"]`` holds the full
+    failure; ``truncated`` only the time limit (as with gymnasium's ``TimeLimit``,
+    both are True when the pole falls on the last allowed step).  ``info["state"]`` holds the full
     state :math:`[x, \\dot x, \\theta, \\dot\\theta]` (float64) after the step.
 
     With ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=k)``

@@ -1,0 +1,257 @@
+"""Tests of cvxlspi.transitions (Transitions batches and collect)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cvxlspi
+from cvxlspi.envs import CartPoleBalance, InvertedPendulum, LQREnv
+from cvxlspi.lqr import LQR
+from cvxlspi.transitions import FORMAT_VERSION, Transitions, collect
+
+
+def make(n=5, ds=2, discrete=True, seed=0, **over):
+    rng = np.random.default_rng(seed)
+    kw = dict(
+        states=rng.standard_normal((n, ds)),
+        actions=rng.integers(0, 2, n) if discrete else rng.standard_normal((n, 1)),
+        rewards=rng.standard_normal(n),
+        next_states=rng.standard_normal((n, ds)),
+        terminated=np.zeros(n, bool),
+        truncated=np.zeros(n, bool),
+    )
+    kw.update(over)
+    return Transitions(**kw)
+
+
+# --------------------------------------------------------------- Transitions
+def test_construction_and_conversion():
+    t = make()
+    assert len(t) == 5 and t.n_states_dim == 2 and t.discrete and t.action_dim == 1
+    assert t.actions.dtype == np.int64 and t.states.dtype == np.float64
+    assert t.terminated.dtype == bool and t.next_states2 is None
+    c = make(discrete=False)
+    assert not c.discrete and c.actions.shape == (5, 1) and c.actions.dtype == np.float64
+    # 1-D states / float actions are promoted to (n, 1); int flags 0/1 accepted
+    t1 = Transitions(np.arange(3.0), np.zeros(3), np.zeros(3), np.ones(3), [0, 0, 1], [0, 1, 0])
+    assert t1.states.shape == (3, 1) and t1.actions.shape == (3, 1)
+    assert t1.terminated.tolist() == [False, False, True]
+    assert cvxlspi.Transitions is Transitions and cvxlspi.collect is collect
+
+
+def test_immutable():
+    t = make()
+    with pytest.raises(ValueError):
+        t.states[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        t.states = np.zeros((5, 2))
+    src = np.zeros((2, 1))
+    t = Transitions(src, np.zeros(2, int), np.zeros(2), src, np.zeros(2, bool), np.zeros(2, bool))
+    src[0, 0] = 5.0
+    assert t.states[0, 0] == 0.0  # copied
+
+
+def test_validation_messages():
+    with pytest.raises(ValueError, match="states must hold at least one transition, got an empty batch"):
+        Transitions(np.zeros((0, 2)), np.zeros(0, int), np.zeros(0), np.zeros((0, 2)), [], [])
+    with pytest.raises(ValueError, match="states must be finite, got a non-finite value in row 1"):
+        make(states=np.array([[0.0, 0], [np.nan, 0], [0, 0], [0, 0], [0, 0]]))
+    with pytest.raises(ValueError, match="rewards must be finite"):
+        make(rewards=np.array([0, 0, np.inf, 0, 0]))
+    with pytest.raises(ValueError, match=r"next_states must have shape \(5, 2\), got shape \(5, 3\)"):
+        make(next_states=np.zeros((5, 3)))
+    with pytest.raises(ValueError, match=r"next_states must have 5 rows \(len\(states\)\), got shape \(4, 2\)"):
+        make(next_states=np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"discrete actions must have shape \(5,\), got shape \(4,\)"):
+        make(actions=np.zeros(4, int))
+    with pytest.raises(ValueError, match="discrete actions must be >= 0, got minimum -1"):
+        make(actions=np.array([0, 1, -1, 0, 0]))
+    with pytest.raises(ValueError, match=r"rewards must have shape \(5,\), got shape \(5, 2\)"):
+        make(rewards=np.zeros((5, 2)))
+    with pytest.raises(TypeError, match="terminated must be a boolean array, got dtype float64"):
+        make(terminated=np.zeros(5))
+    with pytest.raises(ValueError, match=r"truncated must have shape \(5,\), got shape \(3,\)"):
+        make(truncated=np.zeros(3, bool))
+    with pytest.raises(TypeError, match="states must be a real-valued array, got dtype <U1"):
+        make(states=np.array([["a", "b"]] * 5))
+    with pytest.raises(ValueError, match=r"next_states2 must have shape \(5, 2\)"):
+        make(next_states2=np.zeros((5, 1)))
+
+
+def test_getitem_len_and_episodes():
+    term = np.array([0, 0, 1, 0, 0], bool)
+    trunc = np.array([0, 0, 0, 0, 1], bool)
+    t = make(terminated=term, truncated=trunc)
+    assert t.n_episodes == 2
+    assert make().n_episodes == 1
+    sub = t[1:3]
+    assert len(sub) == 2 and sub.terminated.tolist() == [False, True]
+    np.testing.assert_array_equal(t[t.terminated].states, t.states[2:3])
+    assert len(t[-1]) == 1 and len(t[0]) == 1
+
+
+def test_concatenate_both_forms():
+    a, b = make(seed=1), make(n=3, seed=2)
+    c1 = Transitions.concatenate([a, b])
+    c2 = a.concatenate(b)
+    c3 = a.concatenate([b, a])
+    assert len(c1) == 8 and len(c3) == 13
+    for f in ("states", "actions", "rewards", "next_states", "terminated", "truncated"):
+        np.testing.assert_array_equal(getattr(c1, f), np.concatenate([getattr(a, f), getattr(b, f)]))
+        np.testing.assert_array_equal(getattr(c1, f), getattr(c2, f))
+    with pytest.raises(ValueError, match="item 1 has state_dim 3, item 0 has 2"):
+        Transitions.concatenate([a, make(ds=3)])
+    with pytest.raises(ValueError, match="item 1 has actions"):
+        a.concatenate(make(discrete=False))
+    with pytest.raises(ValueError, match="differ in having next_states2"):
+        a.concatenate(make(next_states2=np.zeros((5, 2))))
+    with pytest.raises(ValueError, match="at least one"):
+        Transitions.concatenate([])
+    with pytest.raises(TypeError, match="item 1 must be a Transitions, got int"):
+        Transitions.concatenate([a, 3])
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_save_load_roundtrip(tmp_path, double):
+    t = make(discrete=False, next_states2=np.ones((5, 2)) if double else None,
+             terminated=np.array([0, 1, 0, 0, 0], bool))
+    path = t.save(tmp_path / "batch")
+    assert path.endswith("batch.npz")
+    u = Transitions.load(path)
+    for f in ("states", "actions", "rewards", "next_states", "terminated", "truncated", "next_states2"):
+        x, y = getattr(t, f), getattr(u, f)
+        if x is None:
+            assert y is None
+        else:
+            np.testing.assert_array_equal(x, y)
+            assert x.dtype == y.dtype
+    with np.load(path, allow_pickle=False) as data:
+        assert int(data["format_version"]) == FORMAT_VERSION
+
+
+def test_load_rejects_bad_files(tmp_path):
+    t = make()
+    fields = {f: getattr(t, f) for f in ("states", "actions", "rewards", "next_states", "terminated", "truncated")}
+    np.savez(tmp_path / "v99.npz", format_version=99, **fields)
+    with pytest.raises(ValueError, match="unsupported Transitions format_version 99, expected 1"):
+        Transitions.load(tmp_path / "v99.npz")
+    np.savez(tmp_path / "nov.npz", **fields)
+    with pytest.raises(ValueError, match="no format_version entry"):
+        Transitions.load(tmp_path / "nov.npz")
+    np.savez(tmp_path / "miss.npz", format_version=1, states=t.states)
+    with pytest.raises(ValueError, match=r"lacks the field\(s\) \['actions'"):
+        Transitions.load(tmp_path / "miss.npz")
+    # object arrays would need pickle: refused
+    np.savez(tmp_path / "obj.npz", format_version=1, **{**fields, "states": np.array([object()] * 5)})
+    with pytest.raises(ValueError, match="allow_pickle"):
+        Transitions.load(tmp_path / "obj.npz")
+
+
+def test_summary():
+    t = make(terminated=np.array([0, 0, 1, 0, 0], bool))
+    s = t.summary()
+    assert "Transitions(n=5, state_dim=2, actions=discrete)" in s
+    assert "2 episodes" not in s and "episodes: 2 (1 terminated, 0 truncated, 1 unfinished)" in s
+    assert "reward: mean" in s and "actions: 0:" in s
+
+
+# ------------------------------------------------------------------ collect
+def test_collect_thesis_lqr_trajectory():
+    env = LQREnv()
+    t = collect(env, n_steps=2000, seed=0)
+    assert len(t) == 2000 and t.n_episodes == 1
+    assert not t.terminated.any() and not t.truncated.any()
+    # one unbroken trajectory: s'_i = s_{i+1}
+    np.testing.assert_array_equal(t.next_states[:-1], t.states[1:])
+    # actions ~ N(0, 1) (thesis Sec. 6.1), rewards -(s^2 + a^2)
+    a = t.actions[:, 0]
+    assert abs(a.mean()) < 4 / np.sqrt(2000) and a.var() == pytest.approx(1.0, abs=0.15)
+    np.testing.assert_allclose(t.rewards, -(t.states[:, 0] ** 2 + a**2), rtol=1e-12)
+    # noise: s' - 0.9 s - a has variance 0.01
+    w = t.next_states[:, 0] - 0.9 * t.states[:, 0] - a
+    assert w.var() == pytest.approx(0.01, rel=0.1)
+
+
+def test_collect_seeded():
+    t1 = collect(LQREnv(), n_steps=300, seed=42)
+    t2 = collect(LQREnv(), n_steps=300, seed=42)
+    t3 = collect(LQREnv(), n_steps=300, seed=43)
+    for f in ("states", "actions", "rewards", "next_states"):
+        np.testing.assert_array_equal(getattr(t1, f), getattr(t2, f))
+    assert not np.array_equal(t1.states, t3.states)
+    c1 = collect("cvxlspi/CartPoleBalance-v0", n_episodes=20, seed=7)
+    c2 = collect(CartPoleBalance(), n_episodes=20, seed=7)
+    np.testing.assert_array_equal(c1.states, c2.states)
+    np.testing.assert_array_equal(c1.actions, c2.actions)
+
+
+def test_collect_episode_boundaries_and_flags():
+    t = collect(LQREnv(max_episode_steps=10), n_episodes=3, seed=0)
+    assert len(t) == 30 and t.n_episodes == 3
+    assert np.flatnonzero(t.truncated).tolist() == [9, 19, 29] and not t.terminated.any()
+    # within episodes s'_i = s_{i+1}; across a reset not
+    inside = np.setdiff1d(np.arange(29), [9, 19])
+    np.testing.assert_array_equal(t.next_states[inside], t.states[inside + 1])
+    assert not np.array_equal(t.next_states[9], t.states[10])
+    c = collect(CartPoleBalance(max_episode_steps=15), n_steps=400, seed=3)
+    ends = c.terminated | c.truncated
+    lengths = np.diff(np.r_[-1, np.flatnonzero(ends)])
+    assert lengths.max() <= 15
+    assert np.all(lengths[c.truncated[ends]] == 15)
+    # as with gymnasium's TimeLimit, a failure on the last allowed step sets both flags
+    # (terminated then decides: no bootstrapping)
+    both = np.flatnonzero((c.terminated & c.truncated)[ends])
+    assert np.all(lengths[both] == 15)
+
+
+def test_collect_box_actions_are_clipped_normal():
+    t = collect("Pendulum-v1", n_steps=3000, seed=0)  # gymnasium's Box([-2, 2]) action space
+    a = t.actions[:, 0]
+    assert a.min() >= -2 and a.max() <= 2
+    frac = np.mean(np.abs(a) == 2.0)
+    assert abs(frac - 0.0455) < 4 * np.sqrt(0.0455 * 0.9545 / 3000)  # P(|N(0,1)| > 2)
+    assert len(np.unique(t.truncated.nonzero()[0] % 200)) <= 1  # Pendulum-v1's 200-step limit
+
+
+def test_collect_discrete_uniform_and_custom_policy():
+    t = collect(InvertedPendulum(), n_steps=3000, seed=1)
+    counts = np.bincount(t.actions, minlength=3)
+    assert np.all(np.abs(counts / 3000 - 1 / 3) < 4 * np.sqrt(2 / 9 / 3000))
+    K = LQR.thesis_1d().optimal_gain()
+    lq = collect(LQREnv(), n_steps=50, seed=0, policy=lambda s: -K @ s)
+    np.testing.assert_allclose(lq.actions, -lq.states @ K.T, rtol=1e-15)
+
+
+def test_collect_double_sample():
+    plain = collect(LQREnv(), n_steps=4000, seed=5)
+    t = collect(LQREnv(), n_steps=4000, seed=5, double_sample=True)
+    np.testing.assert_array_equal(t.states, plain.states)  # primary stream unchanged
+    np.testing.assert_array_equal(t.next_states, plain.next_states)
+    mean = 0.9 * t.states[:, 0] + t.actions[:, 0]
+    w1, w2 = t.next_states[:, 0] - mean, t.next_states2[:, 0] - mean
+    assert w2.var() == pytest.approx(0.01, rel=0.1)
+    assert abs(np.corrcoef(w1, w2)[0, 1]) < 4 / np.sqrt(4000)
+    p = collect(InvertedPendulum(), n_episodes=20, seed=0, double_sample=True)
+    assert p.next_states2.shape == p.next_states.shape
+    assert not np.array_equal(p.next_states2, p.next_states)
+
+
+def test_collect_errors():
+    with pytest.raises(ValueError, match="give exactly one of n_steps and n_episodes, got n_steps=None, n_episodes=None"):
+        collect(LQREnv())
+    with pytest.raises(ValueError, match="give exactly one of n_steps and n_episodes"):
+        collect(LQREnv(), n_steps=5, n_episodes=5)
+    with pytest.raises(ValueError, match="n_steps must be >= 1, got 0"):
+        collect(LQREnv(), n_steps=0)
+    with pytest.raises(TypeError, match="n_episodes must be an int, got float"):
+        collect(LQREnv(max_episode_steps=3), n_episodes=2.0)
+    with pytest.raises(ValueError, match="n_episodes needs episodes that end"):
+        collect(LQREnv(), n_episodes=2)
+    with pytest.raises(ValueError, match="double_sample=True needs env.unwrapped.sample_next"):
+        collect(CartPoleBalance(), n_steps=5, double_sample=True)
+    with pytest.raises(TypeError, match="env must be a gymnasium.Env or an env id string, got int"):
+        collect(3, n_steps=5)
+    with pytest.raises(TypeError, match="policy must be callable, got int"):
+        collect(LQREnv(), n_steps=5, policy=3)
+    with pytest.raises(gym.error.Error):
+        collect("cvxlspi/NoSuchEnv-v0", n_steps=5)
