@@ -1,0 +1,643 @@
+r"""Least-squares policy iteration (LSPI / BRPI) as a scikit-learn-style estimator.
+
+.. math::
+
+    w_k = \arg\min_w \ \mathrm{loss}_{\pi_k}(w) + \mathrm{penalty}(w), \qquad
+    \pi_{k+1}(s) = \arg\max_a \phi(s, a)^\top w_k,
+
+where the loss is the LSTD-Q fixed-point residual (``evaluation="lstdq"``, LSPI), the
+Bellman residual (``"brm"``, BRPI) or its double-sampled unbiased version (``"brm-double"``)
+— see :mod:`cvxlspi.evaluation` — and the greedy step is :mod:`cvxlspi.greedy`.
+
+References
+----------
+Thesis §3.3 (eq. 3.27–3.28), §4.4, §6; ERRATA items 1–5, 24, 26. Lagoudakis & Parr,
+"Least-squares policy iteration", JMLR 4 (2003).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import inspect
+import json
+import numbers
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+import solvers
+
+from cvxlspi import bases as _bases
+from cvxlspi.evaluation import (
+    EVALUATIONS,
+    PSD_MODES,
+    SCALES,
+    TERMINALS,
+    BatchArrays,
+    EvaluationData,
+    _check_choice,
+    check_basis_matches,
+    check_gamma,
+    check_regularizer,
+    make_problem,
+)
+from cvxlspi.greedy import METHODS as GREEDY_METHODS
+from cvxlspi.greedy import GreedyStep, GreedyStepUndefined
+from cvxlspi.policies import GreedyPolicy, Policy, RandomPolicy
+
+__all__ = ["LSPI", "IterationRecord", "ConvergenceWarning", "NotFittedError"]
+
+ConvergenceWarning = solvers.ConvergenceWarning
+ON_CYCLE = ("stop", "continue")
+
+
+class NotFittedError(ValueError, AttributeError):
+    """The estimator is used before :meth:`LSPI.fit` (sklearn's convention: ValueError + AttributeError)."""
+
+
+@dataclass(frozen=True, eq=False)
+class IterationRecord:
+    """One policy-iteration step, as stored in :attr:`LSPI.history_`.
+
+    Attributes
+    ----------
+    iteration : int
+        1-based: record k holds the evaluation of π_{k-1} and the improvement to π_k.
+    weights : ndarray (p,)
+        :math:`w_k`, the Q-weights of the evaluated policy.
+    status, solver : str
+        Solver status (``solvers.Status`` value) and name.
+    solver_iterations : int
+    gap : float
+        Optimality certificate of the solve (``solvers.certificate``).
+    objective : float
+        Objective value of the evaluation problem at ``weights``.
+    changed : float
+        Share of the batch's next states whose greedy action changed
+        (exact comparison for discrete/grid actions; relative change > ``tol`` otherwise).
+    action_change : float
+        ``max |a_new − a_old| / max |a_old|`` over the next states (0 for identical policies).
+    weight_change : float
+        ``‖w_k − w_{k−1}‖ / ‖w_k‖`` (inf at the first iteration).
+    time_features, time_solve, time_greedy : float
+        Seconds spent building the problem (Φ′ and A, b), in the solver, in the greedy step.
+    gain : ndarray or None
+        K of the improved policy :math:`a = -Ks` (quadratic basis, closed-form greedy).
+    cycle : int or None
+        Period of a detected policy cycle (chattering), e.g. 2 for π_k = π_{k−2}.
+    n_clipped : int
+        ``"brm-double"``: eigenvalues of the double-sampled Gram clipped to 0.
+    """
+
+    iteration: int
+    weights: np.ndarray
+    status: str
+    solver: str
+    solver_iterations: int
+    gap: float
+    objective: float
+    changed: float
+    action_change: float
+    weight_change: float
+    time_features: float
+    time_solve: float
+    time_greedy: float
+    gain: np.ndarray | None = None
+    cycle: int | None = None
+    n_clipped: int = 0
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["weights"] = self.weights.tolist()
+        d["gain"] = None if self.gain is None else np.asarray(self.gain).tolist()
+        for k in ("gap", "objective", "weight_change", "action_change"):
+            d[k] = _json_float(d[k])
+        return d
+
+
+def _json_float(x):
+    x = float(x)
+    return x if np.isfinite(x) else repr(x)
+
+
+def _float_from_json(x):
+    return float(x) if not isinstance(x, str) else float(x)
+
+
+# ------------------------------------------------------------------- basis (de)serialisation
+def basis_to_dict(basis) -> dict:
+    """A JSON-able description of a basis (known classes of :mod:`cvxlspi.bases`), fitted state included."""
+    if isinstance(basis, _bases.ActionBlocks):
+        return {"type": "ActionBlocks", "n_actions": basis.n_actions, "state_basis": basis_to_dict(basis.state_basis)}
+    dims = basis._dims() if hasattr(basis, "_dims") else None
+    ds, da = (None, None) if dims is None else dims
+    if isinstance(basis, _bases.Quadratic):
+        return {"type": "Quadratic", "state_dim": basis._state_dim_arg, "action_dim": basis._action_dim_arg,
+                "constant": basis.constant}
+    if isinstance(basis, _bases.Polynomial):
+        return {"type": "Polynomial", "degree": basis.degree, "constant": basis.constant, "state_dim": ds,
+                "action_dim": da}
+    if isinstance(basis, _bases.GaussianRBF):
+        return {"type": "GaussianRBF", "centers": basis.centers.tolist(), "width": basis.width.tolist(),
+                "constant": basis.constant, "state_dim": ds, "action_dim": da}
+    if isinstance(basis, _bases.Laplace):
+        L = basis._L()
+        return {"type": "Laplace", "M": basis.M, "bounds": None if L is None else np.asarray(L).tolist(),
+                "constant": basis.constant, "state_dim": ds, "action_dim": da}
+    raise TypeError(f"cannot serialise a basis of type {type(basis).__name__} (known: Quadratic, Polynomial, "
+                    "GaussianRBF, Laplace, ActionBlocks)")
+
+
+def basis_from_dict(d: dict):
+    """Inverse of :func:`basis_to_dict`."""
+    kind = d.get("type")
+    if kind == "ActionBlocks":
+        return _bases.ActionBlocks(basis_from_dict(d["state_basis"]), d["n_actions"])
+    if kind == "Quadratic":
+        return _bases.Quadratic(d["state_dim"], d["action_dim"], constant=d["constant"])
+    if kind == "Polynomial":
+        return _bases.Polynomial(d["degree"], d["constant"], state_dim=d["state_dim"], action_dim=d["action_dim"])
+    if kind == "GaussianRBF":
+        return _bases.GaussianRBF(np.asarray(d["centers"]), np.asarray(d["width"]), d["constant"],
+                                  state_dim=d["state_dim"], action_dim=d["action_dim"])
+    if kind == "Laplace":
+        return _bases.Laplace(d["M"], None if d["bounds"] is None else np.asarray(d["bounds"]), d["constant"],
+                              state_dim=d["state_dim"], action_dim=d["action_dim"])
+    raise ValueError(f"unknown basis type {kind!r} in the saved model")
+
+
+def _signature(idx: np.ndarray) -> str:
+    return hashlib.sha1(np.ascontiguousarray(idx).view(np.uint8)).hexdigest()
+
+
+# ------------------------------------------------------------------------------ estimator
+class LSPI:
+    r"""Regularized least-squares policy iteration (LSPI, BRPI and double-sampled BRM).
+
+    Parameters
+    ----------
+    basis : Basis
+        Features :math:`\phi(s, a)` (:mod:`cvxlspi.bases`). Not modified: :meth:`fit`
+        fits a copy on the batch (:attr:`basis_`).
+    gamma : float in [0, 1), default 0.99
+    evaluation : {"lstdq", "brm", "brm-double"}, default "lstdq"
+        LSTD-Q fixed point (LSPI), Bellman residual (BRPI), or the unbiased double-sampled
+        Bellman residual (needs ``transitions.next_states2``).
+    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "wsqrt-lasso"
+    lam : float, optional
+        Needed by ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso".
+        Its scale follows ``scale`` (default: per-sample means, see :mod:`cvxlspi.evaluation`).
+    solver : str or solvers.Solver, default "cd"
+        Any registered solver supporting the problem kind; ``"auto"`` picks ``"closed-form"``
+        for none/ridge and ``"cd"`` for the L1 kinds.
+    actions : array_like, optional
+        Candidate actions of the greedy step (default: 201-point grid on [−3, 3] per action
+        dimension for continuous bases; all actions for discrete ones; none for the closed
+        form of :class:`~cvxlspi.bases.Quadratic`).
+    max_iter : int >= 1, default 20
+    tol : float >= 0, default 1e-6
+        Converged when the greedy actions on the batch's next states stop changing (exactly
+        for discrete/grid actions; relative change ≤ tol for closed-form continuous actions)
+        or when ``‖w_k − w_{k−1}‖ ≤ tol · ‖w_k‖``.
+    policy0 : None, "random", Policy or callable, default None
+        Initial policy π0 evaluated first. None: the zero action for continuous actions (so a
+        Quadratic basis on an LQR starts from K0 = 0, the thesis' L0 = 0, ERRATA 24) and action
+        0 for discrete actions (the greedy policy of w = 0 under lowest-index tie breaking).
+        ``"random"``: uniformly random discrete actions / N(0, 1) continuous actions drawn with
+        ``seed``. A callable maps states ``(n, state_dim)`` to actions.
+    seed : int or None
+        Used only by ``policy0="random"``.
+    terminal : {"zero", "bootstrap"}, default "zero"
+        Terminated transitions do not bootstrap ("zero") or do ("bootstrap"); truncated
+        ones always bootstrap.
+    solver_options : dict, optional
+        Passed to ``solvers.solve`` (e.g. ``{"tol": 1e-10}``).
+    verbose : bool, default False
+        Print one line per iteration.
+    greedy : {"auto", "discrete", "grid", "closed-form", "naive"}, default "auto"
+    scale : {"mean", "sum"}, default "mean"
+    psd : {"clip", "raise"}, default "clip"
+        ``"brm-double"``: handling of an indefinite double-sampled Gram.
+    on_cycle : {"stop", "continue"}, default "stop"
+        What to do when the greedy policy repeats an earlier (non-consecutive) policy.
+
+    Attributes
+    ----------
+    basis_ : Basis
+        The fitted copy of ``basis``.
+    weights_ : ndarray (n_features,)
+        Q-weights of the last evaluation; the learned policy is greedy w.r.t. them.
+    n_iter_ : int
+    converged_ : bool
+    cycle_detected_ : bool
+    history_ : list of IterationRecord
+    solutions_ : list of solvers.Solution
+    gain_ : ndarray or None
+        K of :math:`a = -Ks` when the greedy step is the closed form (Quadratic basis).
+    n_features_ : int
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from types import SimpleNamespace
+    >>> from cvxlspi.bases import Quadratic
+    >>> from cvxlspi.lqr import LQR
+    >>> m, rng = LQR.thesis_1d(), np.random.default_rng(0)
+    >>> s = rng.standard_normal((2000, 1)) * 2; a = rng.standard_normal((2000, 1))
+    >>> t = SimpleNamespace(states=s, actions=a, rewards=m.reward(s, a), next_states=m.sample(s, a, rng))
+    >>> model = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(t)
+    >>> abs(model.gain_[0, 0] - m.optimal_gain()[0, 0]) < 0.02
+    True
+    """
+
+    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="wsqrt-lasso", lam=None, solver="cd",
+                 actions=None, max_iter=20, tol=1e-6, policy0=None, seed=None, terminal="zero",
+                 solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop"):
+        self.basis = basis
+        self.gamma = gamma
+        self.evaluation = evaluation
+        self.regularizer = regularizer
+        self.lam = lam
+        self.solver = solver
+        self.actions = actions
+        self.max_iter = max_iter
+        self.tol = tol
+        self.policy0 = policy0
+        self.seed = seed
+        self.terminal = terminal
+        self.solver_options = solver_options
+        self.verbose = verbose
+        self.greedy = greedy
+        self.scale = scale
+        self.psd = psd
+        self.on_cycle = on_cycle
+
+    # ------------------------------------------------------------------ sklearn protocol
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        return [p for p in sig.parameters if p != "self"]
+
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor parameters (scikit-learn convention)."""
+        return {k: getattr(self, k) for k in self._param_names()}
+
+    def set_params(self, **params) -> "LSPI":
+        """Set constructor parameters; unknown names raise ``ValueError``. Returns self."""
+        valid = self._param_names()
+        for k, v in params.items():
+            if k not in valid:
+                raise ValueError(f"invalid parameter {k!r} for LSPI; valid parameters: {valid}")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        defaults = {k: p.default for k, p in inspect.signature(type(self).__init__).parameters.items() if k != "self"}
+        parts = [repr(self.basis)]
+        for k, d in defaults.items():
+            if k == "basis":
+                continue
+            v = getattr(self, k)
+            same = v is d or (isinstance(v, (str, int, float, bool, type(None))) and type(v) is type(d) and v == d)
+            if not same:
+                parts.append(f"{k}={v!r}")
+        return f"LSPI({', '.join(parts)})"
+
+    # ------------------------------------------------------------------ validation
+    def _validate(self):
+        if not isinstance(self.basis, _bases.Basis) and not (callable(self.basis) and hasattr(self.basis, "fit")):
+            raise TypeError(f"basis must be a cvxlspi.bases.Basis, got {type(self.basis).__name__}")
+        gamma = check_gamma(self.gamma)
+        _check_choice(self.evaluation, "evaluation", EVALUATIONS)
+        regularizer, lam = check_regularizer(self.regularizer, self.lam)
+        _check_choice(self.terminal, "terminal", TERMINALS)
+        _check_choice(self.scale, "scale", SCALES)
+        _check_choice(self.psd, "psd", PSD_MODES)
+        _check_choice(self.on_cycle, "on_cycle", ON_CYCLE)
+        _check_choice(self.greedy, "greedy", GREEDY_METHODS)
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, numbers.Integral):
+            raise TypeError(f"max_iter must be an int >= 1, got {type(self.max_iter).__name__} {self.max_iter!r}")
+        if self.max_iter < 1:
+            raise ValueError(f"max_iter must be an int >= 1, got {self.max_iter}")
+        if isinstance(self.tol, bool) or not isinstance(self.tol, numbers.Real) or not (self.tol >= 0):
+            raise ValueError(f"tol must be a number >= 0, got {self.tol!r}")
+        opts = {} if self.solver_options is None else self.solver_options
+        if not isinstance(opts, dict):
+            raise TypeError(f"solver_options must be a dict or None, got {type(opts).__name__}")
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral)):
+            raise TypeError(f"seed must be an int or None, got {type(self.seed).__name__} {self.seed!r}")
+        p0 = self.policy0
+        if not (p0 is None or (isinstance(p0, str) and p0 == "random") or callable(p0)):
+            raise ValueError(f"policy0 must be None, 'random', a Policy or a callable states -> actions, got {p0!r}")
+        # solver: resolve and check it supports the problem kind (on a tiny dummy problem)
+        solver = self.solver
+        if isinstance(solver, str) and solver == "auto":
+            solver = "closed-form" if regularizer in ("none", "ridge") else "cd"
+        try:
+            impl = solvers.get_solver(solver)
+        except ValueError as exc:
+            raise ValueError(f"solver: {exc}") from None
+        dummy = make_problem(_DummySystem, regularizer, lam)
+        if not impl.supports(dummy):
+            able = solvers.available_solvers(dummy)
+            raise ValueError(
+                f"solver {getattr(impl, 'name', solver)!r} does not support regularizer={regularizer!r} "
+                f"({dummy.kind!r} problems); solvers that do: {able} (or solver='auto')"
+            )
+        return gamma, regularizer, lam, impl, opts
+
+    # ------------------------------------------------------------------ fitting
+    def _initial_actions(self, batch: BatchArrays, which_states):
+        p0 = self.policy0
+        n = which_states.shape[0]
+        if p0 is None:
+            if batch.discrete:
+                return np.zeros(n, dtype=np.int64)
+            return np.zeros((n, batch.action_dim))
+        if isinstance(p0, str):  # "random"
+            pol = RandomPolicy(self.basis_.n_actions, seed=self.seed) if batch.discrete else \
+                RandomPolicy(action_dim=batch.action_dim, seed=self.seed)
+            return pol(which_states)
+        return np.asarray(p0(which_states))
+
+    def fit(self, transitions) -> "LSPI":
+        """Run policy iteration on a batch of transitions; return ``self``.
+
+        Parameters
+        ----------
+        transitions : cvxlspi.Transitions
+            The batch (``next_states2`` needed for ``evaluation="brm-double"``).
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        TypeError, ValueError
+            Invalid parameters (named), or a basis that does not match the batch.
+        GreedyStepUndefined
+            The closed-form greedy step of a Quadratic basis is undefined at some iteration
+            (:attr:`history_` holds the iterations so far).
+
+        Warns
+        -----
+        ConvergenceWarning
+            ``max_iter`` reached without convergence, or a policy cycle was detected.
+        """
+        gamma, regularizer, lam, impl, opts = self._validate()
+        batch = BatchArrays.from_transitions(transitions)
+        if self.evaluation == "brm-double" and batch.next_states2 is None:
+            raise ValueError(
+                "evaluation='brm-double' needs transitions.next_states2 (a second independent next state per "
+                "transition), got None; collect with double_sample=True or use 'lstdq'/'brm'"
+            )
+        check_basis_matches(self.basis, batch)
+        basis_ = copy.deepcopy(self.basis)
+        try:
+            basis_.fit(batch.states, batch.actions)
+        except ValueError as exc:
+            raise ValueError(f"basis does not fit the transitions: {exc}") from None
+        self.basis_ = basis_
+        self.n_features_ = basis_.n_features
+        data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale)
+        step = GreedyStep(basis_, actions=self.actions, method=self.greedy)
+        closed = step.method == "closed-form"
+        double = self.evaluation == "brm-double"
+        S1 = batch.next_states
+        S2 = batch.next_states2 if double else None
+
+        a1 = self._initial_actions(batch, S1)
+        a2 = self._initial_actions(batch, S2) if double else None
+        idx_old = None
+        w_prev = None
+        seen: dict[str, int] = {}
+        gains: list[np.ndarray] = []
+        self.history_, self.solutions_ = [], []
+        self.converged_ = False
+        self.cycle_detected_ = False
+        self.gain_ = None
+        w = None
+        for k in range(1, self.max_iter + 1):
+            t0 = time.perf_counter()
+            system = data.linear_system(a1, self.evaluation, a2, self.psd)
+            problem = make_problem(system, regularizer, lam)
+            t1 = time.perf_counter()
+            sol = solvers.solve(problem, solver=impl, warm_start=w_prev, **opts)
+            t2 = time.perf_counter()
+            w = np.asarray(sol.w, dtype=np.float64)
+            gain = None
+            idx_new = None
+            try:
+                if closed:
+                    gain = step.gain(w)
+                    b1 = -S1 @ gain.T
+                    b2 = -S2 @ gain.T if double else None
+                else:
+                    idx_new = step.indices(w, S1, state_factor=data.next_state_factor(1))
+                    b1 = step.candidates[idx_new]
+                    b2 = step.candidates[step.indices(w, S2, state_factor=data.next_state_factor(2))] if double else None
+            except GreedyStepUndefined as exc:
+                self._finish(w, k, sol, converged=False)
+                raise GreedyStepUndefined(f"LSPI iteration {k}: {exc}") from None
+            t3 = time.perf_counter()
+
+            # how much did the policy change on the batch's next states?
+            if idx_new is not None and idx_old is not None:
+                diff = idx_new != idx_old
+            elif batch.discrete:
+                diff = np.asarray(b1) != np.asarray(a1)
+            else:
+                d = np.abs(np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float))
+                scale = max(float(np.max(np.abs(a1))) if np.size(a1) else 0.0, 1e-300)
+                diff = (d > self.tol * scale).any(axis=1) if d.ndim == 2 else d > self.tol * scale
+            changed = float(np.mean(diff)) if np.size(diff) else 0.0
+            num = np.abs(np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float))
+            den = float(np.max(np.abs(np.asarray(a1, dtype=float)))) if np.size(a1) else 0.0
+            action_change = float(num.max() / den) if den > 0 else (0.0 if num.max() == 0 else float("inf"))
+            wnorm = float(np.linalg.norm(w))
+            weight_change = float("inf") if w_prev is None else float(np.linalg.norm(w - w_prev)) / max(wnorm, 1e-300)
+
+            # cycle detection (chattering): the new policy equals a non-consecutive earlier one
+            cycle = None
+            if idx_new is not None:
+                sig = _signature(idx_new if not double else np.concatenate([idx_new, step.indices(w, S2, data.next_state_factor(2))]))
+                if sig in seen and changed > 0:
+                    cycle = k - seen[sig]
+                seen[sig] = k
+            elif gain is not None:
+                for j, g in enumerate(gains[:-1]):
+                    if np.linalg.norm(gain - g) <= self.tol * max(np.linalg.norm(gain), 1e-300) and changed > 0:
+                        cycle = len(gains) - j
+                        break
+                gains.append(gain)
+
+            rec = IterationRecord(
+                iteration=k, weights=w.copy(), status=str(sol.status), solver=sol.solver,
+                solver_iterations=int(sol.iterations), gap=float(sol.gap), objective=float(sol.objective),
+                changed=changed, action_change=action_change, weight_change=weight_change,
+                time_features=t1 - t0, time_solve=t2 - t1, time_greedy=t3 - t2,
+                gain=None if gain is None else gain.copy(), cycle=cycle, n_clipped=system.n_clipped,
+            )
+            self.history_.append(rec)
+            self.solutions_.append(sol)
+            if self.verbose:
+                g = "" if gain is None else f" K={np.array2string(gain.ravel(), precision=6)}"
+                print(f"[LSPI] iter {k:3d}  status={rec.status}  changed={changed:.3%}  "
+                      f"dw={weight_change:.3g}{g}  t=({rec.time_features:.3f}, {rec.time_solve:.3f}, "
+                      f"{rec.time_greedy:.3f}) s" + (f"  CYCLE period {cycle}" if cycle else ""))
+
+            converged = changed == 0.0 or (w_prev is not None and weight_change <= self.tol)
+            if converged:
+                self.converged_ = True
+                break
+            if cycle is not None:
+                self.cycle_detected_ = True
+                if self.on_cycle == "stop":
+                    warnings.warn(
+                        f"LSPI: policy cycle (chattering) of period {cycle} detected at iteration {k}: the greedy "
+                        "policy repeats an earlier one; stopping with the last weights. Try a regularizer, more "
+                        "data or evaluation='lstdq'.",
+                        ConvergenceWarning, stacklevel=2,
+                    )
+                    break
+            w_prev = w
+            a1, a2 = b1, b2
+            idx_old = idx_new
+        else:
+            warnings.warn(
+                f"LSPI did not converge in max_iter={self.max_iter} iterations (last share of greedy actions "
+                f"changed: {self.history_[-1].changed:.3%}, relative weight change "
+                f"{self.history_[-1].weight_change:.3g}); increase max_iter or tol"
+                + (" — a policy cycle was detected" if self.cycle_detected_ else ""),
+                ConvergenceWarning, stacklevel=2,
+            )
+        self._finish(w, len(self.history_), self.solutions_[-1], self.converged_)
+        bad = [r.iteration for r in self.history_ if r.status not in ("optimal", "optimal_inaccurate")]
+        if bad:
+            warnings.warn(f"LSPI: the solver did not report optimality at iterations {bad} "
+                          f"(statuses {[self.history_[i - 1].status for i in bad]})", ConvergenceWarning, stacklevel=2)
+        return self
+
+    def _finish(self, w, n_iter, sol, converged):
+        self.weights_ = w.copy()
+        self.n_iter_ = int(n_iter)
+        self.converged_ = bool(converged)
+        self._step_ = GreedyStep(self.basis_, actions=self.actions, method=self.greedy)
+        self.gain_ = None
+        if self._step_.method == "closed-form":
+            try:
+                self.gain_ = self._step_.gain(w)
+            except GreedyStepUndefined:
+                self.gain_ = None
+
+    # ------------------------------------------------------------------ prediction
+    def _check_fitted(self):
+        if not hasattr(self, "weights_"):
+            raise NotFittedError("this LSPI instance is not fitted yet; call fit(transitions) first")
+
+    def predict(self, states) -> np.ndarray:
+        """Greedy actions of the learned policy: ``(n,)`` ints or ``(n, action_dim)`` floats."""
+        self._check_fitted()
+        return self._step_(self.weights_, states)
+
+    def q_values(self, states, actions=None) -> np.ndarray:
+        r"""Learned :math:`Q(s_i, a_i) = \phi(s_i, a_i)^\top w`, shape (n,).
+
+        For discrete bases ``actions=None`` gives the table of all actions, shape
+        ``(n, n_actions)``.
+        """
+        self._check_fitted()
+        if actions is None:
+            if getattr(self.basis_, "discrete", False):
+                return self.basis_.q_values(self.weights_, states)
+            raise ValueError("actions must be given for a continuous-action basis, got None")
+        return self.basis_(states, actions) @ self.weights_
+
+    def policy(self) -> GreedyPolicy:
+        """The learned greedy policy as a :class:`~cvxlspi.policies.GreedyPolicy` (usable with envs)."""
+        self._check_fitted()
+        return GreedyPolicy(self.basis_, self.weights_, actions=self.actions, method=self.greedy)
+
+    def evaluate(self, env, n_episodes: int = 10, seed: int | None = None, **kwargs):
+        """Roll out the learned policy (:meth:`cvxlspi.policies.Policy.evaluate`)."""
+        return self.policy().evaluate(env, n_episodes=n_episodes, seed=seed, **kwargs)
+
+    # ------------------------------------------------------------------ persistence (JSON, no pickle)
+    def to_dict(self) -> dict:
+        """JSON-able description: parameters, fitted basis, weights and history.
+
+        Callable ``policy0``/Solver instances are stored by ``repr`` and come back as None /
+        their name.
+        """
+        params = {}
+        for k, v in self.get_params().items():
+            if k == "basis":
+                params[k] = basis_to_dict(v)
+            elif k == "actions":
+                params[k] = None if v is None else np.asarray(v).tolist()
+            elif k == "policy0":
+                params[k] = v if (v is None or isinstance(v, str)) else {"repr": repr(v)}
+            elif k == "solver":
+                params[k] = v if isinstance(v, str) else getattr(v, "name", repr(v))
+            else:
+                params[k] = v
+        out = {"format": "cvxlspi.LSPI", "version": 1, "params": params}
+        if hasattr(self, "weights_"):
+            out["fitted"] = {
+                "basis_": basis_to_dict(self.basis_),
+                "weights_": self.weights_.tolist(),
+                "n_iter_": self.n_iter_,
+                "converged_": self.converged_,
+                "cycle_detected_": self.cycle_detected_,
+                "gain_": None if self.gain_ is None else self.gain_.tolist(),
+                "history_": [r.to_dict() for r in self.history_],
+            }
+        return out
+
+    def save(self, path) -> None:
+        """Write :meth:`to_dict` as JSON to ``path``."""
+        with open(path, "w", encoding="utf-8") as fh:
+            json.dump(self.to_dict(), fh, indent=1)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LSPI":
+        if not isinstance(d, dict) or d.get("format") != "cvxlspi.LSPI":
+            raise ValueError("not a saved cvxlspi.LSPI model (missing format='cvxlspi.LSPI')")
+        params = dict(d["params"])
+        params["basis"] = basis_from_dict(params["basis"])
+        if isinstance(params.get("policy0"), dict):
+            params["policy0"] = None
+        if params.get("actions") is not None:
+            params["actions"] = np.asarray(params["actions"])
+        model = cls(**params)
+        f = d.get("fitted")
+        if f:
+            model.basis_ = basis_from_dict(f["basis_"])
+            model.n_features_ = model.basis_.n_features
+            model.history_ = [
+                IterationRecord(**{**r, "weights": np.asarray(r["weights"]),
+                                   "gain": None if r["gain"] is None else np.asarray(r["gain"]),
+                                   **{k: _float_from_json(r[k]) for k in ("gap", "objective", "weight_change",
+                                                                          "action_change")}})
+                for r in f["history_"]
+            ]
+            model.solutions_ = []
+            model.cycle_detected_ = bool(f["cycle_detected_"])
+            model._finish(np.asarray(f["weights_"], dtype=np.float64), f["n_iter_"], None, f["converged_"])
+        return model
+
+    @classmethod
+    def load(cls, path) -> "LSPI":
+        """Read a model written by :meth:`save` (JSON; never pickle)."""
+        with open(path, encoding="utf-8") as fh:
+            return cls.from_dict(json.load(fh))
+
+
+class _DummySystem:  # a 2 x 1 system to ask solvers whether they support a kind
+    A = np.array([[1.0], [2.0]])
+    b = np.array([1.0, 0.0])
+    spice_weights = np.array([1.0])
