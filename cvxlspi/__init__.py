@@ -48,14 +48,16 @@ def __dir__():
 def _register_envs() -> None:
     import gymnasium
 
+    # Time limits are registered through gymnasium (so ``gym.make(id, max_episode_steps=N)``
+    # can lengthen as well as shorten an episode); the envs' own limits are switched off.
     specs = {
-        "cvxlspi/LQR-v0": "cvxlspi.envs.lqr_env:LQREnv",
-        "cvxlspi/CartPoleBalance-v0": "cvxlspi.envs.cartpole:CartPoleBalance",
-        "cvxlspi/InvertedPendulum-v0": "cvxlspi.envs.pendulum:InvertedPendulum",
+        "cvxlspi/LQR-v0": ("cvxlspi.envs.lqr_env:LQREnv", None, {}),
+        "cvxlspi/CartPoleBalance-v0": ("cvxlspi.envs.cartpole:CartPoleBalance", 200, {"max_episode_steps": None}),
+        "cvxlspi/InvertedPendulum-v0": ("cvxlspi.envs.pendulum:InvertedPendulum", 3000, {"max_episode_steps": None}),
     }
-    for env_id, entry_point in specs.items():
+    for env_id, (entry_point, limit, kwargs) in specs.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point)
+            gymnasium.register(id=env_id, entry_point=entry_point, max_episode_steps=limit, kwargs=kwargs)
 
 
 _register_envs()
