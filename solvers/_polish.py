@@ -45,6 +45,15 @@ def _newton(problem: Problem, w0: np.ndarray, S: np.ndarray, sigma: np.ndarray, 
         return loss + float(lam_S @ v) + ridge * float(v @ v)
 
     fv = f(v)
+    if problem.sqrt_loss and float(np.linalg.norm(b - A_S @ v)) <= 1e-9 * nb:
+        # zero residual (b in range(A)): the loss is not smooth here; the candidate is the
+        # interpolating point on the guessed support, kept only if it fits b exactly.
+        cand, *_ = scipy.linalg.lstsq(A_S, b, lapack_driver="gelsd", check_finite=False)
+        if float(np.linalg.norm(b - A_S @ cand)) > 1e-12 * nb:
+            return None
+        out = np.zeros(problem.p)
+        out[S] = cand
+        return out
     for _ in range(max_iter):
         r = b - A_S @ v
         if problem.sqrt_loss:
@@ -80,7 +89,7 @@ def _newton(problem: Problem, w0: np.ndarray, S: np.ndarray, sigma: np.ndarray, 
     return out
 
 
-def polish(problem: Problem, w, gap: float | None = None) -> tuple[np.ndarray, dict]:
+def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
     """Polish ``w``; return the better point and a small report.
 
     Parameters
@@ -88,8 +97,9 @@ def polish(problem: Problem, w, gap: float | None = None) -> tuple[np.ndarray, d
     problem : Problem
     w : ndarray of shape (p,)
         Approximate minimizer (e.g. from an interior-point method).
-    gap : float, optional
-        Certificate of ``w`` if already known.
+    dual : ndarray of shape (n,), optional
+        A dual point offered by the solver, passed to :func:`~solvers.certificate`
+        (needed to certify optima with a zero residual).
 
     Returns
     -------
@@ -100,12 +110,20 @@ def polish(problem: Problem, w, gap: float | None = None) -> tuple[np.ndarray, d
     """
     w = np.asarray(w, dtype=np.float64)
     f0 = problem.objective(w)
-    g0 = certificate(problem, w) if gap is None else gap
+    g0 = certificate(problem, w, dual=dual if problem.l1 else None)
     best, best_gap, best_f, best_support = w, g0, f0, None
     lam = problem.weights
     scale = np.abs(w) * np.linalg.norm(problem.A, axis=0)
     top = float(scale.max()) if scale.size else 0.0
     seen = set()
+    if problem.l1 and np.all(lam > 0):
+        # w = 0 is the optimum for λ ≥ λ_max, where the interior point converges slowly
+        zero = np.zeros(problem.p)
+        fz = problem.objective(zero)
+        if fz <= best_f + 1e-14 * max(abs(best_f), 1.0):
+            gz = certificate(problem, zero, dual=dual)
+            if gz < best_gap:
+                best, best_gap, best_f, best_support = zero, gz, fz, 0
     for tau in _THRESHOLDS if problem.l1 else (0.0,):
         if problem.l1:
             S_mask = (lam <= 0) | (scale > tau * top)
@@ -129,7 +147,7 @@ def polish(problem: Problem, w, gap: float | None = None) -> tuple[np.ndarray, d
         fc = problem.objective(cand)
         if fc > best_f + 1e-14 * max(abs(best_f), 1.0):
             continue
-        gc = certificate(problem, cand)
+        gc = certificate(problem, cand, dual=dual if problem.l1 else None)
         if gc < best_gap:
             best, best_gap, best_f, best_support = cand, gc, fc, int(S.size)
     return best, {

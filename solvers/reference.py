@@ -254,7 +254,7 @@ class ClarabelSolver(BaseSolver):
         ipm_w = w
         report = {"polished": False, "gap_before": float("nan"), "gap_after": float("nan"), "support": None}
         if polish:
-            w, report = _polish(problem, w)
+            w, report = _polish(problem, w, dual=dual)
         elapsed = time.perf_counter() - t0
         status = _CLARABEL_STATUS[raw]
         if status is not Status.OPTIMAL:
@@ -286,7 +286,10 @@ class ClarabelSolver(BaseSolver):
 
         prob, w = problem.to_cvxpy()
         try:
-            prob.solve(solver=cp.CLARABEL, **settings)
+            with warnings.catch_warnings():
+                # cvxpy's own "Solution may be inaccurate" UserWarning: we issue a ConvergenceWarning
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                prob.solve(solver=cp.CLARABEL, **settings)
         except cp.error.SolverError as exc:
             raise SolverError(f"cvxpy + Clarabel failed: {exc}", solver=self.name, raw_status="solver_error") from exc
         raw_cvx = str(prob.status)

@@ -1,0 +1,104 @@
+r"""Closed-form solutions of least squares and ridge regression (registry name ``"closed-form"``).
+
+Least squares
+    :math:`\hat w = A^+ b`, computed by ``scipy.linalg.lstsq`` (LAPACK ``gelsd``, SVD
+    based). When ``A`` is rank deficient the minimizers form an affine set and this is
+    its **minimum-norm** element; ``info["rank"]`` reports the numerical rank
+    (singular values below ``max(n, p)·eps·σ_max`` count as zero).
+Ridge, λ > 0 (thesis eq. 4.5 with the sign of ERRATA item 6)
+    :math:`\hat w = (A^\top A + \lambda I)^{-1} A^\top b` by a Cholesky factorization
+    of the cached Gram matrix when ``n ≥ p``, and by the equivalent
+    :math:`\hat w = A^\top (A A^\top + \lambda I)^{-1} b` when ``n < p`` (an ``n × n``
+    factorization). One step of iterative refinement with the residual computed from
+    ``A`` (not from the Gram matrix) follows.
+Ridge, λ = 0
+    Least squares (the same minimum-norm solution).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ._base import BaseSolver
+from ._exceptions import SolverError
+from ._problems import Problem
+from ._solution import Solution, Status
+
+__all__ = ["ClosedFormSolver"]
+
+
+class ClosedFormSolver(BaseSolver):
+    """Direct solver for ``LeastSquares`` and ``Ridge`` problems.
+
+    ``warm_start`` is accepted and ignored (``info["warm_start"] = "ignored"``); there
+    are no options.
+    """
+
+    name = "closed-form"
+    kinds = frozenset({"least-squares", "ridge"})
+
+    def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
+        if options:
+            raise TypeError(f"closed-form takes no options, got {sorted(options)}")
+        if not self.supports(problem):
+            raise ValueError(f"closed-form supports {sorted(self.kinds)}, got a {problem.kind!r} problem")
+        t0 = time.perf_counter()
+        lam = problem.ridge
+        info: dict[str, Any] = {"warm_start": "ignored" if warm_start is not None else None}
+        if lam > 0:
+            w, method = self._ridge(problem, lam)
+        else:
+            w, rank = self._lstsq(problem)
+            method = "lstsq (minimum norm)"
+            info["rank"] = rank
+        info["method"] = method
+        if not np.all(np.isfinite(w)):
+            raise SolverError("closed form produced non-finite values", solver=self.name, raw_status="non-finite")
+        return Solution(
+            w=w,
+            objective=problem.objective(w),
+            status=Status.OPTIMAL,
+            solver=self.name,
+            iterations=1,
+            gap=float("nan"),
+            solve_time=time.perf_counter() - t0,
+            raw_status=method,
+            info=info,
+        )
+
+    @staticmethod
+    def _lstsq(problem: Problem):
+        try:
+            w, _, rank, _ = scipy.linalg.lstsq(problem.A, problem.b, lapack_driver="gelsd", check_finite=False)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise SolverError(f"lstsq failed: {exc}", solver="closed-form", raw_status="lstsq-failed") from exc
+        return np.asarray(w, dtype=np.float64), int(rank)
+
+    @staticmethod
+    def _ridge(problem: Problem, lam: float):
+        A, b = problem.A, problem.b
+        try:
+            if problem.n >= problem.p:
+                g = problem.gram
+                K = g.G + lam * np.eye(problem.p)
+                cf = scipy.linalg.cho_factor(K, lower=True, check_finite=False)
+                w = scipy.linalg.cho_solve(cf, g.Atb, check_finite=False)
+                # iterative refinement: residual of the normal equations from A, not from G
+                res = A.T @ (b - A @ w) - lam * w
+                w = w + scipy.linalg.cho_solve(cf, res, check_finite=False)
+                return w, "cholesky (AᵀA + λI)"
+            K = A @ A.T + lam * np.eye(problem.n)
+            cf = scipy.linalg.cho_factor(K, lower=True, check_finite=False)
+            alpha = scipy.linalg.cho_solve(cf, b, check_finite=False)
+            alpha = alpha + scipy.linalg.cho_solve(cf, b - A @ (A.T @ alpha) - lam * alpha, check_finite=False)
+            return A.T @ alpha, "cholesky (AAᵀ + λI)"
+        except np.linalg.LinAlgError:
+            # λ below round-off of ‖A‖²: solve the equivalent augmented least squares
+            aug = np.vstack([A, np.sqrt(lam) * np.eye(problem.p)])
+            rhs = np.concatenate([b, np.zeros(problem.p)])
+            w, *_ = scipy.linalg.lstsq(aug, rhs, lapack_driver="gelsd", check_finite=False)
+            return np.asarray(w), "lstsq ([A; √λ I])"

@@ -1,0 +1,148 @@
+r"""OSQP for the QP kinds (registry name ``"osqp"``): least squares, ridge, lasso.
+
+The QP is stated on the Gram matrix (``G = AᵀA``, ``Atb = Aᵀb`` from
+:attr:`Problem.gram`), after an exact diagonal column scaling ``w = D v`` with
+``D = diag(1/‖aᵢ‖)`` (zero columns keep ``dᵢ = 1``) so that ``DGD`` has a unit diagonal:
+
+.. math::
+
+    \min_{v,\,s}\; v^\top (DGD + \lambda_2 D^2) v - 2 (D A^\top b)^\top v
+    + \sum_i \lambda_i d_i s_i \quad\text{s.t.}\quad -s \le v \le s
+
+(the ``s`` block and the constraints only for the lasso; ``λ₂`` is the ridge
+coefficient). The constant ``bᵀb`` is dropped. ``P`` is passed as a sparse CSC upper
+triangle, polishing is on, and ``eps_abs = eps_rel = 1e-9`` by default.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._base import BaseSolver
+from ._exceptions import ConvergenceWarning, SolverError
+from ._problems import Problem
+from ._solution import Solution, Status
+
+__all__ = ["OSQPSolver"]
+
+_STATUS = {
+    "solved": Status.OPTIMAL,
+    "solved inaccurate": Status.OPTIMAL_INACCURATE,
+    "maximum iterations reached": Status.MAX_ITER,
+    "run time limit reached": Status.MAX_ITER,
+}
+
+
+class OSQPSolver(BaseSolver):
+    """OSQP on the Gram-compressed QP of ``LeastSquares``, ``Ridge`` and ``Lasso``.
+
+    Parameters
+    ----------
+    **settings
+        OSQP settings overriding :attr:`DEFAULTS` (``eps_abs``, ``eps_rel``,
+        ``max_iter``, ``polishing``, ``time_limit``, ...); also accepted per call.
+
+    Attributes
+    ----------
+    tolerance : float
+        Relative objective accuracy this solver promises at its default settings
+        (``|f − f*| ≤ tolerance·max(|f*|, 1)``); the cross-validation tests use it.
+
+    Notes
+    -----
+    ``warm_start`` sets the primal start ``x = [w/d, |w/d|]`` (OSQP ``warm_start``);
+    the duals are not warm started. Status map: ``solved`` → optimal; ``solved
+    inaccurate`` → optimal_inaccurate; ``maximum iterations reached``/``run time limit
+    reached`` → max_iter (both with a :class:`~solvers.ConvergenceWarning`, the last
+    iterate is returned); infeasible, non-convex, interrupted or unsolved →
+    :class:`~solvers.SolverError` with OSQP's raw status. ``info["polish"]`` is OSQP's
+    polish status (1 = polished, 0 = not attempted, −1 = polishing failed).
+    """
+
+    name = "osqp"
+    kinds = frozenset({"least-squares", "ridge", "lasso"})
+    tolerance = 1e-6
+    DEFAULTS: dict[str, Any] = {
+        "eps_abs": 1e-9,
+        "eps_rel": 1e-9,
+        "max_iter": 200_000,
+        "polishing": True,
+        "polish_refine_iter": 10,
+        "verbose": False,
+    }
+
+    def __init__(self, **settings: Any):
+        self.settings = {**self.DEFAULTS, **settings}
+
+    def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
+        import osqp
+
+        if not self.supports(problem):
+            raise ValueError(f"osqp supports {sorted(self.kinds)}, got a {problem.kind!r} problem")
+        settings = {**self.settings, **options}
+        t0 = time.perf_counter()
+        g = problem.gram
+        p = problem.p
+        norms = np.sqrt(np.maximum(np.diag(g.G), 0.0))
+        d = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
+        lam = problem.weights * d
+        l1 = problem.l1 and bool(np.any(lam > 0))
+        H = 2.0 * (d[:, None] * g.G * d[None, :])
+        if problem.ridge > 0:
+            H[np.diag_indices(p)] += 2.0 * problem.ridge * d**2
+        q_v = -2.0 * d * g.Atb
+        if l1:
+            P = sp.block_diag([sp.triu(sp.csc_matrix(H)), sp.csc_matrix((p, p))], format="csc")
+            q = np.concatenate([q_v, lam])
+            I = sp.identity(p, format="csc")
+            Acon = sp.vstack([sp.hstack([I, -I]), sp.hstack([I, I])], format="csc")
+            lo = np.concatenate([np.full(p, -np.inf), np.zeros(p)])
+            hi = np.concatenate([np.zeros(p), np.full(p, np.inf)])
+        else:
+            P = sp.triu(sp.csc_matrix(H), format="csc")
+            q = q_v
+            Acon = sp.csc_matrix((0, p))
+            lo = hi = np.zeros(0)
+            settings["polishing"] = False  # no constraints, no active set to polish
+        solver = osqp.OSQP()
+        try:
+            solver.setup(P, q, Acon, lo, hi, **settings)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"OSQP rejected the settings {sorted(settings)}: {exc}") from exc
+        if warm_start is not None:
+            v0 = np.asarray(warm_start, dtype=np.float64) / d
+            solver.warm_start(x=np.concatenate([v0, np.abs(v0)]) if l1 else v0)
+        res = solver.solve(raise_error=False)
+        elapsed = time.perf_counter() - t0
+        raw = str(res.info.status)
+        status = _STATUS.get(raw)
+        x = None if res.x is None else np.asarray(res.x, dtype=np.float64)
+        if status is None or x is None or not np.all(np.isfinite(x[:p])):
+            raise SolverError("OSQP returned no usable solution", solver=self.name, raw_status=raw)
+        if status is not Status.OPTIMAL:
+            warnings.warn(
+                f"[osqp] stopped with status {status.value!r} (OSQP status {raw!r}) after {res.info.iter} "
+                "iterations; the last iterate is returned. Raise max_iter or loosen eps_abs/eps_rel.",
+                ConvergenceWarning,
+                stacklevel=3,
+            )
+        w = d * x[:p]
+        return Solution(
+            w=w,
+            objective=problem.objective(w),
+            status=status,
+            solver=self.name,
+            iterations=int(res.info.iter),
+            gap=float("nan"),
+            solve_time=elapsed,
+            raw_status=raw,
+            info={"polish": int(res.info.status_polish), "warm_start": warm_start is not None},
+        )
+
+    def __repr__(self) -> str:
+        return "OSQPSolver()"
