@@ -1,0 +1,577 @@
+r"""Gram-based coordinate descent for the LASSO and the (weighted) square-root LASSO.
+
+The corrected Algorithm 1 of the thesis (ERRATA items 8–13), made exact in every regime:
+
+* **Coordinate step.** The closed-form minimizer of
+  :math:`x \mapsto \|\tilde b_i - c_i x\|_2 + \lambda_i|x|` with all its edge cases
+  (:func:`coordinate_minimizer`, ERRATA item 11), applied cyclically with the
+  incremental updates of η = ‖b − Aw‖² and ζ = Aᵀ(b − Aw) every time ``w_i`` changes
+  (ERRATA items 12–13). For the LASSO it is soft-thresholding.
+* **Stopping.** On the duality gap (ERRATA item 15, as in celer), never on ``max|Δw|``.
+  η and ζ are recomputed from the Gram at every gap check.
+* **Working sets** (celer/skglm): sweeps run on the support plus the worst KKT violators.
+* **Support finish** (the converged Newton step on the support): with support ``S`` and
+  signs ``s``, :math:`\min_{w_S} \|b - A_S w_S\| + (\lambda_S\odot s)^\top w_S` has the
+  closed-form solution
+  :math:`w_S = x_{LS} - \frac{\beta}{\sqrt{1-\nu^2}}\,G_{SS}^{-1}(\lambda_S\odot s)` with
+  :math:`x_{LS} = G_{SS}^{-1}A_S^\top b`, :math:`\nu^2 = c^\top G_{SS}^{-1}c` and
+  :math:`\beta = \|b - A_S x_{LS}\|` (for the LASSO: :math:`G_{SS}^{-1}(A_S^\top b - c/2)`).
+  A step that would flip a sign is cut at the first zero crossing (a safeguarded line
+  search: the objective is convex and decreasing along the segment up to there).
+* **Zero residual** (``n ≤ p``, ``b ∈ range(A)``; ERRATA item 14). Plain cyclic CD stalls
+  there above the optimum. The stall is detected (no decrease while the gap is large)
+  and the solver switches to smoothing with continuation: ‖r‖ is replaced by
+  :math:`\sqrt{\|r\|^2+\mu^2}` — the same closed form with ``α → α + μ²`` — and μ is
+  decreased geometrically with warm starts. The smoothed dual point
+  :math:`u_\mu = r/\sqrt{\|r\|^2+\mu^2}` and the interpolation dual
+  :math:`v = A_S G_{SS}^{-1}(\lambda_S\odot s)` (plus the part of :math:`u_\mu`
+  orthogonal to range(A_S)) are passed as ``info["dual"]`` so that the uniform
+  certificate can certify an optimum with ``r = 0``.
+
+Status ``optimal`` is returned only when the exact certificate
+:func:`solvers.certificate` (evaluated on ``A`` itself) is ``≤ tol · objective(w)``
+(a *relative* duality gap; default ``tol = 1e-10``). Otherwise the status is
+``max_iter``, a :class:`~solvers.ConvergenceWarning` is issued and the best iterate is
+returned.
+
+References
+----------
+Thesis §4.3, eqs. (4.8)–(4.28), Algorithm 1; ERRATA items 8–15.
+Massias, Gramfort, Salmon, "Celer: a fast solver for the Lasso with dual extrapolation", ICML 2018.
+Bertrand et al., "Beyond L1: faster and better sparse models with skglm", NeurIPS 2022.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from numbers import Integral, Real
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from . import _cd_kernels as K
+from ._base import BaseSolver
+from ._certificate import certificate
+from ._exceptions import ConvergenceWarning
+from ._problems import Problem
+from ._solution import Solution, Status
+
+__all__ = ["CoordinateDescent", "coordinate_minimizer"]
+
+_STRATEGIES = ("auto", "plain")
+
+
+def _real(x, name):
+    if isinstance(x, bool) or not isinstance(x, (Real, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a real number, got {type(x).__name__} {x!r}")
+    x = float(x)
+    if not np.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {x!r}")
+    return x
+
+
+def coordinate_minimizer(alpha, beta, g, lam):
+    r"""Closed-form minimizer of one coordinate of the square-root LASSO (ERRATA item 11).
+
+    .. math::
+        \hat x = \arg\min_x \sqrt{\alpha - 2 g x + \beta x^2} + \lambda |x|,
+        \qquad \alpha = \|\tilde b\|^2,\ \beta = \|c\|^2,\ g = c^\top \tilde b,
+
+    i.e. :math:`\arg\min_x \|\tilde b - c x\|_2 + \lambda|x|` (thesis eqs. 4.13–4.20).
+
+    Parameters
+    ----------
+    alpha, beta, g, lam : float or array_like
+        ``α ≥ 0``, ``β ≥ 0``, ``g`` real, ``λ ≥ 0`` (arrays are broadcast together).
+        By Cauchy–Schwarz ``g² ≤ αβ``; a slightly negative ``αβ − g²`` (round-off) is
+        clipped at 0.
+
+    Returns
+    -------
+    float or ndarray
+        :math:`\hat x = \mathrm{sign}(g)\,\max\!\big(0,\ |g|/\beta - (\lambda/\beta)\sqrt{(\alpha\beta-g^2)/(\beta-\lambda^2)}\big)`,
+        and 0 when :math:`\alpha\lambda^2 \ge g^2` (ERRATA item 10; this includes
+        :math:`\beta \le \lambda^2`) or :math:`\beta = 0` (zero column).
+
+    Raises
+    ------
+    TypeError
+        A non-numeric argument.
+    ValueError
+        Non-finite values, or ``alpha``, ``beta`` or ``lam`` negative.
+
+    Examples
+    --------
+    >>> round(coordinate_minimizer(5, 2, 3, 0.5), 10)
+    1.3110177635
+    >>> coordinate_minimizer(9, 1, 3, 0.5)   # exact fit: g/β
+    3.0
+    """
+    names = ("alpha", "beta", "g", "lam")
+    vals = (alpha, beta, g, lam)
+    if all(np.ndim(v) == 0 for v in vals):
+        a, b_, gg, l_ = (_real(v, n) for v, n in zip(vals, names))
+        for v, n in ((a, "alpha"), (b_, "beta"), (l_, "lam")):
+            if v < 0:
+                raise ValueError(f"{n} must be >= 0, got {v!r}")
+        return float(K.cmin_sqrt(a, b_, gg, l_))
+    arrs = []
+    for v, n in zip(vals, names):
+        try:
+            arr = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"{n} must be a real number or array, got {type(v).__name__}") from exc
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{n} must contain only finite values, got NaN/inf")
+        if n != "g" and np.any(arr < 0):
+            raise ValueError(f"{n} must be >= 0, got minimum {arr.min():g}")
+        arrs.append(arr)
+    try:
+        bc = np.broadcast_arrays(*arrs)
+    except ValueError as exc:
+        raise ValueError(f"alpha, beta, g, lam must broadcast together, got shapes {[a.shape for a in arrs]}") from exc
+    shape = bc[0].shape
+    flat = [np.ascontiguousarray(x.ravel()) for x in bc]
+    out = np.empty(flat[0].size)
+    K.cmin_sqrt_array(*flat, out)
+    return out.reshape(shape)
+
+
+class CoordinateDescent(BaseSolver):
+    r"""Compiled Gram coordinate descent (``"cd"``) for ``lasso``, ``sqrt-lasso``, ``wsqrt-lasso``.
+
+    Parameters
+    ----------
+    tol : float, default 1e-10
+        Relative duality-gap tolerance: ``optimal`` means
+        ``certificate(problem, w) ≤ tol · objective(w)`` (hence
+        ``objective(w) − objective(w*) ≤ tol/(1 − tol) · objective(w*)``).
+    max_iter : int, default 10000
+        Budget of coordinate sweeps (a sweep = one pass over the current working set).
+    strategy : {"auto", "plain"}, default "auto"
+        ``"auto"``: working sets, support finish and smoothing continuation (exact in every
+        regime). ``"plain"``: the corrected Algorithm 1 only — full cyclic sweeps stopped
+        on the duality gap. It is kept to demonstrate ERRATA item 14: at a zero residual
+        it stalls above the optimum and honestly reports ``max_iter``.
+    fallback : bool, default True
+        Last resort when CD (with smoothing) stalls without a certificate: one Clarabel
+        solve of the compressed problem (``A`` replaced by ``R`` of a thin QR when
+        n > p), followed by the exact support finish. When it ran,
+        ``solution.info["fallback"]`` names it (``"clarabel-compressed"`` or
+        ``"clarabel"``); it is never used when ``max_iter`` runs out.
+    verbose : bool, default False
+        Print one line per phase.
+
+    Every option can also be given per call: ``solvers.solve(p, "cd", tol=1e-8)``.
+
+    Notes
+    -----
+    Square-root kinds:
+
+    .. math:: \min_w \|b - Aw\|_2 + \sum_i \lambda_i |w_i|
+
+    LASSO: :math:`\min_w \|b - Aw\|_2^2 + \sum_i \lambda_i|w_i|`. Only the cached Gram
+    statistics of :attr:`Problem.gram` enter the sweeps; ``A`` itself is used a few times
+    per solve (matrix-vector products) for the support finish and the final certificate,
+    where the Gram's cancellation ``bb − 2wᵀAtb + wᵀGw`` would limit the accuracy to
+    about √eps·‖b‖ when the residual is small.
+
+    ``solution.info`` holds ``phase`` (which step certified the optimum: ``"cd"``,
+    ``"support"`` or ``"smoothing"``), ``mu`` (last smoothing level, 0 if none),
+    ``sweeps``, ``support_size``, ``dual`` (the certifying dual point, if not the
+    residual-based one) and ``history``.
+    """
+
+    name = "cd"
+    kinds = frozenset({"lasso", "sqrt-lasso", "wsqrt-lasso"})
+
+    def __init__(
+        self, *, tol: float = 1e-10, max_iter: int = 10000, strategy: str = "auto", fallback: bool = True, verbose: bool = False
+    ):
+        self.options = self._validate(
+            dict(tol=tol, max_iter=max_iter, strategy=strategy, fallback=fallback, verbose=verbose)
+        )
+
+    # -- options ------------------------------------------------------------------------
+    @staticmethod
+    def _validate(opts: dict[str, Any]) -> dict[str, Any]:
+        tol = opts["tol"]
+        if isinstance(tol, bool) or not isinstance(tol, (Real, np.floating)):
+            raise TypeError(f"tol must be a float, got {type(tol).__name__} {tol!r}")
+        if not (0 < float(tol) < 1):
+            raise ValueError(f"tol must be in (0, 1), got {tol!r}")
+        mi = opts["max_iter"]
+        if isinstance(mi, bool) or not isinstance(mi, (Integral, np.integer)):
+            raise TypeError(f"max_iter must be an int, got {type(mi).__name__} {mi!r}")
+        if mi < 1:
+            raise ValueError(f"max_iter must be >= 1, got {mi!r}")
+        if opts["strategy"] not in _STRATEGIES:
+            raise ValueError(f"strategy must be one of {_STRATEGIES}, got {opts['strategy']!r}")
+        for key in ("verbose", "fallback"):
+            if not isinstance(opts[key], (bool, np.bool_)):
+                raise TypeError(f"{key} must be a bool, got {type(opts[key]).__name__}")
+        return dict(
+            tol=float(tol), max_iter=int(mi), strategy=opts["strategy"], fallback=bool(opts["fallback"]),
+            verbose=bool(opts["verbose"]),
+        )
+
+    def __repr__(self) -> str:
+        o = self.options
+        return f"CoordinateDescent(tol={o['tol']:g}, max_iter={o['max_iter']}, strategy={o['strategy']!r})"
+
+    # -- solve --------------------------------------------------------------------------
+    def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
+        """Solve ``problem``; see the class docstring for the options and the statuses."""
+        unknown = set(options) - set(self.options)
+        if unknown:
+            raise TypeError(f"unknown option(s) {sorted(unknown)} for solver 'cd'; expected some of {sorted(self.options)}")
+        if not isinstance(problem, Problem):
+            raise TypeError(f"problem must be a solvers.Problem, got {type(problem).__name__}")
+        if not self.supports(problem):
+            raise ValueError(f"solver 'cd' supports {sorted(self.kinds)} problems, got {problem.kind!r}")
+        opts = self._validate({**self.options, **options})
+        t0 = time.perf_counter()
+        run = _Run(problem, warm_start, opts)
+        sol = run.solve()
+        return Solution(
+            w=sol["w"],
+            objective=sol["objective"],
+            status=sol["status"],
+            solver=self.name,
+            iterations=sol["sweeps"],
+            gap=sol["gap"],
+            solve_time=time.perf_counter() - t0,
+            raw_status=sol["raw_status"],
+            info=sol["info"],
+        )
+
+
+class _Run:
+    """State of one solve (kept out of the solver object, which is shared)."""
+
+    def __init__(self, problem: Problem, warm_start, opts):
+        self.problem = problem
+        self.opts = opts
+        self.tol = opts["tol"]
+        self.sqrt = bool(problem.sqrt_loss)
+        gram = problem.gram
+        self.G = gram.G if gram.G.flags.c_contiguous else np.ascontiguousarray(gram.G)
+        self.Atb = np.ascontiguousarray(gram.Atb, dtype=np.float64)
+        self.bb = float(gram.bb)
+        self.lam = np.ascontiguousarray(problem.weights, dtype=np.float64)
+        self.diag = np.ascontiguousarray(np.diag(self.G), dtype=np.float64)
+        self.zero_col = self.diag <= 0.0
+        p = problem.p
+        w = np.zeros(p) if warm_start is None else np.array(problem._check_w(warm_start, "warm_start"), dtype=np.float64)
+        w[self.zero_col] = 0.0
+        self.w = w
+        self.zeta = np.empty(p)
+        self.sweeps = 0
+        self.history: list[dict[str, Any]] = []
+        self.any_zero_weight = bool(np.any(self.lam <= 0))
+        self.best = None  # (objective, w, dual, gap, phase)
+        self.fallback = opts["fallback"]
+        self.used_fallback = None
+
+    # -- helpers ------------------------------------------------------------------------
+    def log(self, msg):
+        if self.opts["verbose"]:
+            print(f"[cd] {msg}")
+
+    def cd(self, mu, tol_rel, use_ws=True, budget=None, stall_rel=1e-13):
+        budget = self.opts["max_iter"] - self.sweeps if budget is None else budget
+        sweeps, eta, gap, F, code = K.cd_run(
+            self.G, self.Atb, self.bb, self.diag, self.lam, self.w, self.zeta, mu * mu, self.sqrt,
+            tol_rel, max(budget, 0), use_ws, 200, stall_rel,
+        )
+        self.sweeps += int(sweeps)
+        rec = dict(phase="cd", mu=mu, sweeps=int(sweeps), gram_gap=float(gap), objective=float(F), code=int(code))
+        self.history.append(rec)
+        self.log(f"CD mu={mu:.3g}: {sweeps} sweeps, gram gap {gap:.3e}, F {F:.12g}, code {code}")
+        return code, float(eta)
+
+    def exact_gap(self, w, dual=None):
+        """The certificate of :func:`solvers.certificate`, with as few products with A as possible."""
+        pr = self.problem
+        if self.any_zero_weight:
+            F = pr.objective(w)
+            return certificate(pr, w, dual=dual), F
+        A, b, lam = pr.A, pr.b, self.lam
+        r = b - A @ w
+        pen = float(lam @ np.abs(w))
+        nr = float(np.linalg.norm(r))
+        F = (nr if self.sqrt else nr * nr) + pen
+        ratio = float(np.max(np.abs(A.T @ r) / lam))
+        if self.sqrt:
+            scale = max(nr, ratio)
+            gap = F - (float(b @ r) / scale if scale > 0 else 0.0)
+        else:
+            th = 2.0 * min(1.0, 1.0 / (2.0 * ratio)) if ratio > 0 else 2.0
+            gap = F - (th * float(b @ r) - 0.25 * th * th * nr * nr)
+        gap = max(gap, 0.0)
+        if dual is not None:
+            u = dual
+            ratio_u = float(np.max(np.abs(A.T @ u) / lam))
+            if self.sqrt:
+                scale = max(1.0, float(np.linalg.norm(u)), ratio_u)
+                gap = min(gap, max(F - float(b @ u) / scale, 0.0))
+            else:
+                u = u / max(1.0, ratio_u)
+                gap = min(gap, max(F - float(b @ u - 0.25 * (u @ u)), 0.0))
+        return gap, F
+
+    def consider(self, w, dual, phase):
+        """Certify ``w`` exactly; remember the best point. Returns True if certified optimal."""
+        duals = dual if isinstance(dual, list) else [dual]
+        best_gap, best_dual, F = np.inf, None, None
+        for u in duals:
+            gap, F = self.exact_gap(w, u)
+            if gap < best_gap:
+                best_gap, best_dual = gap, u
+        self.history.append(dict(phase=phase, objective=F, gap=best_gap))
+        self.log(f"{phase}: exact objective {F:.14g}, certificate {best_gap:.3e} (need <= {self.tol * F:.3e})")
+        if self.best is None or (best_gap <= self.tol * F, -F) > (self.best[3] <= self.tol * self.best[0], -self.best[0]):
+            self.best = (F, w.copy(), best_dual, best_gap, phase)
+        return best_gap <= self.tol * F
+
+    # -- support finish -----------------------------------------------------------------
+    def support_finish(self, u_mu=None):
+        """Exact minimizer on the current support and signs (see module docstring).
+
+        Returns ``(w_candidate, duals, truncated)``, or None if the support system is
+        singular / unbounded. ``truncated``: a sign would flip, so the candidate is the
+        point where the segment from ``w`` first crosses zero.
+        """
+        w = self.w
+        S = np.flatnonzero(w)
+        if S.size == 0:
+            return None
+        A, b = self.problem.A, self.problem.b
+        p = w.size
+        sgn = np.sign(w[S])
+        c = self.lam[S] * sgn
+        try:
+            cf = sla.cho_factor(self.G[np.ix_(S, S)], lower=False, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        R = cf[0]
+        d = np.abs(np.diag(R))
+        if d.min() <= 1e-7 * d.max():  # numerically rank deficient support (duplicates)
+            return None
+        full = np.zeros(p)
+
+        def A_S(x):
+            full[S] = x
+            out = A @ full
+            full[S] = 0.0
+            return out
+
+        duals: list = [None]
+        if self.sqrt:
+            x_ls = sla.cho_solve(cf, self.Atb[S], check_finite=False)
+            # one step of iterative refinement on A itself: β = ‖b − A_S x_LS‖ must not
+            # come from the Gram's cancellation
+            r0 = b - A_S(x_ls)
+            x_ls += sla.cho_solve(cf, (A.T @ r0)[S], check_finite=False)
+            r0 = b - A_S(x_ls)
+            beta = float(np.linalg.norm(r0))
+            z = sla.cho_solve(cf, c, check_finite=False)
+            nu2 = float(c @ z)
+            if not (nu2 < 1.0):
+                return None
+            t = beta / np.sqrt(1.0 - nu2)
+            x = x_ls - t * z
+            if beta <= 1e-6 * np.sqrt(self.bb):
+                # (near) interpolation: offer the dual points that survive r → 0
+                v = A_S(z)
+                duals.append(v)
+                if beta > 0:
+                    duals.append(v + np.sqrt(1.0 - nu2) * r0 / beta)
+                if u_mu is not None:
+                    y = sla.cho_solve(cf, (A.T @ u_mu)[S], check_finite=False)
+                    duals.append(v + (u_mu - A_S(y)))
+        else:
+            x = sla.cho_solve(cf, self.Atb[S] - 0.5 * c, check_finite=False)
+            r0 = b - A_S(x)
+            x += sla.cho_solve(cf, (A.T @ r0)[S] - 0.5 * c, check_finite=False)
+        bad = x * sgn <= 0
+        truncated = bool(np.any(bad))
+        wS = w[S]
+        if truncated:
+            # safeguarded step: go from w_S towards x until the first sign change
+            steps = wS[bad] / (wS[bad] - x[bad])
+            tmax = float(np.min(steps))
+            x = wS + tmax * (x - wS)
+            hit = np.flatnonzero(bad)[steps <= tmax * (1 + 1e-12)]
+            x[hit] = 0.0
+            x[x * sgn < 0] = 0.0
+        cand = np.zeros(p)
+        cand[S] = x
+        return cand, duals, truncated
+
+    # -- last resort --------------------------------------------------------------------
+    def clarabel_fallback(self):
+        """Compressed Clarabel solve (A → R of a thin QR when n > p); returns (w, dual or None)."""
+        import cvxpy as cp
+
+        pr = self.problem
+        A, b, lam = pr.A, pr.b, self.lam
+        n, p = A.shape
+        Q = None
+        if n > p:
+            Q, R = np.linalg.qr(A)
+            bc = Q.T @ b
+            b_perp = b - Q @ bc
+            beta = float(np.linalg.norm(b_perp))
+            Ac, bc_full = R, np.append(bc, beta)
+        else:
+            Ac, bc_full, beta = A, b, 0.0
+        w = cp.Variable(p)
+        m = Ac.shape[0]
+        resid = bc_full[:m] - Ac @ w
+        if n > p:
+            resid = cp.hstack([resid, np.array([beta])])
+        tpen = cp.Variable(p)
+        cons = [w <= tpen, -tpen <= w]
+        if self.sqrt:
+            t = cp.Variable()
+            soc = cp.SOC(t, resid)
+            cons.append(soc)
+            obj = t + lam @ tpen
+        else:
+            obj = cp.sum_squares(resid) + lam @ tpen
+        prob = cp.Problem(cp.Minimize(obj), cons)
+        try:
+            prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=500)
+        except Exception as exc:  # a backend failure must not hide the CD result
+            self.log(f"clarabel fallback failed: {exc}")
+            return None, None
+        if w.value is None:
+            return None, None
+        dual = None
+        if self.sqrt and soc.dual_value is not None:
+            uc = -np.asarray(soc.dual_value[1], dtype=np.float64).ravel()
+            if n > p:
+                dual = Q @ uc[:p] + (uc[p] * b_perp / beta if beta > 0 else 0.0)
+            else:
+                dual = uc
+        self.history.append(dict(phase="fallback", status=prob.status))
+        return np.asarray(w.value, dtype=np.float64), dual
+
+    def run_fallback(self):
+        """Clarabel, then the exact support finish from its (thresholded) point."""
+        w_c, dual = self.clarabel_fallback()
+        if w_c is None:
+            return False
+        self.used_fallback = "clarabel-compressed" if self.problem.n > self.problem.p else "clarabel"
+        w_c = w_c.copy()
+        w_c[self.zero_col] = 0.0
+        if self.consider(w_c, [dual], "fallback"):
+            return True
+        # an interior-point point has no exact zeros: try a few scale-free thresholds for
+        # the support, then the exact support finish
+        mag = np.abs(w_c) * np.sqrt(np.maximum(self.diag, 0.0))
+        top = max(float(mag.max()), 1e-300)
+        for thr in (1e-9, 1e-7, 1e-5, 1e-3):
+            self.w[:] = np.where(mag > thr * top, w_c, 0.0)
+            fin = self.support_finish(dual)
+            if fin is not None:
+                cand, duals, truncated = fin
+                if not truncated and self.consider(cand, duals + [dual], "fallback"):
+                    return True
+        self.w[:] = w_c
+        return False
+
+    # -- driver -------------------------------------------------------------------------
+    def solve(self) -> dict[str, Any]:
+        pr, opts = self.problem, self.opts
+        if self.bb == 0.0:
+            w = np.zeros(pr.p)
+            return self.result(w, 0.0, 0.0, None, Status.OPTIMAL, "b = 0", "trivial")
+        if opts["strategy"] == "plain":
+            code, _ = self.cd(0.0, self.tol, use_ws=False, stall_rel=1e-16)
+            self.consider(self.w, None, "cd")
+            return self.finish(code)
+
+        rel = 1e-5
+        mu = 0.0
+        mu_min = 1e-9 * np.sqrt(self.bb)
+        level_budget = 500  # sweeps per smoothing level before giving up on smoothing
+        code = K.CONVERGED
+        while True:
+            # a phase that crawls (ill-conditioned or LP-like, ERRATA item 14) gives up after
+            # its own budget; only the global max_iter ends the solve without the fallback
+            budget = min(level_budget if mu > 0 else 4 * level_budget, opts["max_iter"] - self.sweeps)
+            code, eta = self.cd(mu, max(rel, self.tol), budget=budget)
+            u_mu = None
+            if self.sqrt and mu > 0:
+                u_mu = (pr.b - pr.A @ self.w) / np.sqrt(eta + mu * mu)
+            if (mu == 0.0 and rel <= self.tol) or code == K.MAX_SWEEPS:
+                if self.consider(self.w, [u_mu], "cd"):
+                    return self.finish(code)
+            fin = self.support_finish(u_mu)
+            if fin is not None:
+                cand, duals, truncated = fin
+                phase = "smoothing" if mu > 0 else "support"
+                if self.consider(cand, duals if not truncated else [None], phase):
+                    return self.finish(code)
+                if pr.objective(cand) <= pr.objective(self.w):
+                    self.w[:] = cand
+            if self.sweeps >= opts["max_iter"]:
+                return self.finish(K.MAX_SWEEPS)
+            if code == K.MAX_SWEEPS:  # this phase did not converge within its budget
+                break
+            if mu > 0:
+                mu *= 0.1
+                if mu < mu_min:
+                    break
+            elif code == K.STALLED:
+                if not self.sqrt:
+                    break
+                mu = 1e-2 * np.sqrt(self.bb)
+                self.log(f"stall at residual {np.sqrt(eta):.3e}: smoothing with continuation from mu={mu:.3g}")
+            elif rel > self.tol:
+                rel = max(rel * 1e-2, self.tol)
+            else:
+                break
+        self.consider(self.w, None, "cd")
+        if self.fallback and self.run_fallback():
+            return self.finish(K.CONVERGED)
+        return self.finish(K.STALLED)
+
+    def finish(self, code) -> dict[str, Any]:
+        F, w, dual, gap, phase = self.best
+        ok = gap <= self.tol * F
+        if ok:
+            status, raw = Status.OPTIMAL, "converged"
+        else:
+            status, raw = Status.MAX_ITER, {K.MAX_SWEEPS: "max_iter", K.STALLED: "stalled"}.get(code, "not_certified")
+            hint = (
+                "the residual is (nearly) zero — plain cyclic CD stalls there (ERRATA item 14); use strategy='auto'"
+                if self.opts["strategy"] == "plain"
+                else "increase max_iter, loosen tol, or cross-check with solver='clarabel'"
+            )
+            warnings.warn(
+                f"CoordinateDescent did not certify optimality: relative duality gap {gap / max(F, 1e-300):.2e} > "
+                f"tol={self.tol:g} after {self.sweeps} sweeps (max_iter={self.opts['max_iter']}); "
+                f"returning the best iterate ({hint})",
+                ConvergenceWarning,
+                stacklevel=4,
+            )
+        return self.result(w, F, gap, dual, status, raw, phase)
+
+    def result(self, w, F, gap, dual, status, raw, phase):
+        info = dict(
+            phase=phase,
+            mu=min((h["mu"] for h in self.history if h.get("mu", 0.0) > 0), default=0.0),
+            sweeps=self.sweeps,
+            support_size=int(np.count_nonzero(w)),
+            history=self.history,
+            strategy=self.opts["strategy"],
+            fallback=self.used_fallback,
+        )
+        if dual is not None:
+            info["dual"] = dual
+        return dict(w=w, objective=F, gap=gap, status=status, raw_status=raw, sweeps=self.sweeps, info=info)
