@@ -69,6 +69,11 @@ def _as_lam(lam, name: str = "lam") -> float:
     return lam
 
 
+def _ro(arr: np.ndarray) -> np.ndarray:
+    arr.flags.writeable = False
+    return arr
+
+
 def spice_weights(A) -> np.ndarray:
     """SPICE weights ``λᵢ = ‖aᵢ‖₂ / √n`` of the weighted square-root LASSO.
 
@@ -141,8 +146,8 @@ class Problem:
     # -- penalty ---------------------------------------------------------------------
     @property
     def weights(self) -> np.ndarray:
-        """Per-coordinate L1 weights (zeros for problems without an L1 penalty)."""
-        return np.zeros(self.p)
+        """Per-coordinate L1 weights (zeros for problems without an L1 penalty); read-only."""
+        return _ro(np.zeros(self.p))
 
     @property
     def ridge(self) -> float:
@@ -266,7 +271,7 @@ class Lasso(Problem):
 
     @property
     def weights(self) -> np.ndarray:
-        return np.full(self.p, self.lam)
+        return _ro(np.full(self.p, self.lam))
 
     def _repr_extra(self) -> str:
         return f", lam={self.lam:g}"
@@ -290,7 +295,7 @@ class SqrtLasso(Problem):
 
     @property
     def weights(self) -> np.ndarray:
-        return np.full(self.p, self.lam)
+        return _ro(np.full(self.p, self.lam))
 
     def _repr_extra(self) -> str:
         return f", lam={self.lam:g}"
@@ -338,3 +343,11 @@ class WeightedSqrtLasso(Problem):
     @property
     def weights(self) -> np.ndarray:
         return self._weights
+
+    @property
+    def spice(self) -> bool:
+        """True when the weights are the default SPICE weights."""
+        return bool(np.array_equal(self._weights, spice_weights(self.A)))
+
+    def _repr_extra(self) -> str:
+        return ", weights=spice" if self.spice else f", weights=[{self._weights.min():.3g} .. {self._weights.max():.3g}]"

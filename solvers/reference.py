@@ -186,6 +186,10 @@ _CLARABEL_STATUS = {
 }
 
 
+def _has_duality_gap(problem: Problem) -> bool:
+    return (problem.l1 and bool(np.any(problem.weights > 0))) or problem.ridge > 0
+
+
 class ClarabelSolver(BaseSolver):
     """The reference solver: Clarabel at tight tolerances (registry name ``"clarabel"``).
 
@@ -207,7 +211,10 @@ class ClarabelSolver(BaseSolver):
     tol_gap_abs=1e-8)``. Clarabel has no warm start; ``warm_start`` is ignored (recorded
     in ``info["warm_start"]``). Status map: ``Solved`` → optimal; ``AlmostSolved`` and
     ``InsufficientProgress`` → optimal_inaccurate, ``MaxIterations``/``MaxTime`` →
-    max_iter (both with a :class:`~solvers.ConvergenceWarning`); anything else (numerical
+    max_iter (both with a :class:`~solvers.ConvergenceWarning`) — except that an
+    ``AlmostSolved`` point whose polished duality gap meets Clarabel's own tight
+    criterion (``gap ≤ tol_gap_abs + tol_gap_rel·|f|``) is reported ``optimal``
+    (``info["status_certified_by_polish"]``, ``raw_status`` unchanged); anything else (numerical
     error, infeasibility, which these always-feasible problems cannot have) →
     :class:`~solvers.SolverError` with Clarabel's raw status.
     ``info`` holds ``formulation``, ``polished``, ``gap_before_polish``, ``ipm_w`` (the raw
@@ -257,12 +264,20 @@ class ClarabelSolver(BaseSolver):
             w, report = _polish(problem, w, dual=dual)
         elapsed = time.perf_counter() - t0
         status = _CLARABEL_STATUS[raw]
+        upgraded = False
+        if status is Status.OPTIMAL_INACCURATE and report["polished"] and _has_duality_gap(problem):
+            # the polished point carries its own proof: a duality gap within Clarabel's
+            # own tight criterion (gap ≤ tol_gap_abs + tol_gap_rel·|f|)
+            f = problem.objective(w)
+            if report["gap_after"] <= settings["tol_gap_abs"] + settings["tol_gap_rel"] * abs(f):
+                status, upgraded = Status.OPTIMAL, True
         if status is not Status.OPTIMAL:
             _warn(self.name, status, raw, "Loosen tol_gap_abs/tol_gap_rel/tol_feas or raise max_iter.")
         info: dict[str, Any] = {
             "formulation": formulation,
             "polished": report["polished"],
             "gap_before_polish": report["gap_before"],
+            "status_certified_by_polish": upgraded,
             "ipm_w": ipm_w,
             "warm_start": "ignored" if warm_start is not None else None,
         }
