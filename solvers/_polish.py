@@ -6,7 +6,8 @@ only :math:`O(\\sqrt{\\varepsilon})` accurate in ``w`` (measured on the ERRATA f
 instance: gap 1e-10 ⇒ ``w`` off by 1.5e-5). Polishing guesses the active set and the
 signs from the iterate, solves the reduced *smooth* problem by (a few steps of) Newton's
 method, and keeps the result only if it is verifiably better: sign-consistent, an
-objective no higher, and a strictly smaller :func:`~solvers.certificate`. The same idea
+objective no higher, and a strictly smaller :func:`~solvers.certificate` (or a strictly
+lower objective: at a zero residual without a dual point the certificate cannot tell). The same idea
 as OSQP's solution polishing.
 """
 
@@ -148,7 +149,8 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
         if fc > best_f + 1e-14 * max(abs(best_f), 1.0):
             continue
         gc = certificate(problem, cand, dual=dual if problem.l1 else None)
-        if gc < best_gap:
+        # keep a strictly lower objective, or an equal one with a smaller certificate
+        if gc < best_gap or fc < best_f - 1e-15 * abs(best_f):
             best, best_gap, best_f, best_support = cand, gc, fc, int(S.size)
     return best, {
         "polished": best is not w,

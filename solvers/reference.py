@@ -123,7 +123,9 @@ class CvxpySolver(BaseSolver):
             w.value = np.asarray(warm_start, dtype=np.float64)
             opts.setdefault("warm_start", True)
         try:
-            prob.solve(solver=self.backend, **opts)
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                prob.solve(solver=self.backend, **opts)
         except cp.error.SolverError as exc:
             raise SolverError(f"cvxpy backend {self.backend} failed: {exc}", solver=self.name, raw_status="solver_error") from exc
         except TypeError as exc:  # an unknown option reaches the backend
