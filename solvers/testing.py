@@ -49,6 +49,8 @@ __all__ = [
     "objective_error",
     "w_error",
     "check_solver",
+    "check_fixture",
+    "random_problem",
     "KINDS",
     "REGIMES",
 ]
@@ -177,6 +179,32 @@ def fixtures(kinds=None, regimes=None, seed: int | None = 0) -> list[Fixture]:
                     Fixture(f"{kind}/{regime}/0.3spice", kind, regime, WeightedSqrtLasso(A, b, weights=0.3 * spice_weights(A)))
                 )
     return out
+
+
+def random_problem(kind: str, n: int, p: int, lam_fraction: float = 0.1, *, in_range: bool = False, seed: int | None = None) -> Problem:
+    """A random problem of bounded conditioning (singular values within a factor 30).
+
+    ``lam_fraction`` is λ/λ_max (lasso, square-root LASSO), λ/‖A‖₂² (ridge) or the
+    multiplier of the SPICE weights (weighted square-root LASSO); ignored for least
+    squares. ``in_range=True`` makes ``b = A w₀`` with a sparse ``w₀``.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    rng = np.random.default_rng(seed)
+    A = _bounded_gaussian(rng, n, p)
+    w0 = rng.standard_normal(p) * (rng.uniform(size=p) < 0.5)
+    b = A @ w0 + (0.0 if in_range else rng.standard_normal(n))
+    if not np.any(b):
+        b = A[:, 0].copy()
+    if kind == "least-squares":
+        return LeastSquares(A, b)
+    if kind == "ridge":
+        return Ridge(A, b, lam=lam_fraction * _lam_max(kind, A, b))
+    if kind == "lasso":
+        return Lasso(A, b, lam=lam_fraction * _lam_max(kind, A, b))
+    if kind == "sqrt-lasso":
+        return SqrtLasso(A, b, lam=lam_fraction * _lam_max(kind, A, b))
+    return WeightedSqrtLasso(A, b, weights=lam_fraction * spice_weights(A))
 
 
 # --------------------------------------------------------------------------------------
@@ -311,7 +339,15 @@ class ConformanceReport:
         return "\n".join(lines)
 
 
-def check_fixture(solver, fixture: Fixture, *, rtol: float = 1e-8, wtol: float = 1e-6, check_warm_start: bool = True) -> CheckResult:
+def check_fixture(
+    solver,
+    fixture: Fixture,
+    *,
+    rtol: float = 1e-8,
+    wtol: float = 1e-6,
+    check_warm_start: bool = True,
+    check_certificate: bool = True,
+) -> CheckResult:
     """Run one fixture through ``solver`` and compare with the reference (see :func:`check_solver`)."""
     impl = get_solver(solver)
     problem = fixture.problem
@@ -351,7 +387,7 @@ def check_fixture(solver, fixture: Fixture, *, rtol: float = 1e-8, wtol: float =
         loose = problem.sqrt_loss and float(np.linalg.norm(problem.residual(sol.w))) <= 1e-8 * float(
             np.linalg.norm(problem.b)
         ) and "dual" not in sol.info
-        if sol.gap > gtol and not loose:
+        if check_certificate and sol.gap > gtol and not loose:
             fails.append(f"status 'optimal' but certificate {sol.gap:.3g} > {gtol:.3g}")
     if check_warm_start:
         try:
@@ -375,6 +411,7 @@ def check_solver(
     wtol: float = 1e-6,
     regimes=None,
     seed: int | None = 0,
+    check_certificate: bool = True,
     raise_on_failure: bool = True,
 ) -> ConformanceReport:
     """Check a solver against the Clarabel reference on :func:`fixtures`.
@@ -393,6 +430,10 @@ def check_solver(
         Tolerance of :func:`w_error` where :func:`unique_optimum` holds.
     regimes, seed
         Passed to :func:`fixtures`.
+    check_certificate : bool, default True
+        Require ``certificate ≤ rtol·scale`` for ``optimal`` results. Generic
+        interior-point backends at their default tolerances (``"cvxpy:ECOS"``...) stop at
+        points whose certificate is only ~√tolerance; pass False to check them.
     raise_on_failure : bool, default True
         Raise ``AssertionError`` with a summary if any fixture fails.
 
@@ -416,7 +457,7 @@ def check_solver(
     for fx in fixtures(kinds=kinds, regimes=regimes, seed=seed):
         if not impl.supports(fx.problem):
             continue
-        results.append(check_fixture(impl, fx, rtol=rtol, wtol=wtol))
+        results.append(check_fixture(impl, fx, rtol=rtol, wtol=wtol, check_certificate=check_certificate))
     if not results:
         raise ValueError(f"solver {getattr(impl, 'name', impl)!r} supports none of the fixture kinds {kinds or KINDS}")
     report = ConformanceReport(getattr(impl, "name", type(impl).__name__), tuple(results))
