@@ -87,7 +87,7 @@ def test_lqr_env_step_matches_model():
     A = np.array([[1.0, 0.1], [0.0, 0.9]])
     B = np.array([[0.0], [1.0]])
     Q, R = np.diag([1.0, 2.0]), np.array([[0.5]])
-    env = LQREnv(A=A, B=B, Q=Q, R=R, gamma=0.9)  # no noise: s' = As + Ba exactly
+    env = LQREnv(A=A, B=B, Q=Q, R=R, gamma=0.9, noise_cov=np.zeros((2, 2)))  # no noise: s' = As + Ba exactly
     s, _ = env.reset(seed=0, options={"state": [1.0, -2.0]})
     np.testing.assert_array_equal(s, [1.0, -2.0])
     a = np.array([0.3])
@@ -95,10 +95,49 @@ def test_lqr_env_step_matches_model():
     np.testing.assert_allclose(s2, A @ s + B @ a, rtol=1e-15)
     assert r == pytest.approx(-(s @ Q @ s + a @ R @ a))  # reward of the state before the step
     assert term is False and trunc is False and info == {}
-    # defaults Q = I, R = I when only A, B are given
+    # defaults Q = I, R = I, noise 0.01 I, gamma 0.99 when only A, B are given
     env = LQREnv(A=A, B=B)
     np.testing.assert_array_equal(env.model.Q, np.eye(2))
     np.testing.assert_array_equal(env.model.R, np.eye(1))
+    np.testing.assert_array_equal(env.model.noise_cov, 0.01 * np.eye(2))
+    assert env.model.gamma == 0.99
+
+
+@pytest.mark.parametrize(
+    "kwargs, changed",
+    [
+        ({"noise_cov": 0.1}, {"noise_cov": 0.1}),
+        ({"gamma": 0.95}, {"gamma": 0.95}),
+        ({"A": 0.5}, {"A": 0.5}),
+        ({"A": 0.9, "B": 1}, {}),  # used to drop the noise to 0
+        ({"Q": 2.0, "R": 3.0}, {"Q": 2.0, "R": 3.0}),
+    ],
+)
+def test_lqr_env_each_argument_defaults_to_thesis_value(kwargs, changed):
+    # the thesis' 1-D example (ERRATA item 23), written out independently of LQR.thesis_1d
+    expected = {"A": 0.9, "B": 1.0, "Q": 1.0, "R": 1.0, "noise_cov": 0.01, "gamma": 0.99, **changed}
+    m = LQREnv(**kwargs).model
+    got = {k: (m.gamma if k == "gamma" else float(getattr(m, k)[0, 0])) for k in expected}
+    assert got == expected
+    assert (m.state_dim, m.action_dim) == (1, 1)
+
+
+def test_lqr_env_make_with_partial_kwargs():
+    env = gym.make("cvxlspi/LQR-v0", gamma=0.95)
+    m = env.unwrapped.model
+    assert m.gamma == 0.95 and float(m.noise_cov[0, 0]) == 0.01 and float(m.A[0, 0]) == 0.9
+    env.close()
+
+
+def test_lqr_env_defaults_follow_the_dimension():
+    A = np.diag([0.5, 0.7, 0.9])
+    m = LQREnv(A=A).model
+    np.testing.assert_array_equal(m.B, np.eye(3))
+    np.testing.assert_array_equal(m.R, np.eye(3))
+    np.testing.assert_array_equal(m.noise_cov, 0.01 * np.eye(3))
+    m = LQREnv(B=np.ones((2, 1))).model
+    np.testing.assert_array_equal(m.A, 0.9 * np.eye(2))
+    assert m.action_dim == 1
 
 
 def test_lqr_env_noise_and_initial_distribution():
@@ -114,6 +153,17 @@ def test_lqr_env_noise_and_initial_distribution():
     w = np.array(w)
     assert abs(w.mean()) < 4 * 0.1 / np.sqrt(4000)
     assert w.var() == pytest.approx(0.01, rel=0.1)
+
+
+def test_lqr_env_non_diagonal_init_cov():
+    # init_cov with strong correlation: the empirical covariance of s0 must match it entry by entry
+    S0 = np.array([[1.0, 0.8, -0.3], [0.8, 2.0, 0.5], [-0.3, 0.5, 0.6]])
+    env = LQREnv(LQR.dean_3d(noise_std=0.1), init_cov=S0)
+    n = 4000
+    X = np.array([env.reset(seed=i)[0] for i in range(n)])
+    C = X.T @ X / n  # mean is 0
+    se = np.sqrt((np.outer(np.diag(S0), np.diag(S0)) + S0**2) / n)  # SE of Gaussian second moments
+    assert np.all(np.abs(C - S0) < 5 * se), (C, S0)
 
 
 def test_lqr_env_time_limit():
@@ -143,8 +193,8 @@ def test_lqr_env_errors():
         LQREnv(LQR.thesis_1d(), A=1.0)
     with pytest.raises(TypeError, match="model must be a cvxlspi.lqr.LQR, got str"):
         LQREnv("thesis")
-    with pytest.raises(ValueError, match="A and B are required"):
-        LQREnv(Q=1.0)
+    with pytest.raises(ValueError, match=r"Q must have shape \(1, 1\) to match A.shape"):
+        LQREnv(A=0.9, Q=np.eye(2))
     with pytest.raises(ValueError, match="max_episode_steps must be >= 1 or None, got 0"):
         LQREnv(max_episode_steps=0)
     with pytest.raises(ValueError, match=r"init_cov must have shape \(1, 1\) to match the state dimension"):
@@ -227,6 +277,43 @@ def test_cartpole_sample_counts():
     assert 4300 <= len(t15) <= 5600
     assert t12.terminated.sum() == 200 and t12.truncated.sum() == 0
     assert np.all(np.abs(t12.next_states[t12.terminated, 0]) > 0.20944 - 0.05)
+
+
+def test_cartpole_threshold_is_used_coupled_episodes():
+    from cvxlspi.transitions import collect
+
+    # the same seed gives the same start state and the same random actions, so each 15 deg
+    # episode follows its 12 deg twin until the latter fails and then can only last longer
+    lens12, lens15, theta15 = [], [], []
+    for seed in range(40):
+        t12 = collect(CartPoleBalance(), n_episodes=1, seed=seed)
+        t15 = collect(CartPoleBalance(theta_threshold_deg=15), n_episodes=1, seed=seed)
+        n = len(t12)
+        if len(t15) >= n:
+            np.testing.assert_array_equal(t15.states[:n], t12.states)
+        lens12.append(n)
+        lens15.append(len(t15))
+        theta15.append(np.abs(t15.next_states[:, 0]).max())
+    assert all(b >= a for a, b in zip(lens12, lens15))
+    assert sum(lens15) > sum(lens12)
+    assert max(theta15) > 0.2095  # beyond 12 deg = 0.20944 rad: the 15 deg threshold was applied
+
+
+def test_cartpole_make_time_limit_can_lengthen_episodes():
+    from cvxlspi.transitions import collect
+
+    env = gym.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=500)
+    assert env.spec.max_episode_steps == 500
+    assert env.unwrapped.max_episode_steps is None  # the env's own 200-step limit is off
+    assert gym.make("cvxlspi/CartPoleBalance-v0").spec.max_episode_steps == 200
+
+    def balance(obs):  # PD on the pole angle, enough to hold the pole for 500 steps
+        return int(3.0 * obs[0] + obs[1] > 0)
+
+    t = collect(env, n_episodes=1, policy=balance, seed=0)
+    assert len(t) == 500 and t.truncated[-1] and not t.terminated.any()
+    t = collect(gym.make("cvxlspi/CartPoleBalance-v0"), n_episodes=1, policy=balance, seed=0)
+    assert len(t) == 200 and t.truncated[-1]
 
 
 def test_cartpole_errors():
@@ -314,3 +401,17 @@ def test_pendulum_errors():
         env.step(3)
     with pytest.raises(ValueError, match=r"state must have shape \(2,\) or \(N, 2\)"):
         env.sample_next([1.0, 2.0, 3.0], 1)
+
+
+@pytest.mark.parametrize("shape", [(3, 4), (4,), (2, 2, 2), (), (1, 3)])
+def test_pendulum_sample_next_rejects_non_state_layouts(shape):
+    # (3, 4) and (4,) have an even size and used to be reshaped into made-up (theta, theta_dot) pairs
+    env = InvertedPendulum()
+    s = np.zeros(shape)
+    n = int(np.prod(shape)) // 2 if len(shape) else 1
+    with pytest.raises(ValueError, match=r"state must have shape \(2,\) or \(N, 2\), got"):
+        env.sample_next(s, np.ones(max(n, 1), dtype=int), 0)
+    with pytest.raises(ValueError, match="state must be finite"):
+        env.sample_next([np.nan, 0.0], 1, 0)
+    assert env.sample_next(np.zeros((3, 2)), [0, 1, 2], 0).shape == (3, 2)
+    assert env.sample_next(np.zeros(2), 1, 0).shape == (2,)

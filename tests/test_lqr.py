@@ -315,6 +315,18 @@ def test_sample_moments(m1):
     assert np.all(Sn[:, 1] == 0) and Sn[:, 0].std() > 0.5
 
 
+def test_sample_non_diagonal_noise_covariance():
+    # a correlated Sigma (its eigenvectors are not the axes): would catch Z @ F instead of Z @ F.T
+    Sigma = np.array([[1.0, 0.9, 0.2], [0.9, 2.0, -0.6], [0.2, -0.6, 0.8]])
+    m = LQR(np.eye(3), np.eye(3), np.eye(3), np.eye(3), noise_cov=Sigma)
+    n = 40000
+    W = m.sample(np.zeros((n, 3)), np.zeros((n, 3)), 0)
+    C = W.T @ W / n
+    se = np.sqrt((np.outer(np.diag(Sigma), np.diag(Sigma)) + Sigma**2) / n)
+    assert np.all(np.abs(C - Sigma) < 5 * se), (C, Sigma)
+    assert np.all(np.abs(W.mean(axis=0)) < 5 * np.sqrt(np.diag(Sigma) / n))
+
+
 # --------------------------------------------------------------- bad inputs
 def test_gamma_validation():
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\), got 1.5"):

@@ -50,10 +50,13 @@ class CartPoleBalance(gym.Env):
     both are True when the pole falls on the last allowed step).  ``info["state"]`` holds the full
     state :math:`[x, \\dot x, \\theta, \\dot\\theta]` (float64) after the step.
 
-    With ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=k)``
-    gymnasium adds its own ``TimeLimit(k)`` *on top of* this env's limit, so
-    only ``k < 200`` shortens episodes; pass the limit to the constructor
-    (e.g. ``CartPoleBalance(max_episode_steps=500)``) to lengthen them.
+    The registered id ``cvxlspi/CartPoleBalance-v0`` is built with this env's own
+    limit switched off (``max_episode_steps=None``) and gymnasium's ``TimeLimit``
+    wrapper doing the truncation (200 steps by default), so
+    ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=k)`` both
+    shortens and lengthens episodes (e.g. ``k = 500``, CartPole-v1's limit).
+    Constructing the class directly uses the ``max_episode_steps`` argument
+    above instead.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}

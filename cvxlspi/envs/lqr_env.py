@@ -12,6 +12,9 @@ from cvxlspi.lqr import LQR, _as_matrix, _check_sym
 
 __all__ = ["LQREnv"]
 
+_THESIS_GAMMA = 0.99
+_THESIS_NOISE_VAR = 0.01
+
 
 def _check_max_steps(max_episode_steps):
     if max_episode_steps is None:
@@ -23,6 +26,38 @@ def _check_max_steps(max_episode_steps):
     if max_episode_steps < 1:
         raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
     return int(max_episode_steps)
+
+
+def _leading_dim(x, name: str) -> int:
+    """Number of rows of a matrix argument (1 for scalars and 1-D inputs of length 1)."""
+    arr = _as_matrix(x, name) if np.ndim(x) != 1 else _as_matrix(x, name, (np.shape(x)[0], 1))
+    return arr.shape[0]
+
+
+def _model_from_args(A, B, Q, R, gamma, noise_cov) -> LQR:
+    """Build the LQR, defaulting every argument that is None on its own (thesis values).
+
+    The state dimension n is taken from the first of A, B, Q, noise_cov that is given;
+    m from B (n if B is None).  Defaults: A = 0.9 I_n, B = I_n, Q = I_n, R = I_m,
+    noise_cov = 0.01 I_n, gamma = 0.99 -- in 1-D exactly :meth:`LQR.thesis_1d`.
+    """
+    n = 1
+    for value, name in ((A, "A"), (B, "B"), (Q, "Q"), (noise_cov, "noise_cov")):
+        if value is not None:
+            n = _leading_dim(value, name)
+            break
+    if B is None:
+        m = n
+    else:
+        m = 1 if np.ndim(B) < 2 else np.shape(B)[1]
+    return LQR(
+        0.9 * np.eye(n) if A is None else A,
+        np.eye(n) if B is None else B,
+        np.eye(n) if Q is None else Q,
+        np.eye(m) if R is None else R,
+        gamma=_THESIS_GAMMA if gamma is None else gamma,
+        noise_cov=_THESIS_NOISE_VAR * np.eye(n) if noise_cov is None else noise_cov,
+    )
 
 
 class LQREnv(gym.Env):
@@ -40,7 +75,16 @@ class LQREnv(gym.Env):
         :math:`s' = 0.9 s + a + w`, Var w = 0.01, :math:`\\gamma = 0.99`, Q = R = 1).
     A, B, Q, R, gamma, noise_cov
         Passed to :class:`~cvxlspi.lqr.LQR` when ``model`` is None.  Giving both
-        ``model`` and any of these is an error.
+        ``model`` and any of these is an error.  Each one left out (None) takes
+        its thesis value on its own: ``A = 0.9 I``, ``B = I``, ``Q = I``,
+        ``R = I``, ``noise_cov = 0.01 I``, ``gamma = 0.99``, with the state
+        dimension n taken from the first of A, B, Q, noise_cov that is given
+        (1 if none) and the action dimension from B (n if B is None).  So
+        ``LQREnv(noise_cov=0.1)`` is the thesis example with more noise and
+        ``gym.make("cvxlspi/LQR-v0", gamma=0.95)`` the thesis example with
+        another discount.  The noise default is 0.01 I also when A and B are
+        given; pass ``noise_cov=0`` (``np.zeros((n, n))``) for deterministic
+        dynamics.
     init_cov : array_like, shape (n, n), optional
         Covariance of the initial state, :math:`s_0 \\sim \\mathcal N(0, S_0)`.
         Default: the identity.  ``reset(options={"state": s})`` starts at ``s``
@@ -92,18 +136,7 @@ class LQREnv(gym.Env):
         elif not given:
             model = LQR.thesis_1d()
         else:
-            if A is None or B is None:
-                raise ValueError("A and B are required when model is not given")
-            n = _as_matrix(A, "A").shape[0]
-            m = 1 if np.ndim(B) < 2 else np.shape(B)[1]
-            model = LQR(
-                A,
-                B,
-                np.eye(n) if Q is None else Q,
-                np.eye(m) if R is None else R,
-                gamma=0.99 if gamma is None else gamma,
-                noise_cov=noise_cov,
-            )
+            model = _model_from_args(A, B, Q, R, gamma, noise_cov)
         if render_mode is not None:
             raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
         self.render_mode = None

@@ -168,12 +168,26 @@ class InvertedPendulum(gym.Env):
         action : int or array_like of int, shape () or (N,)
         rng : numpy.random.Generator or int or None
             Source of the force noise (the env's ``np_random`` is untouched).
+
+        Returns
+        -------
+        ndarray, shape (2,) or (N, 2)
+
+        Raises
+        ------
+        ValueError
+            If ``state`` is not of shape (2,) or (N, 2) (e.g. a (3, 4) array is
+            rejected, not read as 6 states), is not finite, or ``action`` does not
+            hold one value in {0, 1, 2} per state.
         """
         s = np.asarray(state, dtype=np.float64)
-        single = s.ndim == 1
-        S = s.reshape(-1, 2) if s.size % 2 == 0 and s.ndim <= 2 else None
-        if S is None or (single and s.shape != (2,)):
+        # only (2,) and (N, 2) are states; never reshape other layouts into made-up states
+        if s.ndim not in (1, 2) or s.shape[-1] != 2:
             raise ValueError(f"state must have shape (2,) or (N, 2), got {s.shape}")
+        if not np.all(np.isfinite(s)):
+            raise ValueError("state must be finite, got non-finite entries")
+        single = s.ndim == 1
+        S = s.reshape(1, 2) if single else s
         acts = np.asarray(action).reshape(-1)
         if acts.shape[0] != S.shape[0] or not np.all(np.isin(acts, (0, 1, 2))):
             raise ValueError(
