@@ -169,6 +169,82 @@ def _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, full):
     return eta
 
 
+ANDERSON_K = 5
+
+
+@njit(cache=True, fastmath=False)
+def _objective_ws(G, Atb, bb, lam, x, ws, m, mu2, sqrt_loss, zbuf):
+    """Objective at ``x`` (zero outside ``ws[:m]``) and ``ζ`` on the working set in ``zbuf``."""
+    for k in range(m):
+        zbuf[k] = Atb[ws[k]]
+    pen = 0.0
+    for kk in range(m):
+        j = ws[kk]
+        xj = x[j]
+        if xj != 0.0:
+            pen += lam[j] * abs(xj)
+            Gj = G[j]
+            for k in range(m):
+                zbuf[k] -= Gj[ws[k]] * xj
+    eta = bb
+    for k in range(m):
+        xj = x[ws[k]]
+        if xj != 0.0:
+            eta -= xj * (Atb[ws[k]] + zbuf[k])
+    if eta < 0.0:
+        eta = 0.0
+    F = (math.sqrt(eta + mu2) if sqrt_loss else eta) + pen
+    return F, eta
+
+
+@njit(cache=True, fastmath=False)
+def _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, full, hist):
+    """Try the Anderson-extrapolated point of ``hist`` (K+1 consecutive iterates on ws)."""
+    K_ = hist.shape[0] - 1
+    U = np.empty((K_, m))
+    for k in range(K_):
+        for j in range(m):
+            U[k, j] = hist[k + 1, j] - hist[k, j]
+    M = U @ U.T
+    tr = 0.0
+    for k in range(K_):
+        tr += M[k, k]
+    if tr <= 0.0:
+        return eta
+    for k in range(K_):
+        M[k, k] += 1e-10 * tr
+    ones = np.ones(K_)
+    c = np.linalg.solve(M, ones)
+    sc = c.sum()
+    if sc == 0.0 or not np.isfinite(sc):
+        return eta
+    c /= sc
+    p = w.shape[0]
+    x = w.copy()
+    for j in range(m):
+        v = 0.0
+        for k in range(K_):
+            v += c[k] * hist[k + 1, j]
+        x[ws[j]] = v
+    # current objective (η is tracked incrementally)
+    pen = 0.0
+    for j in range(m):
+        pen += lam[ws[j]] * abs(w[ws[j]])
+    F_cur = (math.sqrt(eta + mu2) if sqrt_loss else eta) + pen
+    zbuf = np.empty(m)
+    F_acc, eta_acc = _objective_ws(G, Atb, bb, lam, x, ws, m, mu2, sqrt_loss, zbuf)
+    if not (F_acc < F_cur):
+        return eta
+    # accept: w ← x, ζ from scratch on the working set (or everywhere when full)
+    for j in range(m):
+        w[ws[j]] = x[ws[j]]
+    if full:
+        return gram_state(G, Atb, bb, w, zeta)
+    for k in range(m):
+        zeta[ws[k]] = zbuf[k]
+    return eta_acc
+
+
 @njit(cache=True, fastmath=False)
 def cd_run(G, Atb, bb, diag, lam, w, zeta, mu2, sqrt_loss, tol_rel, max_sweeps, use_ws, inner_max, stall_rel):
     """Coordinate descent with working sets, stopped on the (smoothed) duality gap.
@@ -176,9 +252,10 @@ def cd_run(G, Atb, bb, diag, lam, w, zeta, mu2, sqrt_loss, tol_rel, max_sweeps, 
     Outer iterations recompute ``ζ`` and ``η`` exactly from the Gram, evaluate the gap of
     the full problem and stop when it is ``≤ tol_rel·F`` (F: the current objective). With ``use_ws`` they then pick a
     working set (celer/skglm style): the support plus the coordinates with the largest
-    scale-free KKT violation ``(|ζᵢ| − ρλᵢ)/√βᵢ``, of size ``max(2·nnz, 2·previous)``
-    capped at p, and run up to ``inner_max`` sweeps on it until its own gap is below
-    0.3× the outer one. Without ``use_ws`` every sweep covers all p coordinates and the
+    scale-free KKT violation ``(|ζᵢ| − ρλᵢ)/√βᵢ``, of size ``max(2·nnz, 10)`` capped
+    at p, and run up to ``inner_max`` sweeps on it until its own gap is below
+    0.3× the outer one; every ``ANDERSON_K + 1`` sweeps an Anderson extrapolation of the
+    iterates is tried and kept only if it lowers the objective. Without ``use_ws`` every sweep covers all p coordinates and the
     gap is checked after each one (the corrected Algorithm 1 with gap stopping).
 
     A stall (the objective decreased by less than ``stall_rel``·F in 3 consecutive outer
@@ -228,7 +305,7 @@ def cd_run(G, Atb, bb, diag, lam, w, zeta, mu2, sqrt_loss, tol_rel, max_sweeps, 
                 nnz += 1
             else:
                 score[i] = (abs(zeta[i]) - rho * lam[i]) / math.sqrt(diag[i])
-        ws_size = max(2 * nnz, 2 * ws_size, 10)
+        ws_size = max(2 * nnz, 10)
         if ws_size >= p:
             ws_size = p
             m = p
@@ -244,11 +321,19 @@ def cd_run(G, Atb, bb, diag, lam, w, zeta, mu2, sqrt_loss, tol_rel, max_sweeps, 
         target = 0.3 * gap
         if target < tol_abs:
             target = tol_abs
+        hist = np.empty((ANDERSON_K + 1, m))
         for it in range(inner_max):
             eta = _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, full)
             sweeps += 1
             if sweeps >= max_sweeps:
                 break
+            # Anderson extrapolation of the last K+1 iterates (as in skglm): accepted only
+            # if it lowers the objective, so it never hurts
+            slot = it % (ANDERSON_K + 1)
+            for k in range(m):
+                hist[slot, k] = w[ws[k]]
+            if slot == ANDERSON_K:
+                eta = _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, full, hist)
             if it % 5 == 4:
                 g_in, _ = gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, ws, m)
                 if g_in <= target:
