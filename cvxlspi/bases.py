@@ -55,6 +55,7 @@ import copy
 import itertools
 import math
 import numbers
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -498,6 +499,10 @@ class QuadraticForm:
     state_dim, action_dim : int
 
     Unpacks as ``H, c = form`` (the contract's ``(H, c)``).
+
+    Sign convention: :math:`q = +(z^\top H z + c)`, the opposite of the LQR oracle's
+    :class:`cvxlspi.lqr.QFunction` (:math:`Q = -(z^\top H z + c)`); see
+    :meth:`Quadratic.quadratic_form`.
     """
 
     H: np.ndarray
@@ -579,11 +584,20 @@ class Quadratic(_MonomialBasis):
 
         The weight of :math:`z_i^2` goes to :math:`H_{ii}`; the weight of :math:`z_iz_j` is halved
         onto :math:`H_{ij} = H_{ji}`; c is the constant's weight (0 without a constant).
+        :meth:`weights_from_q` is the inverse.
 
         Returns
         -------
         QuadraticForm
             Unpacks as ``H, c``.
+
+        Notes
+        -----
+        **Sign convention.** Here :math:`Q(s, a) = +(z^\top H z + c)`.  The LQR oracle's
+        :meth:`cvxlspi.lqr.LQR.q_matrix` uses the opposite sign,
+        :math:`Q(s, a) = -(z^\top H z + c)` (thesis 5.24), so its ``H`` is minus this one for
+        the same Q-function.  Convert with :meth:`cvxlspi.lqr.QFunction.to_quadratic_weights`
+        (or ``weights_from_q(-q.H, -q.c)``), never by copying ``H`` across.
         """
         w = self._check_w(w)
         d = self._E.shape[1]
@@ -598,6 +612,52 @@ class Quadratic(_MonomialBasis):
             else:
                 H[idx[0], idx[1]] = H[idx[1], idx[0]] = wi / 2.0
         return QuadraticForm(H=H, c=c, state_dim=self._state_dim_arg, action_dim=self._action_dim_arg)
+
+    def weights_from_q(self, H, c=0.0) -> np.ndarray:
+        r"""Weights w with :math:`\phi(s, a)^\top w = z^\top H z + c` (inverse of :meth:`quadratic_form`).
+
+        Parameters
+        ----------
+        H : array_like, shape (d, d), d = state_dim + action_dim
+            Matrix of the form in **this basis' sign convention**, :math:`Q = +(z^\top H z + c)`;
+            a :class:`QuadraticForm` is also accepted (then ``c`` is taken from it). H need not be
+            symmetric: only :math:`(H + H^\top)/2` matters, so the weight of :math:`z_iz_j` is
+            :math:`H_{ij} + H_{ji}`.
+        c : float, default 0.0
+            Constant; must be 0 for a basis without the constant feature.
+
+        Returns
+        -------
+        ndarray, shape (n_features,)
+
+        Raises
+        ------
+        ValueError
+            If H has the wrong shape or is not finite, or ``c != 0`` without a constant feature.
+
+        Notes
+        -----
+        For the oracle's :class:`cvxlspi.lqr.QFunction` (``Q = -(zᵀHz + c)``, thesis 5.24) pass
+        ``-H, -c``, or use :meth:`cvxlspi.lqr.QFunction.to_quadratic_weights`, which does that.
+        """
+        if isinstance(H, QuadraticForm):
+            H, c = H.H, H.c
+        d = self._E.shape[1]
+        H = check_matrix(H, "H", n_cols=d, n_rows=d)
+        if isinstance(c, bool) or not isinstance(c, numbers.Real) or not math.isfinite(float(c)):
+            raise ValueError(f"c must be a finite real number, got {c!r}")
+        if not self.constant and c != 0:
+            raise ValueError(f"c must be 0 for a Quadratic basis without constant (constant=False), got {c!r}")
+        w = np.empty(self._E.shape[0])
+        for k, e in enumerate(self._E):
+            idx = np.flatnonzero(e)
+            if idx.size == 0:
+                w[k] = float(c)
+            elif idx.size == 1:
+                w[k] = H[idx[0], idx[0]]
+            else:
+                w[k] = H[idx[0], idx[1]] + H[idx[1], idx[0]]
+        return w
 
     def greedy_gain(self, w) -> np.ndarray:
         r"""Gain K of the greedy policy :math:`a = -Ks = \arg\max_a \phi(s, a)^\top w`.
@@ -814,7 +874,13 @@ class Laplace(Basis):
     (the last input's index varies fastest): ``(1,1), (1,2), ..., (1,M), (2,1), ...``.
 
     The functions vanish at :math:`z_j = \pm L_j` and are orthonormal on the box; outside it the
-    formula is evaluated as is (no clipping). :math:`\lambda_k` are the eigenvalues of
+    formula is evaluated as is (no clipping): the sines continue periodically (period
+    :math:`4L_j`, odd reflection at :math:`\pm L_j`), so Q-values outside the box are echoes of
+    the values inside and mean nothing. In particular a greedy action grid that extends
+    beyond the fitted action bounds can pick spurious maxima. Evaluating (``__call__``,
+    ``state_factor``, ``action_factor``, ``q_grid``) at inputs with :math:`|z_j| > L_j` by more
+    than :attr:`OUTSIDE_RTOL` (relative) emits one ``UserWarning`` per call; in-range data are
+    silent. :math:`\lambda_k` are the eigenvalues of
     :math:`-\Delta` (Dirichlet); they matter only for spectral weighting / GP priors (Solin &
     Särkkä 2020). Evaluated via per-dimension sine tables combined by row-wise Kronecker
     (Khatri–Rao) products.
@@ -838,6 +904,8 @@ class Laplace(Basis):
 
     #: margin of the default bounds over the data (thesis §6.1.2)
     BOUNDS_MARGIN = 1.1
+    #: inputs beyond ``bounds * (1 + OUTSIDE_RTOL)`` trigger a UserWarning (the sines are periodic)
+    OUTSIDE_RTOL = 0.01
 
     def __init__(self, M: int, bounds=None, constant: bool = True, *, state_dim=None, action_dim=None):
         self.M = check_int(M, "M", minimum=1)
@@ -887,6 +955,30 @@ class Laplace(Basis):
             out = (out[:, :, None] * self._table(X[:, j], L[j])[:, None, :]).reshape(X.shape[0], -1)
         return out
 
+    def _warn_outside(self, X: np.ndarray, L: np.ndarray, offset: int = 0, stacklevel: int = 4) -> bool:
+        """One UserWarning if some |X[:, j]| exceeds L[j] by more than OUTSIDE_RTOL; True if warned."""
+        if X.size == 0 or X.shape[1] == 0:
+            return False
+        top = np.abs(X).max(axis=0)  # vectorised, O(n d)
+        over = top > L * (1.0 + self.OUTSIDE_RTOL)
+        if not over.any():
+            return False
+        j = int(np.flatnonzero(over)[0])
+        warnings.warn(
+            f"Laplace basis evaluated outside its bounds: input column {offset + j} of [states, actions] "
+            f"reaches |z| = {float(top[j]):.4g} > L = {float(L[j]):.4g}; the sine features continue "
+            "periodically outside [-L, L], so Q-values there are meaningless (a greedy grid beyond the "
+            "bounds can pick spurious maxima). Refit on data covering the range or pass larger bounds.",
+            UserWarning,
+            stacklevel=stacklevel,
+        )
+        return True
+
+    def _evaluate(self, S, A) -> np.ndarray:
+        Z = S if A is None else np.hstack([S, A])
+        self._warn_outside(Z, self._L())
+        return self._features(Z)
+
     def _with_constant(self, F: np.ndarray) -> np.ndarray:
         return np.hstack([np.ones((F.shape[0], 1)), F]) if self.constant else F
 
@@ -895,17 +987,24 @@ class Laplace(Basis):
 
     def _state_factor(self, S):
         ds, da = self._dims()
+        self._warn_outside(S, self._L()[:ds])
         F = self._khatri_rao(S, self._L()[:ds])
         return self._with_constant(np.repeat(F, self.M**da, axis=1))
 
     def _action_factor(self, A):
         ds, da = self._dims()
+        self._warn_outside(A, self._L()[ds:], offset=ds)
         F = self._khatri_rao(A, self._L()[ds:])
         return self._with_constant(np.tile(F, (1, self.M**ds)))
 
     def q_grid(self, w, states, actions) -> np.ndarray:
         """As :meth:`Basis.q_grid`, using the low-rank form ``w0 + Ψ_S W Ψ_Aᵀ`` (W = w reshaped
-        to (M**state_dim, M**action_dim)); same values, O(n M^ds M^da + n m M^da) flops."""
+        to (M**state_dim, M**action_dim)); same values, O(n M^ds M^da + n m M^da) flops.
+
+        States or candidate actions outside the bounds :math:`[-L_j, L_j]` (by more than
+        :attr:`OUTSIDE_RTOL`) give meaningless, periodically continued Q-values; a ``UserWarning``
+        is emitted once per call. Keep greedy action grids inside the fitted action bounds.
+        """
         w = self._check_w(w)
         ds, da = self._ready()
         if da == 0:
@@ -913,6 +1012,8 @@ class Laplace(Basis):
         S = self._check_states(states, ds)
         A = self._check_actions(actions, da, None)
         L = self._L()
+        if not self._warn_outside(S, L[:ds], stacklevel=3):  # at most one warning per call
+            self._warn_outside(A, L[ds:], offset=ds, stacklevel=3)
         w0, W = (w[0], w[1:]) if self.constant else (0.0, w)
         W = W.reshape(self.M**ds, self.M**da)
         return w0 + (self._khatri_rao(S, L[:ds]) @ W) @ self._khatri_rao(A, L[ds:]).T
@@ -1096,5 +1197,8 @@ class ActionBlocks(Basis):
             tail = f" [{self.n_features} features]"
         except ValueError:
             tail = " [unfitted]"
-        inner = f"{type(self.state_basis).__name__}({self.state_basis._params_repr()})"
+        # the stored copy has action_dim=0 by construction; printing it would only confuse
+        shown = copy.copy(self.state_basis)
+        shown._action_dim_arg = None
+        inner = f"{type(shown).__name__}({shown._params_repr()})"
         return f"ActionBlocks({inner}, n_actions={self.n_actions}){tail}"

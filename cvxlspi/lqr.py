@@ -24,6 +24,7 @@ environment).
 from __future__ import annotations
 
 import numbers
+import warnings
 from dataclasses import dataclass, field
 
 import control
@@ -38,6 +39,8 @@ __all__ = [
 ]
 
 _SYM_RTOL = 1e-10
+#: relative round-off tolerance below which a negative cost gap is clipped to 0
+_GAP_RTOL = 1e-9
 
 
 class InfiniteValueError(ValueError):
@@ -97,6 +100,10 @@ class QFunction:
                              \\gamma B^\\top P A & R + \\gamma B^\\top P B \\end{bmatrix},
         \\qquad c = \\frac{\\gamma}{1-\\gamma}\\operatorname{tr}(\\Sigma P).
 
+    Note the minus sign: :meth:`cvxlspi.bases.Quadratic.quadratic_form` writes the
+    same function as :math:`+(z^\\top H' z + c')`, so :math:`H' = -H`, :math:`c' = -c`;
+    :meth:`to_quadratic_weights` converts to that basis' weight vector.
+
     Attributes
     ----------
     H : ndarray, shape (n + m, n + m)
@@ -130,6 +137,44 @@ class QFunction:
     def greedy_gain(self) -> np.ndarray:
         """Gain of the greedy policy :math:`\\arg\\max_a Q(s, a) = -H_{aa}^{-1} H_{as} s`."""
         return np.linalg.solve(self.H_aa, self.H_as)
+
+    def to_quadratic_weights(self, basis=None) -> np.ndarray:
+        """Weight vector of this Q-function in the :class:`cvxlspi.bases.Quadratic` basis.
+
+        Takes care of the sign: here :math:`Q = -(z^\\top H z + c)`, while
+        :meth:`cvxlspi.bases.Quadratic.quadratic_form` uses :math:`Q = +(z^\\top H z + c)`,
+        so the weights are ``basis.weights_from_q(-H, -c)`` and
+        ``basis(s, a) @ w == self(s, a)``.
+
+        Parameters
+        ----------
+        basis : cvxlspi.bases.Quadratic, optional
+            Default: ``Quadratic(state_dim, action_dim, constant=True)``.  Its dimensions
+            must match; a basis without constant is refused unless ``c == 0``.
+
+        Returns
+        -------
+        ndarray, shape (basis.n_features,)
+
+        Raises
+        ------
+        TypeError
+            If ``basis`` is not a ``Quadratic``.
+        ValueError
+            If its dimensions differ from (state_dim, action_dim).
+        """
+        from cvxlspi.bases import Quadratic  # lazy: lqr stays free of the RL-side modules
+
+        if basis is None:
+            basis = Quadratic(self.state_dim, self.action_dim, constant=True)
+        if not isinstance(basis, Quadratic):
+            raise TypeError(f"basis must be a cvxlspi.bases.Quadratic, got {type(basis).__name__}")
+        if (basis.state_dim, basis.action_dim) != (self.state_dim, self.action_dim):
+            raise ValueError(
+                f"basis must have (state_dim, action_dim) = {(self.state_dim, self.action_dim)}, "
+                f"got {(basis.state_dim, basis.action_dim)}"
+            )
+        return basis.weights_from_q(-self.H, -self.c)
 
     def __call__(self, states, actions) -> np.ndarray:
         """Evaluate :math:`Q(s, a)` row-wise; states (N, n), actions (N, m)."""
@@ -179,13 +224,22 @@ class PolicyIterationResult:
 
 
 def _as_rows(x, dim: int, name: str) -> np.ndarray:
-    X = np.asarray(x, dtype=np.float64)
+    """(N, dim) finite float64 rows; scalars and 1-D inputs are promoted as documented."""
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"{name} must be an array of real numbers, got {type(x).__name__}")
+    try:
+        X = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:  # ragged lists, non-numeric entries
+        raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from exc
     if X.ndim == 0 and dim == 1:
         X = X.reshape(1, 1)
     elif X.ndim == 1:
         X = X.reshape(-1, 1) if dim == 1 else X.reshape(1, -1)
     if X.ndim != 2 or X.shape[1] != dim:
         raise ValueError(f"{name} must have shape (N, {dim}), got {np.shape(x)}")
+    if not np.all(np.isfinite(X)):
+        row = int(np.argwhere(~np.isfinite(X))[0, 0])
+        raise ValueError(f"{name} must be finite, got a non-finite value in row {row}")
     return X
 
 
@@ -248,6 +302,25 @@ def _check_gamma(gamma) -> float:
     if not (0.0 <= g < 1.0):
         raise ValueError(f"gamma must be in [0, 1), got {gamma}")
     return g
+
+
+def _undetectable_modes(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Eigenvalues of ``A`` with :math:`|\\lambda| \\ge 1` that ``Q`` does not see (PBH test).
+
+    :math:`(A, Q^{1/2})` is detectable iff :math:`[\\lambda I - A; Q^{1/2}]` has full column
+    rank for every eigenvalue with :math:`|\\lambda| \\ge 1`.
+    """
+    n = A.shape[0]
+    C = _psd_factor(Q).T  # C^T C = Q
+    scale = max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(C, 2)))
+    bad = []
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) < 1.0:
+            continue
+        M = np.vstack([lam * np.eye(n) - A, C.astype(complex)])
+        if np.linalg.svd(M, compute_uv=False).min() <= 1e-10 * scale:
+            bad.append(lam)
+    return np.asarray(bad)
 
 
 def _psd_factor(S: np.ndarray) -> np.ndarray:
@@ -499,7 +572,10 @@ class LQR:
         -------
         QFunction
             ``H`` (shape (n+m, n+m)) and ``c`` with
-            :math:`Q(s, a) = -([s;a]^\\top H [s;a] + c)`.
+            :math:`Q(s, a) = -([s;a]^\\top H [s;a] + c)`.  Mind the sign:
+            :meth:`cvxlspi.bases.Quadratic.quadratic_form` writes
+            :math:`Q = +(z^\\top H z + c)`; use
+            :meth:`QFunction.to_quadratic_weights` to get that basis' weights.
 
         Raises
         ------
@@ -545,14 +621,50 @@ class LQR:
     def optimal_value(self) -> PolicyValue:
         """Value of the optimal policy (discounted Riccati equation 5.32).
 
+        Returns
+        -------
+        PolicyValue
+            The stabilizing solution :math:`P^*` of the discounted DARE and its
+            gain :math:`K^*`: the best gain **among gains with finite value**
+            (:math:`\\rho(\\sqrt\\gamma(A - BK)) < 1`, our finite-value rule).
+
         Raises
         ------
         ValueError
             If the discounted Riccati equation has no stabilizing solution, e.g.
             when :math:`(\\sqrt\\gamma A, \\sqrt\\gamma B)` is not stabilizable.
+
+        Warns
+        -----
+        UserWarning
+            If :math:`(\\sqrt\\gamma A, Q^{1/2})` is not detectable (once per model).
+
+        Notes
+        -----
+        For every gain K with finite value, :math:`P_K - P^*` solves a discounted
+        Lyapunov equation with a PSD right-hand side
+        :math:`(K - K^*)^\\top (R + \\gamma B^\\top P^* B)(K - K^*)`, so
+        :math:`P_K \\succeq P^*`: :math:`K^*` is optimal among finite-value gains.
+        When :math:`(\\sqrt\\gamma A, Q^{1/2})` is detectable it is optimal among
+        all policies.  When it is not, a mode with :math:`\\sqrt\\gamma|\\lambda| \\ge 1`
+        that costs nothing can be left alone at no cost (e.g.
+        ``LQR(diag(1.2, 0.5), I, diag(0, 1), I)``: doing nothing on the first
+        coordinate costs 0), yet such a gain has "infinite value" by our rule;
+        :math:`P^*` then pays for stabilizing that mode and is larger than the
+        infimum of the cost over all policies.  A warning says so.
         """
         if self._optimal is None:
             sg = np.sqrt(self._gamma)
+            bad = _undetectable_modes(sg * self._A, self._Q)
+            if bad.size:
+                warnings.warn(
+                    "(sqrt(gamma) A, Q^(1/2)) is not detectable: the mode(s) with discounted "
+                    f"eigenvalue(s) {np.round(bad, 6).tolist()} are unstable and cost-free; "
+                    "optimal_gain() is optimal only among gains with finite value "
+                    "(rho(sqrt(gamma)(A - B K)) < 1), not among all policies",
+                    UserWarning,
+                    stacklevel=2,
+                )
             try:
                 X, _, G = control.dare(sg * self._A, sg * self._B, self._Q, self._R)
             except Exception as exc:  # python-control / scipy raise various types
@@ -648,13 +760,25 @@ class LQR:
         Returns
         -------
         float
-            :math:`\\Delta(K) \\ge 0`; 0 exactly at :math:`K^*`.  Values below 0 by
-            round-off are clipped to 0.
+            :math:`\\Delta(K) \\ge 0`; 0 exactly at :math:`K^*`.  Values below 0
+            within round-off, :math:`\\Delta \\ge -10^{-9}\\,\\mathrm{scale}` with
+            :math:`\\mathrm{scale} = |\\operatorname{tr}(S_0P_K)| + |c_K|
+            + |\\operatorname{tr}(S_0P^*)| + |c^*|`, are clipped to 0.
 
         Raises
         ------
         InfiniteValueError
             If the value of ``K`` is infinite (the gap would be infinite).
+        ValueError
+            If the gap is negative beyond round-off.  This cannot happen for an
+            exact :math:`P^*` (see :meth:`optimal_value`), so it means an
+            inaccurate Riccati or Lyapunov solution (ill-conditioned model).
+
+        Notes
+        -----
+        :math:`K^*` is optimal among gains with finite value; when
+        :math:`(\\sqrt\\gamma A, Q^{1/2})` is not detectable the gap is measured
+        against that restricted optimum (:meth:`optimal_value` warns).
         """
         n = self.state_dim
         if s0_cov is None:
@@ -669,7 +793,15 @@ class LQR:
             S0 = _check_sym(S0, "s0_cov", definite=False)
         vK = self.policy_value(K)
         vs = self.optimal_value()
+        tK, ts = float(np.trace(S0 @ vK.P)), float(np.trace(S0 @ vs.P))
         gap = float(np.trace(S0 @ (vK.P - vs.P))) + vK.c - vs.c
+        scale = abs(tK) + abs(vK.c) + abs(ts) + abs(vs.c)
+        if gap < -_GAP_RTOL * scale:
+            raise ValueError(
+                f"cost_gap is negative beyond round-off: {gap:.6g} (tolerance "
+                f"{_GAP_RTOL:g} * {scale:.6g}); the value of K cannot beat the optimum, so "
+                "P* or P_K is inaccurate (ill-conditioned Riccati/Lyapunov equation)"
+            )
         return max(gap, 0.0)
 
     # -------------------------------------------------------------- sampling

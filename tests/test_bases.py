@@ -69,6 +69,7 @@ DISC = _discrete_bases()
 
 # --------------------------------------------------------------------------- identity and q_grid
 @pytest.mark.parametrize("name,basis,ds,da", CONT, ids=[c[0] for c in CONT])
+@pytest.mark.filterwarnings("ignore:Laplace basis evaluated outside its bounds")  # random test data, algebra only
 def test_identity_continuous(name, basis, ds, da):
     S, A = _data(33, ds, da)
     Phi = basis(S, A)
@@ -80,6 +81,7 @@ def test_identity_continuous(name, basis, ds, da):
 
 
 @pytest.mark.parametrize("name,basis,ds,na", DISC, ids=[c[0] for c in DISC])
+@pytest.mark.filterwarnings("ignore:Laplace basis evaluated outside its bounds")  # random test data, algebra only
 def test_identity_discrete(name, basis, ds, na):
     S = RNG.standard_normal((25, ds))
     a = RNG.integers(0, na, 25)
@@ -100,6 +102,7 @@ def test_q_grid_equals_naive(name, basis, ds, da):
 
 
 @pytest.mark.parametrize("name,basis,ds,na", DISC, ids=[c[0] for c in DISC])
+@pytest.mark.filterwarnings("ignore:Laplace basis evaluated outside its bounds")  # random test data, algebra only
 def test_q_grid_discrete(name, basis, ds, na):
     S = RNG.standard_normal((11, ds))
     w = RNG.standard_normal(basis.n_features)
@@ -481,3 +484,78 @@ def test_unfitted_and_fit_errors():
         blocks(np.ones((2, 2)), [0, 0.5])
     with pytest.raises(ValueError, match=r"actions must have 2 entries \(one per state\), got shape \(3,\)"):
         blocks(np.ones((2, 2)), [0, 1, 1])
+
+
+# --------------------------------------------------------------------------- review fixes
+@pytest.mark.parametrize("ds,da,constant", [(1, 1, True), (2, 2, True), (3, 1, False), (2, 0, True)])
+def test_weights_from_q_round_trips(ds, da, constant):
+    q = Quadratic(ds, da, constant=constant)
+    # weights -> quadratic_form -> weights
+    w = RNG.standard_normal(q.n_features)
+    form = q.quadratic_form(w)
+    np.testing.assert_allclose(q.weights_from_q(form.H, form.c), w, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(q.weights_from_q(form), w, rtol=1e-14, atol=1e-14)
+    # (H, c) -> weights -> features: phi(s, a) @ w == z^T H z + c, also for a non-symmetric H
+    d = ds + da
+    H = RNG.standard_normal((d, d))
+    c = 1.7 if constant else 0.0
+    w2 = q.weights_from_q(H, c)
+    S, A = _data(15, ds, da)
+    Z = S if A is None else np.hstack([S, A])
+    np.testing.assert_allclose(q(S, A) @ w2, np.einsum("ni,ij,nj->n", Z, H, Z) + c, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(q.quadratic_form(w2).H, (H + H.T) / 2, rtol=1e-14, atol=1e-15)
+
+
+def test_weights_from_q_errors():
+    q = Quadratic(1, 1)
+    with pytest.raises(ValueError, match=r"H must have 2 columns"):
+        q.weights_from_q(np.eye(3), 0.0)
+    with pytest.raises(ValueError, match="H must be finite"):
+        q.weights_from_q([[np.nan, 0.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match="c must be a finite real number"):
+        q.weights_from_q(np.eye(2), np.inf)
+    with pytest.raises(ValueError, match="c must be 0 for a Quadratic basis without constant"):
+        Quadratic(1, 1, constant=False).weights_from_q(np.eye(2), 1.0)
+
+
+def test_laplace_warns_outside_bounds_once_per_call():
+    import warnings
+
+    lap = Laplace(5, bounds=[2.0, 1.0], state_dim=1)
+    inside_s, inside_a = np.linspace(-2, 2, 9), np.linspace(-1, 1, 9)
+    w = RNG.standard_normal(lap.n_features)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # in-range data are silent, including the exact bounds
+        lap(inside_s, inside_a)
+        lap.q_grid(w, inside_s, inside_a)
+        lap.state_factor(inside_s), lap.action_factor(inside_a)
+        ActionBlocks(Laplace(4, bounds=[2.0]), 2)(inside_s, np.zeros(9, dtype=int))
+    # the sines are periodic (period 4L): a = 0.3 - 4 gives the same features as a = 0.3
+    L1 = np.array([1.0])
+    np.testing.assert_allclose(lap._khatri_rao(np.array([[0.3 - 4.0]]), L1), lap._khatri_rao(np.array([[0.3]]), L1), atol=1e-12)
+    grid = np.linspace(-3, 3, 61)  # action grid beyond the action bound L = 1
+    with pytest.warns(UserWarning, match=r"input column 1 .* > L = 1") as rec:
+        lap.q_grid(w, inside_s, grid)
+    assert len(rec) == 1
+    with pytest.warns(UserWarning, match=r"input column 0 .* > L = 2") as rec:
+        lap.q_grid(w, 3 * inside_s, grid)  # states and actions outside: still one warning
+    assert len(rec) == 1
+    with pytest.warns(UserWarning, match="outside its bounds") as rec:
+        lap(inside_s, 2 * inside_a)
+    assert len(rec) == 1
+    with pytest.warns(UserWarning, match="outside its bounds"):
+        ActionBlocks(Laplace(4, bounds=[2.0]), 2).q_values(np.zeros(10), [5.0])
+    # fitted bounds: the batch itself never warns
+    S, A = _data(200, 2, 1)
+    fitted = Laplace(3).fit(S, A)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fitted(S, A)
+
+
+def test_action_blocks_repr_hides_inner_action_dim():
+    r = repr(ActionBlocks(Laplace(M=10, bounds=[1.0, 2.0]), 2))
+    assert r == "ActionBlocks(Laplace(M=10, bounds=[1, 2], constant=True), n_actions=2) [202 features]"
+    assert "action_dim" not in repr(ActionBlocks(Polynomial(2, state_dim=2), 3))
+    assert "state_dim=2" in repr(ActionBlocks(Polynomial(2, state_dim=2), 3))
+    assert repr(ActionBlocks(Laplace(M=10), 2)) == "ActionBlocks(Laplace(M=10, bounds=None, constant=True), n_actions=2) [unfitted]"

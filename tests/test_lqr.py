@@ -399,3 +399,82 @@ def test_read_only_and_repr(m1):
     with pytest.raises(ValueError):
         m1.optimal_value().P[0, 0] = 3.0
     assert "LQR(state_dim=1, action_dim=1, gamma=0.99" in repr(m1)
+
+
+# ------------------------------------------------- review fixes (cost gap, signs, NaN)
+def test_cost_gap_raises_on_negative_gap_beyond_round_off(m1):
+    # a P* that is too large by far more than round-off must not be hidden by clipping
+    m = LQR.thesis_1d()
+    v = m.optimal_value()
+    fake = PolicyValue(K=v.K, P=v.P + 0.1, c=v.c)
+    object.__setattr__(m, "_optimal", fake)
+    with pytest.raises(ValueError, match="cost_gap is negative beyond round-off"):
+        m.cost_gap(v.K)
+    # round-off below the optimum is still clipped: exactly 0 at K*, never negative
+    for model in (m1, LQR.dean_3d(), LQR(1.004, 1.0, 1.0, 1e5, gamma=0.99)):
+        assert model.cost_gap(model.optimal_gain()) == pytest.approx(0.0, abs=1e-6)
+        assert model.cost_gap(model.optimal_gain()) >= 0.0
+
+
+def test_optimal_value_warns_when_not_detectable():
+    # the first mode (1.2, sqrt(0.99)*1.2 > 1) is unstable and cost-free: leaving it alone costs 0,
+    # so the stabilizing DARE solution is only optimal among finite-value gains
+    m = LQR(np.diag([1.2, 0.5]), np.eye(2), np.diag([0.0, 1.0]), np.eye(2))
+    with pytest.warns(UserWarning, match="not detectable"):
+        P = m.optimal_value().P
+    assert P[0, 0] > 0.1  # pays for stabilizing a mode that costs nothing
+    # independent check of the restricted optimum: scalar DARE of the first mode with q = 0
+    a, g = 1.2, GAMMA
+    p_ref = solve_discrete_are(np.array([[np.sqrt(g) * a]]), np.array([[np.sqrt(g)]]), np.zeros((1, 1)), np.eye(1))
+    assert P[0, 0] == pytest.approx(p_ref[0, 0], rel=1e-9)
+    # gains with finite value never beat it
+    for k in (0.5, 1.0, 1.5):
+        assert m.cost_gap(np.diag([k, 0.3])) >= 0
+    # detectable models stay quiet
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        LQR.thesis_1d().optimal_value()
+        LQR.dean_3d().optimal_value()
+        LQR(np.diag([1.2, 0.5]), np.eye(2), np.diag([0.0, 1.0]) + np.diag([1e-3, 0]), np.eye(2)).optimal_value()
+
+
+@pytest.mark.parametrize("bad", [[np.nan], [np.inf], [[1.0], [-np.inf]]])
+def test_non_finite_states_and_actions_rejected(m1, bad):
+    with pytest.raises(ValueError, match="states must be finite"):
+        m1.policy_value(0.5)(bad)
+    q = m1.q_matrix(0.5)
+    with pytest.raises(ValueError, match="actions must be finite"):
+        q(np.zeros((np.shape(bad)[0], 1)), bad)
+    with pytest.raises(ValueError, match="states must be finite"):
+        m1.sample(bad, np.zeros((np.shape(bad)[0], 1)), 0)
+    with pytest.raises(ValueError, match="actions must be finite"):
+        m1.reward(np.zeros((np.shape(bad)[0], 1)), bad)
+    with pytest.raises(TypeError, match="states must be an array of real numbers"):
+        m1.policy_value(0.5)([[1.0], [1.0, 2.0]])
+
+
+def test_q_function_to_quadratic_weights_sign(m1):
+    from cvxlspi.bases import Quadratic
+
+    # ERRATA reference weights (1, s^2, a^2, s a) at K*, as in test_thesis_1d_q_weights
+    w = m1.q_matrix(0.5351587706).to_quadratic_weights()
+    np.testing.assert_allclose(w, [-1.4668264646, -2.1881294364, -2.4668264646, -2.6402876363], atol=2e-9)
+    # any dimension: basis(s, a) @ w equals the oracle's Q(s, a); and the greedy gains agree
+    m = random_system(3)
+    K = m.optimal_gain()
+    q = m.q_matrix(K)
+    basis = Quadratic(m.state_dim, m.action_dim)
+    w = q.to_quadratic_weights(basis)
+    rng = np.random.default_rng(0)
+    S, U = rng.standard_normal((7, m.state_dim)), rng.standard_normal((7, m.action_dim))
+    np.testing.assert_allclose(basis(S, U) @ w, q(S, U), rtol=1e-12)
+    np.testing.assert_allclose(basis.greedy_gain(w), q.greedy_gain(), rtol=1e-10)
+    np.testing.assert_allclose(basis.greedy_gain(w), m.greedy_gain(K), rtol=1e-8)
+    with pytest.raises(ValueError, match=r"basis must have \(state_dim, action_dim\) = \(4, 2\)"):
+        q.to_quadratic_weights(Quadratic(1, 1))
+    with pytest.raises(TypeError, match="basis must be a cvxlspi.bases.Quadratic"):
+        q.to_quadratic_weights("quadratic")
+    with pytest.raises(ValueError, match="c must be 0 for a Quadratic basis without constant"):
+        LQR.thesis_1d().q_matrix(0.5).to_quadratic_weights(Quadratic(1, 1, constant=False))
