@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels of the Gram coordinate-descent solver :mod:`solvers.cd`.
+r"""Compiled (numba) kernels of the Gram coordinate-descent solver :mod:`solvers.cd`.
 
 Everything here works on the Gram statistics ``G = AᵀA``, ``Atb = Aᵀb``, ``bb = bᵀb``
 only; the state of a run is the iterate ``w``, the correlations ``ζ = Aᵀ(b − Aw)`` and

@@ -30,7 +30,10 @@ The corrected Algorithm 1 of the thesis (ERRATA items 8–13), made exact in eve
 
 Status ``optimal`` is returned only when the exact certificate
 :func:`solvers.certificate` (evaluated on ``A`` itself) is ``≤ tol · objective(w)``
-(a *relative* duality gap; default ``tol = 1e-10``). Otherwise the status is
+(a *relative* duality gap; default ``tol = 1e-10``). When the gap is above that but
+below the rounding floor of the certificate itself (``16·eps·F·maxᵢ‖aᵢ‖/λᵢ``; only
+reachable with tiny uniform λ on columns scaled over many orders) the status is
+``optimal_inaccurate`` (``info["certificate_floor"]``). Otherwise the status is
 ``max_iter``, a :class:`~solvers.ConvergenceWarning` is issued and the best iterate is
 returned.
 
@@ -383,6 +386,8 @@ class _Run:
                 return None
             t = beta / np.sqrt(1.0 - nu2)
             x = x_ls - t * z
+            if beta > 1e-6 * np.sqrt(self.bb):
+                x = self._newton_polish(cf, S, x, c, A_S)
             if beta <= 1e-6 * np.sqrt(self.bb):
                 # (near) interpolation: offer the dual points that survive r → 0
                 v = A_S(z)
@@ -394,8 +399,9 @@ class _Run:
                     duals.append(v + (u_mu - A_S(y)))
         else:
             x = sla.cho_solve(cf, self.Atb[S] - 0.5 * c, check_finite=False)
-            r0 = b - A_S(x)
-            x += sla.cho_solve(cf, (A.T @ r0)[S] - 0.5 * c, check_finite=False)
+            for _ in range(2):  # iterative refinement with residuals from A
+                r0 = b - A_S(x)
+                x += sla.cho_solve(cf, (A.T @ r0)[S] - 0.5 * c, check_finite=False)
         bad = x * sgn <= 0
         truncated = bool(np.any(bad))
         wS = w[S]
@@ -410,6 +416,40 @@ class _Run:
         cand = np.zeros(p)
         cand[S] = x
         return cand, duals, truncated
+
+    def _newton_polish(self, cf, S, x, c, A_S, steps=2):
+        """Newton steps on the support with residuals from ``A`` (accuracy beyond the Gram).
+
+        Gradient ``−A_Sᵀr/‖r‖ + c``, Hessian ``(G_SS − ζζᵀ/‖r‖²)/‖r‖`` inverted by
+        Sherman–Morrison on the Cholesky factor of ``G_SS``; a step is kept only if the
+        exact objective decreases.
+        """
+        A, b = self.problem.A, self.problem.b
+
+        def F(xx):
+            r = b - A_S(xx)
+            return float(np.linalg.norm(r)) + float(c @ xx), r
+
+        f0, r = F(x)
+        for _ in range(steps):
+            rho = float(np.linalg.norm(r))
+            if rho <= 0:
+                break
+            zeta = (A.T @ r)[S]
+            grad = -zeta / rho + c
+            q = zeta / rho
+            Gi_g = sla.cho_solve(cf, grad, check_finite=False)
+            Gi_q = sla.cho_solve(cf, q, check_finite=False)
+            den = 1.0 - float(q @ Gi_q)
+            if not (den > 1e-14):
+                break
+            step = rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
+            x_new = x - step
+            f1, r1 = F(x_new)
+            if not (f1 < f0):
+                break
+            x, f0, r = x_new, f1, r1
+        return x
 
     # -- last resort --------------------------------------------------------------------
     def clarabel_fallback(self):
@@ -444,7 +484,9 @@ class _Run:
             obj = cp.sum_squares(resid) + lam @ tpen
         prob = cp.Problem(cp.Minimize(obj), cons)
         try:
-            prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=500)
+            with warnings.catch_warnings():  # the point is certified below, not trusted
+                warnings.simplefilter("ignore")
+                prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=500)
         except Exception as exc:  # a backend failure must not hide the CD result
             self.log(f"clarabel fallback failed: {exc}")
             return None, None
@@ -541,11 +583,36 @@ class _Run:
             return self.finish(K.CONVERGED)
         return self.finish(K.STALLED)
 
+    def certificate_floor(self, w, F) -> float:
+        """Rounding floor of the certificate itself (≈ what it cannot resolve below).
+
+        The dual point is scaled by ``maxᵢ |aᵢᵀr|/λᵢ``; an inner product has absolute error
+        ~eps·‖aᵢ‖‖r‖, so the gap carries a relative error ~eps·maxᵢ ‖aᵢ‖/λᵢ (square-root
+        kinds; ``2‖aᵢ‖‖r‖/λᵢ`` for the LASSO). For SPICE weights this is eps·√n —
+        negligible; for a tiny uniform λ on columns scaled over many orders it is not.
+        """
+        lam = self.lam
+        pos = lam > 0
+        if not np.any(pos):
+            return 0.0
+        norms = np.sqrt(np.maximum(self.diag[pos], 0.0))
+        if self.sqrt:
+            q = float(np.max(norms / lam[pos]))
+        else:
+            nr = float(np.linalg.norm(self.problem.b - self.problem.A @ w))
+            q = float(np.max(2.0 * norms * nr / lam[pos]))
+        return 16.0 * np.finfo(float).eps * F * max(1.0, q)
+
     def finish(self, code) -> dict[str, Any]:
         F, w, dual, gap, phase = self.best
         ok = gap <= self.tol * F
+        floor = self.certificate_floor(w, F)
+        self.floor = floor
         if ok:
             status, raw = Status.OPTIMAL, "converged"
+        elif gap <= floor:
+            # not certified to tol, but below what the certificate itself can resolve
+            status, raw = Status.OPTIMAL_INACCURATE, "certificate_floor"
         else:
             status, raw = Status.MAX_ITER, {K.MAX_SWEEPS: "max_iter", K.STALLED: "stalled"}.get(code, "not_certified")
             hint = (
@@ -571,6 +638,7 @@ class _Run:
             history=self.history,
             strategy=self.opts["strategy"],
             fallback=self.used_fallback,
+            certificate_floor=getattr(self, "floor", 0.0),
         )
         if dual is not None:
             info["dual"] = dual
