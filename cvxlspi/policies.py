@@ -38,7 +38,7 @@ __all__ = [
 
 @dataclass(frozen=True, eq=False)
 class RolloutResult:
-    """Outcome of :meth:`Policy.evaluate`.
+    r"""Outcome of :meth:`Policy.evaluate`.
 
     Attributes
     ----------

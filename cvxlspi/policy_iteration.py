@@ -398,7 +398,10 @@ class LSPI:
         check_basis_matches(self.basis, batch)
         basis_ = copy.deepcopy(self.basis)
         try:
-            basis_.fit(batch.states, batch.actions)
+            # fit on states and next states: Q is evaluated at both (Laplace bounds must cover s')
+            S_all = [batch.states, batch.next_states] + ([batch.next_states2] if batch.next_states2 is not None else [])
+            A_all = np.concatenate([batch.actions] * len(S_all))
+            basis_.fit(np.concatenate(S_all), A_all)
         except ValueError as exc:
             raise ValueError(f"basis does not fit the transitions: {exc}") from None
         self.basis_ = basis_

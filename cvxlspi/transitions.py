@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numbers
 import os
+import zipfile
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -14,6 +15,9 @@ __all__ = ["Transitions", "collect", "FORMAT_VERSION"]
 #: Version of the ``.npz`` layout written by :meth:`Transitions.save`.
 FORMAT_VERSION = 1
 
+#: Default safety cap on the total number of steps of ``collect(..., n_episodes=...)``.
+DEFAULT_MAX_STEPS = 10**6
+
 _FIELDS = ("states", "actions", "rewards", "next_states", "terminated", "truncated")
 
 
@@ -23,8 +27,21 @@ def _readonly(x: np.ndarray) -> np.ndarray:
     return x
 
 
+def _asarray(x, name: str) -> np.ndarray:
+    """``np.asarray`` with a named error for ragged nested sequences and the like."""
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"{name} must be an array, got {type(x).__name__}")
+    try:
+        return np.asarray(x)
+    except (ValueError, TypeError) as exc:  # "setting an array element with a sequence"
+        raise TypeError(
+            f"{name} must be a rectangular array (all rows of the same length), got a ragged "
+            f"{type(x).__name__}"
+        ) from exc
+
+
 def _float_rows(x, name: str, n: int | None = None, dim: int | None = None) -> np.ndarray:
-    arr = np.asarray(x)
+    arr = _asarray(x, name)
     if arr.dtype == object or not (
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
     ):
@@ -45,7 +62,7 @@ def _float_rows(x, name: str, n: int | None = None, dim: int | None = None) -> n
 
 
 def _flags(x, name: str, n: int) -> np.ndarray:
-    arr = np.asarray(x)
+    arr = _asarray(x, name)
     if arr.ndim == 2 and arr.shape[1] == 1:
         arr = arr[:, 0]
     if arr.shape != (n,):
@@ -119,7 +136,7 @@ class Transitions:
         n, ds = S.shape
         if n == 0:
             raise ValueError("states must hold at least one transition, got an empty batch")
-        acts = np.asarray(self.actions)
+        acts = _asarray(self.actions, "actions")
         if np.issubdtype(acts.dtype, np.integer) or acts.dtype == np.bool_:
             if acts.ndim == 2 and acts.shape[1] == 1:
                 acts = acts[:, 0]
@@ -132,7 +149,7 @@ class Transitions:
                 raise ValueError(f"discrete actions must be >= 0, got minimum {acts.min()}")
         else:
             acts = _float_rows(acts, "actions", n=n)
-        R = np.asarray(self.rewards)
+        R = _asarray(self.rewards, "rewards")
         if R.ndim == 2 and R.shape[1] == 1:
             R = R[:, 0]
         if R.ndim != 1:
@@ -176,9 +193,21 @@ class Transitions:
         return int(ends.sum()) + int(not ends[-1])
 
     def __getitem__(self, index) -> "Transitions":
-        """Sub-batch by slice, integer array or boolean mask."""
-        if isinstance(index, numbers.Integral):
-            index = slice(index, index + 1 if index != -1 else None)
+        """Sub-batch by slice, integer array or boolean mask; ``t[i]`` is a batch of one.
+
+        Raises
+        ------
+        IndexError
+            If an integer index is out of range.
+        ValueError
+            If the selection is empty (a batch holds at least one transition).
+        """
+        if isinstance(index, numbers.Integral) and not isinstance(index, (bool, np.bool_)):
+            n = len(self)
+            if not -n <= index < n:
+                raise IndexError(f"index {index} is out of range for Transitions of length {n}")
+            i = int(index) % n
+            index = slice(i, i + 1)
         pick = lambda x: None if x is None else x[index]  # noqa: E731
         return Transitions(*(pick(getattr(self, f)) for f in _FIELDS), next_states2=pick(self.next_states2))
 
@@ -234,15 +263,40 @@ class Transitions:
     def load(cls, path) -> "Transitions":
         """Read a file written by :meth:`save` (``allow_pickle=False``).
 
+        ``path`` may be the one given to :meth:`save`: as ``save`` appends
+        ``.npz`` to a path without it, so does ``load`` when ``path`` itself does
+        not exist but ``path + ".npz"`` does.
+
         Raises
         ------
+        FileNotFoundError
+            If neither ``path`` nor ``path + ".npz"`` exists.
         ValueError
-            If the file lacks a field or has an unknown format version.
+            If the file is not an ``.npz`` archive (e.g. a text, ``.npy`` or
+            pickle file), lacks a field, holds object arrays (they would need
+            pickle), or has a missing, non-scalar or unknown ``format_version``.
         """
-        with np.load(os.fspath(path), allow_pickle=False) as data:
+        path = os.fspath(path)
+        if not path.endswith(".npz") and not os.path.exists(path) and os.path.exists(path + ".npz"):
+            path = path + ".npz"
+        not_ours = f"{path} is not a cvxlspi Transitions .npz file (written by Transitions.save)"
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+            # numpy falls back to unpickling unknown files and then suggests pickle.load()
+            raise ValueError(f"{not_ours}: it is not an .npz archive") from exc
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a plain .npy array
+            raise ValueError(f"{not_ours}: it holds a single array of shape {np.shape(data)}, not an .npz archive")
+        with data:
             if "format_version" not in data.files:
-                raise ValueError(f"{path} is not a Transitions file: no format_version entry")
-            version = int(data["format_version"])
+                raise ValueError(f"{not_ours}: no format_version entry")
+            raw = cls._read(data, "format_version", path)
+            if raw.shape != () or not np.issubdtype(raw.dtype, np.integer):
+                raise ValueError(
+                    f"{not_ours}: format_version must be a scalar integer, got dtype {raw.dtype} "
+                    f"and shape {raw.shape}"
+                )
+            version = int(raw)
             if version != FORMAT_VERSION:
                 raise ValueError(
                     f"unsupported Transitions format_version {version}, expected {FORMAT_VERSION}"
@@ -250,9 +304,19 @@ class Transitions:
             missing = [f for f in _FIELDS if f not in data.files]
             if missing:
                 raise ValueError(f"{path} lacks the field(s) {missing}")
-            fields = {f: data[f] for f in _FIELDS}
-            ns2 = data["next_states2"] if "next_states2" in data.files else None
+            fields = {f: cls._read(data, f, path) for f in _FIELDS}
+            ns2 = cls._read(data, "next_states2", path) if "next_states2" in data.files else None
         return cls(**fields, next_states2=ns2)
+
+    @staticmethod
+    def _read(data, field: str, path: str) -> np.ndarray:
+        try:
+            return data[field]
+        except ValueError as exc:  # object arrays need pickle
+            raise ValueError(
+                f"{path}: field {field!r} holds an object array, which cannot be read with "
+                "allow_pickle=False (Transitions.save never writes pickled data)"
+            ) from exc
 
     def summary(self) -> str:
         """Human-readable overview: sizes, episodes, reward and state ranges."""
@@ -286,17 +350,6 @@ def _positive_int(x, name: str) -> int:
     return int(x)
 
 
-def _has_time_limit(env) -> bool:
-    import gymnasium as gym
-
-    e = env
-    while isinstance(e, gym.Wrapper):
-        if isinstance(e, gym.wrappers.TimeLimit):
-            return True
-        e = e.env
-    return getattr(e, "max_episode_steps", "unknown") is not None
-
-
 def _random_policy(space, rng: np.random.Generator, seed) -> Callable:
     from gymnasium import spaces
 
@@ -317,6 +370,8 @@ def collect(
     policy: Callable | None = None,
     seed: int | None = None,
     double_sample: bool = False,
+    *,
+    max_steps: int = DEFAULT_MAX_STEPS,
 ) -> Transitions:
     """Run a policy in a gymnasium environment and record the transitions.
 
@@ -340,17 +395,27 @@ def collect(
     double_sample : bool, default False
         Also draw ``next_states2`` with ``env.unwrapped.sample_next(s, a, rng)``
         (an independent second next state; ERRATA item 5).
+    max_steps : int, default 10**6
+        Safety cap on the total number of steps when collecting ``n_episodes``
+        (ignored with ``n_steps``, which is its own cap): an env whose episodes
+        never end (e.g. ``LQREnv(max_episode_steps=None)``) raises once the cap
+        is reached instead of looping forever.  Envs without a time limit whose
+        episodes do end (``InvertedPendulum(max_episode_steps=None)`` under a
+        random policy) are fine.  The default keeps the recorded batch to a few
+        hundred MB.
 
     Returns
     -------
     Transitions
+        For a ``Discrete(n, start=s)`` action space the actions are stored as
+        indices ``a - s`` in ``[0, n)`` (the convention of
+        :class:`~cvxlspi.bases.ActionBlocks`); add ``s`` back to step the env.
 
     Raises
     ------
     ValueError
         If not exactly one of ``n_steps``/``n_episodes`` is given, if
-        ``n_episodes`` is asked of an env without a time limit that never
-        terminates (e.g. ``LQREnv`` with ``max_episode_steps=None``), or if
+        ``n_episodes`` episodes did not end within ``max_steps`` steps, or if
         ``double_sample`` is asked of an env without ``sample_next``.
 
     Examples
@@ -374,6 +439,7 @@ def collect(
         n_steps = _positive_int(n_steps, "n_steps")
     else:
         n_episodes = _positive_int(n_episodes, "n_episodes")
+    max_steps = _positive_int(max_steps, "max_steps")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)):
         raise TypeError(f"seed must be an int or None, got {type(seed).__name__}")
     if policy is not None and not callable(policy):
@@ -384,11 +450,6 @@ def collect(
     elif not isinstance(env, gym.Env):
         raise TypeError(f"env must be a gymnasium.Env or an env id string, got {type(env).__name__}")
     try:
-        if n_episodes is not None and not _has_time_limit(env):
-            raise ValueError(
-                "n_episodes needs episodes that end, but the env has max_episode_steps=None "
-                "and no TimeLimit wrapper; use n_steps or set a time limit"
-            )
         sampler = getattr(env.unwrapped, "sample_next", None)
         if double_sample and not callable(sampler):
             raise ValueError(
@@ -402,6 +463,8 @@ def collect(
         if policy is None:
             policy = _random_policy(env.action_space, pol_rng, seed)
         discrete = isinstance(env.action_space, gym.spaces.Discrete)
+        # Discrete(n, start=s): record 0-based indices a - s, as Transitions/ActionBlocks expect
+        start = int(env.action_space.start) if discrete else 0
 
         S, A, R, Sn, Sn2, TE, TR = [], [], [], [], [], [], []
         obs, _ = env.reset(seed=env_seed)
@@ -410,7 +473,7 @@ def collect(
             a = policy(obs)
             obs_next, r, terminated, truncated, _ = env.step(a)
             S.append(np.asarray(obs, dtype=np.float64).reshape(-1))
-            A.append(int(a) if discrete else np.asarray(a, dtype=np.float64).reshape(-1))
+            A.append(int(a) - start if discrete else np.asarray(a, dtype=np.float64).reshape(-1))
             R.append(float(r))
             Sn.append(np.asarray(obs_next, dtype=np.float64).reshape(-1))
             TE.append(bool(terminated))
@@ -425,6 +488,14 @@ def collect(
                 obs, _ = env.reset()
             if n_steps is not None and len(S) >= n_steps:
                 break
+            if n_episodes is not None and len(S) >= max_steps:
+                raise ValueError(
+                    f"collect reached max_steps={max_steps} steps with only {episodes} of "
+                    f"n_episodes={n_episodes} episode(s) finished; the episodes of "
+                    f"{type(env.unwrapped).__name__} may never end (no time limit and no "
+                    "termination, e.g. LQREnv(max_episode_steps=None)): use n_steps, set a time "
+                    "limit, or raise max_steps"
+                )
     finally:
         if owned:
             env.close()

@@ -171,7 +171,7 @@ def history_summary(model) -> dict:
             ch = _get(h, "actions_changed", None)
         if ch is not None:
             changed.append(float(ch))
-    cycle = getattr(model, "cycle_", None)
+    cycle = getattr(model, "cycle_detected_", None)
     if cycle is None:
         cycle = any(bool(_get(h, "cycle", False)) for h in hist)
     return {

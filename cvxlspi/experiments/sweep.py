@@ -180,10 +180,27 @@ class TaskResult:
         return self.error is None
 
 
-def _execute(task: Task, position: int) -> tuple[int, TaskResult]:
+def _blas_limit(n_threads: int | None):
+    """Limit BLAS/OpenMP threads inside a task (threadpoolctl, when installed).
+
+    Multi-threaded OpenBLAS spin-waits badly when workers already occupy every core: a
+    2000 × 401 least-squares solve took 2–8 s with two BLAS threads on a loaded 2-core machine
+    against 0.05 s with one. Tasks are the unit of parallelism here, so one thread each.
+    """
+    if n_threads is None:
+        return contextlib.nullcontext()
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=n_threads)
+
+
+def _execute(task: Task, position: int, blas_threads: int | None = 1) -> tuple[int, TaskResult]:
     t0 = time.perf_counter()
     try:
-        value, error = task.fn(task.config, task.index, task.seeds), None
+        with _blas_limit(blas_threads):
+            value, error = task.fn(task.config, task.index, task.seeds), None
     except Exception:  # a failing configuration is a result, not a crashed sweep
         value, error = None, traceback.format_exc()
     res = TaskResult(task.key, task.index, value, error, time.perf_counter() - t0, os.getpid())
@@ -242,6 +259,7 @@ def run_sweep(
     scheduler=None,
     progress: bool = True,
     desc: str = "sweep",
+    blas_threads: int | None = 1,
 ) -> list[TaskResult]:
     """Run tasks, serially or in parallel, and return their results in task order.
 
@@ -258,6 +276,9 @@ def run_sweep(
         A tqdm bar with the label of the last finished task.
     desc : str
         Progress-bar title.
+    blas_threads : int or None, default 1
+        BLAS threads per task (via threadpoolctl); ``None`` leaves the library default. One
+        thread per task avoids oversubscription (tasks are the unit of parallelism).
 
     Returns
     -------
@@ -294,7 +315,7 @@ def run_sweep(
         if backend == "loky" and n_jobs == 1:
             for i, t in enumerate(tasks):
                 bar.set_postfix_str(t.label or t.key, refresh=False)
-                pos, res = _execute(t, i)
+                pos, res = _execute(t, i, blas_threads)
                 results[pos] = res
                 bar.update(1)
         else:
@@ -302,7 +323,7 @@ def run_sweep(
 
             with _backend_context(backend, n_jobs, scheduler):
                 par = joblib.Parallel(return_as="generator_unordered")
-                for pos, res in par(joblib.delayed(_execute)(t, i) for i, t in enumerate(tasks)):
+                for pos, res in par(joblib.delayed(_execute)(t, i, blas_threads) for i, t in enumerate(tasks)):
                     results[pos] = res
                     bar.set_postfix_str(tasks[pos].label or tasks[pos].key, refresh=False)
                     bar.update(1)
