@@ -245,8 +245,10 @@ def test_collect_errors():
         collect(LQREnv(), n_steps=0)
     with pytest.raises(TypeError, match="n_episodes must be an int, got float"):
         collect(LQREnv(max_episode_steps=3), n_episodes=2.0)
-    with pytest.raises(ValueError, match="n_episodes needs episodes that end"):
-        collect(LQREnv(), n_episodes=2)
+    with pytest.raises(ValueError, match=r"collect reached max_steps=50 steps with only 0 of n_episodes=2"):
+        collect(LQREnv(), n_episodes=2, max_steps=50)
+    with pytest.raises(ValueError, match="max_steps must be >= 1, got 0"):
+        collect(LQREnv(max_episode_steps=3), n_episodes=2, max_steps=0)
     with pytest.raises(ValueError, match="double_sample=True needs env.unwrapped.sample_next"):
         collect(CartPoleBalance(), n_steps=5, double_sample=True)
     with pytest.raises(TypeError, match="env must be a gymnasium.Env or an env id string, got int"):
@@ -255,3 +257,99 @@ def test_collect_errors():
         collect(LQREnv(), n_steps=5, policy=3)
     with pytest.raises(gym.error.Error):
         collect("cvxlspi/NoSuchEnv-v0", n_steps=5)
+
+
+# ------------------------------------------------------------ review fixes
+def test_collect_n_episodes_without_time_limit_when_episodes_end():
+    # random pendulum episodes fail after a few steps: no time limit is needed
+    t = collect(InvertedPendulum(max_episode_steps=None), n_episodes=20, seed=0)
+    assert t.terminated.sum() == 20 and t.truncated.sum() == 0 and t.terminated[-1]
+    assert len(t) < 20 * 100
+
+
+class _NeverEnds(gym.Env):
+    """No max_episode_steps attribute, never terminates (used to slip through a pre-check)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1), {}
+
+    def step(self, action):
+        return np.zeros(1), 0.0, False, False, {}
+
+
+def test_collect_max_steps_caps_endless_episodes():
+    with pytest.raises(ValueError, match=r"max_steps=200 steps with only 0 of n_episodes=1 episode\(s\) finished; the episodes of _NeverEnds"):
+        collect(_NeverEnds(), n_episodes=1, max_steps=200)
+    # the cap does not limit n_steps
+    assert len(collect(_NeverEnds(), n_steps=300, max_steps=200)) == 300
+    # a cap that is large enough is not hit
+    t = collect(LQREnv(max_episode_steps=10), n_episodes=3, max_steps=30)
+    assert len(t) == 30 and t.truncated.sum() == 3
+
+
+class _ShiftedDiscrete(_NeverEnds):
+    action_space = gym.spaces.Discrete(3, start=5)
+
+    def step(self, action):
+        if action not in self.action_space:
+            raise ValueError(f"bad action {action}")
+        return np.array([float(action)]), 0.0, False, False, {}
+
+
+def test_collect_discrete_start_stores_indices():
+    t = collect(_ShiftedDiscrete(), n_steps=300, seed=0)
+    assert t.discrete and set(np.unique(t.actions)) == {0, 1, 2}
+    # the env received a = index + start (its next state records the action it got)
+    np.testing.assert_array_equal(t.next_states[:, 0], t.actions + 5)
+    t = collect(_ShiftedDiscrete(), n_steps=5, policy=lambda obs: 7)
+    np.testing.assert_array_equal(t.actions, [2] * 5)
+
+
+def test_validation_of_ragged_and_index_errors():
+    good = make()
+    ragged = [[0.0, 1.0], [2.0], [3.0, 4.0], [5.0, 6.0], [7.0, 8.0]]
+    with pytest.raises(TypeError, match=r"states must be a rectangular array"):
+        make(states=ragged)
+    with pytest.raises(TypeError, match=r"next_states must be a rectangular array"):
+        make(next_states=ragged)
+    with pytest.raises(TypeError, match=r"actions must be a rectangular array"):
+        make(discrete=False, actions=[[0.0], [1.0, 2.0], [0.0], [0.0], [0.0]])
+    with pytest.raises(IndexError, match="index 10 is out of range for Transitions of length 5"):
+        good[10]
+    with pytest.raises(IndexError, match="index -6 is out of range"):
+        good[-6]
+    np.testing.assert_array_equal(good[-2].states, good.states[3:4])
+    np.testing.assert_array_equal(good[np.int64(4)].states, good.states[4:5])
+
+
+def test_load_non_npz_and_bad_version_files(tmp_path):
+    t = make()
+    fields = {f: getattr(t, f) for f in ("states", "actions", "rewards", "next_states", "terminated", "truncated")}
+    (tmp_path / "text.npz").write_text("hello, not an archive\n")
+    with pytest.raises(ValueError, match=r"is not a cvxlspi Transitions .npz file") as exc:
+        Transitions.load(tmp_path / "text.npz")
+    assert "pickle.load" not in str(exc.value)
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    with pytest.raises(ValueError, match=r"is not a cvxlspi Transitions .npz file .* single array"):
+        Transitions.load(tmp_path / "array.npy")
+    np.savez(tmp_path / "vec.npz", format_version=np.array([1, 1]), **fields)
+    with pytest.raises(ValueError, match=r"format_version must be a scalar integer, got dtype int64 and shape \(2,\)"):
+        Transitions.load(tmp_path / "vec.npz")
+    np.savez(tmp_path / "str.npz", format_version="1", **fields)
+    with pytest.raises(ValueError, match=r"format_version must be a scalar integer"):
+        Transitions.load(tmp_path / "str.npz")
+    with pytest.raises(FileNotFoundError):
+        Transitions.load(tmp_path / "missing")
+
+
+def test_load_accepts_the_path_given_to_save(tmp_path):
+    t = make()
+    written = t.save(tmp_path / "batch")
+    assert written.endswith("batch.npz")
+    back = Transitions.load(tmp_path / "batch")  # same path as save: .npz appended
+    np.testing.assert_array_equal(back.states, t.states)
+    np.testing.assert_array_equal(Transitions.load(written).actions, t.actions)
