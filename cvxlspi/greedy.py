@@ -179,6 +179,11 @@ class GreedyStep:
             else:
                 cand = check_matrix(actions, "actions", n_cols=da, cols_label="action_dim", allow_empty=False)
         self.candidates = cand
+        # a basis with its own (cheaper, e.g. low-rank Laplace) q_grid uses it even when the LSPI
+        # loop offers a cached state factor; others use (state_factor * w) @ action_factor.T
+        from cvxlspi.bases import Basis
+
+        self._own_q_grid = type(basis).q_grid is not Basis.q_grid and not discrete
         if method != "naive":
             self._af = None if discrete else np.ascontiguousarray(basis.action_factor(cand).T)
 
@@ -208,7 +213,7 @@ class GreedyStep:
             else:
                 Q = self.basis.q_values(w, states)
             return Q if self.candidates.size == self.basis.n_actions else Q[:, self.candidates]
-        if state_factor is None:
+        if state_factor is None or (self._own_q_grid and states is not None):
             return self.basis.q_grid(w, states, self.candidates)
         return (state_factor * w) @ self._af
 

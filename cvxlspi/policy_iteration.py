@@ -442,7 +442,8 @@ class LSPI:
                 else:
                     idx_new = step.indices(w, S1, state_factor=data.next_state_factor(1))
                     b1 = step.candidates[idx_new]
-                    b2 = step.candidates[step.indices(w, S2, state_factor=data.next_state_factor(2))] if double else None
+                    idx2 = step.indices(w, S2, state_factor=data.next_state_factor(2)) if double else None
+                    b2 = step.candidates[idx2] if double else None
             except GreedyStepUndefined as exc:
                 self._finish(w, k, sol, converged=False)
                 raise GreedyStepUndefined(f"LSPI iteration {k}: {exc}") from None
@@ -467,7 +468,7 @@ class LSPI:
             # cycle detection (chattering): the new policy equals a non-consecutive earlier one
             cycle = None
             if idx_new is not None:
-                sig = _signature(idx_new if not double else np.concatenate([idx_new, step.indices(w, S2, data.next_state_factor(2))]))
+                sig = _signature(idx_new if not double else np.concatenate([idx_new, idx2]))
                 if sig in seen and changed > 0:
                     cycle = k - seen[sig]
                 seen[sig] = k

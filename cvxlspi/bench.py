@@ -1,0 +1,214 @@
+"""The ``pi`` benchmark: policy-iteration fit times on the thesis' configurations and the
+separable-vs-naive greedy speed-up, measured side by side in one run, written as JSON.
+
+Run as ``cvxlspi bench pi [--quick] [--out FILE]`` or ``python -m cvxlspi.bench``.
+
+Configurations (thesis §6.1.2 and §6.2):
+
+- 1-D LQR, one 2000-step random-action trajectory: LSPI (LSTD-Q + ridge λ = 0.01, the
+  thesis' best ℓ2 setting) with 100 / 200 / 500 Gaussian RBFs; BRPI + weighted
+  square-root LASSO (WL1) with 26 / 101 / 401 Laplace features (M = 5, 10, 20);
+  greedy step on the 201-point action grid.
+- CartPoleBalance, 200 random episodes (~4400 transitions): BRPI + WL1 with 202 / 802
+  Laplace features (``ActionBlocks(Laplace(M=10 | 20), 2)``), LSPI + ridge λ = 0.1 with
+  200 / 400 / 800 RBFs (``ActionBlocks(GaussianRBF(100 | 200 | 400 centers,
+  constant=False), 2)``).
+- Greedy step, n = 2000 states, 201 actions, p = 401 (Laplace M = 20 on (s, a)): the
+  separable route (``basis.q_grid``, and the LSPI path with the cached state factor)
+  against building every feature vector (``method="naive"``).
+
+Every fit reports its iterations, convergence and the time split features / solve / greedy
+from :attr:`cvxlspi.LSPI.history_`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+import warnings
+
+import numpy as np
+
+__all__ = ["run_pi_bench", "main"]
+
+
+def _lqr_data(seed=0):
+    from cvxlspi.envs.lqr_env import LQREnv
+    from cvxlspi.transitions import collect
+
+    return collect(LQREnv(), n_steps=2000, seed=seed)
+
+
+def _cartpole_data(seed=0):
+    from cvxlspi.transitions import collect
+
+    return collect("cvxlspi/CartPoleBalance-v0", n_episodes=200, seed=seed)
+
+
+def _configs(quick: bool):
+    from cvxlspi.bases import ActionBlocks, GaussianRBF, Laplace
+
+    lqr_rbf = [100] if quick else [100, 200, 500]
+    lqr_lap = [5] if quick else [5, 10, 20]
+    cp_lap = [10] if quick else [10, 20]
+    cp_rbf = [100] if quick else [100, 200, 400]
+    out = []
+    for n in lqr_rbf:
+        out.append(("lqr", f"GaussianRBF x{n}", lambda n=n: GaussianRBF.uniform(n, low=[-8, -4], high=[8, 4], seed=0),
+                    dict(evaluation="lstdq", regularizer="ridge", lam=0.01, solver="closed-form", gamma=0.99)))
+    for M in lqr_lap:
+        out.append(("lqr", f"Laplace M={M}", lambda M=M: Laplace(M=M),
+                    dict(evaluation="brm", regularizer="wsqrt-lasso", solver="cd", gamma=0.99)))
+    for M in cp_lap:
+        out.append(("cartpole", f"ActionBlocks(Laplace M={M})", lambda M=M: ActionBlocks(Laplace(M=M), 2),
+                    dict(evaluation="brm", regularizer="wsqrt-lasso", solver="cd", gamma=0.95, terminal="bootstrap")))
+    for n in cp_rbf:
+        out.append(("cartpole", f"ActionBlocks(GaussianRBF x{n})",
+                    lambda n=n: ActionBlocks(GaussianRBF.uniform(n, low=[-0.25, -3.0], high=[0.25, 3.0], seed=0,
+                                                                 constant=False, action_dim=0), 2),
+                    dict(evaluation="lstdq", regularizer="ridge", lam=0.1, solver="closed-form", gamma=0.95)))
+    return out
+
+
+def _fit_one(env, name, make_basis, kw, data, max_iter):
+    from cvxlspi.policy_iteration import LSPI
+
+    model = LSPI(make_basis(), max_iter=max_iter, **kw)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit(data)
+    total = time.perf_counter() - t0
+    h = model.history_
+    return {
+        "env": env,
+        "basis": name,
+        "n_features": int(model.n_features_),
+        "n_samples": int(len(data.rewards)),
+        **{k: v for k, v in kw.items()},
+        "iterations": int(model.n_iter_),
+        "converged": bool(model.converged_),
+        "cycle_detected": bool(model.cycle_detected_),
+        "fit_time": total,
+        "time_features": float(sum(r.time_features for r in h)),
+        "time_solve": float(sum(r.time_solve for r in h)),
+        "time_greedy": float(sum(r.time_greedy for r in h)),
+        "time_per_iteration": total / max(1, model.n_iter_),
+        "last_changed_share": float(h[-1].changed),
+    }
+
+
+def _best_of(fn, repeat):
+    best = np.inf
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _greedy_ratio(quick: bool):
+    from cvxlspi.bases import Laplace
+    from cvxlspi.greedy import GreedyStep, action_grid
+
+    n = 200 if quick else 2000
+    rng = np.random.default_rng(0)
+    S = rng.uniform(-5, 5, (n, 1))
+    A = rng.uniform(-3.3, 3.3, (n, 1))
+    basis = Laplace(M=20).fit(np.vstack([S, [[6.0]]]), np.vstack([A, [[3.5]]]))
+    w = rng.standard_normal(basis.n_features)
+    grid = action_grid()  # 201 points in [-3, 3]
+    sep = GreedyStep(basis, actions=grid, method="grid")
+    naive = GreedyStep(basis, actions=grid, method="naive")
+    sf = basis.state_factor(S)
+    t_sep, i_sep = _best_of(lambda: sep.indices(w, S), 5)
+    t_cached, i_cached = _best_of(lambda: sep.indices(w, None, state_factor=sf), 5)
+    t_naive, i_naive = _best_of(lambda: naive.indices(w, S), 1 if not quick else 2)
+    return {
+        "n_states": n,
+        "n_actions": int(len(grid)),
+        "n_features": int(basis.n_features),
+        "time_separable_q_grid": t_sep,
+        "time_separable_cached_state_factor": t_cached,
+        "time_naive_all_features": t_naive,
+        "ratio_naive_over_separable": t_naive / t_sep,
+        "ratio_naive_over_cached": t_naive / t_cached,
+        "same_actions": bool(np.array_equal(i_sep, i_naive) and np.array_equal(i_cached, i_naive)),
+    }
+
+
+def run_pi_bench(quick: bool = False, out=None) -> dict:
+    """Run the ``pi`` benchmark; return the results and write them as JSON to ``out`` (if given).
+
+    Parameters
+    ----------
+    quick : bool, default False
+        Small sizes (one configuration per family, n = 200 for the greedy ratio, 5 iterations).
+    out : str or path-like, optional
+        JSON output path.
+
+    Returns
+    -------
+    dict
+        ``{"meta": ..., "fits": [...], "greedy": {...}}``.
+    """
+    import cvxlspi
+
+    max_iter = 5 if quick else 20
+    data = {"lqr": _lqr_data(), "cartpole": _cartpole_data()}
+    fits = [_fit_one(env, name, make, kw, data[env], max_iter) for env, name, make, kw in _configs(quick)]
+    greedy = _greedy_ratio(quick)
+    result = {
+        "meta": {
+            "benchmark": "pi",
+            "quick": bool(quick),
+            "max_iter": max_iter,
+            "cvxlspi": cvxlspi.__version__,
+            "numpy": np.__version__,
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+        },
+        "fits": fits,
+        "greedy": greedy,
+    }
+    if out is not None:
+        with open(out, "w", encoding="utf-8") as fh:
+            json.dump(result, fh, indent=1)
+    return result
+
+
+def _print(result: dict) -> None:
+    head = f"{'env':9s} {'basis':30s} {'p':>4s} {'N':>5s} {'eval':6s} {'reg':11s} {'solver':11s} {'it':>3s} " \
+           f"{'conv':>4s} {'fit s':>7s} {'feat s':>7s} {'solve s':>7s} {'greedy s':>8s}"
+    print(head)
+    print("-" * len(head))
+    for f in result["fits"]:
+        print(f"{f['env']:9s} {f['basis']:30s} {f['n_features']:4d} {f['n_samples']:5d} {f['evaluation']:6s} "
+              f"{f['regularizer']:11s} {f['solver']:11s} {f['iterations']:3d} {str(f['converged'])[0]:>4s} "
+              f"{f['fit_time']:7.3f} {f['time_features']:7.3f} {f['time_solve']:7.3f} {f['time_greedy']:8.4f}")
+    g = result["greedy"]
+    print(f"\ngreedy step, n={g['n_states']} states x {g['n_actions']} actions, p={g['n_features']}: "
+          f"separable {g['time_separable_q_grid'] * 1e3:.1f} ms, cached state factor "
+          f"{g['time_separable_cached_state_factor'] * 1e3:.1f} ms, naive {g['time_naive_all_features']:.2f} s "
+          f"-> {g['ratio_naive_over_separable']:.0f}x / {g['ratio_naive_over_cached']:.0f}x faster "
+          f"(same actions: {g['same_actions']})")
+
+
+def main(argv=None) -> int:
+    """Command-line entry: ``cvxlspi bench pi [--quick] [--out FILE]``; returns 0."""
+    parser = argparse.ArgumentParser(prog="cvxlspi bench pi", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes")
+    parser.add_argument("--out", default=None, help="JSON output path (default: bench_pi.json)")
+    args = parser.parse_args(argv)
+    out = args.out or ("bench_pi_quick.json" if args.quick else "bench_pi.json")
+    result = run_pi_bench(quick=args.quick, out=out)
+    _print(result)
+    print(f"\nwrote {out}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
