@@ -203,6 +203,11 @@ def lqr_task(cfg: LQRConfig, index: int, seeds: TaskSeeds) -> dict:
     the fitted gain and the exact cost gap when the policy is linear in s, the gain per
     iteration (quadratic basis), zeros of w, and the time split.
     """
+    return lqr_fit(cfg, index, seeds)[0]
+
+
+def lqr_fit(cfg: LQRConfig, index: int, seeds: TaskSeeds):
+    """:func:`lqr_task` that also returns the fitted :class:`~cvxlspi.LSPI` model: ``(summary, model)``."""
     model_lqr, K_star = oracle()
     t0 = time.perf_counter()
     data = lqr_dataset(cfg.n_samples, seeds.named(DATA_KEY), cfg.evaluation == "brm-double")
@@ -243,7 +248,7 @@ def lqr_task(cfg: LQRConfig, index: int, seeds: TaskSeeds) -> dict:
     else:
         out["finite_value"], out["cost_gap"] = None, None
     out["time"] = {"data": round(t_data, 4), "fit": round(t_fit, 4), **out.pop("time_split")}
-    return out
+    return out, model
 
 
 # ---------------------------------------------------------------------------- the grid
@@ -493,6 +498,7 @@ def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str
               sweep_wall_time_s=round(t_sweep, 2), task_time_s=round(task_time, 2),
               task_time_by_basis_s={k: round(v, 2) for k, v in sorted(by_basis.items(), key=lambda kv: -kv[1])},
               failures=failures, n_jobs=n_jobs, backend=backend)
+    out.stage("lqr", wall_time_s=round(time.perf_counter() - t0, 2))  # updated after the outputs
     out.write_json("lqr_runs.json", [{"config": dataclasses.asdict(unique[(r.key, r.index)]), "index": r.index,
                                       "result": r.value, "error": r.error, "wall_time_s": r.wall_time}
                                      for r in res], "Raw summaries of every §6.1 run", "lqr")

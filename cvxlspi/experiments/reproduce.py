@@ -1,0 +1,335 @@
+r"""``cvxlspi reproduce`` and ``cvxlspi run``: thesis chapter 6 in one call, or one configuration.
+
+>>> from cvxlspi.experiments import reproduce
+>>> info = reproduce("lqr", quick=True, out="results", progress=False)    # doctest: +SKIP
+>>> info["files"]                                                         # doctest: +SKIP
+
+:func:`reproduce` runs the §6.1 (LQR) and/or §6.2 (Cart-Pole) sweeps
+(:mod:`cvxlspi.experiments.lqr`, :mod:`cvxlspi.experiments.cartpole`), writes their figures and
+tables, ``comparison.md`` (our numbers next to the thesis') and ``manifest.json`` (configuration,
+seeds, package versions and wall time of every file). :func:`run_one` fits a single configuration
+and returns a JSON-able summary.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cvxlspi.experiments.config import CartPoleConfig, LQRConfig, config_to_dict
+from cvxlspi.experiments.report import THESIS, OutputDir, jsonable, markdown_table
+from cvxlspi.experiments.sweep import BACKENDS, TaskSeeds
+
+__all__ = ["reproduce", "run_one", "write_comparison"]
+
+WHICH = ("all", "lqr", "cartpole")
+
+
+def _check_int(value, name, minimum):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+@contextlib.contextmanager
+def _scheduler(backend: str, scheduler, n_jobs: int):
+    """One dask client for all sweeps of a run (a local cluster when no address is given)."""
+    if backend != "dask":
+        yield None
+        return
+    from cvxlspi.experiments.sweep import _import_dask
+
+    distributed = _import_dask()
+    if isinstance(scheduler, distributed.Client):
+        yield scheduler
+        return
+    with contextlib.ExitStack() as stack:
+        if scheduler is None:
+            cluster = stack.enter_context(distributed.LocalCluster(
+                n_workers=max(n_jobs, 1), threads_per_worker=1, processes=True, dashboard_address=None))
+            client = stack.enter_context(distributed.Client(cluster))
+        else:
+            client = stack.enter_context(distributed.Client(scheduler))
+        yield client
+
+
+def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: int = 1, backend: str = "loky",
+              scheduler=None, seed: int = 0, progress: bool = True) -> dict:
+    """Regenerate the figures and tables of thesis chapter 6.
+
+    Parameters
+    ----------
+    which : {"all", "lqr", "cartpole"}
+    quick : bool, default False
+        Reduced budgets (fewer data sets, settings and iterations; the same files) for a smoke run.
+    out : str or Path, default "results"
+        Output directory (created). Running ``lqr`` and ``cartpole`` separately into the same
+        directory accumulates (the manifest and ``comparison.md`` cover both).
+    n_jobs : int, default 1
+        Parallel workers (``-1``: all cores).
+    backend : {"loky", "dask"}
+    scheduler : str, optional
+        dask scheduler address (``tcp://host:8786``); default a local cluster of ``n_jobs`` workers.
+    seed : int, default 0
+        Base seed; every data set, RBF placement and test episode derives from it
+        (:func:`cvxlspi.experiments.sweep.derive_seed`), independently of ``n_jobs``.
+    progress : bool, default True
+        tqdm progress bars.
+
+    Returns
+    -------
+    dict
+        ``out`` (the directory), ``files`` (names written), ``summary`` (headline numbers per
+        part, as in ``comparison.md``), ``wall_time_s`` (total and per part).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Bad arguments; ``ImportError`` naming ``cvxlspi[dask]`` if dask is requested but missing.
+    """
+    if not isinstance(which, str) or which not in WHICH:
+        raise ValueError(f"which must be one of {WHICH}, got {which!r}")
+    if not isinstance(quick, (bool, np.bool_)):
+        raise TypeError(f"quick must be a bool, got {type(quick).__name__}")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)):
+        raise TypeError(f"n_jobs must be an int, got {type(n_jobs).__name__} {n_jobs!r}")
+    if n_jobs == 0 or n_jobs < -1:
+        raise ValueError(f"n_jobs must be >= 1 or -1 (all cores), got {n_jobs}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if scheduler is not None and backend != "dask":
+        raise ValueError(f"scheduler is only used with backend='dask', got backend={backend!r}")
+    seed = _check_int(seed, "seed", 0)
+    if not isinstance(out, (str, Path)):
+        raise TypeError(f"out must be a str or Path, got {type(out).__name__}")
+    from cvxlspi.experiments.cartpole import CartPoleBudget, run_cartpole
+    from cvxlspi.experiments.lqr import LQRBudget, run_lqr
+
+    t0 = time.perf_counter()
+    run_info = {"which": which, "quick": bool(quick), "seed": seed, "n_jobs": int(n_jobs), "backend": backend,
+                "scheduler": None if scheduler is None else str(scheduler)}
+    od = OutputDir(out, run_info=run_info)
+    summary_path = od.path / "summary.json"
+    summaries = {}
+    if summary_path.exists():
+        with contextlib.suppress(OSError, ValueError):
+            summaries = json.loads(summary_path.read_text(encoding="utf-8")).get("parts", {})
+    walls = {}
+    with _scheduler(backend, scheduler, n_jobs if n_jobs > 0 else 2) as client:
+        kw = dict(seed=seed, n_jobs=n_jobs, backend=backend, scheduler=client, progress=progress)
+        if which in ("all", "lqr"):
+            budget = LQRBudget.quick() if quick else LQRBudget.full()
+            summaries["lqr"] = {"quick": bool(quick), "seed": seed, **run_lqr(od, budget, **kw)}
+            walls["lqr"] = summaries["lqr"]["wall_time_s"]
+        if which in ("all", "cartpole"):
+            budget = CartPoleBudget.quick() if quick else CartPoleBudget.full()
+            summaries["cartpole"] = {"quick": bool(quick), "seed": seed, **run_cartpole(od, budget, **kw)}
+            walls["cartpole"] = summaries["cartpole"]["wall_time_s"]
+    walls["total"] = round(time.perf_counter() - t0, 2)
+    od.stage("reproduce", wall_time_s=walls)
+    write_comparison(od, summaries)
+    od.write_json("summary.json", {"parts": summaries}, "Headline numbers of each part (input of comparison.md)",
+                  "reproduce")
+    od.write_manifest()
+    return {"out": str(od.path), "files": sorted(od.files) + ["manifest.json"], "summary": jsonable(summaries),
+            "wall_time_s": walls}
+
+
+# ----------------------------------------------------------------------------------------- comparison
+def _fmt(x, digits=4):
+    if x is None:
+        return "n/a"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
+    return str(x)
+
+
+def _lqr_comparison(s: dict) -> str:
+    ex = s.get("exact", {})
+    lspi, brpi, ds = ex.get("LSPI", {}), ex.get("BRPI", {}), ex.get("BRPI-DS", {})
+    per = lspi.get("per_iter_mean", [])
+    sp = s.get("sparsity", {})
+    rows = [
+        {"quantity": "optimal gain L* (a = −L s)", "thesis": "0.535", "ours": f"{s['K_star']:.10f} (oracle, DARE)",
+         "agreement / why not": "agrees (ERRATA 23)"},
+        {"quantity": "LSPI, exact basis: gain after iterations 1, 2, 3 (mean)", "thesis": "converges in two iterations (Fig 6.1)",
+         "ours": ", ".join(f"{g:.4f}" for g in per[:3]) + f"; final {_fmt(lspi.get('final_mean'))} ± {_fmt(lspi.get('final_sd'), 2)} "
+                 f"over {lspi.get('n')} data sets",
+         "agreement / why not": "roughly: after 2 iterations L is still ~3% high, within 1e-3 after "
+                                f"{_fmt(lspi.get('iters_to_1e-3'), 3)} on average (Newton-type PI from L0 = 0: 0.750, "
+                                "0.551, 0.535; ERRATA 24)"},
+        {"quantity": "BRPI, exact basis: final gain", "thesis": "(not stated; Fig 6.1 shows the same convergence)",
+         "ours": f"{_fmt(brpi.get('final_mean'))} ± {_fmt(brpi.get('final_sd'), 2)}",
+         "agreement / why not": "BRPI is biased under noise: population limit 0.5471, +2.2% (ERRATA 5, 24); the "
+                                f"double-sampled BRM gives {_fmt(ds.get('final_mean'))}"},
+        {"quantity": "state / action range of one data set", "thesis": "about [−6, 6] / [−3, 3] (Fig 6.2)",
+         "ours": "[{:.2f}, {:.2f}] / [{:.2f}, {:.2f}]".format(*s["ranges"]["state"], *s["ranges"]["action"]),
+         "agreement / why not": "agrees (random data)"},
+        {"quantity": "best LSPI + RBF settings (by mean policy error)", "thesis": "L2-0.01-500; L1-0.01-500 (Fig 6.3)",
+         "ours": "; ".join(f"{v.split(' ', 1)[1]}" for k, v in sorted(s.get("best_rbf", {}).items())),
+         "agreement / why not": "selection criterion (we rank by the mean error over data sets, the thesis "
+                                "apparently by the best), RBF width and the λ scale (per-sample mean) are not "
+                                "given by the thesis"},
+        {"quantity": "best BRPI + Laplace settings", "thesis": "None and WL1 good, L1 fluctuates (Fig 6.4)",
+         "ours": "; ".join(f"{v.split(' ', 1)[1]}" for k, v in sorted(s.get("best_laplace", {}).items())),
+         "agreement / why not": "see lqr_policy_error.md for every setting"},
+        {"quantity": "BRPI, 401 Laplace, unregularized", "thesis": "cannot handle it (Fig 6.5)",
+         "ours": f"mean policy error {_fmt(s.get('laplace401_error_mean'))}", "agreement / why not":
+         "compare with the regularized rows of lqr_policy_error.md"},
+        {"quantity": "zeros of w, WL1 BRPI, 901 Laplace (M = 30)", "thesis": "~555 of 901",
+         "ours": f"{_fmt(sp.get('zeros_mean'))} of {sp.get('n_features')} (range {sp.get('zeros_min')}–{sp.get('zeros_max')}, "
+                 f"{sp.get('n_datasets')} data sets)",
+         "agreement / why not": "same order; the count depends on the data set, the zero threshold and on "
+                                "whether PI converged (M = 30 is outside the thesis' M ∈ {5, 10, 20}, ERRATA 17)"},
+    ]
+    return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"])
+
+
+def _cartpole_comparison(s: dict) -> str:
+    t = s.get("table61", {})
+    rows = [
+        {"quantity": "samples from 200 random episodes", "thesis": "about 4100",
+         "ours": _fmt(s.get("samples_mean")), "agreement / why not": "12° termination gives ≈4430 (15° ≈4920): the "
+         "thesis' 15° is probably a typo (ERRATA 25)"},
+        {"quantity": "Table 6.1 marks", "thesis": "see table6_1.md", "ours": f"{t.get('agree')}/{t.get('compared')} cells "
+         "agree", "agreement / why not": "γ, terminal handling, test protocol and the λ scale are not given "
+         "(ERRATA 26); PI often chatters (cycles/non-convergence are reported per run)"},
+    ]
+    fig = {r["setting"]: r for r in s.get("fig66", {}).get("settings", [])}
+    for name, claim in THESIS["fig66"].items():
+        r = fig.get(name)
+        ours = ("not re-run: failed the screen" if r is None else
+                f"{r['completed200']}/{r['datasets']} completed, median {r['median_of_medians']:.0f}")
+        rows.append({"quantity": f"Fig 6.6: {name}", "thesis": f"{claim['completed']}/10 completed"
+                     + (f", median {claim['median']}" if "median" in claim else ""), "ours": ours,
+                     "agreement / why not": "random data sets and test starts; completion = any of our test episodes "
+                     "balances 200 steps"})
+    for a in s.get("ablation", {}).get("totals", []):
+        rows.append({"quantity": f"open choice: γ = {a['gamma']}, terminal = {a['terminal']}", "thesis": "not given",
+                     "ours": f"{a['success200']}/{a['runs']} runs succeed (200), {a['success500']} reach 500; "
+                             f"median {a['median_steps']:.0f} steps", "agreement / why not": "cartpole_ablation.md"})
+    return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"])
+
+
+def write_comparison(od: OutputDir, summaries: dict) -> Path:
+    """Write ``comparison.md``: the thesis' published numbers next to ours, with the reasons they differ."""
+    parts = ["# Thesis chapter 6 vs this reproduction\n",
+             "Our runs use the corrected math (ERRATA.md). Where a number differs, the last column says why "
+             "(or which unstated choice it depends on).\n"]
+    for name, title, fn in (("lqr", "§6.1 discounted LQR (1-D)", _lqr_comparison),
+                            ("cartpole", "§6.2 Cart-Pole", _cartpole_comparison)):
+        if name in summaries:
+            s = summaries[name]
+            budget = "quick (reduced budgets)" if s.get("quick") else "full budgets"
+            parts.append(f"\n## {title} — {budget}, seed {s.get('seed')}, {s.get('wall_time_s')} s\n\n")
+            parts.append(fn(s))
+            if s.get("failures"):
+                parts.append(f"\n{len(s['failures'])} runs raised errors (listed in manifest.json).\n")
+    return od.write_markdown("comparison.md", "".join(parts), "Thesis numbers next to ours", "reproduce")
+
+
+# ----------------------------------------------------------------------------------------- one run
+def _parse_basis(spec: str, env: str) -> tuple[str, int]:
+    if not isinstance(spec, str):
+        raise TypeError(f"basis must be a str such as 'quadratic', 'rbf:100' or 'laplace:10', got {type(spec).__name__}")
+    name, _, num = spec.partition(":")
+    name = name.strip().lower()
+    if name == "quadratic" and not num:
+        return name, 0
+    if name not in ("rbf", "laplace") or not num.strip().isdigit():
+        raise ValueError(f"basis must be 'quadratic', 'rbf:<centers>' or 'laplace:<M>', got {spec!r}")
+    return name, int(num)
+
+
+def _config_from_options(opts: dict):
+    opts = dict(opts)
+    env = opts.pop("env", "lqr")
+    seed = opts.pop("seed", 0)
+    basis = opts.pop("basis", "quadratic")
+    fields = {k: v for k, v in opts.items() if v is not None}
+    fields.pop("quiet", None)
+    if fields.get("solver") is None:
+        fields["solver"] = "auto"
+    cls = {"lqr": LQRConfig, "cartpole": CartPoleConfig}.get(env)
+    if cls is not None:
+        known = {f.name for f in dataclasses.fields(cls)} | {"terminal"}
+        unknown = sorted(set(fields) - known)
+        if unknown:
+            raise ValueError(f"unknown option(s) {unknown} for env={env!r}; expected some of {sorted(known)}")
+    if env == "lqr":
+        name, n = _parse_basis(basis, env)
+        fields.pop("terminal", None)  # the LQR never terminates
+        return LQRConfig(basis=name, size=n, **fields), seed
+    if env == "cartpole":
+        name, n = _parse_basis(basis, env)
+        if name == "quadratic":
+            raise ValueError("basis 'quadratic' is for the LQR; use 'rbf:<centers>' or 'laplace:<M>' for cartpole")
+        size = 2 * n if name == "rbf" else 2 * (n * n + 1)  # features: 2 action blocks
+        return CartPoleConfig(basis=name, size=size, **fields), seed
+    raise ValueError(f"env must be 'lqr' or 'cartpole' (the thesis' experiments), got {env!r}")
+
+
+def run_one(config, save=None, seed: int | None = None, index: int = 0) -> dict:
+    """Fit one configuration on one data set and summarise it (``cvxlspi run``).
+
+    Parameters
+    ----------
+    config : LQRConfig or CartPoleConfig or dict
+        A configuration, or the ``cvxlspi run`` options: ``env`` ("lqr" | "cartpole"),
+        ``evaluation``, ``basis`` ("quadratic", "rbf:<centers>", "laplace:<M>"; for Cart-Pole the
+        number is per action block), ``regularizer``, ``lam``, ``solver`` (None: closed form for
+        none/ridge, "cd" otherwise), ``gamma`` (None: 0.99 LQR / 0.95 Cart-Pole), ``terminal``,
+        ``max_iter``, ``seed``.
+    save : str or Path, optional
+        Write ``{"summary": ..., "model": LSPI.to_dict()}`` (weights, basis, history) as JSON.
+    seed : int, optional
+        Base seed (overrides ``config["seed"]``; default 0). Data set ``index`` of that seed is
+        the one ``reproduce`` uses.
+    index : int, default 0
+        Data set index.
+
+    Returns
+    -------
+    dict
+        JSON-able: ``config``, ``label``, ``n_iter``, ``converged``, ``cycle``, solver statuses,
+        for the LQR ``gain``, ``cost_gap``, ``policy_error``; for Cart-Pole ``steps`` of the test
+        episodes, ``success200``/``success500``; and ``time`` (data / fit / test and the fit's split
+        into features / solve / greedy).
+    """
+    from cvxlspi.experiments.cartpole import cartpole_fit
+    from cvxlspi.experiments.lqr import lqr_fit
+
+    if isinstance(config, dict):
+        config, opt_seed = _config_from_options(config)
+    elif isinstance(config, (LQRConfig, CartPoleConfig)):
+        opt_seed = 0
+    else:
+        raise TypeError(f"config must be an LQRConfig, a CartPoleConfig or a dict of options, got {type(config).__name__}")
+    seed = _check_int(opt_seed if seed is None else seed, "seed", 0)
+    index = _check_int(index, "index", 0)
+    fit = lqr_fit if config.env == "lqr" else cartpole_fit
+    t0 = time.perf_counter()
+    summary, model = fit(config, index, TaskSeeds(seed, config.key, index))
+    summary = dict(summary)
+    if config.env == "lqr":
+        summary.pop("actions", None)
+    summary = {"config": config_to_dict(config), "seed": seed, **summary,
+               "wall_time_s": round(time.perf_counter() - t0, 3)}
+    summary = jsonable(summary)
+    if save is not None:
+        payload = {"summary": summary}
+        try:
+            payload["model"] = jsonable(model.to_dict())
+        except (AttributeError, TypeError) as exc:  # pragma: no cover - depends on the estimator
+            payload["model_error"] = str(exc)
+        Path(save).write_text(json.dumps(payload, indent=1), encoding="utf-8")
+        summary["saved"] = str(save)
+    return summary
