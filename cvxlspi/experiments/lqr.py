@@ -83,7 +83,7 @@ class LQRBudget:
     @classmethod
     def quick(cls) -> "LQRBudget":
         return cls(n_datasets=2, rbf_sizes=(100,), lams=(0.01,), laplace_M=(5, 10), n_datasets_exact=3,
-                   n_datasets_sparsity=1, max_iter=10)
+                   n_datasets_sparsity=1, max_iter=6)
 
 
 # ---------------------------------------------------------------------------- data
