@@ -249,7 +249,7 @@ class LSPI:
     >>> s = rng.standard_normal((2000, 1)) * 2; a = rng.standard_normal((2000, 1))
     >>> t = SimpleNamespace(states=s, actions=a, rewards=m.reward(s, a), next_states=m.sample(s, a, rng))
     >>> model = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(t)
-    >>> abs(model.gain_[0, 0] - m.optimal_gain()[0, 0]) < 0.02
+    >>> bool(abs(model.gain_[0, 0] - m.optimal_gain()[0, 0]) < 0.02)
     True
     """
 
