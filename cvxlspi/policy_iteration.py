@@ -181,7 +181,10 @@ class LSPI:
     ----------
     basis : Basis
         Features :math:`\phi(s, a)` (:mod:`cvxlspi.bases`). Not modified: :meth:`fit`
-        fits a copy on the batch (:attr:`basis_`).
+        fits a copy (:attr:`basis_`) on the batch's states *and* next states (with the batch's
+        actions), so that data-dependent ranges such as the Laplace bounds 1.1·max|x| cover
+        every state where Q is evaluated (CartPole's terminal next states lie beyond the
+        last visited state).
     gamma : float in [0, 1), default 0.99
     evaluation : {"lstdq", "brm", "brm-double"}, default "lstdq"
         LSTD-Q fixed point (LSPI), Bellman residual (BRPI), or the unbiased double-sampled
@@ -207,7 +210,10 @@ class LSPI:
         Quadratic basis on an LQR starts from K0 = 0, the thesis' L0 = 0, ERRATA 24) and action
         0 for discrete actions (the greedy policy of w = 0 under lowest-index tie breaking).
         ``"random"``: uniformly random discrete actions / N(0, 1) continuous actions drawn with
-        ``seed``. A callable maps states ``(n, state_dim)`` to actions.
+        ``seed`` — a one-sample (unbiased for LSTD-Q) evaluation of the random data policy.
+        A callable maps states ``(n, state_dim)`` to actions. Note that "action 0" can itself
+        be a fixed point of LSPI on a batch (measured: CartPole, 800 RBFs, ridge), so
+        compare starts when results look degenerate.
     seed : int or None
         Used only by ``policy0="random"``.
     terminal : {"zero", "bootstrap"}, default "zero"
