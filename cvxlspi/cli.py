@@ -54,9 +54,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--save", default=None, help="write the fitted model and history as JSON to this path")
 
     bench = sub.add_parser("bench", help="benchmarks (JSON output, ratios measured side by side)")
-    bench.add_argument("what", choices=["solvers", "pi"])
-    bench.add_argument("--quick", action="store_true", help="small sizes")
-    bench.add_argument("--out", default=None, help="JSON output path")
+    bench.add_argument("what", choices=["solvers", "pi"], help="solvers: cd vs Clarabel/OSQP/Gram floor; pi: fit times")
+    bench.add_argument(
+        "options", nargs=argparse.REMAINDER,
+        help="forwarded to the benchmark, e.g. --quick, --out FILE.json (see `cvxlspi bench solvers --help`)",
+    )
     return parser
 
 
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(summary, indent=2, default=str))
         return 0
     if args.command == "bench":
-        forwarded = (["--quick"] if args.quick else []) + (["--out", args.out] if args.out else [])
+        forwarded = list(args.options)
         if args.what == "solvers":
             from solvers.bench import main as bench_main
         else:
