@@ -374,7 +374,7 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
     for r in allres:
         if r.ok:
             lab = r.value["label"].split("-")[-1] + " " + r.value["label"].split(" ")[0]
-            by_basis[lab] = by_basis.get(lab, 0.0) + r.wall_time
+            by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
             fit_time += r.value["time"]["fit"]
             test_time += r.value["time"]["test"]
     out.stage("cartpole", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(allres),
@@ -382,9 +382,10 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
                      "data set i: reset(seed=derive_seed(base_seed, 'test:cartpole', i) + k); RBF centers: "
                      "derive_seed(base_seed, 'rbf-centers:cartpole:<n>', i)"),
               screen_wall_time_s=round(t1 - t0, 2), fig66_wall_time_s=round(t2 - t1, 2),
-              task_time_s=round(sum(r.wall_time for r in allres), 2), fit_time_s=round(fit_time, 2),
+              task_time_s=round(sum(r.wall_time for r in allres), 2),
+              task_cpu_s=round(sum(r.cpu_time for r in allres), 2), fit_time_s=round(fit_time, 2),
               test_time_s=round(test_time, 2),
-              task_time_by_basis_s={k: round(v, 2) for k, v in sorted(by_basis.items(), key=lambda kv: -kv[1])},
+              task_cpu_by_basis_s={k: round(v, 2) for k, v in sorted(by_basis.items(), key=lambda kv: -kv[1])},
               failures=failures, n_jobs=n_jobs, backend=backend,
               choices={"gamma": budget.gamma, "terminal": budget.terminal, "n_test": budget.n_test,
                        "test_steps": budget.test_steps, "success": "any test episode >= 200 steps",
@@ -403,6 +404,7 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
     summary["failures"] = failures
     summary["wall_time_s"] = round(time.perf_counter() - t0, 2)
     summary["fit_time_s"], summary["test_time_s"] = round(fit_time, 2), round(test_time, 2)
-    summary["task_time_by_basis_s"] = out.stages["cartpole"]["task_time_by_basis_s"]
+    summary["task_cpu_s"] = out.stages["cartpole"]["task_cpu_s"]
+    summary["task_cpu_by_basis_s"] = out.stages["cartpole"]["task_cpu_by_basis_s"]
     out.stage("cartpole", wall_time_s=summary["wall_time_s"], samples_mean=summary["samples_mean"])
     return summary

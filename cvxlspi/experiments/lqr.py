@@ -337,8 +337,8 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
     groups = _by_config(results)
     summary: dict = {"K_star": K_star}
 
-    # Fig 6.1 -- gain per iteration, exact basis
-    fig, ax = figure(figsize=(6.4, 4.2))
+    # Fig 6.1 -- gain per iteration, exact basis (left: from L0 = 0; right: zoom on the limit)
+    fig, (ax, zoom) = figure(1, 2, figsize=(11, 4.2))
     exact = {}
     colors = {"lstdq": "tab:blue", "brm": "tab:green", "brm-double": "tab:purple"}
     for cfg in sorted({c for c, _ in plan["fig6_1"]}, key=lambda c: c.evaluation):
@@ -348,10 +348,11 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
         curves = [[0.0] + r["gain_per_iter"] for r in rs]  # iteration 0: the initial policy a = 0 (L0 = 0)
         n = max(len(c) for c in curves)
         padded = np.array([c + [c[-1]] * (n - len(c)) for c in curves])
-        for c in curves:
-            ax.plot(range(len(c)), c, color=colors[cfg.evaluation], alpha=0.25, lw=0.8)
-        ax.plot(range(n), padded.mean(axis=0), color=colors[cfg.evaluation], lw=2, marker="o", ms=3,
-                label=f"{cfg.method} (mean of {len(rs)})")
+        for a_ in (ax, zoom):
+            for c in curves:
+                a_.plot(range(len(c)), c, color=colors[cfg.evaluation], alpha=0.25, lw=0.8)
+            a_.plot(range(n), padded.mean(axis=0), color=colors[cfg.evaluation], lw=2, marker="o", ms=3,
+                    label=f"{cfg.method} (mean of {len(rs)})")
         finals = np.array([r["gain"] for r in rs])
         exact[cfg.method] = {
             "final_mean": float(finals.mean()), "final_sd": float(finals.std(ddof=1)) if len(finals) > 1 else 0.0,
@@ -362,11 +363,13 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
                                             for c in curves])),
             "cost_gap_mean": float(np.mean([r["cost_gap"] for r in rs])),
         }
-    ax.axhline(K_star, color="tab:orange", ls="--", lw=2, label=f"optimal K* = {K_star:.4f}")
-    ax.axhline(BRPI_LIMIT, color="gray", ls=":", lw=1.5, label=f"BRPI population limit {BRPI_LIMIT:.4f}")
-    ax.set(xlabel="policy-iteration step", ylabel="gain K (a = −K s)", title="Fig 6.1: exact quadratic basis",
-           ylim=(0.45, 0.8))
-    ax.grid(alpha=0.3)
+    for a_ in (ax, zoom):
+        a_.axhline(K_star, color="tab:orange", ls="--", lw=2, label=f"optimal K* = {K_star:.4f}")
+        a_.axhline(BRPI_LIMIT, color="gray", ls=":", lw=1.5, label=f"BRPI population limit {BRPI_LIMIT:.4f}")
+        a_.set(xlabel="policy-iteration step")
+        a_.grid(alpha=0.3)
+    ax.set(ylabel="gain K (a = −K s)", title="Fig 6.1: exact quadratic basis, from K0 = 0")
+    zoom.set(ylim=(0.52, 0.58), xlim=(1.5, None), title="zoom")
     ax.legend(fontsize=8)
     out.save_figure("fig6_1_gain_per_iteration.png", fig, "Fig 6.1: gain per iteration, exact basis (1, s², a², sa)",
                     stage, meta={"configs": [c.label for c, _ in plan["fig6_1"][:1]], "exact": exact})
@@ -487,16 +490,17 @@ def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str
     failures = [{"key": r.key, "index": r.index, "error": r.error.strip().splitlines()[-1]} for r in res if not r.ok]
     t_sweep = time.perf_counter() - t0
     task_time = sum(r.wall_time for r in res)
+    task_cpu = sum(r.cpu_time for r in res)
     by_basis: dict[str, float] = {}
-    for r, t in zip(res, tasks):
-        by_basis[t.config.basis_label + " " + t.config.method] = by_basis.get(
-            t.config.basis_label + " " + t.config.method, 0.0) + r.wall_time
+    for r, t in zip(res, tasks):  # CPU seconds per basis: what dominates, robust to a busy machine
+        lab = t.config.basis_label + " " + t.config.method
+        by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
     out.stage("lqr", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(tasks),
               seeds=("data set i: collect(seed=derive_seed(base_seed, 'data:lqr', i)); RBF centers: "
                      "derive_seed(base_seed, 'rbf-centers:<n>', i); see cvxlspi.experiments.sweep"),
               configs=sorted({cfg.key for cfg in unique.values()}),
-              sweep_wall_time_s=round(t_sweep, 2), task_time_s=round(task_time, 2),
-              task_time_by_basis_s={k: round(v, 2) for k, v in sorted(by_basis.items(), key=lambda kv: -kv[1])},
+              sweep_wall_time_s=round(t_sweep, 2), task_time_s=round(task_time, 2), task_cpu_s=round(task_cpu, 2),
+              task_cpu_by_basis_s={k: round(v, 2) for k, v in sorted(by_basis.items(), key=lambda kv: -kv[1])},
               failures=failures, n_jobs=n_jobs, backend=backend)
     out.stage("lqr", wall_time_s=round(time.perf_counter() - t0, 2))  # updated after the outputs
     out.write_json("lqr_runs.json", [{"config": dataclasses.asdict(unique[(r.key, r.index)]), "index": r.index,
@@ -507,5 +511,6 @@ def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str
     summary["failures"] = failures
     summary["wall_time_s"] = round(time.perf_counter() - t0, 2)
     summary["sweep_wall_time_s"] = round(t_sweep, 2)
-    summary["task_time_by_basis_s"] = out.stages["lqr"]["task_time_by_basis_s"]
+    summary["task_cpu_s"] = round(task_cpu, 2)
+    summary["task_cpu_by_basis_s"] = out.stages["lqr"]["task_cpu_by_basis_s"]
     return summary

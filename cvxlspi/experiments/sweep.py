@@ -164,8 +164,9 @@ class TaskResult:
     """Outcome of one :class:`Task`.
 
     ``value`` is what the task function returned (``None`` if it raised, then ``error`` holds
-    the traceback). ``wall_time`` (seconds) and ``worker`` (pid) are bookkeeping and excluded
-    from equality, so sweeps run with different ``n_jobs`` compare equal.
+    the traceback). ``wall_time`` and ``cpu_time`` (seconds, the worker's process time) and
+    ``worker`` (pid) are bookkeeping and excluded from equality, so sweeps run with different
+    ``n_jobs`` compare equal.
     """
 
     key: str
@@ -174,6 +175,7 @@ class TaskResult:
     error: str | None = None
     wall_time: float = field(default=0.0, compare=False)
     worker: int = field(default=0, compare=False)
+    cpu_time: float = field(default=0.0, compare=False)
 
     @property
     def ok(self) -> bool:
@@ -197,13 +199,14 @@ def _blas_limit(n_threads: int | None):
 
 
 def _execute(task: Task, position: int, blas_threads: int | None = 1) -> tuple[int, TaskResult]:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         with _blas_limit(blas_threads):
             value, error = task.fn(task.config, task.index, task.seeds), None
     except Exception:  # a failing configuration is a result, not a crashed sweep
         value, error = None, traceback.format_exc()
-    res = TaskResult(task.key, task.index, value, error, time.perf_counter() - t0, os.getpid())
+    res = TaskResult(task.key, task.index, value, error, time.perf_counter() - t0, os.getpid(),
+                     time.process_time() - c0)
     return position, res
 
 
