@@ -114,20 +114,22 @@ for ev, g in final.items():
           f" bias {g.mean() - K_star[0, 0]:+.4f}")
 """),
     ("code", r"""
-fig, ax = plt.subplots(figsize=(7, 4))
+fig, axes = plt.subplots(1, 2, figsize=(11, 4))
 it = np.arange(MAX_ITER + 1)
-ax.plot(it[:len(exact_pi)], exact_pi, "k--", marker="x", label="exact policy iteration")
 colors = {"lstdq": "C0", "brm": "C3", "brm-double": "C2"}
 labels = {"lstdq": "LSPI (LSTD-Q)", "brm": "BRPI (Bellman residual)", "brm-double": "BRM, double sampling"}
-for ev, G in gains.items():
-    curves = np.hstack([np.zeros((N_SETS, 1)), G])  # iteration 0: K0 = 0
-    for c in curves:
-        ax.plot(it, c, color=colors[ev], alpha=0.15, lw=0.8)
-    ax.plot(it, curves.mean(axis=0), color=colors[ev], marker="o", ms=3, label=labels[ev])
-ax.axhline(K_star[0, 0], color="k", lw=0.8, label=f"K* = {K_star[0, 0]:.4f}")
-ax.axhline(0.5471032, color="C3", lw=0.8, ls=":", label="BRPI population limit 0.5471")
-ax.set(xlabel="iteration", ylabel="gain K", ylim=(0.5, 0.8), title="Gain per iteration (10 data sets)")
-ax.legend(fontsize=8)
+for ax, ylim, title in [(axes[0], (-0.03, 0.8), "gain per iteration (10 data sets)"),
+                        (axes[1], (0.525, 0.575), "zoom: the fixed points")]:
+    ax.plot(it[:len(exact_pi)], exact_pi, "k--", marker="x", label="exact policy iteration")
+    for ev, G in gains.items():
+        curves = np.hstack([np.zeros((N_SETS, 1)), G])  # iteration 0: K0 = 0
+        for c in curves:
+            ax.plot(it, c, color=colors[ev], alpha=0.15, lw=0.8)
+        ax.plot(it, curves.mean(axis=0), color=colors[ev], marker="o", ms=3, label=labels[ev])
+    ax.axhline(K_star[0, 0], color="k", lw=0.8, label=f"K* = {K_star[0, 0]:.4f}")
+    ax.axhline(0.5471032, color="C3", lw=0.8, ls=":", label="BRPI population limit 0.5471")
+    ax.set(xlabel="iteration", ylabel="gain K", ylim=ylim, title=title)
+axes[1].legend(fontsize=8)
 fig.tight_layout()
 """),
     ("md", r"""
@@ -249,6 +251,13 @@ for ax, bname in zip(axes, BASES):
     ax.legend(fontsize=8)
 axes[0].set_ylabel("greedy action a(s)")
 fig.tight_layout()
+"""),
+    ("md", r"""
+On this data set the Laplace/BRPI fits with an L1 penalty follow $-K^*s$ closely, while the
+unregularized and ridge fits jump to the edges of the action grid. None of the RBF/LSPI fits is
+close (sqrt-LASSO is the least bad): a single 2000-step data set and 100 random centers are a hard
+setting for the LSTD-Q fixed point, which is not a regression. Notebook 1 shows what LSPI does
+when the basis contains the true Q-function.
 """),
     ("code", r"""
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
