@@ -123,11 +123,14 @@ def lqr_design(n: int = 2000, M: int = 20, gamma: float = 0.99, seed: int = 0):
 
 # -- timing helpers -----------------------------------------------------------------------
 def _timed(fn, repeat: int = 1):
+    """Best wall time of ``repeat`` calls (a single call once a call takes more than 1 s)."""
     best, out = math.inf, None
     for _ in range(repeat):
         t0 = time.perf_counter()
         out = fn()
         best = min(best, time.perf_counter() - t0)
+        if best > 1.0:
+            break
     return best, out
 
 
@@ -155,9 +158,11 @@ def _skglm_wsqrt(problem):
     return t, problem.objective(w)
 
 
-def _case(name, A, b, source, *, stated: bool, skglm: bool, repeat: int, lam_lasso: float):
+def _case(name, A, b, source, *, stated: bool, skglm: bool, repeat: int, lam_frac: float):
     n, p = A.shape
-    row: dict[str, Any] = dict(case=name, n=n, p=p, design=source)
+    # LASSO / ridge λ relative to λ_max = ‖2Aᵀb‖∞ (the smallest λ with w* = 0)
+    lam_lasso = lam_frac * float(np.max(np.abs(2.0 * (A.T @ b))))
+    row: dict[str, Any] = dict(case=name, n=n, p=p, design=source, lasso_lam=lam_lasso, lasso_lam_frac=lam_frac)
     t_gram, _ = _timed(lambda: A.T @ A, repeat=max(repeat, 3))
     row["gram_s"] = t_gram
 
@@ -284,13 +289,13 @@ def run(quick: bool = False, seed: int = 0, stated: bool | None = None, skglm: b
         series_M = [7, 10, 14, 20, 28]
     st = (not quick) if stated is None else stated
     for name, A, b, src in main:
-        cases.append(_case(name, A, b, src, stated=st or quick, skglm=skglm, repeat=repeat, lam_lasso=0.1))
+        cases.append(_case(name, A, b, src, stated=st or quick, skglm=skglm, repeat=repeat, lam_frac=0.01))
         _print_row(cases[-1])
     series = []
     for M in series_M:
         p = 2 * (M * M + 1)
         A, b, src = cartpole_design(5 * p, M=M, seed=seed)
-        row = _case(f"series-{5 * p}x{p}", A, b, src, stated=quick, skglm=False, repeat=repeat, lam_lasso=0.1)
+        row = _case(f"series-{5 * p}x{p}", A, b, src, stated=quick, skglm=False, repeat=repeat, lam_frac=0.01)
         series.append(row)
         _print_row(row)
     return dict(

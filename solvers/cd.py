@@ -64,6 +64,8 @@ from ._solution import Solution, Status
 __all__ = ["CoordinateDescent", "coordinate_minimizer"]
 
 _STRATEGIES = ("auto", "plain")
+#: relative gap at which CD first hands over to the support finish (then ×1e-2 each retry)
+_REL0 = 1e-3
 
 
 def _real(x, name):
@@ -537,7 +539,7 @@ class _Run:
             self.consider(self.w, None, "cd")
             return self.finish(code)
 
-        rel = 1e-5
+        rel = _REL0
         mu = 0.0
         mu_min = 1e-9 * np.sqrt(self.bb)
         level_budget = 500  # sweeps per smoothing level before giving up on smoothing
