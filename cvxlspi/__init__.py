@@ -27,6 +27,12 @@ _LAZY = {
     "envs": "cvxlspi.envs",
     "evaluation": "cvxlspi.evaluation",
     "greedy": "cvxlspi.greedy",
+    "policies": "cvxlspi.policies",
+    "experiments": "cvxlspi.experiments",
+    "LinearPolicy": "cvxlspi.policies",
+    "GreedyPolicy": "cvxlspi.policies",
+    "RandomPolicy": "cvxlspi.policies",
+    "build_problem": "cvxlspi.evaluation",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]
