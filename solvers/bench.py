@@ -244,6 +244,7 @@ def _machine() -> dict[str, Any]:
         import os
 
         info["cpu_count"] = os.cpu_count()
+        info["load_average_1_5_15"] = os.getloadavg()  # timings on a shared machine are noisy
     except Exception:  # noqa: BLE001
         pass
     for mod in ("numpy", "scipy", "numba", "cvxpy", "clarabel", "osqp", "skglm", "gymnasium"):
