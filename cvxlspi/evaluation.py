@@ -22,11 +22,17 @@ where :math:`m_i \in \{0, 1\}` masks the bootstrap term of terminated transition
 
     .. math::
 
-        f(w) = \frac1N \sum_i (r_i - c_{1,i}^\top w)(r_i - c_{2,i}^\top w)
+        f(w) = \frac1N \sum_i (r_{1,i} - c_{1,i}^\top w)(r_{2,i} - c_{2,i}^\top w)
              = w^\top M w - 2 m^\top w + \kappa,
 
     :math:`M = \tfrac{1}{2N}(C_1^\top C_2 + C_2^\top C_1)`,
-    :math:`m = \tfrac{1}{2N}(C_1 + C_2)^\top r`, :math:`\kappa = r^\top r / N`.
+    :math:`m = \tfrac{1}{2N}(C_1^\top r_2 + C_2^\top r_1)`, :math:`\kappa = r_1^\top r_2 / N`,
+    where :math:`r_{k,i}` is the reward of the k-th sample and :math:`C_k` uses the mask
+    :math:`m_{k,i}` of its termination flag (``rewards2`` / ``terminated2`` of the
+    transitions). Without ``rewards2`` the second reward is taken equal to the first — right
+    only when the reward depends on :math:`(s, a)` alone, *not* on :math:`s'` (it does on the
+    InvertedPendulum, :math:`r = -1` iff :math:`s'` is terminal); without ``terminated2`` a
+    batch with any terminated transition is refused (``ValueError``).
     With the eigendecomposition :math:`M = V\Lambda V^\top` and :math:`\Lambda \succeq 0`
     we write :math:`f(w) = \|b - Aw\|_2^2` *exactly* with the (p + 1) × p factor
 
@@ -113,7 +119,9 @@ _NEEDS_LAM = ("ridge", "lasso", "sqrt-lasso")
 
 # ----------------------------------------------------------------------------- validation
 def _check_choice(value, name: str, choices) -> str:
-    if not isinstance(value, str) or value not in choices:
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a string, one of {list(choices)}, got {type(value).__name__} {value!r}")
+    if value not in choices:
         raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
     return value
 
@@ -162,6 +170,8 @@ class BatchArrays:
     truncated: np.ndarray
     next_states2: np.ndarray | None
     discrete: bool
+    rewards2: np.ndarray | None = None
+    terminated2: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -210,9 +220,17 @@ class BatchArrays:
             return v
 
         nxt2 = getattr(transitions, "next_states2", None)
+        r2 = getattr(transitions, "rewards2", None)
+        t2 = getattr(transitions, "terminated2", None)
         if nxt2 is not None:
             nxt2 = check_matrix(nxt2, "transitions.next_states2", n_cols=ds, n_rows=n, cols_label="state_dim")
-        return cls(S, A, r, S2, flags("terminated"), flags("truncated"), nxt2, discrete)
+        elif r2 is not None or t2 is not None:
+            raise ValueError("transitions.rewards2/terminated2 need transitions.next_states2, got next_states2=None")
+        if r2 is not None:
+            r2 = check_vector(r2, "transitions.rewards2", length=n)
+        if t2 is not None:
+            t2 = flags("terminated2")
+        return cls(S, A, r, S2, flags("terminated"), flags("truncated"), nxt2, discrete, r2, t2)
 
 
 def check_basis_matches(basis, batch: BatchArrays) -> None:
@@ -347,6 +365,12 @@ class EvaluationData:
         self.rewards = bt.rewards
         self.mask = (~bt.terminated).astype(np.float64) if terminal == "zero" else np.ones(bt.n)
         self._all_bootstrap = bool(self.mask.all())
+        # second sample (brm-double): its own reward and termination when recorded
+        self.rewards2 = bt.rewards2 if bt.rewards2 is not None else bt.rewards
+        if bt.terminated2 is not None:
+            self.mask2 = (~bt.terminated2).astype(np.float64) if terminal == "zero" else np.ones(bt.n)
+        else:
+            self.mask2 = self.mask
         self._sf = {}
         self._gram = None
         self._Phi_r = None
@@ -398,8 +422,9 @@ class EvaluationData:
             F = self.basis(S2, a)
         else:
             F = self.next_state_factor(which) * self.basis.action_factor(a)
-        if not self._all_bootstrap:
-            F = F * self.mask[:, None]
+        mask = self.mask if which == 1 else self.mask2
+        if not mask.all():
+            F = F * mask[:, None]
         return F
 
     def _PhiT_Phi(self):
@@ -456,12 +481,19 @@ class EvaluationData:
                 )
             next_actions2 = next_actions
         self.next_states(2)  # raises a clear error when missing
+        bt = self.batch
+        if bt.terminated2 is None and bt.terminated.any():
+            raise ValueError(
+                f"evaluation='brm-double' needs transitions.terminated2 (termination of the second sample) when "
+                f"any transition is terminated ({int(bt.terminated.sum())} of {N} are), got None: record it "
+                "(collect(..., double_sample=True) does) or use 'lstdq'/'brm'"
+            )
         C1 = self.Phi - g * self.next_features(next_actions, 1)
         C2 = self.Phi - g * self.next_features(next_actions2, 2)
-        r = self.rewards
+        r1, r2 = self.rewards, self.rewards2
         M = 0.5 * (C1.T @ C2 + C2.T @ C1) / div
-        m = 0.5 * ((C1 + C2).T @ r) / div
-        kappa = float(r @ r) / div
+        m = 0.5 * (C1.T @ r2 + C2.T @ r1) / div
+        kappa = float(r1 @ r2) / div
         lam, V = np.linalg.eigh(0.5 * (M + M.T))
         thr = max(float(np.abs(lam).max()), 1e-300) * M.shape[0] * np.finfo(float).eps * 10
         n_clipped = 0

@@ -19,6 +19,9 @@ FORMAT_VERSION = 1
 DEFAULT_MAX_STEPS = 10**6
 
 _FIELDS = ("states", "actions", "rewards", "next_states", "terminated", "truncated")
+#: optional fields of the second (double) sample
+_OPTIONAL_FIELDS = ("next_states2", "rewards2", "terminated2")
+_SECOND_FIELDS = ("rewards2", "terminated2")
 
 
 def _readonly(x: np.ndarray) -> np.ndarray:
@@ -113,6 +116,16 @@ class Transitions:
     next_states2 : array_like, shape (n, ds), optional
         A second next state drawn independently from the same
         :math:`(s_i, a_i)`, for double-sampled Bellman residuals (ERRATA item 5).
+    rewards2 : array_like, shape (n,), optional
+        Reward of the second sample :math:`(s_i, a_i, s'_{i,2})`; needs ``next_states2``.
+        Required for an unbiased double-sampled residual when the reward depends on
+        :math:`s'` (e.g. the InvertedPendulum: :math:`r = -1` iff :math:`s'` is terminal).
+        When None, ``"brm-double"`` reuses ``rewards`` for the second sample, which is
+        only right when the reward is a function of :math:`(s, a)` alone.
+    terminated2 : array_like of bool, shape (n,), optional
+        True when :math:`s'_{i,2}` is terminal; needs ``next_states2``. When None,
+        ``"brm-double"`` refuses batches with any terminated transition (the mask of the
+        second sample would be unknown).
 
     Raises
     ------
@@ -130,6 +143,8 @@ class Transitions:
     terminated: np.ndarray
     truncated: np.ndarray
     next_states2: np.ndarray | None = None
+    rewards2: np.ndarray | None = None
+    terminated2: np.ndarray | None = None
 
     def __post_init__(self):
         S = _float_rows(self.states, "states")
@@ -158,12 +173,26 @@ class Transitions:
         Sn = _float_rows(self.next_states, "next_states", n=n, dim=ds)
         term = _flags(self.terminated, "terminated", n)
         trunc = _flags(self.truncated, "truncated", n)
-        Sn2 = None
+        Sn2 = R2 = T2 = None
         if self.next_states2 is not None:
             Sn2 = _readonly(_float_rows(self.next_states2, "next_states2", n=n, dim=ds))
+        for name in _SECOND_FIELDS:
+            if getattr(self, name) is not None and Sn2 is None:
+                raise ValueError(f"{name} needs next_states2 (it describes the second sample), got next_states2=None")
+        if self.rewards2 is not None:
+            R2 = _asarray(self.rewards2, "rewards2")
+            if R2.ndim == 2 and R2.shape[1] == 1:
+                R2 = R2[:, 0]
+            if R2.ndim != 1:
+                raise ValueError(f"rewards2 must have shape ({n},), got shape {np.shape(self.rewards2)}")
+            R2 = _readonly(_float_rows(R2, "rewards2", n=n)[:, 0])
+        if self.terminated2 is not None:
+            T2 = _readonly(_flags(self.terminated2, "terminated2", n))
         for name, value in zip(_FIELDS, (S, acts, R, Sn, term, trunc)):
             object.__setattr__(self, name, _readonly(value))
         object.__setattr__(self, "next_states2", Sn2)
+        object.__setattr__(self, "rewards2", R2)
+        object.__setattr__(self, "terminated2", T2)
 
     # ---------------------------------------------------------- properties
     def __len__(self) -> int:
@@ -209,7 +238,8 @@ class Transitions:
             i = int(index) % n
             index = slice(i, i + 1)
         pick = lambda x: None if x is None else x[index]  # noqa: E731
-        return Transitions(*(pick(getattr(self, f)) for f in _FIELDS), next_states2=pick(self.next_states2))
+        return Transitions(*(pick(getattr(self, f)) for f in _FIELDS),
+                           **{f: pick(getattr(self, f)) for f in _OPTIONAL_FIELDS})
 
     def __repr__(self) -> str:
         kind = "discrete" if self.discrete else f"continuous(dim={self.action_dim})"
@@ -238,11 +268,13 @@ class Transitions:
                 )
             if t.discrete != t0.discrete or t.action_dim != t0.action_dim:
                 raise ValueError(f"item {i} has actions {t!r}, item 0 has {t0!r}")
-            if (t.next_states2 is None) != (t0.next_states2 is None):
-                raise ValueError(f"item {i} and item 0 differ in having next_states2")
+            for f in _OPTIONAL_FIELDS:
+                if (getattr(t, f) is None) != (getattr(t0, f) is None):
+                    raise ValueError(f"item {i} and item 0 differ in having {f}")
         cat = {f: np.concatenate([getattr(t, f) for t in items]) for f in _FIELDS}
-        ns2 = None if t0.next_states2 is None else np.concatenate([t.next_states2 for t in items])
-        return cls(**cat, next_states2=ns2)
+        for f in _OPTIONAL_FIELDS:
+            cat[f] = None if getattr(t0, f) is None else np.concatenate([getattr(t, f) for t in items])
+        return cls(**cat)
 
     # ---------------------------------------------------------------- I/O
     def save(self, path) -> str:
@@ -254,8 +286,9 @@ class Transitions:
         if not path.endswith(".npz"):
             path = path + ".npz"
         arrays = {f: getattr(self, f) for f in _FIELDS}
-        if self.next_states2 is not None:
-            arrays["next_states2"] = self.next_states2
+        for f in _OPTIONAL_FIELDS:
+            if getattr(self, f) is not None:
+                arrays[f] = getattr(self, f)
         np.savez(path, format_version=np.int64(FORMAT_VERSION), **arrays)
         return path
 
@@ -305,8 +338,9 @@ class Transitions:
             if missing:
                 raise ValueError(f"{path} lacks the field(s) {missing}")
             fields = {f: cls._read(data, f, path) for f in _FIELDS}
-            ns2 = cls._read(data, "next_states2", path) if "next_states2" in data.files else None
-        return cls(**fields, next_states2=ns2)
+            for f in _OPTIONAL_FIELDS:
+                fields[f] = cls._read(data, f, path) if f in data.files else None
+        return cls(**fields)
 
     @staticmethod
     def _read(data, field: str, path: str) -> np.ndarray:
@@ -363,6 +397,41 @@ def _random_policy(space, rng: np.random.Generator, seed) -> Callable:
     return lambda obs: space.sample()
 
 
+def _second_outcome(env_unwrapped) -> Callable | None:
+    r"""``(state, action, next_state) -> (reward, terminated)`` of a double sample, or None.
+
+    The documented env hook is ``env.unwrapped.outcome(state, action, next_state)``
+    returning ``(reward: float, terminated: bool)`` for the transition to ``next_state``.
+    The built-in envs without the hook are handled here from their definitions:
+    :class:`~cvxlspi.envs.LQREnv` (reward of (s, a) alone, never terminates) and
+    :class:`~cvxlspi.envs.InvertedPendulum` (terminated iff :math:`|\theta'| > \pi/2`,
+    reward -1 then and 0 otherwise).
+    """
+    hook = getattr(env_unwrapped, "outcome", None)
+    if callable(hook):
+        def outcome(s, a, s2):
+            r, term = hook(s, a, s2)
+            return float(r), bool(term)
+        return outcome
+    from cvxlspi.envs.lqr_env import LQREnv
+    from cvxlspi.envs.pendulum import InvertedPendulum
+
+    if isinstance(env_unwrapped, LQREnv):
+        model = env_unwrapped.model
+
+        def outcome(s, a, s2):
+            r = model.reward(np.asarray(s, dtype=np.float64).reshape(1, -1),
+                             np.asarray(a, dtype=np.float64).reshape(1, -1))
+            return float(np.asarray(r).reshape(-1)[0]), False
+        return outcome
+    if isinstance(env_unwrapped, InvertedPendulum):
+        def outcome(s, a, s2):
+            term = bool(abs(float(np.asarray(s2).reshape(-1)[0])) > np.pi / 2)
+            return (-1.0 if term else 0.0), term
+        return outcome
+    return None
+
+
 def collect(
     env,
     n_steps: int | None = None,
@@ -394,7 +463,13 @@ def collect(
         batch.  Later resets continue the env's own generator.
     double_sample : bool, default False
         Also draw ``next_states2`` with ``env.unwrapped.sample_next(s, a, rng)``
-        (an independent second next state; ERRATA item 5).
+        (an independent second next state; ERRATA item 5) and record the reward and
+        termination flag of that second transition in ``rewards2`` / ``terminated2``.
+        These come from the env hook ``env.unwrapped.outcome(s, a, s2) -> (reward,
+        terminated)``; the built-in ``LQREnv`` and ``InvertedPendulum`` are handled
+        without it (see ``_second_outcome``). Envs with ``sample_next`` but neither
+        the hook nor built-in support are refused, since an unbiased double-sampled
+        residual needs the second sample's reward and termination.
     max_steps : int, default 10**6
         Safety cap on the total number of steps when collecting ``n_episodes``
         (ignored with ``n_steps``, which is its own cap): an env whose episodes
@@ -416,7 +491,8 @@ def collect(
     ValueError
         If not exactly one of ``n_steps``/``n_episodes`` is given, if
         ``n_episodes`` episodes did not end within ``max_steps`` steps, or if
-        ``double_sample`` is asked of an env without ``sample_next``.
+        ``double_sample`` is asked of an env without ``sample_next`` (or without a way
+        to get the second sample's reward and termination, see ``double_sample``).
 
     Examples
     --------
@@ -456,6 +532,13 @@ def collect(
                 f"double_sample=True needs env.unwrapped.sample_next(s, a, rng), which "
                 f"{type(env.unwrapped).__name__} does not have"
             )
+        outcome2 = _second_outcome(env.unwrapped) if double_sample else None
+        if double_sample and outcome2 is None:
+            raise ValueError(
+                f"double_sample=True needs the reward and termination of the second sample: "
+                f"{type(env.unwrapped).__name__} has sample_next but no outcome(state, action, next_state) "
+                "-> (reward, terminated) method"
+            )
         ss = np.random.SeedSequence(seed)
         env_ss, pol_ss, ds_ss = ss.spawn(3)
         env_seed = int(env_ss.generate_state(1)[0])
@@ -466,7 +549,7 @@ def collect(
         # Discrete(n, start=s): record 0-based indices a - s, as Transitions/ActionBlocks expect
         start = int(env.action_space.start) if discrete else 0
 
-        S, A, R, Sn, Sn2, TE, TR = [], [], [], [], [], [], []
+        S, A, R, Sn, Sn2, TE, TR, R2, TE2 = [], [], [], [], [], [], [], [], []
         obs, _ = env.reset(seed=env_seed)
         episodes = 0
         while True:
@@ -479,7 +562,11 @@ def collect(
             TE.append(bool(terminated))
             TR.append(bool(truncated))
             if double_sample:
-                Sn2.append(np.asarray(sampler(obs, a, ds_rng), dtype=np.float64).reshape(-1))
+                s2 = np.asarray(sampler(obs, a, ds_rng), dtype=np.float64).reshape(-1)
+                r2, te2 = outcome2(obs, a, s2)
+                Sn2.append(s2)
+                R2.append(r2)
+                TE2.append(te2)
             obs = obs_next
             if terminated or truncated:
                 episodes += 1
@@ -507,4 +594,6 @@ def collect(
         terminated=np.array(TE, dtype=bool),
         truncated=np.array(TR, dtype=bool),
         next_states2=np.array(Sn2) if double_sample else None,
+        rewards2=np.array(R2) if double_sample else None,
+        terminated2=np.array(TE2, dtype=bool) if double_sample else None,
     )

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import solvers
-from cvxlspi.bases import ActionBlocks, Laplace, Quadratic
+from cvxlspi.bases import ActionBlocks, Laplace, Polynomial, Quadratic
 from cvxlspi.evaluation import EvaluationData, build_linear_system, build_problem, make_problem
 from cvxlspi.lqr import LQR
 from cvxlspi.policies import LinearPolicy
@@ -84,10 +84,8 @@ def test_double_sampled_objective_identity(small):
         w = rng.standard_normal(4) * 3
         f = np.mean((t.rewards - C1 @ w) * (t.rewards - C2 @ w))
         loss = np.sum((ds.b - ds.A @ w) ** 2)
-        if ds.n_clipped == 0:
-            assert loss == pytest.approx(f, rel=1e-9, abs=1e-9)
-        else:  # only delta clipped: same up to a constant
-            assert loss - f >= -1e-9
+        assert ds.n_clipped == 0  # this fixture: M positive definite and delta >= 0
+        assert loss == pytest.approx(f, rel=1e-9, abs=1e-9)
     # SPICE analogue: sqrt(M_ii / N)
     np.testing.assert_allclose(ds.spice_weights, np.sqrt(np.diag(M) / N), rtol=1e-9)
 
@@ -223,3 +221,83 @@ def test_shape_errors():
         build_problem(t, basis, np.zeros((19, 1)), GAMMA)
     with pytest.raises(TypeError, match="transitions must be a cvxlspi.Transitions"):
         build_problem(SimpleNamespace(states=t.states), basis, LinearPolicy(0.5), GAMMA)
+
+
+def _absorbing_batch(N, q, seed, second=True, s_dependent_reward=True):
+    """One state, one action; s' terminal with probability q, reward -1 iff s' terminal (pendulum-like).
+
+    Exact value: Q = -q / (1 - gamma (1 - q)). Terminations of the two samples are independent.
+    """
+    rng = np.random.default_rng(seed)
+    S = np.zeros((N, 1))
+    term1, term2 = rng.random(N) < q, rng.random(N) < q
+    r1 = -term1.astype(float) if s_dependent_reward else -np.ones(N)
+    r2 = -term2.astype(float) if s_dependent_reward else -np.ones(N)
+    extra = dict(rewards2=r2, terminated2=term2) if second else {}
+    return Transitions(S, np.zeros(N, int), r1, S.copy(), term1, np.zeros(N, bool), next_states2=S.copy(), **extra)
+
+
+def test_double_sampled_with_terminations_and_s_prime_dependent_rewards():
+    """r = -1 iff s' terminal: brm-double with rewards2/terminated2 is unbiased (vs the closed form),
+    plain BRM is biased; without terminated2 the batch is refused."""
+    g, q, N = 0.9, 0.5, 200_000
+    exact = -q / (1 - g * (1 - q))
+    t = _absorbing_batch(N, q, seed=0)
+    basis = ActionBlocks(Polynomial(1, action_dim=0), 1).fit(t.states)  # features (1, s); s = 0 here
+    a0 = np.zeros(N, int)
+
+    def q_hat(ev):
+        pol = (a0, a0) if ev == "brm-double" else a0
+        w = solvers.solve(build_problem(t, basis, pol, g, ev), solver="closed-form").w
+        return float((basis(np.zeros((1, 1)), np.zeros(1, int)) @ w)[0])
+
+    # standard error of the estimates is ~ 3e-3 (N = 2e5); BRM's bias here is ~ -0.08
+    assert q_hat("lstdq") == pytest.approx(exact, abs=0.01)
+    assert q_hat("brm-double") == pytest.approx(exact, abs=0.01)
+    assert abs(q_hat("brm") - exact) > 0.05
+    t_no2 = _absorbing_batch(1000, q, seed=1, second=False)
+    with pytest.raises(ValueError, match="brm-double' needs transitions.terminated2"):
+        build_problem(t_no2, basis, (a0[:1000], a0[:1000]), g, "brm-double")
+
+
+def test_double_sampled_uses_second_reward_and_mask_by_hand():
+    """M, m, kappa with r_2 and the mask of the second sample, against the formulas."""
+    rng = np.random.default_rng(5)
+    n = 40
+    s = rng.uniform(-1, 1, (n, 1))
+    s1, s2 = np.clip(s + 0.1, -1, 1), np.clip(s - 0.2, -1, 1)
+    te1, te2 = rng.random(n) < 0.3, rng.random(n) < 0.3
+    r1, r2 = rng.standard_normal(n), rng.standard_normal(n)
+    t = Transitions(s, rng.integers(0, 2, n), r1, s1, te1, np.zeros(n, bool), next_states2=s2, rewards2=r2,
+                    terminated2=te2)
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2).fit(s)
+    a1, a2 = rng.integers(0, 2, n), rng.integers(0, 2, n)
+    ds = build_linear_system(t, basis, (a1, a2), GAMMA, "brm-double")
+    Phi = basis(s, t.actions)
+    C1 = Phi - GAMMA * (~te1)[:, None] * basis(s1, a1)
+    C2 = Phi - GAMMA * (~te2)[:, None] * basis(s2, a2)
+    for w in rng.standard_normal((3, Phi.shape[1])):
+        f = np.mean((r1 - C1 @ w) * (r2 - C2 @ w))
+        if ds.n_clipped == 0:
+            assert np.sum((ds.b - ds.A @ w) ** 2) == pytest.approx(f, rel=1e-9, abs=1e-9)
+    # the quadratic part and the linear term separately (valid whatever is clipped)
+    M = 0.5 * (C1.T @ C2 + C2.T @ C1) / n
+    m = 0.5 * (C1.T @ r2 + C2.T @ r1) / n
+    AtA = ds.A.T @ ds.A
+    lam, V = np.linalg.eigh(M)
+    keep = lam > 1e-12 * lam.max()
+    np.testing.assert_allclose(AtA, (V[:, keep] * lam[keep]) @ V[:, keep].T, atol=1e-10)
+    np.testing.assert_allclose(ds.A.T @ ds.b, V[:, keep] @ (V[:, keep].T @ m), atol=1e-10)
+
+
+@pytest.mark.parametrize("evaluation", ["lstdq", "brm-double"])
+@pytest.mark.parametrize("regularizer", ["none", "wsqrt-lasso"])
+def test_scale_invariance_of_unregularized_and_wsqrt_solutions(small, evaluation, regularizer):
+    """scale='mean' vs 'sum' gives the same weights for none and wsqrt-lasso (module notes)."""
+    t, basis = small
+    pol = LinearPolicy(0.3)
+    ws = []
+    for scale in ("mean", "sum"):
+        p = make_problem(build_linear_system(t, basis, pol, GAMMA, evaluation, scale=scale), regularizer)
+        ws.append(solvers.solve(p, solver="clarabel").w)
+    np.testing.assert_allclose(ws[0], ws[1], rtol=1e-5, atol=1e-7)

@@ -105,6 +105,12 @@ def test_concatenate_both_forms():
         a.concatenate(make(discrete=False))
     with pytest.raises(ValueError, match="differ in having next_states2"):
         a.concatenate(make(next_states2=np.zeros((5, 2))))
+    d = make(next_states2=np.zeros((5, 2)), rewards2=np.ones(5), terminated2=np.ones(5, bool))
+    cd = d.concatenate(d)
+    np.testing.assert_array_equal(cd.rewards2, np.ones(10))
+    assert cd.terminated2.all() and len(cd[2:4].rewards2) == 2
+    with pytest.raises(ValueError, match="differ in having rewards2"):
+        d.concatenate(make(next_states2=np.zeros((5, 2))))
     with pytest.raises(ValueError, match="at least one"):
         Transitions.concatenate([])
     with pytest.raises(TypeError, match="item 1 must be a Transitions, got int"):
@@ -113,12 +119,13 @@ def test_concatenate_both_forms():
 
 @pytest.mark.parametrize("double", [False, True])
 def test_save_load_roundtrip(tmp_path, double):
-    t = make(discrete=False, next_states2=np.ones((5, 2)) if double else None,
-             terminated=np.array([0, 1, 0, 0, 0], bool))
+    second = dict(next_states2=np.ones((5, 2)), rewards2=np.arange(5.0), terminated2=np.array([1, 0, 0, 0, 1], bool))
+    t = make(discrete=False, **(second if double else {}), terminated=np.array([0, 1, 0, 0, 0], bool))
     path = t.save(tmp_path / "batch")
     assert path.endswith("batch.npz")
     u = Transitions.load(path)
-    for f in ("states", "actions", "rewards", "next_states", "terminated", "truncated", "next_states2"):
+    for f in ("states", "actions", "rewards", "next_states", "terminated", "truncated", "next_states2",
+              "rewards2", "terminated2"):
         x, y = getattr(t, f), getattr(u, f)
         if x is None:
             assert y is None
@@ -231,9 +238,57 @@ def test_collect_double_sample():
     w1, w2 = t.next_states[:, 0] - mean, t.next_states2[:, 0] - mean
     assert w2.var() == pytest.approx(0.01, rel=0.1)
     assert abs(np.corrcoef(w1, w2)[0, 1]) < 4 / np.sqrt(4000)
+    # LQR: the reward is a function of (s, a) only, and it never terminates
+    np.testing.assert_array_equal(t.rewards2, t.rewards)
+    assert not t.terminated2.any()
     p = collect(InvertedPendulum(), n_episodes=20, seed=0, double_sample=True)
     assert p.next_states2.shape == p.next_states.shape
     assert not np.array_equal(p.next_states2, p.next_states)
+    # pendulum: the second sample's termination and reward follow its own s'2 (|theta| > pi/2, r = -1)
+    np.testing.assert_array_equal(p.terminated2, np.abs(p.next_states2[:, 0]) > np.pi / 2)
+    np.testing.assert_array_equal(p.rewards2, -p.terminated2.astype(float))
+    assert p.terminated2.any()
+
+
+def test_second_sample_fields_validated():
+    with pytest.raises(ValueError, match="rewards2 needs next_states2"):
+        make(rewards2=np.zeros(5))
+    with pytest.raises(ValueError, match="terminated2 needs next_states2"):
+        make(terminated2=np.zeros(5, bool))
+    with pytest.raises(ValueError, match=r"rewards2 must have 5 rows"):
+        make(next_states2=np.zeros((5, 2)), rewards2=np.zeros(4))
+    with pytest.raises(ValueError, match="rewards2 must be finite"):
+        make(next_states2=np.zeros((5, 2)), rewards2=np.array([0, 0, np.nan, 0, 0]))
+    with pytest.raises(TypeError, match="terminated2 must be a boolean array"):
+        make(next_states2=np.zeros((5, 2)), terminated2=np.full(5, 0.5))
+
+
+class _HookedLQR(LQREnv):
+    def outcome(self, state, action, next_state):
+        return 7.0, bool(next_state[0] > 0)
+
+
+class _NoOutcomeEnv(gym.Env):
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), 0.0, False, False, {}
+
+    def sample_next(self, state, action, rng=None):
+        return np.zeros(1)
+
+
+def test_collect_double_sample_outcome_hook_or_refusal():
+    t = collect(_HookedLQR(), n_steps=30, seed=0, double_sample=True)
+    np.testing.assert_array_equal(t.rewards2, np.full(30, 7.0))
+    np.testing.assert_array_equal(t.terminated2, t.next_states2[:, 0] > 0)
+    with pytest.raises(ValueError, match="has sample_next but no outcome"):
+        collect(_NoOutcomeEnv(), n_steps=5, double_sample=True)
 
 
 def test_collect_errors():
