@@ -75,7 +75,17 @@ __all__ = [
     "Quadratic",
     "QuadraticForm",
     "ActionBlocks",
+    "GreedyStepUndefined",
 ]
+
+
+class GreedyStepUndefined(ValueError):
+    """The greedy action is undefined: Q(s, ·) has no unique maximum (e.g. H_aa not negative definite).
+
+    Raised by :meth:`Quadratic.greedy_gain` (and re-exported as
+    :class:`cvxlspi.greedy.GreedyStepUndefined`); a ``ValueError`` subclass, so code that
+    catches ``ValueError`` keeps working.
+    """
 
 
 def _fmt(values) -> str:
@@ -673,9 +683,11 @@ class Quadratic(_MonomialBasis):
 
         Raises
         ------
+        GreedyStepUndefined
+            (a ``ValueError``) If :math:`H_{aa}` is not negative definite (Q(s, ·) is unbounded
+            above or flat, so the greedy step is undefined).
         ValueError
-            If :math:`H_{aa}` is not negative definite (Q(s, ·) is unbounded above or flat, so the
-            greedy step is undefined), or the basis has no action part.
+            If the basis has no action part.
         """
         form = self.quadratic_form(w)
         if form.action_dim == 0:
@@ -687,7 +699,7 @@ class Quadratic(_MonomialBasis):
                 if form.action_dim == 1
                 else f"its largest eigenvalue is {float(eig.max()):.6g}"
             )
-            raise ValueError(
+            raise GreedyStepUndefined(
                 "greedy step undefined: H_aa (the action block of the quadratic form) must be negative "
                 "definite so that Q(s, .) has a unique maximum over a; " + detail + " (ERRATA 24)"
             )

@@ -36,6 +36,7 @@ import numbers
 import numpy as np
 
 from cvxlspi._validation import check_int, check_matrix, check_vector
+from cvxlspi.bases import GreedyStepUndefined  # defined where it is raised; re-exported here
 
 __all__ = [
     "GreedyStep",
@@ -54,10 +55,6 @@ MAX_GRID_POINTS = 1_000_000
 # memory budgets (float64 entries) of one chunk
 _QGRID_CHUNK = 4_000_000
 _NAIVE_CHUNK = 16_000_000
-
-
-class GreedyStepUndefined(ValueError):
-    """The greedy action is undefined: Q(s, ·) has no unique maximum (e.g. H_aa not negative definite)."""
 
 
 def action_grid(low=-3.0, high=3.0, n=201, action_dim: int = 1) -> np.ndarray:
@@ -133,7 +130,9 @@ class GreedyStep:
     """
 
     def __init__(self, basis, actions=None, method: str = "auto"):
-        if not isinstance(method, str) or method not in METHODS:
+        if not isinstance(method, str):
+            raise TypeError(f"method must be a string, one of {list(METHODS)}, got {type(method).__name__} {method!r}")
+        if method not in METHODS:
             raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
         self.basis = basis
         discrete = bool(getattr(basis, "discrete", False))
@@ -189,15 +188,16 @@ class GreedyStep:
 
     # ------------------------------------------------------------------
     def gain(self, w) -> np.ndarray:
-        """K of the closed-form greedy policy :math:`a = -Ks` (``"closed-form"`` only)."""
+        """K of the closed-form greedy policy :math:`a = -Ks` (``"closed-form"`` only).
+
+        Raises
+        ------
+        GreedyStepUndefined
+            :math:`H_{aa}` is not negative definite (from ``basis.greedy_gain``).
+        """
         if self.method != "closed-form":
             raise ValueError(f"gain is only defined for method='closed-form', this step uses {self.method!r}")
-        try:
-            return np.asarray(self.basis.greedy_gain(w), dtype=np.float64)
-        except ValueError as exc:
-            if "greedy step undefined" in str(exc) or "negative definite" in str(exc):
-                raise GreedyStepUndefined(str(exc)) from None
-            raise
+        return np.asarray(self.basis.greedy_gain(w), dtype=np.float64)
 
     def q_table(self, w, states, state_factor=None) -> np.ndarray:
         """Q-values of all candidate actions, shape ``(n, m)`` (not for closed form)."""

@@ -131,7 +131,9 @@ class Policy:
         if max_steps is not None:
             max_steps = check_int(max_steps, "max_steps", minimum=1)
         if gamma is not None:
-            if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real) or not 0 <= gamma <= 1:
+            if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):
+                raise TypeError(f"gamma must be a real number in [0, 1], got {type(gamma).__name__} {gamma!r}")
+            if not 0 <= gamma <= 1:
                 raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}")
         made = isinstance(env, str)
         if made:
@@ -329,7 +331,11 @@ class GreedyPolicy(Policy):
 
     @property
     def gain(self):
-        """K of :math:`a = -Ks` for the closed-form (Quadratic) case, else None."""
+        """K of :math:`a = -Ks` for the closed-form (Quadratic) case, else None.
+
+        Raises :class:`~cvxlspi.greedy.GreedyStepUndefined` when :math:`H_{aa}` is not
+        negative definite.
+        """
         if self._step.method != "closed-form":
             return None
         return self.basis.greedy_gain(self.w)

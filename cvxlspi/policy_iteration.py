@@ -18,6 +18,7 @@ Thesis §3.3 (eq. 3.27–3.28), §4.4, §6; ERRATA items 1–5, 24, 26. Lagoudak
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import inspect
 import json
@@ -52,6 +53,8 @@ __all__ = ["LSPI", "IterationRecord", "ConvergenceWarning", "NotFittedError"]
 
 ConvergenceWarning = solvers.ConvergenceWarning
 ON_CYCLE = ("stop", "continue")
+STOP_REASONS = ("policy-stable", "weights-stable", "cycle", "max_iter", "solver-failure")
+_OPTIMAL = ("optimal", "optimal_inaccurate")
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -90,6 +93,10 @@ class IterationRecord:
         Period of a detected policy cycle (chattering), e.g. 2 for π_k = π_{k−2}.
     n_clipped : int
         ``"brm-double"``: eigenvalues of the double-sampled Gram clipped to 0.
+    stop_reason : str or None
+        Set on the last record only: the criterion that stopped the iteration, one of
+        ``"policy-stable"``, ``"weights-stable"``, ``"cycle"``, ``"max_iter"``,
+        ``"solver-failure"`` (see :attr:`LSPI.stop_reason_`).
     """
 
     iteration: int
@@ -108,23 +115,73 @@ class IterationRecord:
     gain: np.ndarray | None = None
     cycle: int | None = None
     n_clipped: int = 0
+    stop_reason: str | None = None
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        d["weights"] = self.weights.tolist()
-        d["gain"] = None if self.gain is None else np.asarray(self.gain).tolist()
-        for k in ("gap", "objective", "weight_change", "action_change"):
+        d["weights"] = _json_floats(self.weights)
+        d["gain"] = None if self.gain is None else _json_floats(np.asarray(self.gain))
+        for k in _RECORD_FLOATS:
             d[k] = _json_float(d[k])
         return d
 
+    @classmethod
+    def from_dict(cls, r: dict) -> "IterationRecord":
+        """Inverse of :meth:`to_dict`; named ``ValueError`` for malformed records."""
+        if not isinstance(r, dict):
+            raise ValueError(f"history record must be a dict, got {type(r).__name__}")
+        fields = [f.name for f in dataclasses.fields(cls)]
+        required = [f.name for f in dataclasses.fields(cls)
+                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+        unknown = sorted(set(r) - set(fields))
+        missing = [k for k in required if k not in r]
+        if unknown or missing:
+            raise ValueError(f"malformed history record (unknown keys {unknown}, missing keys {missing})")
+        try:
+            return cls(**{**r, "weights": _floats_from_json(r["weights"], "history weights"),
+                          "gain": None if r.get("gain") is None else _floats_from_json(r["gain"], "history gain"),
+                          **{k: _float_from_json(r[k]) for k in _RECORD_FLOATS}})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"malformed history record {r.get('iteration')!r}: {exc}") from None
+
+
+_RECORD_FLOATS = ("gap", "objective", "weight_change", "action_change", "changed")
+
 
 def _json_float(x):
+    """Finite floats as numbers; nan/inf/-inf as the strings 'nan'/'inf'/'-inf' (strict JSON)."""
     x = float(x)
     return x if np.isfinite(x) else repr(x)
 
 
+def _json_floats(a):
+    """A float array as nested lists with non-finite entries encoded by :func:`_json_float`."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 0:
+        return _json_float(a)
+    return [_json_floats(x) for x in a]
+
+
 def _float_from_json(x):
-    return float(x) if not isinstance(x, str) else float(x)
+    if isinstance(x, bool) or not isinstance(x, (numbers.Real, str)):
+        raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
+    if isinstance(x, str) and x not in ("nan", "inf", "-inf"):
+        raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
+    return float(x)
+
+
+def _floats_from_json(x, name):
+    def conv(v):
+        if isinstance(v, list):
+            return [conv(u) for u in v]
+        return _float_from_json(v)
+    if not isinstance(x, list):
+        raise ValueError(f"{name} must be a list of numbers, got {type(x).__name__}")
+    try:
+        out = np.asarray(conv(x), dtype=np.float64)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
+    return out
 
 
 # ------------------------------------------------------------------- basis (de)serialisation
@@ -169,6 +226,17 @@ def basis_from_dict(d: dict):
     raise ValueError(f"unknown basis type {kind!r} in the saved model")
 
 
+def _basis_from_saved(d, where: str):
+    if not isinstance(d, dict):
+        raise ValueError(f"saved model: {where} must be a dict describing a basis, got {type(d).__name__}")
+    try:
+        return basis_from_dict(d)
+    except KeyError as exc:
+        raise ValueError(f"saved model: {where} (type {d.get('type')!r}) lacks the key {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"saved model: {where} is malformed: {exc}") from None
+
+
 def _signature(idx: np.ndarray) -> str:
     return hashlib.sha1(np.ascontiguousarray(idx).view(np.uint8)).hexdigest()
 
@@ -202,9 +270,18 @@ class LSPI:
         form of :class:`~cvxlspi.bases.Quadratic`).
     max_iter : int >= 1, default 20
     tol : float >= 0, default 1e-6
-        Converged when the greedy actions on the batch's next states stop changing (exactly
-        for discrete/grid actions; relative change ≤ tol for closed-form continuous actions)
-        or when ``‖w_k − w_{k−1}‖ ≤ tol · ‖w_k‖``.
+        Relative tolerance of the closed-form (Quadratic) greedy step, where actions are
+        real numbers. It is used for three things there: an action counts as changed when
+        ``|a_new − a_old| > tol · max|a_old|``; the weights count as stable when
+        ``‖w_k − w_{k−1}‖ ≤ tol · ‖w_k‖`` (unless ``weight_tol`` is given); two gains are the
+        same policy for cycle detection when ``‖K − K'‖ ≤ tol · ‖K‖``. For discrete/grid
+        greedy steps ``tol`` plays no role: the policy is stable only when *no* greedy
+        action on the batch's next states changed (exact comparison).
+    weight_tol : float >= 0, optional
+        Also stop when ``‖w_k − w_{k−1}‖ ≤ weight_tol · ‖w_k‖``, for every greedy method.
+        None (default): ``tol`` for the closed form, no weight criterion for discrete/grid
+        steps (a small weight change can still flip actions at near ties, so it is not
+        convergence there).
     policy0 : None, "random", Policy or callable, default None
         Initial policy π0 evaluated first. None: the zero action for continuous actions (so a
         Quadratic basis on an LQR starts from K0 = 0, the thesis' L0 = 0, ERRATA 24) and action
@@ -230,6 +307,24 @@ class LSPI:
     on_cycle : {"stop", "continue"}, default "stop"
         What to do when the greedy policy repeats an earlier (non-consecutive) policy.
 
+    Notes
+    -----
+    **Stopping**, checked in this order after each improvement: a policy cycle (with
+    ``on_cycle="stop"``) → ``"cycle"``; no greedy action changed → ``"policy-stable"``; the
+    weight criterion (see ``tol``/``weight_tol``) → ``"weights-stable"``; otherwise
+    ``"max_iter"`` after ``max_iter`` iterations. A solve with status ``"error"`` stops at
+    once (``"solver-failure"``). :attr:`converged_` is True only for ``"policy-stable"`` /
+    ``"weights-stable"`` *and* a last solve with status ``"optimal"`` or
+    ``"optimal_inaccurate"``.
+
+    **The default configuration** (``evaluation="lstdq"``, ``regularizer="wsqrt-lasso"``,
+    ``solver="cd"``) is the issue's contract, but on the exact :class:`Quadratic` basis it
+    usually fails: the SPICE weights of the square p × p LSTD-Q system shrink the a² weight
+    to 0, so the closed-form greedy step is undefined and :meth:`fit` raises
+    :class:`~cvxlspi.greedy.GreedyStepUndefined`. With that basis use
+    ``regularizer="none"``, ``evaluation="brm"`` (the thesis pairs WL1 with BRPI) or a
+    small-λ ridge. The default works for general bases (e.g. Laplace) with a grid step.
+
     Attributes
     ----------
     basis_ : Basis
@@ -238,6 +333,10 @@ class LSPI:
         Q-weights of the last evaluation; the learned policy is greedy w.r.t. them.
     n_iter_ : int
     converged_ : bool
+        See *Stopping* in the Notes.
+    stop_reason_ : str
+        ``"policy-stable"``, ``"weights-stable"``, ``"cycle"``, ``"max_iter"`` or
+        ``"solver-failure"``.
     cycle_detected_ : bool
     history_ : list of IterationRecord
     solutions_ : list of solvers.Solution
@@ -261,7 +360,8 @@ class LSPI:
 
     def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="wsqrt-lasso", lam=None, solver="cd",
                  actions=None, max_iter=20, tol=1e-6, policy0=None, seed=None, terminal="zero",
-                 solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop"):
+                 solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop",
+                 weight_tol=None):
         self.basis = basis
         self.gamma = gamma
         self.evaluation = evaluation
@@ -280,6 +380,7 @@ class LSPI:
         self.scale = scale
         self.psd = psd
         self.on_cycle = on_cycle
+        self.weight_tol = weight_tol
 
     # ------------------------------------------------------------------ sklearn protocol
     @classmethod
@@ -328,8 +429,14 @@ class LSPI:
             raise TypeError(f"max_iter must be an int >= 1, got {type(self.max_iter).__name__} {self.max_iter!r}")
         if self.max_iter < 1:
             raise ValueError(f"max_iter must be an int >= 1, got {self.max_iter}")
-        if isinstance(self.tol, bool) or not isinstance(self.tol, numbers.Real) or not (self.tol >= 0):
-            raise ValueError(f"tol must be a number >= 0, got {self.tol!r}")
+        for name in ("tol", "weight_tol"):
+            v = getattr(self, name)
+            if v is None and name == "weight_tol":
+                continue
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise TypeError(f"{name} must be a real number >= 0, got {type(v).__name__} {v!r}")
+            if not (v >= 0 and np.isfinite(v)):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         opts = {} if self.solver_options is None else self.solver_options
         if not isinstance(opts, dict):
             raise TypeError(f"solver_options must be a dict or None, got {type(opts).__name__}")
@@ -356,18 +463,52 @@ class LSPI:
         return gamma, regularizer, lam, impl, opts
 
     # ------------------------------------------------------------------ fitting
-    def _initial_actions(self, batch: BatchArrays, which_states):
+    def _initial_policy(self, batch: BatchArrays):
+        """π0 as a callable states -> actions (one RandomPolicy instance for both next-state sets)."""
         p0 = self.policy0
-        n = which_states.shape[0]
         if p0 is None:
             if batch.discrete:
-                return np.zeros(n, dtype=np.int64)
-            return np.zeros((n, batch.action_dim))
+                return lambda S: np.zeros(S.shape[0], dtype=np.int64)
+            return lambda S: np.zeros((S.shape[0], batch.action_dim))
         if isinstance(p0, str):  # "random"
             pol = RandomPolicy(self.basis_.n_actions, seed=self.seed) if batch.discrete else \
                 RandomPolicy(action_dim=batch.action_dim, seed=self.seed)
-            return pol(which_states)
-        return np.asarray(p0(which_states))
+            return pol
+        return lambda S: np.asarray(p0(S))
+
+    def _initial_actions(self, batch: BatchArrays, which_states):
+        """π0 at ``which_states`` (a fresh policy per call; :meth:`fit` draws both sets from one)."""
+        return self._initial_policy(batch)(which_states)
+
+    _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
+               "gain_", "_step_")
+
+    def _action_diff(self, b, a, discrete):
+        """Per-state flag: did the greedy action change (exactly; relative > tol for continuous actions)?"""
+        if discrete:
+            return np.asarray(b) != np.asarray(a)
+        d = np.abs(np.asarray(b, dtype=float) - np.asarray(a, dtype=float))
+        scale = max(float(np.max(np.abs(a))) if np.size(a) else 0.0, 1e-300)
+        return (d > self.tol * scale).any(axis=1) if d.ndim == 2 else d > self.tol * scale
+
+    def _clear_fitted(self):
+        for name in self._FITTED:
+            if name in self.__dict__:
+                delattr(self, name)
+
+    def _undefined_message(self, k: int, exc: Exception) -> str:
+        msg = f"LSPI iteration {k}: {exc}"
+        if self.regularizer == "wsqrt-lasso" and self.evaluation == "lstdq":
+            msg += (
+                ". The weighted square-root LASSO (SPICE weights) applied to the square p x p LSTD-Q system "
+                "shrank the a^2 weight to >= 0 (it penalises the columns of A = Phi^T C, not of the data). "
+                "Use regularizer='none' (exact basis), evaluation='brm' (the thesis pairs WL1 with BRPI), or a "
+                "small-lambda ridge, e.g. regularizer='ridge', lam=1e-6"
+            )
+        else:
+            msg += (". Try less regularization (smaller lam or regularizer='none'), more exploratory data, or a "
+                    "grid greedy step (greedy='grid')")
+        return msg
 
     def fit(self, transitions) -> "LSPI":
         """Run policy iteration on a batch of transitions; return ``self``.
@@ -386,13 +527,16 @@ class LSPI:
         TypeError, ValueError
             Invalid parameters (named), or a basis that does not match the batch.
         GreedyStepUndefined
-            The closed-form greedy step of a Quadratic basis is undefined at some iteration
-            (:attr:`history_` holds the iterations so far).
+            The closed-form greedy step of a Quadratic basis is undefined at some iteration.
+            The estimator is then left unfitted (no ``weights_``; fitted attributes of an
+            earlier fit are removed); the iterations so far are in the exception's
+            ``history`` attribute.
 
         Warns
         -----
         ConvergenceWarning
-            ``max_iter`` reached without convergence, or a policy cycle was detected.
+            ``max_iter`` reached without convergence, a policy cycle was detected, or the
+            solver did not report optimality.
         """
         gamma, regularizer, lam, impl, opts = self._validate()
         batch = BatchArrays.from_transitions(transitions)
@@ -410,6 +554,7 @@ class LSPI:
             basis_.fit(np.concatenate(S_all), A_all)
         except ValueError as exc:
             raise ValueError(f"basis does not fit the transitions: {exc}") from None
+        self._clear_fitted()
         self.basis_ = basis_
         self.n_features_ = basis_.n_features
         data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale)
@@ -418,17 +563,19 @@ class LSPI:
         double = self.evaluation == "brm-double"
         S1 = batch.next_states
         S2 = batch.next_states2 if double else None
+        # weight-change stop: closed form uses tol; discrete/grid only when weight_tol is given
+        wtol = self.weight_tol if self.weight_tol is not None else (self.tol if closed else None)
 
-        a1 = self._initial_actions(batch, S1)
-        a2 = self._initial_actions(batch, S2) if double else None
-        idx_old = None
+        pi0 = self._initial_policy(batch)  # one instance: independent random actions at s'1 and s'2
+        a1 = pi0(S1)
+        a2 = pi0(S2) if double else None
+        idx_old = idx2_old = None
         w_prev = None
         seen: dict[str, int] = {}
         gains: list[np.ndarray] = []
-        self.history_, self.solutions_ = [], []
-        self.converged_ = False
-        self.cycle_detected_ = False
-        self.gain_ = None
+        history, solutions = [], []
+        cycle_detected = False
+        reason = None
         w = None
         for k in range(1, self.max_iter + 1):
             t0 = time.perf_counter()
@@ -438,6 +585,20 @@ class LSPI:
             sol = solvers.solve(problem, solver=impl, warm_start=w_prev, **opts)
             t2 = time.perf_counter()
             w = np.asarray(sol.w, dtype=np.float64)
+            wnorm = float(np.linalg.norm(w))
+            weight_change = float("inf") if w_prev is None else float(np.linalg.norm(w - w_prev)) / max(wnorm, 1e-300)
+            common = dict(iteration=k, weights=w.copy(), status=str(sol.status), solver=sol.solver,
+                          solver_iterations=int(sol.iterations), gap=float(sol.gap), objective=float(sol.objective),
+                          weight_change=weight_change, time_features=t1 - t0, time_solve=t2 - t1,
+                          n_clipped=system.n_clipped)
+            if str(sol.status) == "error":  # the weights mean nothing: stop, not converged
+                history.append(IterationRecord(**common, changed=float("nan"), action_change=float("nan"),
+                                               time_greedy=0.0, stop_reason="solver-failure"))
+                solutions.append(sol)
+                reason = "solver-failure"
+                warnings.warn(f"LSPI: the solver {sol.solver!r} failed (status 'error') at iteration {k}; stopping "
+                              "with converged_=False", ConvergenceWarning, stacklevel=2)
+                break
             gain = None
             idx_new = None
             try:
@@ -451,25 +612,27 @@ class LSPI:
                     idx2 = step.indices(w, S2, state_factor=data.next_state_factor(2)) if double else None
                     b2 = step.candidates[idx2] if double else None
             except GreedyStepUndefined as exc:
-                self._finish(w, k, sol, converged=False)
-                raise GreedyStepUndefined(f"LSPI iteration {k}: {exc}") from None
+                self._clear_fitted()
+                err = GreedyStepUndefined(self._undefined_message(k, exc))
+                history.append(IterationRecord(**common, changed=float("nan"), action_change=float("nan"),
+                                               time_greedy=time.perf_counter() - t2))
+                err.history = history
+                raise err from None
             t3 = time.perf_counter()
 
-            # how much did the policy change on the batch's next states?
+            # how much did the policy change on the batch's next states (both sets for brm-double)?
             if idx_new is not None and idx_old is not None:
                 diff = idx_new != idx_old
-            elif batch.discrete:
-                diff = np.asarray(b1) != np.asarray(a1)
+                if double:
+                    diff = diff | (idx2 != idx2_old)
             else:
-                d = np.abs(np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float))
-                scale = max(float(np.max(np.abs(a1))) if np.size(a1) else 0.0, 1e-300)
-                diff = (d > self.tol * scale).any(axis=1) if d.ndim == 2 else d > self.tol * scale
+                diff = self._action_diff(b1, a1, batch.discrete)
+                if double:
+                    diff = diff | self._action_diff(b2, a2, batch.discrete)
             changed = float(np.mean(diff)) if np.size(diff) else 0.0
             num = np.abs(np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float))
             den = float(np.max(np.abs(np.asarray(a1, dtype=float)))) if np.size(a1) else 0.0
             action_change = float(num.max() / den) if den > 0 else (0.0 if num.max() == 0 else float("inf"))
-            wnorm = float(np.linalg.norm(w))
-            weight_change = float("inf") if w_prev is None else float(np.linalg.norm(w - w_prev)) / max(wnorm, 1e-300)
 
             # cycle detection (chattering): the new policy equals a non-consecutive earlier one
             cycle = None
@@ -485,54 +648,64 @@ class LSPI:
                         break
                 gains.append(gain)
 
-            rec = IterationRecord(
-                iteration=k, weights=w.copy(), status=str(sol.status), solver=sol.solver,
-                solver_iterations=int(sol.iterations), gap=float(sol.gap), objective=float(sol.objective),
-                changed=changed, action_change=action_change, weight_change=weight_change,
-                time_features=t1 - t0, time_solve=t2 - t1, time_greedy=t3 - t2,
-                gain=None if gain is None else gain.copy(), cycle=cycle, n_clipped=system.n_clipped,
-            )
-            self.history_.append(rec)
-            self.solutions_.append(sol)
+            # stopping: a cycle first, then an unchanged policy, then (closed form / weight_tol) weights
+            if cycle is not None:
+                cycle_detected = True
+                if self.on_cycle == "stop":
+                    reason = "cycle"
+            if reason is None:
+                if changed == 0.0:
+                    reason = "policy-stable"
+                elif wtol is not None and w_prev is not None and weight_change <= wtol:
+                    reason = "weights-stable"
+            rec = IterationRecord(**common, changed=changed, action_change=action_change, time_greedy=t3 - t2,
+                                  gain=None if gain is None else gain.copy(), cycle=cycle, stop_reason=reason)
+            history.append(rec)
+            solutions.append(sol)
             if self.verbose:
                 g = "" if gain is None else f" K={np.array2string(gain.ravel(), precision=6)}"
                 print(f"[LSPI] iter {k:3d}  status={rec.status}  changed={changed:.3%}  "
                       f"dw={weight_change:.3g}{g}  t=({rec.time_features:.3f}, {rec.time_solve:.3f}, "
-                      f"{rec.time_greedy:.3f}) s" + (f"  CYCLE period {cycle}" if cycle else ""))
-
-            converged = changed == 0.0 or (w_prev is not None and weight_change <= self.tol)
-            if converged:
-                self.converged_ = True
+                      f"{rec.time_greedy:.3f}) s" + (f"  CYCLE period {cycle}" if cycle else "")
+                      + (f"  stop: {reason}" if reason else ""))
+            if reason == "cycle":
+                warnings.warn(
+                    f"LSPI: policy cycle (chattering) of period {cycle} detected at iteration {k}: the greedy "
+                    "policy repeats an earlier one; stopping with the last weights. Try a regularizer, more "
+                    "data or evaluation='lstdq'.",
+                    ConvergenceWarning, stacklevel=2,
+                )
+            if reason is not None:
                 break
-            if cycle is not None:
-                self.cycle_detected_ = True
-                if self.on_cycle == "stop":
-                    warnings.warn(
-                        f"LSPI: policy cycle (chattering) of period {cycle} detected at iteration {k}: the greedy "
-                        "policy repeats an earlier one; stopping with the last weights. Try a regularizer, more "
-                        "data or evaluation='lstdq'.",
-                        ConvergenceWarning, stacklevel=2,
-                    )
-                    break
             w_prev = w
             a1, a2 = b1, b2
             idx_old = idx_new
+            idx2_old = idx2 if (double and idx_new is not None) else None
         else:
+            reason = "max_iter"
+            history[-1] = dataclasses.replace(history[-1], stop_reason=reason)
             warnings.warn(
                 f"LSPI did not converge in max_iter={self.max_iter} iterations (last share of greedy actions "
-                f"changed: {self.history_[-1].changed:.3%}, relative weight change "
-                f"{self.history_[-1].weight_change:.3g}); increase max_iter or tol"
-                + (" — a policy cycle was detected" if self.cycle_detected_ else ""),
+                f"changed: {history[-1].changed:.3%}, relative weight change "
+                f"{history[-1].weight_change:.3g}); increase max_iter"
+                + (" — a policy cycle was detected" if cycle_detected else ""),
                 ConvergenceWarning, stacklevel=2,
             )
-        self._finish(w, len(self.history_), self.solutions_[-1], self.converged_)
-        bad = [r.iteration for r in self.history_ if r.status not in ("optimal", "optimal_inaccurate")]
-        if bad:
+        last_ok = history[-1].status in _OPTIMAL
+        converged = reason in ("policy-stable", "weights-stable") and last_ok
+        bad = [r.iteration for r in history if r.status not in _OPTIMAL]
+        if bad and reason != "solver-failure":  # (a solver failure has warned already)
             warnings.warn(f"LSPI: the solver did not report optimality at iterations {bad} "
-                          f"(statuses {[self.history_[i - 1].status for i in bad]})", ConvergenceWarning, stacklevel=2)
+                          f"(statuses {[history[i - 1].status for i in bad]})"
+                          + ("" if last_ok else "; the last solve is not optimal, so converged_=False"),
+                          ConvergenceWarning, stacklevel=2)
+        self.history_, self.solutions_ = history, solutions
+        self.cycle_detected_ = cycle_detected
+        self.stop_reason_ = reason
+        self._finish(w, len(history), converged)
         return self
 
-    def _finish(self, w, n_iter, sol, converged):
+    def _finish(self, w, n_iter, converged, sol=None):
         self.weights_ = w.copy()
         self.n_iter_ = int(n_iter)
         self.converged_ = bool(converged)
@@ -541,7 +714,7 @@ class LSPI:
         if self._step_.method == "closed-form":
             try:
                 self.gain_ = self._step_.gain(w)
-            except GreedyStepUndefined:
+            except ValueError:  # GreedyStepUndefined, or non-finite weights of a loaded model
                 self.gain_ = None
 
     # ------------------------------------------------------------------ prediction
@@ -599,26 +772,38 @@ class LSPI:
         if hasattr(self, "weights_"):
             out["fitted"] = {
                 "basis_": basis_to_dict(self.basis_),
-                "weights_": self.weights_.tolist(),
+                "weights_": _json_floats(self.weights_),
                 "n_iter_": self.n_iter_,
                 "converged_": self.converged_,
                 "cycle_detected_": self.cycle_detected_,
-                "gain_": None if self.gain_ is None else self.gain_.tolist(),
+                "stop_reason_": getattr(self, "stop_reason_", None),
+                "gain_": None if self.gain_ is None else _json_floats(self.gain_),
                 "history_": [r.to_dict() for r in self.history_],
             }
         return out
 
     def save(self, path) -> None:
-        """Write :meth:`to_dict` as JSON to ``path``."""
+        """Write :meth:`to_dict` as strict JSON to ``path`` (non-finite floats as "nan"/"inf"/"-inf")."""
+        text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
         with open(path, "w", encoding="utf-8") as fh:
-            json.dump(self.to_dict(), fh, indent=1)
+            fh.write(text)
 
     @classmethod
     def from_dict(cls, d: dict) -> "LSPI":
+        """Rebuild a model from :meth:`to_dict`; every malformed entry raises a named ``ValueError``."""
         if not isinstance(d, dict) or d.get("format") != "cvxlspi.LSPI":
             raise ValueError("not a saved cvxlspi.LSPI model (missing format='cvxlspi.LSPI')")
-        params = dict(d["params"])
-        params["basis"] = basis_from_dict(params["basis"])
+        raw = d.get("params")
+        if not isinstance(raw, dict):
+            raise ValueError(f"saved model: 'params' must be a dict, got {type(raw).__name__}")
+        valid = cls._param_names()
+        unknown = sorted(set(raw) - set(valid))
+        if unknown:
+            raise ValueError(f"saved model: unknown parameter(s) {unknown}; valid parameters: {valid}")
+        if "basis" not in raw:
+            raise ValueError("saved model: params lacks the required key 'basis'")
+        params = dict(raw)
+        params["basis"] = _basis_from_saved(params["basis"], "params.basis")
         if isinstance(params.get("policy0"), dict):
             params["policy0"] = None
         if params.get("actions") is not None:
@@ -626,18 +811,31 @@ class LSPI:
         model = cls(**params)
         f = d.get("fitted")
         if f:
-            model.basis_ = basis_from_dict(f["basis_"])
+            if not isinstance(f, dict):
+                raise ValueError(f"saved model: 'fitted' must be a dict, got {type(f).__name__}")
+            need = ["basis_", "weights_", "n_iter_", "converged_", "cycle_detected_", "history_"]
+            missing = [k for k in need if k not in f]
+            if missing:
+                raise ValueError(f"saved model: 'fitted' lacks the key(s) {missing}")
+            model.basis_ = _basis_from_saved(f["basis_"], "fitted.basis_")
             model.n_features_ = model.basis_.n_features
-            model.history_ = [
-                IterationRecord(**{**r, "weights": np.asarray(r["weights"]),
-                                   "gain": None if r["gain"] is None else np.asarray(r["gain"]),
-                                   **{k: _float_from_json(r[k]) for k in ("gap", "objective", "weight_change",
-                                                                          "action_change")}})
-                for r in f["history_"]
-            ]
+            w = _floats_from_json(f["weights_"], "fitted.weights_")
+            if w.shape != (model.n_features_,):
+                raise ValueError(f"saved model: fitted.weights_ must have length n_features={model.n_features_} "
+                                 f"of the saved basis, got shape {w.shape}")
+            if not isinstance(f["history_"], list):
+                raise ValueError(f"saved model: fitted.history_ must be a list, got {type(f['history_']).__name__}")
+            model.history_ = [IterationRecord.from_dict(r) for r in f["history_"]]
             model.solutions_ = []
             model.cycle_detected_ = bool(f["cycle_detected_"])
-            model._finish(np.asarray(f["weights_"], dtype=np.float64), f["n_iter_"], None, f["converged_"])
+            reason = f.get("stop_reason_")
+            if reason is not None and reason not in STOP_REASONS:
+                raise ValueError(f"saved model: fitted.stop_reason_ must be one of {list(STOP_REASONS)}, got {reason!r}")
+            model.stop_reason_ = reason
+            n_iter = f["n_iter_"]
+            if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 0:
+                raise ValueError(f"saved model: fitted.n_iter_ must be an int >= 0, got {n_iter!r}")
+            model._finish(w, n_iter, bool(f["converged_"]))
         return model
 
     @classmethod

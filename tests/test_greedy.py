@@ -127,6 +127,8 @@ def test_greedy_bad_input():
     basis = Quadratic(1, 1)
     with pytest.raises(ValueError, match=r"method must be one of .*got 'newton'"):
         GreedyStep(basis, method="newton")
+    with pytest.raises(TypeError, match=r"method must be a string.*got int 3"):
+        GreedyStep(basis, method=3)
     with pytest.raises(ValueError, match="actions must be None with method='closed-form'"):
         GreedyStep(basis, actions=np.zeros((3, 1)), method="closed-form")
     with pytest.raises(ValueError, match="method='closed-form' needs a basis with a greedy_gain"):

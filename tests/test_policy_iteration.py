@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import solvers
-from cvxlspi.bases import ActionBlocks, GaussianRBF, Laplace, Quadratic
+from cvxlspi.bases import ActionBlocks, GaussianRBF, Laplace, Polynomial, Quadratic
 from cvxlspi.envs.lqr_env import LQREnv
 from cvxlspi.greedy import GreedyStepUndefined
 from cvxlspi.lqr import LQR
@@ -60,8 +60,11 @@ def test_lspi_reaches_kstar_like_exact_policy_iteration(lqr1, lqr_batches):
     # ERRATA 24: data means 0.7491/0.5511/0.5349/0.5348 track exact PI to within ~1e-3
     for k in range(4):
         assert abs(mean[k] - exact[k + 1]) < 4 * se[k] + 1.5e-3, (k, mean[k], exact[k + 1], se[k])
-    # by iteration 3-4 every data set is within 5e-3 of K* (sd ~ 0.002)
-    assert np.all(np.abs(G[:, 3] - K_STAR) < 5e-3 + 2e-3), G[:, 3]
+    # the issue: K* within 5e-3 by iteration 3-4. ERRATA 24 gives a per-data-set sd of ~0.0019-0.0023
+    # at iterations 3-8, so a per-set bound of 5e-3 would fail ~1 % of sets by chance: bound the
+    # mean over the N_SETS data sets (se ~ 7e-4) at every iteration 3..8 instead.
+    for k in range(2, 8):
+        assert abs(G[:, k].mean() - K_STAR) < 5e-3, (k + 1, G[:, k].mean())
     assert abs(np.median(G[:, 3]) - K_STAR) < 5e-3
 
 
@@ -104,18 +107,42 @@ def test_history_records_and_fitted_attributes(lqr1, lqr_batches):
     np.testing.assert_allclose(m.q_values(s, -s * 0.5), m.basis_(s, -s * 0.5) @ w)
 
 
+def _fitted_gain(model, s):
+    """Least-squares slope K of the greedy actions a(s) ~ -K s on a state grid."""
+    a = model.predict(s)[:, 0]
+    return -float(s[:, 0] @ a / (s[:, 0] @ s[:, 0])), a
+
+
 def test_lspi_with_general_basis_on_lqr_grid_greedy(lqr1, lqr_batches):
-    """Laplace basis (M=5, 26 features) with the thesis' 201-point action grid."""
+    """Polynomial(2) (the exact Q family, but no closed form) with the thesis' 201-point grid:
+    the grid route must find K* (oracle) up to the grid step 0.03 and data noise."""
+    s = np.linspace(-2, 2, 41)[:, None]
+    opt = lqr1.optimal_value()
+    for t in lqr_batches[1:4]:
+        m = LSPI(Polynomial(2), regularizer="none", solver="closed-form", max_iter=15).fit(t)
+        assert m.converged_ and m.stop_reason_ == "policy-stable"
+        K, a = _fitted_gain(m, s)
+        assert np.all(np.isin(a, np.linspace(-3, 3, 201)))
+        # measured: |K - K*| <= 4.7e-3, max |a + K* s| <= 0.027; a 10 % gain error gives 0.107 at |s| = 2
+        assert abs(K - K_STAR) < 0.01, K
+        assert np.max(np.abs(a + K_STAR * s[:, 0])) < 0.05
+        assert lqr1.cost_gap(np.array([[K]])) < 1e-4 * (opt.P[0, 0] + opt.c)
+
+
+def test_lspi_laplace_grid_smoke(lqr_batches):
+    """Laplace(M=5), wsqrt-lasso: a smoke test of the default regularizer with the grid step.
+
+    This basis does not contain the quadratic Q and LSPI does not converge in 15 iterations on
+    these data (measured fitted gains 0.42-0.51 vs K* = 0.535), so only a loose bound is asserted;
+    the accuracy of the grid route is tested above with Polynomial(2).
+    """
     t = lqr_batches[1]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
+    with pytest.warns(ConvergenceWarning):
         m = LSPI(Laplace(M=5), regularizer="wsqrt-lasso", solver="cd", max_iter=15).fit(t)
     s = np.linspace(-2, 2, 41)[:, None]
-    a = m.predict(s)
-    assert a.shape == (41, 1)
-    assert np.all(np.isin(a, np.linspace(-3, 3, 201)))
-    # the learned policy is near a = -K* s on the well-sampled range (grid step 0.03)
-    assert np.max(np.abs(a[:, 0] + K_STAR * s[:, 0])) < 0.3
+    K, a = _fitted_gain(m, s)
+    assert a.shape == (41,) and np.all(np.isin(a, np.linspace(-3, 3, 201)))
+    assert 0.35 < K < 0.65, K
 
 
 # ----------------------------------------------------------------------------- n-D LQR
@@ -141,23 +168,27 @@ def test_lspi_dean_3d_small_cost_gap():
 @pytest.mark.parametrize(
     "evaluation, regularizer, lam",
     [(e, r, lam) for e in ("lstdq", "brm") for r, lam in
-     [("none", None), ("ridge", 1e-2), ("lasso", 1e-2), ("sqrt-lasso", 1e-2), ("wsqrt-lasso", None)]
-     # LSTD-Q + SPICE weights on the 4 x 4 system shrinks the a^2 weight to 0 (greedy undefined)
-     if not (e == "lstdq" and r == "wsqrt-lasso")],
+     [("none", None), ("ridge", 1e-2), ("lasso", 1e-2), ("sqrt-lasso", 1e-2), ("wsqrt-lasso", None)]],
 )
 def test_every_solver_gives_clarabels_policy_quadratic(lqr_batches, regularizer, lam, evaluation):
     t = lqr_batches[2]
     kw = dict(evaluation=evaluation, regularizer=regularizer, lam=lam, max_iter=6)
+    kind_problem = {"none": solvers.LeastSquares, "ridge": solvers.Ridge, "lasso": solvers.Lasso,
+                    "sqrt-lasso": solvers.SqrtLasso, "wsqrt-lasso": solvers.WeightedSqrtLasso}[regularizer]
+    able = [s for s in solvers.available_solvers() if s != "clarabel"
+            and solvers.get_solver(s).supports(kind_problem(np.eye(2), np.ones(2), **({} if lam is None else {"lam": lam})))]
+    assert able, "at least one other solver supports every kind"
+    if evaluation == "lstdq" and regularizer == "wsqrt-lasso":
+        # SPICE weights on the 4 x 4 LSTD-Q system shrink the a^2 weight to 0: every solver must
+        # agree that the greedy step is undefined (and say what to do instead)
+        for name in ["clarabel", *able]:
+            with pytest.raises(GreedyStepUndefined, match="weighted square-root LASSO"):
+                LSPI(Quadratic(1, 1), solver=name, **kw).fit(t)
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         ref = LSPI(Quadratic(1, 1), solver="clarabel", **kw).fit(t)
         probe = ref.solutions_[0]
-        from cvxlspi.evaluation import make_problem  # noqa: F401  (kind of the problems)
-        kind_problem = {"none": solvers.LeastSquares, "ridge": solvers.Ridge, "lasso": solvers.Lasso,
-                        "sqrt-lasso": solvers.SqrtLasso, "wsqrt-lasso": solvers.WeightedSqrtLasso}[regularizer]
-        able = [s for s in solvers.available_solvers() if s != "clarabel"
-                and solvers.get_solver(s).supports(kind_problem(np.eye(2), np.ones(2), **({} if lam is None else {"lam": lam})))]
-        assert able, "at least one other solver supports every kind"
         for name in able:
             other = LSPI(Quadratic(1, 1), solver=name, **kw).fit(t)
             assert other.n_iter_ == ref.n_iter_, name
@@ -213,8 +244,9 @@ class _FlipSolver:
 
     name = "flip-test"
 
-    def __init__(self, w_a, w_b):
-        self.ws = [np.asarray(w_a, float), np.asarray(w_b, float), np.asarray(w_b, float) * 1.0]
+    def __init__(self, w_a, w_b, status="optimal"):
+        self.ws = [np.asarray(w_a, float), np.asarray(w_b, float)]
+        self.status = status
         self.calls = 0
 
     def supports(self, problem):
@@ -224,7 +256,7 @@ class _FlipSolver:
         # pattern a, b, a, b, ... (the policy after b equals the policy after the first a)
         w = self.ws[self.calls % 2]
         self.calls += 1
-        return solvers.Solution(w=w.copy(), objective=0.0, status="optimal", solver=self.name, iterations=1,
+        return solvers.Solution(w=w.copy(), objective=0.0, status=self.status, solver=self.name, iterations=1,
                                 gap=0.0, solve_time=0.0)
 
 
@@ -377,3 +409,177 @@ def test_brm_double_needs_second_next_state(cartpole_batch):
 def test_transitions_type_error():
     with pytest.raises(TypeError, match="transitions must be a cvxlspi.Transitions"):
         LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(np.zeros((3, 3)))
+
+
+# ----------------------------------------------------------------------------- review fixes
+def test_default_configuration_works_with_brm_double(lqr_batches):
+    """The issue's defaults (wsqrt-lasso + cd) with the unbiased evaluation reach K* (oracle)."""
+    gains = []
+    for t in lqr_batches[:3]:
+        m = LSPI(Quadratic(1, 1), evaluation="brm-double").fit(t)
+        assert m.converged_ and m.stop_reason_ == "policy-stable"
+        gains.append(m.gain_[0, 0])
+    # measured: 0.5349, 0.5346, 0.5379 (WL1 shrinkage is small with SPICE weights)
+    assert abs(np.mean(gains) - K_STAR) < 5e-3, gains
+
+
+def test_default_lstdq_wsqrt_lasso_error_is_actionable(lqr_batches):
+    m = LSPI(Quadratic(1, 1))
+    with pytest.raises(GreedyStepUndefined, match=r"weighted square-root LASSO.*LSTD-Q.*regularizer='none'.*"
+                                                  r"evaluation='brm'.*ridge") as info:
+        m.fit(lqr_batches[0])
+    assert isinstance(info.value, ValueError)
+    assert len(info.value.history) == 1 and info.value.history[0].iteration == 1
+    assert not hasattr(m, "weights_")  # a failed fit does not look fitted
+    with pytest.raises(NotFittedError):
+        m.predict(np.zeros((1, 1)))
+
+
+def test_failed_refit_clears_earlier_fit(lqr_batches):
+    m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(lqr_batches[0])
+    assert hasattr(m, "weights_")
+    m.set_params(solver=_FlipSolver([0.0, -1.0, 0.5, 1.0], [0.0, -1.0, 0.5, 1.0]))  # a^2 weight > 0
+    with pytest.raises(GreedyStepUndefined):
+        m.fit(lqr_batches[0])
+    for name in ("weights_", "history_", "converged_", "n_iter_", "gain_"):
+        assert not hasattr(m, name), name
+
+
+def test_greedy_step_undefined_is_raised_by_the_basis():
+    """Defined in bases (where it originates), re-exported by greedy; GreedyPolicy.gain raises it too."""
+    from cvxlspi import bases, greedy
+
+    assert greedy.GreedyStepUndefined is bases.GreedyStepUndefined
+    b = Quadratic(1, 1).fit(np.zeros((1, 1)), np.zeros((1, 1)))
+    with pytest.raises(bases.GreedyStepUndefined, match="greedy step undefined"):
+        b.greedy_gain([0.0, -1.0, 0.5, 1.0])
+    with pytest.raises(GreedyStepUndefined):
+        GreedyPolicy(b, [0.0, -1.0, 0.5, 1.0]).gain
+
+
+def test_chattering_at_a_near_tie_is_not_convergence():
+    """Weights that change by 1e-9 but flip every action: a cycle, never 'converged' (weights-stable
+    is not a criterion for discrete steps unless weight_tol is given)."""
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2)
+    w_a = [1, 0, 0, 1 + 1e-9, 0, 0.0]
+    w_b = [1 + 1e-9, 0, 0, 1, 0, 0.0]
+    with pytest.warns(ConvergenceWarning, match="cycle"):
+        m = LSPI(basis, regularizer="none", solver=_FlipSolver(w_a, w_b), max_iter=10).fit(_toy_discrete_batch())
+    assert not m.converged_ and m.cycle_detected_ and m.stop_reason_ == "cycle"
+    assert all(r.changed == 1.0 for r in m.history_[1:])
+    assert m.history_[-1].stop_reason == "cycle" and all(r.stop_reason is None for r in m.history_[:-1])
+    # explicitly requested weight criterion: stops at iteration 2, recorded as such
+    m2 = LSPI(basis, regularizer="none", solver=_FlipSolver(w_a, w_b), max_iter=10, weight_tol=1e-6).fit(
+        _toy_discrete_batch())
+    assert m2.stop_reason_ == "weights-stable" and m2.n_iter_ == 2 and m2.converged_
+
+
+def test_stop_reasons(lqr_batches):
+    m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form", tol=1e-8, max_iter=20).fit(lqr_batches[0])
+    assert m.stop_reason_ in ("policy-stable", "weights-stable") and m.converged_
+    assert m.history_[-1].stop_reason == m.stop_reason_
+    with pytest.warns(ConvergenceWarning):
+        m1 = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form", max_iter=1).fit(lqr_batches[0])
+    assert m1.stop_reason_ == "max_iter" and m1.history_[-1].stop_reason == "max_iter"
+
+
+def test_solver_failure_is_not_convergence():
+    class Err(_FlipSolver):
+        name = "err-test"
+
+        def solve(self, problem, *, warm_start=None, **options):
+            return solvers.Solution(w=np.zeros(problem.p), objective=np.nan, status="error", solver=self.name,
+                                    iterations=0, gap=np.inf, solve_time=0.0)
+
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2)
+    with pytest.warns(ConvergenceWarning, match="failed"):
+        m = LSPI(basis, regularizer="none", solver=Err([0], [0]), max_iter=10).fit(_toy_discrete_batch())
+    assert not m.converged_ and m.stop_reason_ == "solver-failure" and m.n_iter_ == 1
+    # a policy-stable stop whose last solve hit the solver's iteration limit is not converged either
+    w = [0, 0, 0, 1, 0, 0.0]
+    with pytest.warns(ConvergenceWarning, match="converged_=False"):
+        m2 = LSPI(basis, regularizer="none", solver=_FlipSolver(w, w, status="max_iter"), max_iter=10).fit(
+            _toy_discrete_batch())
+    assert m2.stop_reason_ == "policy-stable" and not m2.converged_
+
+
+def test_random_policy0_draws_independent_actions_for_both_next_states():
+    """brm-double with policy0='random': a'1 and a'2 come from one RandomPolicy stream (independent)."""
+    n = 400
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1, 1, (n, 1))
+    t = Transitions(s, rng.integers(0, 2, n), -s[:, 0] ** 2, np.clip(s + 0.1, -1, 1), np.zeros(n, bool),
+                    np.zeros(n, bool), next_states2=np.clip(s - 0.1, -1, 1))
+    seen = []
+
+    class Spy(_FlipSolver):
+        name = "spy2-test"
+
+        def solve(self, problem, *, warm_start=None, **options):
+            seen.append(problem)
+            return super().solve(problem)
+
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        m = LSPI(basis, evaluation="brm-double", regularizer="none", solver=Spy([0] * 6, [0] * 6),
+                 policy0="random", seed=3, max_iter=1).fit(t)
+    # rebuild the first evaluation with identical vs independent random actions: it must be the latter
+    from cvxlspi.evaluation import build_problem
+
+    pol = RandomPolicy(2, seed=3)
+    a1, a2 = pol(t.next_states), pol(t.next_states2)
+    assert np.mean(a1 != a2) > 0.3
+    p_indep = build_problem(t, m.basis_, (a1, a2), 0.99, "brm-double")
+    a_same = RandomPolicy(2, seed=3)(t.next_states)
+    p_same = build_problem(t, m.basis_, (a_same, a_same), 0.99, "brm-double")
+    np.testing.assert_allclose(seen[0].A.T @ seen[0].A, p_indep.A.T @ p_indep.A, atol=1e-12)
+    assert not np.allclose(seen[0].A.T @ seen[0].A, p_same.A.T @ p_same.A, atol=1e-6)
+
+
+def test_tol_type_errors_and_weight_tol_values(lqr_batches):
+    for kw, exc in [(dict(tol="1e-6"), TypeError), (dict(tol=-1.0), ValueError), (dict(weight_tol="x"), TypeError),
+                    (dict(weight_tol=-1.0), ValueError), (dict(evaluation=3), TypeError)]:
+        with pytest.raises(exc, match=list(kw)[0]):
+            LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form", **kw).fit(lqr_batches[0])
+
+
+def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
+    m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(lqr_batches[0])
+    m.weights_ = m.weights_ * np.nan
+    path = tmp_path / "nan.json"
+    m.save(path)
+    text = path.read_text()
+    assert "NaN" not in text
+    json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
+    m2 = LSPI.load(path)
+    assert np.all(np.isnan(m2.weights_)) and m2.stop_reason_ == m.stop_reason_
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: d["params"].update(evil=1), r"unknown parameter\(s\) \['evil'\]"),
+    (lambda d: d["params"].pop("basis"), r"params lacks the required key 'basis'"),
+    (lambda d: d["params"].update(basis={"type": "Laplace", "M": 3}), r"params.basis \(type 'Laplace'\) lacks the key 'bounds'"),
+    (lambda d: d["params"].update(basis={"type": "__import__"}), r"unknown basis type"),
+    (lambda d: d["fitted"].update(weights_=[1.0, 2.0]), r"weights_ must have length n_features=4"),
+    (lambda d: d["fitted"].update(weights_=["x", 1, 2, 3]), r"weights_.*'x'"),
+    (lambda d: d["fitted"].pop("history_"), r"'fitted' lacks the key\(s\) \['history_'\]"),
+    (lambda d: d["fitted"]["history_"][0].pop("status"), r"malformed history record.*missing keys \['status'\]"),
+    (lambda d: d["fitted"].update(stop_reason_="bored"), r"stop_reason_ must be one of"),
+    (lambda d: d.update(params=[1]), r"'params' must be a dict"),
+])
+def test_malformed_saved_models_raise_named_errors(lqr_batches, edit, match):
+    m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(lqr_batches[0])
+    d = json.loads(json.dumps(m.to_dict()))
+    assert LSPI.from_dict(d).n_iter_ == m.n_iter_
+    edit(d)
+    with pytest.raises(ValueError, match=match):
+        LSPI.from_dict(d)
+
+
+def test_policy_evaluate_gamma_type_error():
+    pol = RandomPolicy(2, seed=0)
+    with pytest.raises(TypeError, match="gamma must be a real number in \\[0, 1\\], got str"):
+        pol.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=1, gamma="0.9")
+    with pytest.raises(ValueError, match="gamma must be a number in \\[0, 1\\], got 1.5"):
+        pol.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=1, gamma=1.5)
