@@ -91,6 +91,7 @@ def _fit_one(env, name, make_basis, kw, data, max_iter):
         "iterations": int(model.n_iter_),
         "converged": bool(model.converged_),
         "cycle_detected": bool(model.cycle_detected_),
+        "stop_reason": getattr(model, "stop_reason_", None),
         "fit_time": total,
         "time_features": float(sum(r.time_features for r in h)),
         "time_solve": float(sum(r.time_solve for r in h)),
@@ -137,6 +138,10 @@ def _greedy_ratio(quick: bool):
         "ratio_naive_over_separable": t_naive / t_sep,
         "ratio_naive_over_cached": t_naive / t_cached,
         "same_actions": bool(np.array_equal(i_sep, i_naive) and np.array_equal(i_cached, i_naive)),
+        # the quick run's n = 200 is dominated by fixed overheads: its ratio is not the speed-up
+        "representative": not quick,
+        "note": ("quick run (n=200 states): NOT representative of the speed-up at the thesis' n=2000; "
+                 "run without --quick") if quick else "thesis size n=2000",
     }
 
 
@@ -195,6 +200,8 @@ def _print(result: dict) -> None:
           f"{g['time_separable_cached_state_factor'] * 1e3:.1f} ms, naive {g['time_naive_all_features']:.2f} s "
           f"-> {g['ratio_naive_over_separable']:.0f}x / {g['ratio_naive_over_cached']:.0f}x faster "
           f"(same actions: {g['same_actions']})")
+    if not g.get("representative", True):
+        print(f"NOTE: {g['note']}")
 
 
 def main(argv=None) -> int:

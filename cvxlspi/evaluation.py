@@ -48,10 +48,25 @@ where :math:`m_i \in \{0, 1\}` masks the bootstrap term of terminated transition
 
     **Limits.** For finite N, :math:`M` can be indefinite and :math:`\delta` negative (f is
     an unbiased estimate, not a sum of squares). ``psd="clip"`` (default) sets negative
-    eigenvalues (below a round-off threshold) and a negative δ to 0 — the problem is then
-    the nearest PSD surrogate and :attr:`LinearSystem.n_clipped` / ``min_eigenvalue`` say
-    so; ``psd="raise"`` raises ``ValueError`` instead. Use more samples, a regulariser, or
-    ``"lstdq"`` when clipping is substantial.
+    eigenvalues (below a round-off threshold) and a negative δ to 0, and
+    :attr:`LinearSystem.n_clipped` / ``min_eigenvalue`` say so; ``psd="raise"`` raises
+    ``ValueError`` instead. The clipped problem is *not* simply "the nearest PSD version of
+    f": (i) clipping the eigenvalues gives the nearest PSD matrix to M (Frobenius norm), but
+    the factor also drops the component of m outside the kept eigenvectors (for the
+    unregularised problem that is the minimum-norm minimiser on the kept subspace; f itself
+    is unbounded below along a negative eigenvector with :math:`v^\top m \ne 0`); (ii)
+    clipping δ to 0 only shifts f by a constant for the squared kinds, but for the
+    square-root kinds (``"sqrt-lasso"``, ``"wsqrt-lasso"``) :math:`\sqrt{f + c}` has a
+    different minimiser than :math:`\sqrt{f}` plus the penalty, so the solution changes.
+    Use more samples, a regulariser, or ``"lstdq"`` when clipping is substantial.
+
+Ridge with LSTD-Q
+    ``regularizer="ridge"`` with ``"lstdq"`` minimises :math:`\|Aw - b\|_2^2 + \lambda\|w\|_2^2`
+    on the square LSTD pair, i.e. :math:`w = (A^\top A + \lambda I)^{-1}A^\top b` — a ridge
+    on the normal equations of :math:`Aw = b`, which squares the condition number of A. It is
+    *not* the :math:`(A + \lambda I)^{-1}b` form of regularised LSTD (Kolter & Ng 2009;
+    Farahmand et al. 2009's L2-regularised fixed point). Which one the thesis means is left
+    open by ERRATA 26; for λ → 0 both tend to :math:`A^{-1}b`.
 
 Scaling (``scale``)
     ``"mean"`` (default) divides by N as above, so ``lam`` of ridge/lasso/sqrt-lasso means

@@ -173,3 +173,11 @@ def test_policy_evaluate_on_envs():
     v0 = -(lqr.optimal_value().c)  # s0 ~ 0: V*(0) = -c*
     se = out.discounted_returns.std(ddof=1) / np.sqrt(out.n_episodes)
     assert abs(out.discounted_returns.mean() - v0) < 4 * se + 0.99**400 * 2 * abs(v0)
+
+
+def test_bench_quick_greedy_ratio_is_marked_unrepresentative():
+    from cvxlspi.bench import _greedy_ratio
+
+    g = _greedy_ratio(quick=True)
+    assert g["n_states"] == 200 and g["representative"] is False and "NOT representative" in g["note"]
+    assert g["same_actions"]
