@@ -172,7 +172,7 @@ def _case(name, A, b, source, *, stated: bool, skglm: bool, repeat: int, lam_fra
         row[f"{key}_objective"] = obj
         if not isinstance(sol_or_obj, float):
             row[f"{key}_status"] = str(sol_or_obj.status)
-            if key.startswith("cd"):
+            if "_cd" in key:
                 row[f"{key}_sweeps"] = sol_or_obj.iterations
                 row[f"{key}_phase"] = sol_or_obj.info.get("phase")
                 row[f"{key}_fallback"] = sol_or_obj.info.get("fallback")
