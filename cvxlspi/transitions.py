@@ -402,32 +402,13 @@ def _second_outcome(env_unwrapped) -> Callable | None:
 
     The documented env hook is ``env.unwrapped.outcome(state, action, next_state)``
     returning ``(reward: float, terminated: bool)`` for the transition to ``next_state``.
-    The built-in envs without the hook are handled here from their definitions:
-    :class:`~cvxlspi.envs.LQREnv` (reward of (s, a) alone, never terminates) and
-    :class:`~cvxlspi.envs.InvertedPendulum` (terminated iff :math:`|\theta'| > \pi/2`,
-    reward -1 then and 0 otherwise).
+    :class:`~cvxlspi.envs.LQREnv` and :class:`~cvxlspi.envs.InvertedPendulum` provide it.
     """
     hook = getattr(env_unwrapped, "outcome", None)
     if callable(hook):
         def outcome(s, a, s2):
             r, term = hook(s, a, s2)
             return float(r), bool(term)
-        return outcome
-    from cvxlspi.envs.lqr_env import LQREnv
-    from cvxlspi.envs.pendulum import InvertedPendulum
-
-    if isinstance(env_unwrapped, LQREnv):
-        model = env_unwrapped.model
-
-        def outcome(s, a, s2):
-            r = model.reward(np.asarray(s, dtype=np.float64).reshape(1, -1),
-                             np.asarray(a, dtype=np.float64).reshape(1, -1))
-            return float(np.asarray(r).reshape(-1)[0]), False
-        return outcome
-    if isinstance(env_unwrapped, InvertedPendulum):
-        def outcome(s, a, s2):
-            term = bool(abs(float(np.asarray(s2).reshape(-1)[0])) > np.pi / 2)
-            return (-1.0 if term else 0.0), term
         return outcome
     return None
 

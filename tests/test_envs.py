@@ -415,3 +415,20 @@ def test_pendulum_sample_next_rejects_non_state_layouts(shape):
         env.sample_next([np.nan, 0.0], 1, 0)
     assert env.sample_next(np.zeros((3, 2)), [0, 1, 2], 0).shape == (3, 2)
     assert env.sample_next(np.zeros(2), 1, 0).shape == (2,)
+
+
+def test_outcome_hook_agrees_with_step():
+    """The double-sampling hook gives the reward/termination that step() gives."""
+    from cvxlspi.envs import InvertedPendulum, LQREnv
+
+    for env in (LQREnv(), InvertedPendulum()):
+        obs, _ = env.reset(seed=3)
+        for _ in range(60):
+            action = env.action_space.sample()
+            prev = obs
+            obs, reward, terminated, truncated, _ = env.step(action)
+            r2, t2 = env.outcome(prev, action, obs)
+            assert r2 == pytest.approx(reward, rel=1e-12, abs=1e-12)
+            assert t2 == terminated
+            if terminated or truncated:
+                obs, _ = env.reset()

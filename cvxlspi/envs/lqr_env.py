@@ -198,6 +198,17 @@ class LQREnv(gym.Env):
         truncated = self.max_episode_steps is not None and self._t >= self.max_episode_steps
         return s_next.copy(), reward, False, bool(truncated), {}
 
+    def outcome(self, state, action, next_state) -> tuple[float, bool]:
+        """Reward and termination of the transition ``(state, action) -> next_state``.
+
+        The double-sampling hook of :func:`cvxlspi.collect`: the LQR reward
+        ``−(sᵀQs + aᵀRa)`` depends on ``(s, a)`` only and the system never terminates.
+        """
+        n, m = self.model.state_dim, self.model.action_dim
+        s = np.asarray(state, dtype=np.float64).reshape(1, n)
+        a = np.asarray(action, dtype=np.float64).reshape(1, m)
+        return float(np.asarray(self.model.reward(s, a)).reshape(-1)[0]), False
+
     def sample_next(self, state, action, rng=None) -> np.ndarray:
         """Another independent next state from ``(state, action)`` (double sampling).
 

@@ -159,6 +159,16 @@ class InvertedPendulum(gym.Env):
         truncated = self.max_episode_steps is not None and self._t >= self.max_episode_steps
         return self._state.copy(), -1.0 if terminated else 0.0, terminated, bool(truncated), {}
 
+    def outcome(self, state, action, next_state) -> tuple[float, bool]:
+        """Reward and termination of the transition to ``next_state`` (double-sampling hook).
+
+        Terminated iff :math:`|\theta'| > \pi/2`, with reward −1 then and 0 otherwise
+        (the same rule as :meth:`step`).
+        """
+        theta = float(np.asarray(next_state, dtype=np.float64).reshape(-1)[0])
+        terminated = bool(abs(theta) > np.pi / 2)
+        return (-1.0 if terminated else 0.0), terminated
+
     def sample_next(self, state, action, rng=None) -> np.ndarray:
         """An independent next state from ``(state, action)`` (double sampling).
 
