@@ -58,7 +58,12 @@ BASES = (("rbf", 200), ("rbf", 400), ("rbf", 800), ("laplace", 202), ("laplace",
 
 @dataclass(frozen=True)
 class CartPoleBudget:
-    """Sizes of the §6.2 sweep (full = the thesis' grid; quick = a smoke run with the same outputs)."""
+    """Sizes of the §6.2 sweep (full = the thesis' grid; quick = a smoke run with the same outputs).
+
+    ``max_iter = 10``: almost no Cart-Pole run meets the stopping rule (the greedy actions keep
+    changing on a few percent of the batch), so the cost is proportional to the cap; every run's
+    convergence and cycle flags are reported.
+    """
 
     n_screen: int = 3
     n_fig66: int = 10
@@ -66,12 +71,12 @@ class CartPoleBudget:
     bases: tuple = BASES
     evaluations: tuple = ("lstdq", "brm")
     n_episodes: int = 200
-    max_iter: int = 20
+    max_iter: int = 10
     n_test: int = 10
     test_steps: int = 500
     gamma: float = 0.95
     terminal: str = "bootstrap"
-    ablation_bases: tuple = (("laplace", 202), ("laplace", 802))
+    ablation_bases: tuple = (("laplace", 202),)
     ablation_regs: tuple = (("none", None), ("wsqrt-lasso", None), ("sqrt-lasso", 0.01), ("ridge", 0.01))
     ablation_gammas: tuple = (0.95, 0.99)
     ablation_terminals: tuple = ("bootstrap", "zero")
@@ -84,7 +89,7 @@ class CartPoleBudget:
     @classmethod
     def quick(cls) -> "CartPoleBudget":
         return cls(n_screen=1, n_fig66=2, regs=(("none", None), ("wsqrt-lasso", None), ("ridge", 0.01)),
-                   bases=(("rbf", 200), ("laplace", 202)), max_iter=8, n_test=3, test_steps=500,
+                   bases=(("rbf", 200), ("laplace", 202)), max_iter=6, n_test=3, test_steps=500,
                    ablation_bases=(("laplace", 202),), ablation_regs=(("wsqrt-lasso", None),), n_ablation=1)
 
 

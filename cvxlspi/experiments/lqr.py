@@ -64,7 +64,13 @@ DATA_KEY = "data:lqr"
 
 @dataclass(frozen=True)
 class LQRBudget:
-    """Sizes of the §6.1 sweep (full = the thesis' grid; quick = a smoke run with the same outputs)."""
+    """Sizes of the §6.1 sweep (full = the thesis' grid; quick = a smoke run with the same outputs).
+
+    ``max_iter`` caps policy iteration with the general bases (RBF, Laplace): on the 201-point
+    action grid most of those runs chatter and never meet the stopping rule, so their cost is
+    proportional to the cap (non-convergence and cycles are reported per run). The exact basis
+    converges in about 5 iterations and gets ``max_iter_exact``.
+    """
 
     n_datasets: int = 10
     rbf_sizes: tuple = (100, 200, 500)
@@ -72,8 +78,9 @@ class LQRBudget:
     laplace_M: tuple = (5, 10, 20)
     n_datasets_exact: int = 10
     sparsity_M: int = 30
-    n_datasets_sparsity: int = 10
-    max_iter: int = 20
+    n_datasets_sparsity: int = 5
+    max_iter: int = 10
+    max_iter_exact: int = 20
     n_samples: int = 2000
 
     @classmethod
@@ -83,7 +90,7 @@ class LQRBudget:
     @classmethod
     def quick(cls) -> "LQRBudget":
         return cls(n_datasets=2, rbf_sizes=(100,), lams=(0.01,), laplace_M=(5, 10), n_datasets_exact=3,
-                   n_datasets_sparsity=1, max_iter=6)
+                   n_datasets_sparsity=1, max_iter=5, max_iter_exact=10)
 
 
 # ---------------------------------------------------------------------------- data
@@ -234,6 +241,8 @@ def lqr_fit(cfg: LQRConfig, index: int, seeds: TaskSeeds):
     a = np.asarray(model.predict(S_GRID.reshape(-1, 1)), float).reshape(-1)
     out["actions"] = a.tolist()
     out["policy_error"] = float(np.sqrt(np.mean((a + K_star * S_GRID) ** 2)))
+    inner = np.abs(S_GRID) <= 2.0  # where ~95% of the data lie (thesis §6.1.2)
+    out["policy_error_inner"] = float(np.sqrt(np.mean((a[inner] + K_star * S_GRID[inner]) ** 2)))
     gain = getattr(model, "gain_", None)
     if gain is not None and cfg.basis == "quadratic":
         K, resid = float(np.asarray(gain).reshape(-1)[0]), 0.0
@@ -257,7 +266,8 @@ def lqr_plan(budget: LQRBudget) -> dict[str, list[tuple[LQRConfig, int]]]:
     common = dict(n_samples=budget.n_samples, max_iter=budget.max_iter)
     D = range(budget.n_datasets)
     plan: dict[str, list] = {}
-    plan["fig6_1"] = [(LQRConfig(evaluation=ev, basis="quadratic", **common), i)
+    plan["fig6_1"] = [(LQRConfig(evaluation=ev, basis="quadratic", n_samples=budget.n_samples,
+                                 max_iter=budget.max_iter_exact), i)
                       for ev in ("lstdq", "brm", "brm-double") for i in range(budget.n_datasets_exact)]
     regs = [("none", None)] + [(r, lam) for r in ("ridge", "sqrt-lasso") for lam in budget.lams]
     plan["fig6_3"] = [(LQRConfig(evaluation="lstdq", basis="rbf", size=n, regularizer=r, lam=lam, **common), i)
@@ -449,6 +459,7 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
             "method": cfg.method, "basis": cfg.basis_label, "regularizer": regularizer_label(cfg.regularizer, cfg.lam),
             "solver": cfg.resolved_solver, "datasets": len(rs),
             "error_mean": float(errs.mean()), "error_min": float(errs.min()), "error_max": float(errs.max()),
+            "error_inner_mean": float(np.mean([r.get("policy_error_inner", np.nan) for r in rs])),
             "iter_mean": float(np.mean([r["n_iter"] for r in rs])),
             "converged": f"{sum(r['converged'] for r in rs)}/{len(rs)}",
             "cycles": int(sum(bool(r["cycle"]) for r in rs)),
@@ -463,7 +474,8 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
     out.write_csv("lqr_policy_error.csv", rows, "Policy error (RMS of a(s) + K* s on s in [-4, 4]) per "
                   "configuration; gain and exact cost gap of linear-in-s policies", stage)
     out.write_markdown("lqr_policy_error.md", "# LQR (§6.1): policy error per configuration\n\n"
-                       f"Policy error = RMS over s ∈ [−4, 4] of a(s) − (−K* s), K* = {K_star:.10f}. "
+                       f"Policy error = RMS over s ∈ [−4, 4] of a(s) − (−K* s), K* = {K_star:.10f}; "
+                       "error_inner: the same over |s| ≤ 2, where about 95% of the states of a data set lie. "
                        f"A policy is *linear* if its greedy actions are within {LINEAR_TOL} of −K s for the "
                        "least-squares K; for those the exact cost gap E_{s0~N(0,1)}[V*(s0) − V_K(s0)] from "
                        "`LQR.cost_gap` (inf if the value of K is infinite). Cycles = policy cycles detected.\n\n"
