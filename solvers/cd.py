@@ -66,6 +66,8 @@ __all__ = ["CoordinateDescent", "coordinate_minimizer"]
 _STRATEGIES = ("auto", "plain")
 #: relative gap at which CD first hands over to the support finish (then ×1e-2 each retry)
 _REL0 = 1e-3
+#: sweeps of the first CD phase before the active-set finish is tried
+_FIRST_BUDGET = 200
 
 
 def _real(x, name):
@@ -453,6 +455,122 @@ class _Run:
             x, f0, r = x_new, f1, r1
         return x
 
+    # -- active set ---------------------------------------------------------------------
+    def _restricted_gram(self, S, sgn):
+        """Minimizer of the smooth problem on ``(S, sgn)`` from the Gram only, or None."""
+        try:
+            cf = sla.cho_factor(self.G[np.ix_(S, S)], lower=False, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        d = np.abs(np.diag(cf[0]))
+        if d.min() <= 1e-7 * d.max():
+            return None
+        c = self.lam[S] * sgn
+        if not self.sqrt:
+            return sla.cho_solve(cf, self.Atb[S] - 0.5 * c, check_finite=False)
+        x_ls = sla.cho_solve(cf, self.Atb[S], check_finite=False)
+        beta2 = self.bb - float(self.Atb[S] @ x_ls)
+        z = sla.cho_solve(cf, c, check_finite=False)
+        nu2 = float(c @ z)
+        if not (nu2 < 1.0) or not (beta2 > 1e-12 * self.bb):
+            return None  # unbounded on the orthant's span, or (near) interpolation
+        return x_ls - np.sqrt(beta2 / (1.0 - nu2)) * z
+
+    def _gram_objective(self, S, x):
+        GS = self.G[np.ix_(S, S)]
+        eta = max(self.bb - 2.0 * float(self.Atb[S] @ x) + float(x @ GS @ x), 0.0)
+        return (np.sqrt(eta) if self.sqrt else eta) + float(self.lam[S] @ np.abs(x))
+
+    def active_set(self, max_steps=None, add_max=None):
+        r"""Primal active-set (feature-sign) iterations on the Gram, from ``self.w``.
+
+        Repeat: minimize the smooth objective on the current support ``S`` with its signs
+        fixed (a Cholesky solve on :math:`G_{SS}`); if a sign would flip, stop at the first
+        zero crossing (the objective decreases strictly along the segment up to there) and
+        drop the zeroed coordinates; otherwise add the worst KKT violators
+        :math:`|\zeta_i| > \rho\lambda_i` (ρ = ‖r‖, or 1/2 for the LASSO) with the sign of
+        :math:`\zeta_i`. Every untruncated step is the exact minimum on a distinct
+        ``(S, sign)`` pair with a strictly lower objective, so the iteration is finite
+        (Lee, Battle, Raina, Ng, "Efficient sparse coding algorithms", NIPS 2006). It is
+        exact and fast whenever the supports' Grams are well conditioned, where cyclic CD
+        crawls (an ill-conditioned small LASSO needs thousands of sweeps). The final
+        candidate is certified by :meth:`support_finish` (refined on ``A``). Each step
+        counts as one sweep against ``max_iter``. Returns True if certified optimal.
+        """
+        p = self.w.size
+        default = 4 * min(p, 200) + 20
+        max_steps = default if max_steps is None else max(0, min(max_steps, default))
+        w = self.w.copy()
+        banned = np.zeros(p, dtype=bool)
+        at_min = False  # w is the exact minimum on its own (support, signs)
+        for step in range(max_steps):
+            self.sweeps += 1  # an active-set step counts against max_iter like a sweep
+            S = np.flatnonzero(w)
+            zeta = self.Atb - self.G[:, S] @ w[S] if S.size else self.Atb.copy()
+            if S.size:
+                eta = max(self.bb - float(w[S] @ (self.Atb[S] + zeta[S])), 0.0)
+            else:
+                eta = self.bb
+            rho = np.sqrt(eta) if self.sqrt else 0.5
+            viol = (np.abs(zeta) - rho * self.lam * (1.0 + 1e-9)) / np.sqrt(np.maximum(self.diag, 1e-300))
+            viol[w != 0] = -np.inf
+            viol[self.zero_col | banned] = -np.inf
+            order = np.argsort(-viol)
+            k_add = add_max if add_max is not None else max(1, S.size // 4)
+            new = order[:k_add]
+            new = new[viol[new] > 0]
+            if new.size == 0 and at_min:
+                # KKT on the zeros holds (to the Gram's accuracy): certify on A
+                self.w[:] = w
+                fin = self.support_finish()
+                if fin is None:
+                    return False
+                cand, duals, truncated = fin
+                ok = self.consider(cand, duals if not truncated else [None], "active-set")
+                if ok or self.problem.objective(cand) <= self.problem.objective(w):
+                    self.w[:] = cand
+                return ok
+            S2 = np.union1d(S, new)
+            if S2.size == 0:
+                self.w[:] = 0.0
+                return self.consider(self.w.copy(), None, "active-set")
+            sgn = np.sign(w[S2])
+            is_new = sgn == 0
+            sgn[is_new] = np.sign(zeta[S2][is_new])
+            x = self._restricted_gram(S2, sgn)
+            if x is None:
+                self.w[:] = w
+                return False
+            wS = w[S2]
+            bad = (x * sgn <= 0)
+            if not np.any(bad):
+                w[S2] = x
+                banned[:] = False
+                at_min = True
+                continue
+            old_bad = bad & ~is_new
+            if np.any(old_bad):
+                steps = wS[old_bad] / (wS[old_bad] - x[old_bad])
+                tmax = float(np.min(steps))
+            else:
+                tmax = 1.0
+            y = wS + tmax * (x - wS)
+            y[y * sgn <= 0] = 0.0  # the crossing coordinates and new ones pointing the wrong way
+            if old_bad.any():
+                y[np.flatnonzero(old_bad)[steps <= tmax * (1 + 1e-12)]] = 0.0
+            f_old = self._gram_objective(S2, wS)
+            f_new = self._gram_objective(S2, y)
+            if not (f_new < f_old) and not np.any(y[~is_new] != wS[~is_new]):
+                banned[S2[is_new]] = True  # no progress with these additions: try others
+                continue
+            if not (f_new <= f_old):
+                banned[S2[is_new]] = True
+                continue
+            w[S2] = y
+            at_min = False
+        self.w[:] = w
+        return False
+
     # -- last resort --------------------------------------------------------------------
     def clarabel_fallback(self):
         """Compressed Clarabel solve (A → R of a thin QR when n > p); returns (w, dual or None)."""
@@ -544,11 +662,16 @@ class _Run:
         mu_min = 1e-9 * np.sqrt(self.bb)
         level_budget = 500  # sweeps per smoothing level before giving up on smoothing
         code = K.CONVERGED
+        tried_active_set = False
         while True:
             # a phase that crawls (ill-conditioned or LP-like, ERRATA item 14) gives up after
             # its own budget; only the global max_iter ends the solve without the fallback
-            budget = min(level_budget if mu > 0 else 4 * level_budget, opts["max_iter"] - self.sweeps)
+            budget = level_budget if mu > 0 else 4 * level_budget
+            if not tried_active_set:
+                budget = _FIRST_BUDGET  # a crawl shows early: hand over to the active set
+            budget = min(budget, opts["max_iter"] - self.sweeps)
             code, eta = self.cd(mu, max(rel, self.tol), budget=budget)
+            first_phase = not tried_active_set
             u_mu = None
             if self.sqrt and mu > 0:
                 u_mu = (pr.b - pr.A @ self.w) / np.sqrt(eta + mu * mu)
@@ -563,9 +686,18 @@ class _Run:
                     return self.finish(code)
                 if pr.objective(cand) <= pr.objective(self.w):
                     self.w[:] = cand
+            if mu == 0.0 and not tried_active_set:
+                tried_active_set = True
+                if self.active_set(max_steps=self.opts["max_iter"] - self.sweeps):
+                    return self.finish(K.CONVERGED)
+                if self.best is not None and self.best[3] <= self.certificate_floor(self.best[1], self.best[0]):
+                    # an exact finish whose gap is at the certificate's own rounding floor
+                    return self.finish(K.CONVERGED)
             if self.sweeps >= opts["max_iter"]:
                 return self.finish(K.MAX_SWEEPS)
             if code == K.MAX_SWEEPS:  # this phase did not converge within its budget
+                if first_phase:
+                    continue  # the active set did not certify: CD again, with the full budget
                 break
             if mu > 0:
                 mu *= 0.1
@@ -588,22 +720,32 @@ class _Run:
     def certificate_floor(self, w, F) -> float:
         """Rounding floor of the certificate itself (≈ what it cannot resolve below).
 
-        The dual point is scaled by ``maxᵢ |aᵢᵀr|/λᵢ``; an inner product has absolute error
-        ~eps·‖aᵢ‖‖r‖, so the gap carries a relative error ~eps·maxᵢ ‖aᵢ‖/λᵢ (square-root
-        kinds; ``2‖aᵢ‖‖r‖/λᵢ`` for the LASSO). For SPICE weights this is eps·√n —
-        negligible; for a tiny uniform λ on columns scaled over many orders it is not.
+        The dual point is scaled by ``ratio = maxᵢ |aᵢᵀr|/λᵢ``. In floating point
+        ``r = b − Aw`` carries an error of about ``eps·(‖b‖ + Σⱼ|wⱼ|‖aⱼ‖)`` (this includes
+        the representation of ``w`` itself: one ulp of a large coefficient), so
+        ``aᵢᵀr`` is off by ``δᵢ ≈ eps·‖aᵢ‖(‖b‖ + Σⱼ|wⱼ|‖aⱼ‖)`` and the ratio by
+        ``maxᵢ δᵢ/λᵢ`` — relative to its optimal value ``‖r‖`` (square-root kinds) or
+        ``1/2`` (LASSO). The gap moves by the dual value times that relative error. For
+        SPICE weights and a residual that is not tiny this is ~eps·√n — negligible; it is
+        not for a tiny uniform λ on columns over many orders, or for a LASSO whose optimum
+        nearly interpolates (the 4 × 4 LQR LSTD-Q system of the exact quadratic basis:
+        one ulp of ``w`` moves the gap by 3e-10 relative).
         """
         lam = self.lam
         pos = lam > 0
         if not np.any(pos):
             return 0.0
-        norms = np.sqrt(np.maximum(self.diag[pos], 0.0))
-        if self.sqrt:
-            q = float(np.max(norms / lam[pos]))
-        else:
-            nr = float(np.linalg.norm(self.problem.b - self.problem.A @ w))
-            q = float(np.max(2.0 * norms * nr / lam[pos]))
-        return 16.0 * np.finfo(float).eps * F * max(1.0, q)
+        eps = np.finfo(float).eps
+        norms = np.sqrt(np.maximum(self.diag, 0.0))
+        pr = self.problem
+        nr = float(np.linalg.norm(pr.b - pr.A @ w))
+        r_err = np.sqrt(self.bb) + float(norms @ np.abs(w))
+        q = float(np.max(norms[pos] / lam[pos])) * r_err
+        if self.sqrt and not nr > 1e-6 * np.sqrt(self.bb):
+            # (near) interpolation: the certificate comes from a dual point, not from r
+            return 16.0 * eps * F * max(1.0, float(np.max(norms[pos] / lam[pos])))
+        scale = nr if self.sqrt else 0.5
+        return 4.0 * F * max(eps * q / scale, 4.0 * eps)
 
     def finish(self, code) -> dict[str, Any]:
         F, w, dual, gap, phase = self.best

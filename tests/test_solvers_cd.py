@@ -299,3 +299,35 @@ def test_property_status_honest_and_agrees(n, p, seed, kind, lam):
     assert sol.status == "optimal"  # and on bounded-conditioning problems it always gets there
     ref = clarabel_objective(prob)
     assert sol.objective <= ref + 1e-8 * max(1.0, ref)
+
+
+# -- regression: the LQR LSTD-Q LASSO of the exact quadratic basis (badly scaled, 4 × 4) ----------
+def _lqr_lstdq_lasso_problem():
+    """Policy-evaluation problem of LSPI's 2nd iteration (built by cvxlspi; tests may import it)."""
+    from cvxlspi import LSPI, collect
+    from cvxlspi.bases import Quadratic
+    from cvxlspi.envs import LQREnv
+    from cvxlspi.evaluation import build_problem
+
+    t = collect(LQREnv(), n_steps=2000, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        first = LSPI(Quadratic(1, 1), evaluation="lstdq", regularizer="lasso", lam=1e-2, solver="clarabel",
+                     max_iter=1).fit(t)
+    return build_problem(t, first.basis_, first.policy(), first.gamma, "lstdq", "lasso", lam=1e-2)
+
+
+def test_badly_scaled_small_lasso_is_certified_without_fallback():
+    # cyclic CD crawls here (objective 0.47 after 2000 sweeps vs 0.077); the active-set
+    # finish reaches the optimum, whose certificate sits at its own rounding floor
+    p = _lqr_lstdq_lasso_problem()
+    assert p.kind == "lasso" and p.A.shape == (4, 4)
+    assert np.linalg.cond(p.A) > 1e3
+    ref = clarabel_objective(p)
+    sol = solve_cd(p)
+    assert sol.status in ("optimal", "optimal_inaccurate")
+    assert sol.info["fallback"] is None
+    assert sol.iterations < 500
+    assert abs(sol.objective - ref) <= 1e-9 * ref
+    assert sol.gap <= max(1e-10 * sol.objective, sol.info["certificate_floor"])
+    assert sol.info["certificate_floor"] <= 1e-8 * sol.objective  # a floor, not a free pass
