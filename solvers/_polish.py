@@ -9,6 +9,14 @@ method, and keeps the result only if it is verifiably better: sign-consistent, a
 objective no higher, and a strictly smaller :func:`~solvers.certificate` (or a strictly
 lower objective: at a zero residual without a dual point the certificate cannot tell). The same idea
 as OSQP's solution polishing.
+
+For ``n > p`` all of the search runs on the compressed problem of
+:mod:`solvers._compress` (``A → [R; 0]``, ``b → [z; c]`` from a cached Householder QR of
+``[A, b]``), which has the same objective, gradient and certificate for every ``w`` in
+``p + 1`` rows: a Newton step costs ``O(p|S|² + |S|³)`` (one Cholesky factorization of the
+reduced Hessian; the SVD least-squares solve only as a fallback for a numerically singular
+Hessian) instead of ``O(n|S|²)``. The point finally chosen is verified on the original
+problem (objective and certificate from ``A`` and ``b``) before it replaces ``w``.
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from ._certificate import certificate
+from ._compress import compress
 from ._problems import Problem
 
 __all__ = ["polish"]
@@ -25,16 +34,37 @@ _THRESHOLDS = (1e-10, 1e-8, 1e-6, 1e-4)
 
 
 def _solve_sym(H: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Minimum-norm solution of ``H x = g`` (``H`` symmetric positive semi-definite)."""
+    """Solution of ``H x = g`` (``H`` symmetric positive semi-definite).
+
+    Cholesky when it succeeds with a small residual; otherwise the minimum-norm
+    least-squares solution (SVD, ``gelsd``) of the numerically singular system.
+    """
+    try:
+        cf = scipy.linalg.cho_factor(H, lower=False, check_finite=False)
+        x = scipy.linalg.cho_solve(cf, g, check_finite=False)
+        if np.all(np.isfinite(x)):
+            res = float(np.linalg.norm(H @ x - g))
+            if res <= 1e-10 * (float(np.linalg.norm(H, 1)) * float(np.linalg.norm(x)) + float(np.linalg.norm(g))):
+                return x
+    except np.linalg.LinAlgError:
+        pass
     x, *_ = scipy.linalg.lstsq(H, g, lapack_driver="gelsd", check_finite=False)
     return x
 
 
-def _newton(problem: Problem, w0: np.ndarray, S: np.ndarray, sigma: np.ndarray, max_iter: int = 8) -> np.ndarray | None:
-    """Minimize the objective restricted to ``w_i = 0`` (i ∉ S), ``sign(w_i) = σ_i`` (σ_i ≠ 0)."""
+def _newton(
+    problem: Problem, w0: np.ndarray, S: np.ndarray, sigma: np.ndarray, max_iter: int = 8, hess: Problem | None = None
+) -> np.ndarray | None:
+    """Minimize the objective restricted to ``w_i = 0`` (i ∉ S), ``sign(w_i) = σ_i`` (σ_i ≠ 0).
+
+    ``hess`` (default ``problem``) is an equivalent problem, e.g. the compressed proxy, whose
+    columns give the Gram block ``A_Sᵀ A_S`` of the Hessian more cheaply.
+    """
     A, b = problem.A, problem.b
     A_S = A[:, S]
-    G_S = problem.gram.G[np.ix_(S, S)]
+    H_S = (hess if hess is not None else problem).A[:, S]
+    G_S = H_S.T @ H_S
+    G_S = 0.5 * (G_S + G_S.T)
     lam_S = problem.weights[S] * sigma  # linear part of the penalty on the orthant
     ridge = problem.ridge
     v = w0[S].copy()
@@ -90,26 +120,8 @@ def _newton(problem: Problem, w0: np.ndarray, S: np.ndarray, sigma: np.ndarray, 
     return out
 
 
-def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
-    """Polish ``w``; return the better point and a small report.
-
-    Parameters
-    ----------
-    problem : Problem
-    w : ndarray of shape (p,)
-        Approximate minimizer (e.g. from an interior-point method).
-    dual : ndarray of shape (n,), optional
-        A dual point offered by the solver, passed to :func:`~solvers.certificate`
-        (needed to certify optima with a zero residual).
-
-    Returns
-    -------
-    w : ndarray of shape (p,)
-        The polished point if it was accepted, else ``w`` unchanged.
-    report : dict
-        ``{"polished": bool, "gap_before": float, "gap_after": float, "support": int}``.
-    """
-    w = np.asarray(w, dtype=np.float64)
+def _search(problem: Problem, w: np.ndarray, dual) -> tuple[np.ndarray, np.ndarray | None]:
+    """The best verified candidate on ``problem`` (``w`` itself when none is better)."""
     f0 = problem.objective(w)
     g0 = certificate(problem, w, dual=dual if problem.l1 else None)
     best, best_gap, best_f, best_support = w, g0, f0, None
@@ -124,7 +136,7 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
         if fz <= best_f + 1e-14 * max(abs(best_f), 1.0):
             gz = certificate(problem, zero, dual=dual)
             if gz < best_gap:
-                best, best_gap, best_f, best_support = zero, gz, fz, 0
+                best, best_gap, best_f, best_support = zero, gz, fz, np.zeros(0, dtype=np.intp)
     for tau in _THRESHOLDS if problem.l1 else (0.0,):
         if problem.l1:
             S_mask = (lam <= 0) | (scale > tau * top)
@@ -151,10 +163,64 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
         gc = certificate(problem, cand, dual=dual if problem.l1 else None)
         # keep a strictly lower objective, or an equal one with a smaller certificate
         if gc < best_gap or fc < best_f - 1e-15 * abs(best_f):
-            best, best_gap, best_f, best_support = cand, gc, fc, int(S.size)
-    return best, {
-        "polished": best is not w,
-        "gap_before": float(g0),
-        "gap_after": float(best_gap),
-        "support": best_support,
-    }
+            best, best_gap, best_f, best_support = cand, gc, fc, S
+    return best, best_support
+
+
+def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
+    """Polish ``w``; return the better point and a small report.
+
+    Parameters
+    ----------
+    problem : Problem
+    w : ndarray of shape (p,)
+        Approximate minimizer (e.g. from an interior-point method).
+    dual : ndarray of shape (n,), optional
+        A dual point offered by the solver, passed to :func:`~solvers.certificate`
+        (needed to certify optima with a zero residual).
+
+    Returns
+    -------
+    w : ndarray of shape (p,)
+        The polished point if it was accepted, else ``w`` unchanged.
+    report : dict
+        ``{"polished": bool, "gap_before": float, "gap_after": float, "support": int}``.
+    """
+    w = np.asarray(w, dtype=np.float64)
+    d = dual if problem.l1 else None
+    f0 = problem.objective(w)
+    g0 = certificate(problem, w, dual=d)
+    tries = []
+    if problem.n > problem.p:
+        try:
+            comp = compress(problem)
+            work = comp.proxy(problem)
+        except (np.linalg.LinAlgError, ValueError):
+            work = problem
+        if work is not problem:
+            wdual = None if d is None else np.append(*comp.from_original(d))
+            tries.append((work, wdual))
+    tries.append((problem, d))  # the original problem: only if a compressed candidate fails the check
+    for work, wdual in tries:
+        cand, S = _search(work, w, wdual)
+        if cand is w:
+            break  # nothing better on the guessed supports
+        if work is not problem and S.size:
+            # iterative refinement: Newton steps with the gradient from A and b (O(n|S|) each)
+            # and the Hessian block from the compressed factor
+            sigma = np.where(problem.weights[S] > 0, np.sign(cand[S]), 0.0)
+            try:
+                ref = _newton(problem, cand, S, sigma, max_iter=2, hess=work)
+            except (np.linalg.LinAlgError, ValueError):
+                ref = None
+            pos = problem.weights[S] > 0
+            if ref is not None and np.all(np.isfinite(ref)) and not np.any(np.sign(ref[S][pos]) * sigma[pos] < 0):
+                cand = ref
+        support = int(S.size)
+        # verify on the original problem (objective and certificate from A and b)
+        fc = problem.objective(cand)
+        if fc <= f0 + 1e-14 * max(abs(f0), 1.0):
+            gc = certificate(problem, cand, dual=d)
+            if gc < g0 or fc < f0 - 1e-15 * abs(f0):
+                return cand, {"polished": True, "gap_before": float(g0), "gap_after": float(gc), "support": support}
+    return w, {"polished": False, "gap_before": float(g0), "gap_after": float(g0), "support": None}

@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._base import BaseSolver
+from ._compress import compress as _compress_cached
 from ._exceptions import ConvergenceWarning, SolverError
 from ._polish import polish as _polish
 from ._problems import Problem
@@ -158,26 +159,6 @@ class CvxpySolver(BaseSolver):
 
 # --------------------------------------------------------------------------------------
 # Clarabel
-
-
-def _compress(problem: Problem):
-    """Factor ``M`` (k × p), ``z``, ``c`` with ``‖b − Aw‖² = ‖Mw − z‖² + c²`` for all ``w``.
-
-    Returns also ``Q`` (n × k, or None when ``M = A``) and the unit vector ``e⊥`` along
-    ``b − QQᵀb`` (or None) to map duals back to the original space.
-    """
-    A, b = problem.A, problem.b
-    if problem.n > problem.p:
-        Q, R = np.linalg.qr(A, mode="reduced")
-        z = Q.T @ b
-        e = b - Q @ z
-        e -= Q @ (Q.T @ e)  # re-orthogonalize: e⊥ must be orthogonal to range(A) to round-off
-        c = float(np.linalg.norm(e))
-        if c <= 1e-14 * max(float(np.linalg.norm(b)), 1e-300):
-            # b is in range(A) to round-off: dropping c changes the loss by at most c
-            return R, z, 0.0, Q, None
-        return R, z, c, Q, e / c
-    return A, b, 0.0, None, None
 
 
 _CLARABEL_STATUS = {
@@ -326,7 +307,8 @@ class ClarabelSolver(BaseSolver):
     def _solve_compressed(self, problem: Problem, settings: dict):
         import clarabel
 
-        M, z, c, Q, e_perp = _compress(problem)
+        comp = _compress_cached(problem)
+        M, z, c = comp.M, comp.z, comp.c
         k, p = M.shape
         lam = problem.weights
         l1 = problem.l1 and bool(np.any(lam > 0))
@@ -392,13 +374,7 @@ class ClarabelSolver(BaseSolver):
             # Clarabel's dual of the cone slack (t, z − Mw, c) is (1, −u_k, −u_c) (Aᵀy + q = 0
             # with the slack rows −t and +Mw); in the original space u = Q u_k + e⊥ u_c.
             zd = -zd
-            u = zd[1 : 1 + k]
-            if Q is not None:
-                full = Q @ u
-                if e_perp is not None:
-                    full = full + e_perp * zd[-1]
-                u = full
-            dual = u
+            dual = comp.to_original(zd[1 : 1 + k], zd[-1] if c > 0 else 0.0)
         return x[:p].copy(), raw, int(res.iterations), dual
 
     def __repr__(self) -> str:
