@@ -232,73 +232,64 @@ class LeastSquares(Problem):
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Ridge(Problem):
+class _ScalarPenalty(Problem):
+    """A problem with one scalar penalty weight ``lam >= 0`` (required, no default)."""
+
+    lam: float
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "lam", _as_lam(self.lam))
+
+    def _repr_extra(self) -> str:
+        return f", lam={self.lam:g}"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class _UniformL1(_ScalarPenalty):
+    """An L1 penalty with the same weight ``lam`` on every coordinate."""
+
+    l1 = True
+
+    @property
+    def weights(self) -> np.ndarray:
+        return _ro(np.full(self.p, self.lam))
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Ridge(_ScalarPenalty):
     r"""Ridge regression (thesis eq. 4.4–4.5, with the sign of ERRATA item 6).
 
     .. math:: \min_w \; \|b - A w\|_2^2 + \lambda \|w\|_2^2,
               \qquad \hat w = (A^\top A + \lambda I)^{-1} A^\top b
     """
 
-    lam: float = 1.0
     kind = "ridge"
-
-    def __post_init__(self):
-        super().__post_init__()
-        object.__setattr__(self, "lam", _as_lam(self.lam))
 
     @property
     def ridge(self) -> float:
         return self.lam
 
-    def _repr_extra(self) -> str:
-        return f", lam={self.lam:g}"
-
 
 @dataclass(frozen=True, eq=False, repr=False)
-class Lasso(Problem):
+class Lasso(_UniformL1):
     r"""LASSO with a squared loss (thesis eq. 4.6).
 
     .. math:: \min_w \; \|b - A w\|_2^2 + \lambda \|w\|_1
     """
 
-    lam: float = 1.0
     kind = "lasso"
-    l1 = True
-
-    def __post_init__(self):
-        super().__post_init__()
-        object.__setattr__(self, "lam", _as_lam(self.lam))
-
-    @property
-    def weights(self) -> np.ndarray:
-        return _ro(np.full(self.p, self.lam))
-
-    def _repr_extra(self) -> str:
-        return f", lam={self.lam:g}"
 
 
 @dataclass(frozen=True, eq=False, repr=False)
-class SqrtLasso(Problem):
+class SqrtLasso(_UniformL1):
     r"""Square-root LASSO (thesis eq. 4.7, ERRATA item 7).
 
     .. math:: \min_w \; \|b - A w\|_2 + \lambda \|w\|_1
     """
 
-    lam: float = 1.0
     kind = "sqrt-lasso"
-    l1 = True
     sqrt_loss = True
-
-    def __post_init__(self):
-        super().__post_init__()
-        object.__setattr__(self, "lam", _as_lam(self.lam))
-
-    @property
-    def weights(self) -> np.ndarray:
-        return _ro(np.full(self.p, self.lam))
-
-    def _repr_extra(self) -> str:
-        return f", lam={self.lam:g}"
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -183,3 +183,9 @@ def test_repr():
     assert repr(solvers.SqrtLasso(A, B, lam=1e-3)) == "SqrtLasso(n=8, p=3, lam=0.001)"
     assert repr(solvers.WeightedSqrtLasso(A, B)) == "WeightedSqrtLasso(n=8, p=3, weights=spice)"
     assert repr(solvers.WeightedSqrtLasso(A, B, weights=[1, 2, 3])) == "WeightedSqrtLasso(n=8, p=3, weights=[1 .. 3])"
+
+
+@pytest.mark.parametrize("cls", [solvers.Ridge, solvers.Lasso, solvers.SqrtLasso])
+def test_lam_is_required_not_silently_defaulted(cls):
+    with pytest.raises(TypeError, match="lam"):
+        cls(np.eye(2), np.ones(2))
