@@ -22,6 +22,16 @@ def _project_out(A_Z: np.ndarray, r: np.ndarray) -> np.ndarray:
     return r - A_Z @ coef
 
 
+def _max_ratio(A: np.ndarray, u: np.ndarray, lam: np.ndarray, zero: np.ndarray) -> float:
+    """``max_i |a_iᵀu| / λ_i`` over the columns with positive weight (no copy of A when none is zero)."""
+    if not np.any(zero):
+        return float(np.max(np.abs(A.T @ u) / lam))
+    keep = ~zero
+    if not np.any(keep):
+        return 0.0
+    return float(np.max(np.abs(A.T @ u)[keep] / lam[keep]))
+
+
 def dual_point(problem: Problem, w) -> np.ndarray:
     r"""A dual-feasible point built from the residual ``r = b − Aw``.
 
@@ -38,8 +48,7 @@ def dual_point(problem: Problem, w) -> np.ndarray:
     lam = problem.weights
     zero = lam <= 0
     r = _project_out(A[:, zero], r) if np.any(zero) else r
-    corr = np.abs(A[:, ~zero].T @ r)
-    ratio = float(np.max(corr / lam[~zero])) if np.any(~zero) else 0.0
+    ratio = _max_ratio(A, r, lam, zero)
     if problem.sqrt_loss:
         scale = max(float(np.linalg.norm(r)), ratio)
         return r / scale if scale > 0 else np.zeros_like(r)
@@ -55,8 +64,7 @@ def _scaled_dual_gap(problem: Problem, w: np.ndarray, u: np.ndarray, primal: flo
     zero = lam <= 0
     if np.any(zero):
         u = _project_out(A[:, zero], u)
-    corr = np.abs(A[:, ~zero].T @ u)
-    ratio = float(np.max(corr / lam[~zero])) if np.any(~zero) else 0.0
+    ratio = _max_ratio(A, u, lam, zero)
     if problem.sqrt_loss:
         scale = max(1.0, float(np.linalg.norm(u)), ratio)
         u = u / scale
