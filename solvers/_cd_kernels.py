@@ -338,3 +338,46 @@ def cd_run(G, Atb, bb, diag, lam, w, zeta, mu2, sqrt_loss, tol_rel, max_sweeps, 
                 g_in, _ = gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, ws, m)
                 if g_in <= target:
                     break
+
+
+@njit(cache=True, fastmath=False)
+def chol(M):
+    """Lower Cholesky factor ``L`` of a small SPD matrix (``LLᵀ = M``) and a success flag.
+
+    Single-threaded on purpose: the active-set steps factor many small support Grams,
+    where a threaded LAPACK call costs far more in synchronisation than in arithmetic.
+    """
+    m = M.shape[0]
+    L = np.zeros((m, m))
+    for j in range(m):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not (s > 0.0):
+            return L, False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = M[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+    return L, True
+
+
+@njit(cache=True, fastmath=False)
+def chol_solve(L, rhs):
+    """Solve ``LLᵀx = rhs`` with the factor of :func:`chol`."""
+    m = L.shape[0]
+    y = rhs.copy()
+    for i in range(m):
+        t = y[i]
+        for k in range(i):
+            t -= L[i, k] * y[k]
+        y[i] = t / L[i, i]
+    for i in range(m - 1, -1, -1):
+        t = y[i]
+        for k in range(i + 1, m):
+            t -= L[k, i] * y[k]
+        y[i] = t / L[i, i]
+    return y

@@ -68,6 +68,8 @@ _STRATEGIES = ("auto", "plain")
 _REL0 = 1e-3
 #: sweeps of the first CD phase before the active-set finish is tried
 _FIRST_BUDGET = 200
+#: problems with at most this many columns try the active set after the first short phase
+_AS_EARLY_MAX_P = 64
 
 
 def _real(x, name):
@@ -458,19 +460,18 @@ class _Run:
     # -- active set ---------------------------------------------------------------------
     def _restricted_gram(self, S, sgn):
         """Minimizer of the smooth problem on ``(S, sgn)`` from the Gram only, or None."""
-        try:
-            cf = sla.cho_factor(self.G[np.ix_(S, S)], lower=False, check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
+        L, ok = K.chol(np.ascontiguousarray(self.G[np.ix_(S, S)]))
+        if not ok:
             return None
-        d = np.abs(np.diag(cf[0]))
+        d = np.diag(L)
         if d.min() <= 1e-7 * d.max():
             return None
         c = self.lam[S] * sgn
         if not self.sqrt:
-            return sla.cho_solve(cf, self.Atb[S] - 0.5 * c, check_finite=False)
-        x_ls = sla.cho_solve(cf, self.Atb[S], check_finite=False)
+            return K.chol_solve(L, self.Atb[S] - 0.5 * c)
+        x_ls = K.chol_solve(L, np.ascontiguousarray(self.Atb[S]))
         beta2 = self.bb - float(self.Atb[S] @ x_ls)
-        z = sla.cho_solve(cf, c, check_finite=False)
+        z = K.chol_solve(L, c)
         nu2 = float(c @ z)
         if not (nu2 < 1.0) or not (beta2 > 1e-12 * self.bb):
             return None  # unbounded on the orthant's span, or (near) interpolation
@@ -662,7 +663,9 @@ class _Run:
         mu_min = 1e-9 * np.sqrt(self.bb)
         level_budget = 500  # sweeps per smoothing level before giving up on smoothing
         code = K.CONVERGED
-        tried_active_set = False
+        # small problems: a short CD phase, then the active set (exact in a few Cholesky
+        # solves where badly scaled columns make CD crawl); larger ones try it before the fallback
+        tried_active_set = pr.p > _AS_EARLY_MAX_P
         while True:
             # a phase that crawls (ill-conditioned or LP-like, ERRATA item 14) gives up after
             # its own budget; only the global max_iter ends the solve without the fallback
@@ -713,6 +716,9 @@ class _Run:
             else:
                 break
         self.consider(self.w, None, "cd")
+        if not tried_active_set or pr.p > _AS_EARLY_MAX_P:
+            if self.active_set(max_steps=self.opts["max_iter"] - self.sweeps):
+                return self.finish(K.CONVERGED)
         if self.fallback and self.run_fallback():
             return self.finish(K.CONVERGED)
         return self.finish(K.STALLED)
