@@ -168,8 +168,9 @@ class CoordinateDescent(BaseSolver):
         Last resort when CD (with smoothing) stalls without a certificate: one Clarabel
         solve of the compressed problem (``A`` replaced by ``R`` of a thin QR when
         n > p), followed by the exact support finish. When it ran,
-        ``solution.info["fallback"]`` names it (``"clarabel-compressed"`` or
-        ``"clarabel"``); it is never used when ``max_iter`` runs out.
+        ``solution.info["fallback"]`` is ``"clarabel-compressed"`` (the
+        :class:`~solvers.reference.ClarabelSolver` compressed formulation, its warnings
+        silenced: the point is certified here); it is never used when ``max_iter`` runs out.
     verbose : bool, default False
         Print one line per phase.
 
@@ -574,61 +575,31 @@ class _Run:
 
     # -- last resort --------------------------------------------------------------------
     def clarabel_fallback(self):
-        """Compressed Clarabel solve (A → R of a thin QR when n > p); returns (w, dual or None)."""
-        import cvxpy as cp
+        """Compressed Clarabel solve (:class:`solvers.reference.ClarabelSolver`, A → R of a
+        thin QR when n > p, no cvxpy); returns ``(w, dual or None)``.
 
-        pr = self.problem
-        A, b, lam = pr.A, pr.b, self.lam
-        n, p = A.shape
-        Q = None
-        if n > p:
-            Q, R = np.linalg.qr(A)
-            bc = Q.T @ b
-            b_perp = b - Q @ bc
-            beta = float(np.linalg.norm(b_perp))
-            Ac, bc_full = R, np.append(bc, beta)
-        else:
-            Ac, bc_full, beta = A, b, 0.0
-        w = cp.Variable(p)
-        m = Ac.shape[0]
-        resid = bc_full[:m] - Ac @ w
-        if n > p:
-            resid = cp.hstack([resid, np.array([beta])])
-        tpen = cp.Variable(p)
-        cons = [w <= tpen, -tpen <= w]
-        if self.sqrt:
-            t = cp.Variable()
-            soc = cp.SOC(t, resid)
-            cons.append(soc)
-            obj = t + lam @ tpen
-        else:
-            obj = cp.sum_squares(resid) + lam @ tpen
-        prob = cp.Problem(cp.Minimize(obj), cons)
+        Its point is certified below, never trusted: its warnings are silenced here.
+        """
+        from .reference import ClarabelSolver
+
+        impl = ClarabelSolver(formulation="compressed", polish=False, tol_gap_abs=1e-12, tol_gap_rel=1e-12,
+                              tol_feas=1e-12, max_iter=500)
         try:
-            with warnings.catch_warnings():  # the point is certified below, not trusted
+            with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=500)
-        except Exception as exc:  # a backend failure must not hide the CD result
+                sol = impl.solve(self.problem)
+        except Exception as exc:  # noqa: BLE001 - a backend failure must not hide the CD result
             self.log(f"clarabel fallback failed: {exc}")
             return None, None
-        if w.value is None:
-            return None, None
-        dual = None
-        if self.sqrt and soc.dual_value is not None:
-            uc = -np.asarray(soc.dual_value[1], dtype=np.float64).ravel()
-            if n > p:
-                dual = Q @ uc[:p] + (uc[p] * b_perp / beta if beta > 0 else 0.0)
-            else:
-                dual = uc
-        self.history.append(dict(phase="fallback", status=prob.status))
-        return np.asarray(w.value, dtype=np.float64), dual
+        self.history.append(dict(phase="fallback", status=str(sol.raw_status)))
+        return np.asarray(sol.w, dtype=np.float64), sol.info.get("dual")
 
     def run_fallback(self):
         """Clarabel, then the exact support finish from its (thresholded) point."""
         w_c, dual = self.clarabel_fallback()
         if w_c is None:
             return False
-        self.used_fallback = "clarabel-compressed" if self.problem.n > self.problem.p else "clarabel"
+        self.used_fallback = "clarabel-compressed"
         w_c = w_c.copy()
         w_c[self.zero_col] = 0.0
         if self.consider(w_c, [dual], "fallback"):
