@@ -160,7 +160,7 @@ class InvertedPendulum(gym.Env):
         return self._state.copy(), -1.0 if terminated else 0.0, terminated, bool(truncated), {}
 
     def outcome(self, state, action, next_state) -> tuple[float, bool]:
-        """Reward and termination of the transition to ``next_state`` (double-sampling hook).
+        r"""Reward and termination of the transition to ``next_state`` (double-sampling hook).
 
         Terminated iff :math:`|\theta'| > \pi/2`, with reward −1 then and 0 otherwise
         (the same rule as :meth:`step`).
