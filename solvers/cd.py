@@ -284,6 +284,8 @@ class _Run:
         self.best = None  # (objective, w, dual, gap, phase)
         self.fallback = opts["fallback"]
         self.used_fallback = None
+        self._cols = None  # (support bytes, A[:, S])
+        self._last_nr = None  # (w, ‖b − Aw‖)
 
     # -- helpers ------------------------------------------------------------------------
     def log(self, msg):
@@ -302,6 +304,33 @@ class _Run:
         self.log(f"CD mu={mu:.3g}: {sweeps} sweeps, gram gap {gap:.3e}, F {F:.12g}, code {code}")
         return code, float(eta)
 
+    def _columns(self, S):
+        """``A[:, S]`` as a contiguous block, cached for the last support (the support
+        finish, its polish and the certificate of its candidate share it)."""
+        key = S.tobytes()
+        if self._cols is not None and self._cols[0] == key:
+            return self._cols[1]
+        AS = np.ascontiguousarray(self.problem.A[:, S])
+        self._cols = (key, AS)
+        return AS
+
+    def _Aw(self, w):
+        """``A @ w`` through the cached column block when ``w`` lives on the cached support."""
+        if self._cols is not None:
+            S = np.flatnonzero(w)
+            if S.tobytes() == self._cols[0] or (S.size and np.all(np.isin(S, np.frombuffer(self._cols[0], dtype=S.dtype)))):
+                cols = np.frombuffer(self._cols[0], dtype=S.dtype)
+                return self._cols[1] @ w[cols]
+        return self.problem.A @ w
+
+    def _residual_norm(self, w):
+        """``‖b − Aw‖`` (remembered for the last ``w``: the certificate floor reuses it)."""
+        if self._last_nr is not None and np.array_equal(self._last_nr[0], w):
+            return self._last_nr[1]
+        nr = float(np.linalg.norm(self.problem.b - self._Aw(w)))
+        self._last_nr = (w.copy(), nr)
+        return nr
+
     def exact_gap(self, w, dual=None):
         """The certificate of :func:`solvers.certificate`, with as few products with A as possible."""
         pr = self.problem
@@ -309,9 +338,10 @@ class _Run:
             F = pr.objective(w)
             return certificate(pr, w, dual=dual), F
         A, b, lam = pr.A, pr.b, self.lam
-        r = b - A @ w
+        r = b - self._Aw(w)
         pen = float(lam @ np.abs(w))
         nr = float(np.linalg.norm(r))
+        self._last_nr = (w.copy(), nr)
         F = (nr if self.sqrt else nr * nr) + pen
         ratio = float(np.max(np.abs(A.T @ r) / lam))
         if self.sqrt:
@@ -370,13 +400,10 @@ class _Run:
         d = np.abs(np.diag(R))
         if d.min() <= 1e-7 * d.max():  # numerically rank deficient support (duplicates)
             return None
-        full = np.zeros(p)
+        AS = self._columns(S)
 
         def A_S(x):
-            full[S] = x
-            out = A @ full
-            full[S] = 0.0
-            return out
+            return AS @ x
 
         duals: list = [None]
         if self.sqrt:
@@ -384,7 +411,7 @@ class _Run:
             # one step of iterative refinement on A itself: β = ‖b − A_S x_LS‖ must not
             # come from the Gram's cancellation
             r0 = b - A_S(x_ls)
-            x_ls += sla.cho_solve(cf, (A.T @ r0)[S], check_finite=False)
+            x_ls += sla.cho_solve(cf, AS.T @ r0, check_finite=False)
             r0 = b - A_S(x_ls)
             beta = float(np.linalg.norm(r0))
             z = sla.cho_solve(cf, c, check_finite=False)
@@ -394,7 +421,7 @@ class _Run:
             t = beta / np.sqrt(1.0 - nu2)
             x = x_ls - t * z
             if beta > 1e-6 * np.sqrt(self.bb):
-                x = self._newton_polish(cf, S, x, c, A_S)
+                x = self._newton_polish(cf, AS, x, c)
             if beta <= 1e-6 * np.sqrt(self.bb):
                 # (near) interpolation: offer the dual points that survive r → 0
                 v = A_S(z)
@@ -402,13 +429,13 @@ class _Run:
                 if beta > 0:
                     duals.append(v + np.sqrt(1.0 - nu2) * r0 / beta)
                 if u_mu is not None:
-                    y = sla.cho_solve(cf, (A.T @ u_mu)[S], check_finite=False)
+                    y = sla.cho_solve(cf, AS.T @ u_mu, check_finite=False)
                     duals.append(v + (u_mu - A_S(y)))
         else:
             x = sla.cho_solve(cf, self.Atb[S] - 0.5 * c, check_finite=False)
             for _ in range(2):  # iterative refinement with residuals from A
                 r0 = b - A_S(x)
-                x += sla.cho_solve(cf, (A.T @ r0)[S] - 0.5 * c, check_finite=False)
+                x += sla.cho_solve(cf, AS.T @ r0 - 0.5 * c, check_finite=False)
         bad = x * sgn <= 0
         truncated = bool(np.any(bad))
         wS = w[S]
@@ -424,17 +451,17 @@ class _Run:
         cand[S] = x
         return cand, duals, truncated
 
-    def _newton_polish(self, cf, S, x, c, A_S, steps=2):
+    def _newton_polish(self, cf, AS, x, c, steps=2):
         """Newton steps on the support with residuals from ``A`` (accuracy beyond the Gram).
 
         Gradient ``−A_Sᵀr/‖r‖ + c``, Hessian ``(G_SS − ζζᵀ/‖r‖²)/‖r‖`` inverted by
         Sherman–Morrison on the Cholesky factor of ``G_SS``; a step is kept only if the
         exact objective decreases.
         """
-        A, b = self.problem.A, self.problem.b
+        b = self.problem.b
 
         def F(xx):
-            r = b - A_S(xx)
+            r = b - AS @ xx
             return float(np.linalg.norm(r)) + float(c @ xx), r
 
         f0, r = F(x)
@@ -442,7 +469,7 @@ class _Run:
             rho = float(np.linalg.norm(r))
             if rho <= 0:
                 break
-            zeta = (A.T @ r)[S]
+            zeta = AS.T @ r
             grad = -zeta / rho + c
             q = zeta / rho
             Gi_g = sla.cho_solve(cf, grad, check_finite=False)
@@ -477,6 +504,61 @@ class _Run:
         if not (nu2 < 1.0) or not (beta2 > 1e-12 * self.bb):
             return None  # unbounded on the orthant's span, or (near) interpolation
         return x_ls - np.sqrt(beta2 / (1.0 - nu2)) * z
+
+    def gram_finish(self, steps=2):
+        r"""The support finish computed from the Gram only, or None.
+
+        The closed form on the current support and signs (:meth:`_restricted_gram`), then
+        up to ``steps`` Newton steps on the smooth objective
+        :math:`\sqrt{bb - 2x^\top A_S^\top b + x^\top G_{SS}x} + c^\top x` (same
+        Sherman–Morrison Hessian as :meth:`_newton_polish`), kept only while the Gram
+        objective decreases. None when a sign would flip, the support system is singular,
+        or the optimum (nearly) interpolates — there the Gram's cancellation is too coarse
+        and :meth:`support_finish` refines on ``A``. The candidate is never trusted: the
+        caller certifies it on ``A``.
+        """
+        w = self.w
+        S = np.flatnonzero(w)
+        if S.size == 0 or not self.sqrt:
+            return None
+        sgn = np.sign(w[S])
+        x = self._restricted_gram(S, sgn)
+        if x is None or np.any(x * sgn <= 0):
+            return None
+        GS = np.ascontiguousarray(self.G[np.ix_(S, S)])
+        L, ok = K.chol(GS)
+        if not ok:
+            return None
+        AtbS = self.Atb[S]
+        c = self.lam[S] * sgn
+
+        def F(xx):
+            zeta = AtbS - GS @ xx
+            eta = max(self.bb - float(xx @ (AtbS + zeta)), 0.0)
+            return np.sqrt(eta) + float(c @ xx), zeta, eta
+
+        f0, zeta, eta = F(x)
+        for _ in range(steps):
+            rho = np.sqrt(eta)
+            if not rho > 1e-6 * np.sqrt(self.bb):
+                return None
+            q = zeta / rho
+            grad = c - q
+            Gi_g = K.chol_solve(L, grad)
+            Gi_q = K.chol_solve(L, q)
+            den = 1.0 - float(q @ Gi_q)
+            if not (den > 1e-14):
+                break
+            x_new = x - rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
+            if np.any(x_new * sgn <= 0):
+                break
+            f1, z1, e1 = F(x_new)
+            if not (f1 < f0):
+                break
+            x, f0, zeta, eta = x_new, f1, z1, e1
+        cand = np.zeros(w.size)
+        cand[S] = x
+        return cand
 
     def _gram_objective(self, S, x):
         GS = self.G[np.ix_(S, S)]
@@ -652,6 +734,12 @@ class _Run:
             if (mu == 0.0 and rel <= self.tol) or code == K.MAX_SWEEPS:
                 if self.consider(self.w, [u_mu], "cd"):
                     return self.finish(code)
+            if mu == 0.0:
+                # the support finish from the Gram alone (no product with A): certified
+                # once on A; the A-refined finish below runs only if this one fails
+                cand = self.gram_finish()
+                if cand is not None and self.consider(cand, None, "support"):
+                    return self.finish(code)
             fin = self.support_finish(u_mu)
             if fin is not None:
                 cand, duals, truncated = fin
@@ -715,7 +803,7 @@ class _Run:
         eps = np.finfo(float).eps
         norms = np.sqrt(np.maximum(self.diag, 0.0))
         pr = self.problem
-        nr = float(np.linalg.norm(pr.b - pr.A @ w))
+        nr = self._residual_norm(w)
         r_err = np.sqrt(self.bb) + float(norms @ np.abs(w))
         q = float(np.max(norms[pos] / lam[pos])) * r_err
         if self.sqrt and not nr > 1e-6 * np.sqrt(self.bb):
