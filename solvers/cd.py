@@ -505,6 +505,36 @@ class _Run:
             return None  # unbounded on the orthant's span, or (near) interpolation
         return x_ls - np.sqrt(beta2 / (1.0 - nu2)) * z
 
+    def early_handover(self):
+        """CD in short stages (relative Gram gap 1e-1 → :data:`_REL0`, ×0.7 each), trying
+        :meth:`gram_finish` after every stage.
+
+        A candidate is certified on ``A`` only once its Gram gap is below ``tol/2``
+        (screening costs p·|S| flops, no product with ``A``). Each restart of the kernel
+        also re-selects the working set, which alone saves sweeps on the ill-conditioned
+        Laplace Grams. Returns True if certified optimal; otherwise ``self.w`` is the CD
+        iterate at relative gap ≈ :data:`_REL0` and the driver continues as before.
+        """
+        p = self.w.size
+        idx = np.arange(p)
+        z = np.empty(p)
+        rel = 1e-1
+        while rel > _REL0:
+            budget = min(4 * 500, self.opts["max_iter"] - self.sweeps)
+            if budget <= 0:
+                return False
+            code, _ = self.cd(0.0, rel, budget=budget)
+            if code != K.CONVERGED:
+                return False
+            cand = self.gram_finish()
+            if cand is not None:
+                eta = K.gram_state(self.G, self.Atb, self.bb, cand, z)
+                gap, F = K.gram_gap(eta, z, cand, self.lam, 0.0, True, idx, p)
+                if gap <= 0.5 * self.tol * F and self.consider(cand, None, "support"):
+                    return True
+            rel *= 0.7
+        return False
+
     def gram_finish(self, steps=2):
         r"""The support finish computed from the Gram only, or None.
 
@@ -719,6 +749,8 @@ class _Run:
         # small problems: a short CD phase, then the active set (exact in a few Cholesky
         # solves where badly scaled columns make CD crawl); larger ones try it before the fallback
         tried_active_set = pr.p > _AS_EARLY_MAX_P
+        if self.sqrt and tried_active_set and self.early_handover():
+            return self.finish(K.CONVERGED)
         while True:
             # a phase that crawls (ill-conditioned or LP-like, ERRATA item 14) gives up after
             # its own budget; only the global max_iter ends the solve without the fallback
