@@ -43,8 +43,11 @@ def dual_point(problem: Problem, w) -> np.ndarray:
     onto the orthogonal complement of their span (a no-op at the optimum).
     """
     w = problem._check_w(w)
+    return _dual_from_residual(problem, problem.b - problem.A @ w)
+
+
+def _dual_from_residual(problem: Problem, r: np.ndarray) -> np.ndarray:
     A = problem.A
-    r = problem.b - A @ w
     lam = problem.weights
     zero = lam <= 0
     r = _project_out(A[:, zero], r) if np.any(zero) else r
@@ -104,12 +107,21 @@ def certificate(problem: Problem, w, dual=None) -> float:
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a solvers.Problem, got {type(problem).__name__}")
+    return evaluate(problem, w, dual)[1]
+
+
+def evaluate(problem: Problem, w, dual=None) -> tuple[float, float]:
+    """``(objective(w), certificate(w, dual))`` with one product ``A w`` and one ``Aᵀ r``.
+
+    Used by :func:`solvers.solve` to report the same two numbers for every solver.
+    """
     w = problem._check_w(w)
     A, b = problem.A, problem.b
     r = b - A @ w
-    primal = problem.objective(w)
+    loss = float(np.linalg.norm(r)) if problem.sqrt_loss else float(r @ r)
+    primal = loss + float(problem.weights @ np.abs(w) + problem.ridge * (w @ w))
     if problem.l1 and np.any(problem.weights > 0):
-        u = dual_point(problem, w)
+        u = _dual_from_residual(problem, r)
         value = float(b @ u) if problem.sqrt_loss else float(b @ u - 0.25 * (u @ u))
         gap = max(primal - value, 0.0)
         if dual is not None:
@@ -117,14 +129,14 @@ def certificate(problem: Problem, w, dual=None) -> float:
             if cand.shape != (problem.n,) or not np.all(np.isfinite(cand)):
                 raise ValueError(f"dual must be a finite array of shape ({problem.n},), got shape {cand.shape}")
             gap = min(gap, _scaled_dual_gap(problem, w, cand, primal))
-        return gap
+        return primal, gap
     if problem.ridge > 0:
         theta = 2.0 * r
         At = A.T @ theta
-        dual = float(b @ theta - 0.25 * (theta @ theta) - (At @ At) / (4.0 * problem.ridge))
-        return max(primal - dual, 0.0)
+        value = float(b @ theta - 0.25 * (theta @ theta) - (At @ At) / (4.0 * problem.ridge))
+        return primal, max(primal - value, 0.0)
     grad = A.T @ r
     if problem.sqrt_loss:
         nr = float(np.linalg.norm(r))
-        return float(np.max(np.abs(grad)) / nr) if nr > 0 else 0.0
-    return float(2.0 * np.max(np.abs(grad)))
+        return primal, (float(np.max(np.abs(grad)) / nr) if nr > 0 else 0.0)
+    return primal, float(2.0 * np.max(np.abs(grad)))

@@ -91,7 +91,7 @@ def spice_weights(A) -> np.ndarray:
     problem is then invariant to column scaling: ``A → A·diag(s)`` gives ``w → w/s``.
     """
     A = np.asarray(A, dtype=np.float64)
-    return np.linalg.norm(A, axis=0) / np.sqrt(A.shape[0])
+    return np.sqrt(np.einsum("ij,ij->j", A, A)) / np.sqrt(A.shape[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,8 +158,9 @@ class Problem:
     def gram(self) -> Gram:
         """Cached :class:`Gram` statistics (computed once per problem)."""
         A, b = self.A, self.b
-        G = A.T @ A
-        G = 0.5 * (G + G.T)
+        G = A.T @ A  # numpy calls BLAS syrk for AᵀA: normally exactly symmetric already
+        if not np.array_equal(G, G.T):
+            G = 0.5 * (G + G.T)
         G.flags.writeable = False
         Atb = A.T @ b
         Atb.flags.writeable = False

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ._base import Solver
-from ._certificate import certificate
+from ._certificate import evaluate
 from ._problems import Problem
 from ._solution import Solution, Status
 
@@ -138,11 +138,12 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
     w = np.asarray(sol.w, dtype=np.float64)
     if w.shape != (problem.p,) or not np.all(np.isfinite(w)):
         return dataclasses.replace(sol, status=Status.ERROR, objective=float("nan"), gap=float("inf"))
+    objective, gap = evaluate(problem, w, dual=sol.info.get("dual") if problem.l1 else None)
     return dataclasses.replace(
         sol,
         w=w,
         status=Status(sol.status),
-        objective=problem.objective(w),
-        gap=certificate(problem, w, dual=sol.info.get("dual") if problem.l1 else None),
+        objective=objective,
+        gap=gap,
         solve_time=sol.solve_time if sol.solve_time > 0 else elapsed,
     )
