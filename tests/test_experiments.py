@@ -76,10 +76,8 @@ def test_sweep_real_lspi_serial_equals_loky():
         assert abs(r.value["gain"] - K_STAR) < 0.01
 
 
-def test_sweep_on_dask_localcluster_equals_serial():
-    # threads (processes=False) keep the test fast; processes=True runs the same code path
-    # (pickled tasks on worker processes) and was checked equal as well
-    processes = False
+@pytest.mark.parametrize("processes", [False, True])
+def test_sweep_on_dask_localcluster_equals_serial(processes):
     distributed = pytest.importorskip("distributed")
     tasks = [Task(_draw, config=s, key=f"k{s}", index=i, base_seed=5) for s in range(2) for i in range(3)]
     tasks += _lqr_tasks()[:2]

@@ -81,6 +81,7 @@ class CartPoleBudget:
     ablation_gammas: tuple = (0.95, 0.99)
     ablation_terminals: tuple = ("bootstrap", "zero")
     n_ablation: int = 3
+    max_fig66_settings: int = 12
 
     @classmethod
     def full(cls) -> "CartPoleBudget":
@@ -88,7 +89,7 @@ class CartPoleBudget:
 
     @classmethod
     def quick(cls) -> "CartPoleBudget":
-        return cls(n_screen=1, n_fig66=2, regs=(("none", None), ("wsqrt-lasso", None), ("ridge", 0.01)),
+        return cls(n_screen=1, n_fig66=2, max_fig66_settings=4, regs=(("none", None), ("wsqrt-lasso", None), ("ridge", 0.01)),
                    bases=(("rbf", 200), ("laplace", 202)), max_iter=6, n_test=3, test_steps=500,
                    ablation_bases=(("laplace", 202),), ablation_regs=(("wsqrt-lasso", None),), n_ablation=1)
 
@@ -158,7 +159,8 @@ def cartpole_fit(cfg: CartPoleConfig, index: int, seeds: TaskSeeds):
     t_data = time.perf_counter() - t0
     basis = make_basis(cfg, data.states, seeds.named(f"rbf-centers:cartpole:{cfg.n_centers}"))
     model = LSPI(basis, gamma=cfg.gamma, evaluation=cfg.evaluation, regularizer=cfg.regularizer, lam=cfg.lam,
-                 solver=cfg.resolved_solver, max_iter=cfg.max_iter, terminal=cfg.terminal)
+                 solver=cfg.resolved_solver, max_iter=cfg.max_iter, terminal=cfg.terminal,
+                 solver_options=cfg.solver_options())
     t1 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -242,6 +244,8 @@ def _table61(out, stage, budget, configs, results) -> dict:
                 rows_csv.append({"method": method, "regularizer": reg, "basis": col, "datasets": len(rs),
                                  "success200": k200, "success500": k500, "converged": conv,
                                  "cycles": sum(bool(x["cycle"]) for x in rs),
+                                 "inexact_evals": sum(x.get("inexact", 0) for x in rs),
+                                 "evals": sum(x["n_iter"] for x in rs),
                                  "median_steps": float(np.median([np.median(x["steps"]) for x in rs])) if rs else None,
                                  "iter_mean": float(np.mean([x["n_iter"] for x in rs])) if rs else None,
                                  "fit_s_mean": float(np.mean([x["time"]["fit"] for x in rs])) if rs else None,
@@ -345,6 +349,29 @@ def _ablation(out, stage, budget, configs, results) -> dict:
     return {"totals": agg_rows}
 
 
+def select_fig66(screen, results, budget: CartPoleBudget) -> list[CartPoleConfig]:
+    """Settings re-run for Fig 6.6: those that succeeded on a screen data set, best first.
+
+    Ranked by the number of screen data sets with a 200-step test episode, then by the share of
+    such episodes; at most ``budget.max_fig66_settings`` of them, plus every setting the thesis
+    discusses in §6.2 (if it succeeded here) so that ``comparison.md`` can put the numbers side
+    by side. The thesis re-ran every successful setting; our success criterion (any of 10 test
+    episodes) lets about 30 of 80 settings through, so the cap keeps the budget.
+    """
+    from cvxlspi.experiments.report import THESIS
+
+    def score(c):
+        rs = [results.get((c.key, i)) for i in range(budget.n_screen)]
+        rs = [x for x in rs if x is not None]
+        return (sum(x["success200"] for x in rs), float(np.mean([x["share200"] for x in rs])) if rs else 0.0)
+
+    winners = [c for c in screen if score(c)[0] > 0]
+    ranked = sorted(winners, key=score, reverse=True)
+    chosen = ranked[: budget.max_fig66_settings]
+    chosen += [c for c in ranked[budget.max_fig66_settings:] if _setting(c) in THESIS["fig66"]]
+    return chosen
+
+
 # ---------------------------------------------------------------------------- driver
 def _tasks(configs, indices, seed):
     return [Task(cartpole_task, cfg, cfg.key, i, seed, label=f"{cfg.label} #{i}")
@@ -366,8 +393,11 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
     res1 = run_sweep(tasks, desc="Cart-Pole Table 6.1 + ablation", **kw)
     results = {(r.key, r.index): r.value for r in res1}
     t1 = time.perf_counter()
-    # stage 2: every setting that succeeded at least once, on fresh data sets
-    winners = [c for c in screen if any((results.get((c.key, i)) or {}).get("success200") for i in range(budget.n_screen))]
+    out.stage("cartpole", screen_wall_time_s=round(t1 - t0, 2), wall_time_s=round(t1 - t0, 2))
+    summary = {"table61": _table61(out, "cartpole", budget, screen, results),
+               "ablation": _ablation(out, "cartpole", budget, ablation, results)}
+    # stage 2: the settings that succeeded at least once, on fresh data sets
+    winners = select_fig66(screen, results, budget)
     tasks2 = _tasks(winners, range(budget.n_screen, budget.n_screen + budget.n_fig66), seed)
     res2 = run_sweep(tasks2, desc="Cart-Pole Fig 6.6", **kw)
     results.update({(r.key, r.index): r.value for r in res2})
@@ -382,7 +412,10 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
             by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
             fit_time += r.value["time"]["fit"]
             test_time += r.value["time"]["test"]
-    out.stage("cartpole", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(allres),
+    from cvxlspi.experiments.lqr import _time_split
+
+    split = _time_split(allres)
+    out.stage("cartpole", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(allres), time_split_s=split,
               seeds=("data set i: collect(seed=derive_seed(base_seed, 'data:cartpole', i)); test episode k of "
                      "data set i: reset(seed=derive_seed(base_seed, 'test:cartpole', i) + k); RBF centers: "
                      "derive_seed(base_seed, 'rbf-centers:cartpole:<n>', i)"),
@@ -401,9 +434,9 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
     out.write_json("cartpole_runs.json", [{"config": dataclasses.asdict(configs_all[r.key]), "index": r.index,
                                            "result": r.value, "error": r.error, "wall_time_s": r.wall_time}
                                           for r in allres], "Raw summaries of every §6.2 run", "cartpole")
-    summary = {"table61": _table61(out, "cartpole", budget, screen, results),
-               "fig66": _fig66(out, "cartpole", budget, winners, results),
-               "ablation": _ablation(out, "cartpole", budget, ablation, results)}
+    summary["fig66"] = _fig66(out, "cartpole", budget, winners, results)
+    summary["fig66"]["n_winners"] = sum(
+        any((results.get((c.key, i)) or {}).get("success200") for i in range(budget.n_screen)) for c in screen)
     ns = [r.value["n_samples"] for r in allres if r.ok]
     summary["samples_mean"] = float(np.mean(ns)) if ns else None
     summary["failures"] = failures

@@ -80,6 +80,13 @@ def _check_real(value, name, low=None, high=None, low_open=False, high_open=Fals
         raise ValueError(f"{name} must be in {lo}{low}, {high}{hi}, got {value!r}")
 
 
+def _solver_options(cfg) -> dict | None:
+    """Options passed to ``solvers.solve`` by every evaluation step of a configuration."""
+    if cfg.resolved_solver == "cd" and cfg.cd_sweeps is not None:
+        return {"max_iter": int(cfg.cd_sweeps), "fallback": False}
+    return None
+
+
 def _check_common(cfg) -> None:
     _check_choice(cfg.evaluation, "evaluation", EVALUATIONS)
     _check_choice(cfg.regularizer, "regularizer", REGULARIZERS)
@@ -94,6 +101,8 @@ def _check_common(cfg) -> None:
         raise TypeError(f"solver must be a str, got {type(cfg.solver).__name__}")
     _check_real(cfg.gamma, "gamma", 0.0, 1.0, high_open=True)
     _check_int(cfg.max_iter, "max_iter", 1)
+    if cfg.cd_sweeps is not None:
+        _check_int(cfg.cd_sweeps, "cd_sweeps", 1)
 
 
 @dataclass(frozen=True)
@@ -130,6 +139,12 @@ class LQRConfig:
     rbf_width_factor : float, default 1.0
         RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
         the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
+    cd_sweeps : int or None, default 500
+        Budget of coordinate-descent sweeps per evaluation step (solver "cd"), without the
+        Clarabel fallback: policy iteration needs approximate evaluations only, and the few
+        evaluation problems on which CD stalls (square LSTD systems, ERRATA 14) otherwise cost
+        100× the rest. Steps that hit the budget keep status ``max_iter`` and are counted in
+        the tables (``inexact``). ``None``: the solver's defaults (exact, with fallback).
     """
 
     evaluation: str = "lstdq"
@@ -147,6 +162,7 @@ class LQRConfig:
     rbf_low: tuple = (-8.0, -4.0)
     rbf_high: tuple = (8.0, 4.0)
     rbf_width_factor: float = 1.0
+    cd_sweeps: int | None = 500
 
     env = "lqr"
 
@@ -160,6 +176,9 @@ class LQRConfig:
         _check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
         if not self.action_low < self.action_high:
             raise ValueError(f"action_low must be < action_high, got {self.action_low} and {self.action_high}")
+
+    def solver_options(self) -> dict | None:
+        return _solver_options(self)
 
     @property
     def method(self) -> str:
@@ -223,7 +242,12 @@ class CartPoleConfig:
     rbf_width_factor : float, default 1.0
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
+    cd_sweeps : int or None, default 500
+        As in :class:`LQRConfig`.
     """
+
+    def solver_options(self) -> dict | None:
+        return _solver_options(self)
 
     evaluation: str = "brm"
     basis: str = "laplace"
@@ -238,6 +262,7 @@ class CartPoleConfig:
     n_test: int = 10
     test_steps: int = 500
     rbf_width_factor: float = 1.0
+    cd_sweeps: int | None = 500
 
     env = "cartpole"
 

@@ -141,7 +141,8 @@ def fit_model(cfg, data, basis, seed: int | None = None):
     from cvxlspi import LSPI
 
     kwargs = dict(gamma=cfg.gamma, evaluation=cfg.evaluation, regularizer=cfg.regularizer, lam=cfg.lam,
-                  solver=cfg.resolved_solver, max_iter=cfg.max_iter, seed=seed)
+                  solver=cfg.resolved_solver, max_iter=cfg.max_iter, seed=seed,
+                  solver_options=cfg.solver_options())
     if cfg.env == "lqr" and cfg.basis != "quadratic":
         kwargs["actions"] = action_grid(cfg)
     model = LSPI(basis, **kwargs)
@@ -186,6 +187,7 @@ def history_summary(model) -> dict:
         "converged": bool(getattr(model, "converged_", False)),
         "cycle": bool(cycle) if not isinstance(cycle, (int, np.integer)) or isinstance(cycle, bool) else int(cycle),
         "statuses": sorted(set(statuses)),
+        "inexact": int(sum(st not in ("optimal",) for st in statuses)),  # evaluation steps not certified
         "changed": changed,
         "time_split": {k: round(v, 4) for k, v in times.items()},
     }
@@ -312,6 +314,10 @@ def _best_per_family(configs: dict, groups: dict) -> dict[str, str]:
     return {fam: key for fam, (_e, key) in best.items()}
 
 
+#: the optimal policy is orange as in the thesis; regularizer families get the other colours
+_FAMILY_COLORS = {"None": "tab:blue", "L2": "tab:green", "L1": "tab:red", "WL1": "tab:purple", "Lasso": "tab:brown"}
+
+
 def _policy_figures(out, stage, prefix, title, configs, groups, K_star, meta):
     """Best / mean / worst learned policy of the best configuration per family (Fig 6.3/6.4)."""
     from cvxlspi.experiments.report import figure
@@ -325,7 +331,8 @@ def _policy_figures(out, stage, prefix, title, configs, groups, K_star, meta):
             A = np.array([r["actions"] for r in rs])
             errs = np.array([r["policy_error"] for r in rs])
             curve = {"best": A[np.argmin(errs)], "worst": A[np.argmax(errs)], "mean": A.mean(axis=0)}[which]
-            ax.plot(S_GRID, curve, label=f"{configs[key].label.split(' ', 1)[1]}")
+            ax.plot(S_GRID, curve, color=_FAMILY_COLORS.get(fam, "tab:gray"),
+                    label=f"{configs[key].label.split(' ', 1)[1]}")
         ax.plot(S_GRID, -K_star * S_GRID, color="tab:orange", lw=2.5, ls="--", label="Optimal")
         ax.set(xlabel="state s", ylabel="greedy action a(s)", title=f"{title}: {which} of {len(rs)} data sets",
                xlim=(-4, 4))
@@ -463,6 +470,7 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
             "iter_mean": float(np.mean([r["n_iter"] for r in rs])),
             "converged": f"{sum(r['converged'] for r in rs)}/{len(rs)}",
             "cycles": int(sum(bool(r["cycle"]) for r in rs)),
+            "inexact_evals": f"{sum(r.get('inexact', 0) for r in rs)}/{sum(r['n_iter'] for r in rs)}",
             "linear": f"{len(lin)}/{len(rs)}",
             "gain_mean(linear)": float(np.mean([r["gain"] for r in lin])) if lin else None,
             "cost_gap_mean(linear)": float(np.mean(gaps)) if gaps else None,
@@ -478,13 +486,24 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
                        "error_inner: the same over |s| ≤ 2, where about 95% of the states of a data set lie. "
                        f"A policy is *linear* if its greedy actions are within {LINEAR_TOL} of −K s for the "
                        "least-squares K; for those the exact cost gap E_{s0~N(0,1)}[V*(s0) − V_K(s0)] from "
-                       "`LQR.cost_gap` (inf if the value of K is infinite). Cycles = policy cycles detected.\n\n"
+                       "`LQR.cost_gap` (inf if the value of K is infinite). Cycles = policy cycles detected; "
+                       "inexact_evals = evaluation steps whose solve hit the CD sweep budget / all steps.\n\n"
                        + markdown_table(rows), "Policy error and cost gap per configuration", stage)
     summary["table_rows"] = len(rows)
     return summary
 
 
 # ---------------------------------------------------------------------------- driver
+def _time_split(results) -> dict:
+    """Seconds summed over the runs: data collection, fit (features / solve / greedy), test episodes."""
+    split: dict[str, float] = {}
+    for r in results:
+        if r.ok:
+            for k, v in r.value.get("time", {}).items():
+                split[k] = split.get(k, 0.0) + float(v)
+    return {k: round(v, 2) for k, v in split.items()}
+
+
 def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str = "loky", scheduler=None,
             progress: bool = True) -> dict:
     """Run the §6.1 sweep and write its outputs into ``out`` (an :class:`~.report.OutputDir`)."""
@@ -507,7 +526,8 @@ def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str
     for r, t in zip(res, tasks):  # CPU seconds per basis: what dominates, robust to a busy machine
         lab = t.config.basis_label + " " + t.config.method
         by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
-    out.stage("lqr", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(tasks),
+    split = _time_split(res)
+    out.stage("lqr", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(tasks), time_split_s=split,
               seeds=("data set i: collect(seed=derive_seed(base_seed, 'data:lqr', i)); RBF centers: "
                      "derive_seed(base_seed, 'rbf-centers:<n>', i); see cvxlspi.experiments.sweep"),
               configs=sorted({cfg.key for cfg in unique.values()}),

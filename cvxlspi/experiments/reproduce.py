@@ -206,7 +206,7 @@ def _cartpole_comparison(s: dict) -> str:
     fig = {r["setting"]: r for r in s.get("fig66", {}).get("settings", [])}
     for name, claim in THESIS["fig66"].items():
         r = fig.get(name)
-        ours = ("not re-run: failed the screen" if r is None else
+        ours = ("not re-run: no 200-step test episode on the screen's data sets" if r is None else
                 f"{r['completed200']}/{r['datasets']} completed, median {r['median_of_medians']:.0f}")
         rows.append({"quantity": f"Fig 6.6: {name}", "thesis": f"{claim['completed']}/10 completed"
                      + (f", median {claim['median']}" if "median" in claim else ""), "ours": ours,
