@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
+import time
 
 
 def _version() -> str:
@@ -41,14 +43,17 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
     run = sub.add_parser("run", help="fit one configuration and print a summary")
-    run.add_argument("--env", default="lqr", help="lqr | cartpole | pendulum (default: lqr)")
+    run.add_argument("--env", default="lqr", help="lqr | cartpole (the thesis' experiments; default: lqr)")
     run.add_argument("--evaluation", default="lstdq", help="lstdq | brm | brm-double (default: lstdq)")
     run.add_argument("--basis", default="quadratic", help="e.g. quadratic, rbf:100, laplace:10 (default: quadratic)")
     run.add_argument("--regularizer", default="none", help="none | ridge | lasso | sqrt-lasso | wsqrt-lasso")
     run.add_argument("--lam", type=float, default=None, help="regularization weight (ridge, lasso, sqrt-lasso)")
     run.add_argument("--solver", default=None, help="solver name (default: the fastest exact one for the kind)")
     run.add_argument("--gamma", type=float, default=None, help="discount (default: 0.99 LQR, 0.95 CartPole)")
-    run.add_argument("--terminal", default="zero", help="zero | bootstrap: next-state features at termination")
+    run.add_argument(
+        "--terminal", default=None,
+        help="zero | bootstrap: next-state features at termination (default: the experiment's, bootstrap for cartpole)",
+    )
     run.add_argument("--max-iter", type=int, default=20, help="policy-iteration cap (default: 20)")
     run.add_argument("--seed", type=int, default=0, help="seed of data collection and evaluation (default: 0)")
     run.add_argument("--save", default=None, help="write the fitted model and history as JSON to this path")
@@ -74,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.n_jobs < 1 and args.n_jobs != -1:
             parser.error(f"--n-jobs must be >= 1 or -1, got {args.n_jobs}")
-        reproduce(
+        t0 = time.perf_counter()
+        result = reproduce(
             which=args.which,
             quick=args.quick,
             out=args.out,
@@ -83,6 +89,11 @@ def main(argv: list[str] | None = None) -> int:
             scheduler=args.scheduler,
             seed=args.seed,
             progress=not args.no_progress,
+        )
+        print(
+            f"cvxlspi reproduce {args.which}{' --quick' if args.quick else ''}: wrote {len(result['files'])} files "
+            f"to {result['out']} in {time.perf_counter() - t0:.1f} s; thesis vs ours: "
+            f"{pathlib.Path(result['out']) / 'comparison.md'}"
         )
         return 0
     if args.command == "run":
