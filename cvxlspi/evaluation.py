@@ -102,7 +102,7 @@ R. Parr, "Least-squares policy iteration", JMLR 4 (2003).
 from __future__ import annotations
 
 import numbers
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numbers
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import control
 import numpy as np
@@ -178,13 +178,7 @@ class QFunction:
 
     def __call__(self, states, actions) -> np.ndarray:
         """Evaluate :math:`Q(s, a)` row-wise; states (N, n), actions (N, m)."""
-        S = _as_rows(states, self.state_dim, "states")
-        U = _as_rows(actions, self.action_dim, "actions")
-        if S.shape[0] != U.shape[0]:
-            raise ValueError(
-                f"states and actions must have the same number of rows, got "
-                f"{S.shape[0]} and {U.shape[0]}"
-            )
+        S, U = _state_action_rows(states, actions, self.state_dim, self.action_dim)
         Z = np.hstack([S, U])
         return -(np.einsum("ij,jk,ik->i", Z, self.H, Z) + self.c)
 
@@ -221,6 +215,17 @@ class PolicyIterationResult:
 
     def __iter__(self):
         return iter(self.gains)
+
+
+def _state_action_rows(states, actions, state_dim: int, action_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """Validated ``(N, state_dim)`` states and ``(N, action_dim)`` actions with the same N."""
+    S = _as_rows(states, state_dim, "states")
+    U = _as_rows(actions, action_dim, "actions")
+    if S.shape[0] != U.shape[0]:
+        raise ValueError(
+            f"states and actions must have the same number of rows, got {S.shape[0]} and {U.shape[0]}"
+        )
+    return S, U
 
 
 def _as_rows(x, dim: int, name: str) -> np.ndarray:
@@ -807,13 +812,7 @@ class LQR:
     # -------------------------------------------------------------- sampling
     def reward(self, states, actions) -> np.ndarray:
         """Rewards :math:`-(s^\\top Q s + a^\\top R a)` row-wise."""
-        S = _as_rows(states, self.state_dim, "states")
-        U = _as_rows(actions, self.action_dim, "actions")
-        if S.shape[0] != U.shape[0]:
-            raise ValueError(
-                f"states and actions must have the same number of rows, got "
-                f"{S.shape[0]} and {U.shape[0]}"
-            )
+        S, U = _state_action_rows(states, actions, self.state_dim, self.action_dim)
         return -(np.einsum("ij,jk,ik->i", S, self._Q, S) + np.einsum("ij,jk,ik->i", U, self._R, U))
 
     def sample(self, states, actions, rng=None) -> np.ndarray:
@@ -830,13 +829,7 @@ class LQR:
         -------
         ndarray, shape (N, n)
         """
-        S = _as_rows(states, self.state_dim, "states")
-        U = _as_rows(actions, self.action_dim, "actions")
-        if S.shape[0] != U.shape[0]:
-            raise ValueError(
-                f"states and actions must have the same number of rows, got "
-                f"{S.shape[0]} and {U.shape[0]}"
-            )
+        S, U = _state_action_rows(states, actions, self.state_dim, self.action_dim)
         rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         W = rng.standard_normal(S.shape) @ self._noise_factor.T
         return S @ self._A.T + U @ self._B.T + W

@@ -15,16 +15,14 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import importlib.metadata
-import io
 import json
 import math
-import os
 import platform
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 __all__ = [
     "THESIS",

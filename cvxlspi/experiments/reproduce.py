@@ -24,7 +24,7 @@ import numpy as np
 
 from cvxlspi.experiments.config import CartPoleConfig, LQRConfig, config_to_dict
 from cvxlspi.experiments.report import THESIS, OutputDir, jsonable, markdown_table
-from cvxlspi.experiments.sweep import BACKENDS, TaskSeeds
+from cvxlspi.experiments.sweep import TaskSeeds, check_parallel_options
 
 __all__ = ["reproduce", "run_one", "write_comparison"]
 
@@ -99,14 +99,7 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
         raise ValueError(f"which must be one of {WHICH}, got {which!r}")
     if not isinstance(quick, (bool, np.bool_)):
         raise TypeError(f"quick must be a bool, got {type(quick).__name__}")
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)):
-        raise TypeError(f"n_jobs must be an int, got {type(n_jobs).__name__} {n_jobs!r}")
-    if n_jobs == 0 or n_jobs < -1:
-        raise ValueError(f"n_jobs must be >= 1 or -1 (all cores), got {n_jobs}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if scheduler is not None and backend != "dask":
-        raise ValueError(f"scheduler is only used with backend='dask', got backend={backend!r}")
+    check_parallel_options(n_jobs, backend, scheduler)
     seed = _check_int(seed, "seed", 0)
     if not isinstance(out, (str, Path)):
         raise TypeError(f"out must be a str or Path, got {type(out).__name__}")

@@ -255,6 +255,18 @@ def _backend_context(backend: str, n_jobs: int, scheduler):
         yield
 
 
+def check_parallel_options(n_jobs, backend, scheduler) -> None:
+    """Validate the parallel options shared by :func:`run_sweep` and ``reproduce``."""
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)):
+        raise TypeError(f"n_jobs must be an int, got {type(n_jobs).__name__} {n_jobs!r}")
+    if n_jobs == 0 or n_jobs < -1:
+        raise ValueError(f"n_jobs must be >= 1 or -1 (all cores), got {n_jobs}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if scheduler is not None and backend != "dask":
+        raise ValueError(f"scheduler is only used with backend='dask', got backend={backend!r}")
+
+
 def run_sweep(
     tasks: Sequence[Task],
     n_jobs: int = 1,
@@ -298,14 +310,7 @@ def run_sweep(
     for i, t in enumerate(tasks):
         if not isinstance(t, Task):
             raise TypeError(f"tasks[{i}] must be a Task, got {type(t).__name__}")
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)):
-        raise TypeError(f"n_jobs must be an int, got {type(n_jobs).__name__} {n_jobs!r}")
-    if n_jobs == 0 or n_jobs < -1:
-        raise ValueError(f"n_jobs must be >= 1 or -1 (all cores), got {n_jobs}")
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if scheduler is not None and backend != "dask":
-        raise ValueError(f"scheduler is only used with backend='dask', got backend={backend!r}")
+    check_parallel_options(n_jobs, backend, scheduler)
     n_jobs = int(n_jobs)
     if n_jobs == -1:
         n_jobs = os.cpu_count() or 1
