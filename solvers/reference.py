@@ -15,8 +15,9 @@ cross-validated against. Two exact formulations are offered:
     dimension ``p + 2`` for the square-root kinds; ``p`` equality rows ``Rw − y = z`` and
     the objective ``‖y‖² + c²`` for the QP kinds). For ``n ≤ p`` the factor is ``A`` itself.
     The QR factor (not the Gram matrix) is used so that the conditioning is not squared.
-    On a 4100 × 802 Laplace-basis BRPI design (weighted square-root LASSO) this took 3.7 s
-    against 45.6 s for the stated form (same optimum to 2e-16 relative), and the tests
+    On a 4100 × 802 Laplace-basis Cart-Pole design (weighted square-root LASSO) this took
+    2.4 s against 41.9 s for the stated form on a quiet 2-core machine (``cvxlspi bench
+    solvers``; same optimum to 4e-16 relative), and the tests
     (``tests/test_solvers_reference.py``) prove both forms give the same optimum.
     It also returns Clarabel's dual point of the loss cone, which certifies optima with a
     zero residual (``b`` in the range of ``A``) where the residual-based dual point of
