@@ -52,9 +52,14 @@ class ClosedFormSolver(BaseSolver):
         if lam > 0:
             w, method = self._ridge(problem, lam)
         else:
-            w, rank = self._lstsq(problem)
-            method = "lstsq (minimum norm)"
-            info["rank"] = rank
+            w = self._square_solve(problem) if problem.n == problem.p else None
+            if w is not None:
+                method = "LU (square, well conditioned)"
+                info["rank"] = problem.p
+            else:
+                w, rank = self._lstsq(problem)
+                method = "lstsq (minimum norm)"
+                info["rank"] = rank
         info["method"] = method
         if not np.all(np.isfinite(w)):
             raise SolverError("closed form produced non-finite values", solver=self.name, raw_status="non-finite")
@@ -69,6 +74,27 @@ class ClosedFormSolver(BaseSolver):
             raw_status=method,
             info=info,
         )
+
+    @staticmethod
+    def _square_solve(problem: Problem):
+        """LU solve of a square system (LSTD-Q's ``A w = b``) when it is well conditioned.
+
+        About 10× cheaper than the SVD; returns None (→ lstsq, minimum norm) when LAPACK's
+        reciprocal condition estimate is below ``√eps``, so the answer never depends on a
+        near-singular factorization.
+        """
+        try:
+            lu, piv, info = scipy.linalg.lapack.dgetrf(problem.A)
+            if info != 0:
+                return None
+            anorm = float(np.max(np.sum(np.abs(problem.A), axis=0)))
+            rcond, info = scipy.linalg.lapack.dgecon(lu, anorm, norm="1")
+            if info != 0 or not rcond > np.sqrt(np.finfo(float).eps):
+                return None
+            w, info = scipy.linalg.lapack.dgetrs(lu, piv, problem.b)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        return np.asarray(w, dtype=np.float64) if info == 0 else None
 
     @staticmethod
     def _lstsq(problem: Problem):

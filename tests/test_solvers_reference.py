@@ -396,3 +396,17 @@ def test_certificate_zero_residual_needs_the_dual():
     assert sol.gap <= 1e-9 * np.linalg.norm(p.b)  # solve() passes Clarabel's dual
     with pytest.raises(ValueError, match=r"dual must be a finite array of shape \(30,\), got shape \(3,\)"):
         solvers.certificate(p, sol.w, dual=np.zeros(3))
+
+
+def test_closed_form_square_systems_lu_or_minimum_norm():
+    """Square LSTD-like systems: LU when well conditioned, min-norm lstsq when singular."""
+    rng = np.random.default_rng(7)
+    A = rng.standard_normal((30, 30))
+    b = rng.standard_normal(30)
+    sol = solvers.solve(solvers.LeastSquares(A, b), solver="closed-form")
+    assert sol.info["method"].startswith("LU")
+    np.testing.assert_allclose(sol.w, np.linalg.solve(A, b), rtol=1e-10, atol=1e-12)
+    A[:, 3] = A[:, 5]  # exactly singular: the minimizers form a line; min-norm = pinv
+    sol = solvers.solve(solvers.LeastSquares(A, b), solver="closed-form")
+    assert sol.info["method"].startswith("lstsq")
+    np.testing.assert_allclose(sol.w, np.linalg.pinv(A) @ b, rtol=1e-8, atol=1e-10)
