@@ -4,7 +4,9 @@ Least squares
     :math:`\hat w = A^+ b`, computed by ``scipy.linalg.lstsq`` (LAPACK ``gelsd``, SVD
     based). When ``A`` is rank deficient the minimizers form an affine set and this is
     its **minimum-norm** element; ``info["rank"]`` reports the numerical rank
-    (singular values below ``max(n, p)·eps·σ_max`` count as zero).
+    (singular values below ``max(n, p)·eps·σ_max`` count as zero). Square systems
+    (LSTD-Q's ``A = Φᵀ(Φ − γΦ')``) are solved by LU instead when LAPACK's reciprocal
+    condition estimate exceeds ``√eps`` (then the solution is unique and equal).
 Ridge, λ > 0 (thesis eq. 4.5 with the sign of ERRATA item 6)
     :math:`\hat w = (A^\top A + \lambda I)^{-1} A^\top b` by a Cholesky factorization
     of the cached Gram matrix when ``n ≥ p``, and by the equivalent
