@@ -217,6 +217,19 @@ class PolicyIterationResult:
         return iter(self.gains)
 
 
+def _as_cov(value, n: int, name: str, default: np.ndarray, what: str) -> np.ndarray:
+    """A symmetric PSD ``(n, n)`` covariance, or ``default`` when ``value`` is None.
+
+    ``what`` names what fixes ``n`` in the shape error (e.g. ``"A.shape = (3, 3)"``).
+    """
+    if value is None:
+        return default
+    S = _as_matrix(value, name)
+    if S.shape != (n, n):
+        raise ValueError(f"{name} must have shape {(n, n)} to match {what}, got {name}.shape = {S.shape}")
+    return _check_sym(S, name, definite=False)
+
+
 def _state_action_rows(states, actions, state_dim: int, action_dim: int) -> tuple[np.ndarray, np.ndarray]:
     """Validated ``(N, state_dim)`` states and ``(N, action_dim)`` actions with the same N."""
     S = _as_rows(states, state_dim, "states")
@@ -416,16 +429,7 @@ class LQR:
             )
         Q = _check_sym(Q, "Q", definite=False)
         R = _check_sym(R, "R", definite=True)
-        if noise_cov is None:
-            S = np.zeros((n, n))
-        else:
-            S = _as_matrix(noise_cov, "noise_cov")
-            if S.shape != (n, n):
-                raise ValueError(
-                    f"noise_cov must have shape {(n, n)} to match A.shape = "
-                    f"{A.shape}, got noise_cov.shape = {S.shape}"
-                )
-            S = _check_sym(S, "noise_cov", definite=False)
+        S = _as_cov(noise_cov, n, "noise_cov", np.zeros((n, n)), f"A.shape = {A.shape}")
         self._gamma = _check_gamma(gamma)
         self._A, self._B, self._Q, self._R, self._S = map(_frozen, (A, B, Q, R, S))
         self._noise_factor = _frozen(_psd_factor(S))
@@ -786,16 +790,7 @@ class LQR:
         against that restricted optimum (:meth:`optimal_value` warns).
         """
         n = self.state_dim
-        if s0_cov is None:
-            S0 = np.eye(n)
-        else:
-            S0 = _as_matrix(s0_cov, "s0_cov")
-            if S0.shape != (n, n):
-                raise ValueError(
-                    f"s0_cov must have shape {(n, n)} to match A.shape = "
-                    f"{self._A.shape}, got s0_cov.shape = {S0.shape}"
-                )
-            S0 = _check_sym(S0, "s0_cov", definite=False)
+        S0 = _as_cov(s0_cov, n, "s0_cov", np.eye(n), f"A.shape = {self._A.shape}")
         vK = self.policy_value(K)
         vs = self.optimal_value()
         tK, ts = float(np.trace(S0 @ vK.P)), float(np.trace(S0 @ vs.P))

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cvxlspi.lqr import LQR, _as_matrix, _check_sym
+from cvxlspi.lqr import LQR, _as_cov, _as_matrix
 
 __all__ = ["LQREnv"]
 
@@ -143,16 +143,7 @@ class LQREnv(gym.Env):
         self.model = model
         self.gamma = model.gamma
         n, m = model.state_dim, model.action_dim
-        if init_cov is None:
-            S0 = np.eye(n)
-        else:
-            S0 = _as_matrix(init_cov, "init_cov")
-            if S0.shape != (n, n):
-                raise ValueError(
-                    f"init_cov must have shape {(n, n)} to match the state dimension, "
-                    f"got init_cov.shape = {S0.shape}"
-                )
-            S0 = _check_sym(S0, "init_cov", definite=False)
+        S0 = _as_cov(init_cov, n, "init_cov", np.eye(n), "the state dimension")
         lam, U = np.linalg.eigh(S0)
         self._init_factor = U * np.sqrt(np.clip(lam, 0.0, None))
         self.init_cov = S0
