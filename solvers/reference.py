@@ -78,6 +78,22 @@ def _warn(solver: str, status: Status, raw: str, hint: str) -> None:
     )
 
 
+def _run_cvxpy(prob, backend: str, options: dict, name: str, what: str) -> None:
+    """``prob.solve(solver=backend, **options)`` with cvxpy's failures mapped to :class:`SolverError`.
+
+    cvxpy's own "Solution may be inaccurate" UserWarning is silenced: the callers map the
+    status and issue a :class:`ConvergenceWarning` themselves.
+    """
+    import cvxpy as cp
+
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+            prob.solve(solver=backend, **options)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"{what} failed: {exc}", solver=name, raw_status="solver_error") from exc
+
+
 class CvxpySolver(BaseSolver):
     """Solve :meth:`Problem.to_cvxpy` with any installed cvxpy backend.
 
@@ -116,8 +132,6 @@ class CvxpySolver(BaseSolver):
             raise ValueError(f"backend must be an installed cvxpy solver, one of {installed}, got {self.backend!r}")
 
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
-        import cvxpy as cp
-
         self._check_installed()
         opts = {**self.defaults, **options}
         t0 = time.perf_counter()
@@ -126,11 +140,7 @@ class CvxpySolver(BaseSolver):
             w.value = np.asarray(warm_start, dtype=np.float64)
             opts.setdefault("warm_start", True)
         try:
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                prob.solve(solver=self.backend, **opts)
-        except cp.error.SolverError as exc:
-            raise SolverError(f"cvxpy backend {self.backend} failed: {exc}", solver=self.name, raw_status="solver_error") from exc
+            _run_cvxpy(prob, self.backend, opts, self.name, f"cvxpy backend {self.backend}")
         except TypeError as exc:  # an unknown option reaches the backend
             raise TypeError(f"options for {self.name} were rejected by the backend: {exc}") from exc
         elapsed = time.perf_counter() - t0
@@ -287,13 +297,7 @@ class ClarabelSolver(BaseSolver):
         import cvxpy as cp
 
         prob, w = problem.to_cvxpy()
-        try:
-            with warnings.catch_warnings():
-                # cvxpy's own "Solution may be inaccurate" UserWarning: we issue a ConvergenceWarning
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                prob.solve(solver=cp.CLARABEL, **settings)
-        except cp.error.SolverError as exc:
-            raise SolverError(f"cvxpy + Clarabel failed: {exc}", solver=self.name, raw_status="solver_error") from exc
+        _run_cvxpy(prob, cp.CLARABEL, settings, self.name, "cvxpy + Clarabel")
         raw_cvx = str(prob.status)
         # recover Clarabel's own status word for an honest raw_status
         extra = getattr(prob.solver_stats, "extra_stats", None)
