@@ -105,8 +105,33 @@ def _check_common(cfg) -> None:
         _check_int(cfg.cd_sweeps, "cd_sweeps", 1)
 
 
+class _ConfigIdentity:
+    """Names shared by the run configurations: method, thesis-style label, solver, key."""
+
+    @property
+    def method(self) -> str:
+        return _METHOD[self.evaluation]
+
+    @property
+    def label(self) -> str:
+        """Thesis-style label, e.g. ``LSPI L2-0.01-RBF500`` or ``BRPI L1-0.01-Laplace802``."""
+        return f"{self.method} {regularizer_label(self.regularizer, self.lam)}-{self.basis_label}"
+
+    @property
+    def resolved_solver(self) -> str:
+        return default_solver(self.regularizer) if self.solver == "auto" else self.solver
+
+    def solver_options(self) -> dict | None:
+        return _solver_options(self)
+
+    @property
+    def key(self) -> str:
+        """Canonical identity (every field), used for seeds and for result tables."""
+        return f"{self.env}:" + ",".join(f"{k}={v}" for k, v in config_to_dict(self).items() if k != "env")
+
+
 @dataclass(frozen=True)
-class LQRConfig:
+class LQRConfig(_ConfigIdentity):
     r"""One learning run on the 1-D LQR of thesis §6.1.
 
     :math:`s' = 0.9s + a + w`, :math:`\operatorname{Var} w = 0.01`, :math:`r = -(s^2 + a^2)`,
@@ -177,13 +202,6 @@ class LQRConfig:
         if not self.action_low < self.action_high:
             raise ValueError(f"action_low must be < action_high, got {self.action_low} and {self.action_high}")
 
-    def solver_options(self) -> dict | None:
-        return _solver_options(self)
-
-    @property
-    def method(self) -> str:
-        return _METHOD[self.evaluation]
-
     @property
     def n_features(self) -> int:
         if self.basis == "quadratic":
@@ -196,24 +214,10 @@ class LQRConfig:
     def basis_label(self) -> str:
         return {"quadratic": "quadratic", "rbf": f"RBF{self.size}", "laplace": f"Laplace{self.n_features}"}[self.basis]
 
-    @property
-    def label(self) -> str:
-        """Thesis-style label, e.g. ``LSPI L2-0.01-500`` (the size is the number of features)."""
-        reg = regularizer_label(self.regularizer, self.lam)
-        return f"{self.method} {reg}-{self.basis_label}"
-
-    @property
-    def resolved_solver(self) -> str:
-        return default_solver(self.regularizer) if self.solver == "auto" else self.solver
-
-    @property
-    def key(self) -> str:
-        """Canonical identity (every field), used for seeds and for result tables."""
-        return "lqr:" + ",".join(f"{k}={v}" for k, v in config_to_dict(self).items() if k != "env")
 
 
 @dataclass(frozen=True)
-class CartPoleConfig:
+class CartPoleConfig(_ConfigIdentity):
     r"""One learning run on Cart-Pole balancing (thesis §6.2, ERRATA 25).
 
     ``cvxlspi/CartPoleBalance-v0``: state :math:`s = [\theta, \dot\theta]`, two actions,
@@ -245,9 +249,6 @@ class CartPoleConfig:
     cd_sweeps : int or None, default 500
         As in :class:`LQRConfig`.
     """
-
-    def solver_options(self) -> dict | None:
-        return _solver_options(self)
 
     evaluation: str = "brm"
     basis: str = "laplace"
@@ -283,10 +284,6 @@ class CartPoleConfig:
         _check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
 
     @property
-    def method(self) -> str:
-        return _METHOD[self.evaluation]
-
-    @property
     def M(self) -> int:
         """Laplace resolution: size = 2 (M² + 1)."""
         return math.isqrt(self.size // 2 - 1)
@@ -304,18 +301,6 @@ class CartPoleConfig:
     def basis_label(self) -> str:
         return f"{'RBF' if self.basis == 'rbf' else 'Laplace'}{self.size}"
 
-    @property
-    def label(self) -> str:
-        """Thesis-style label, e.g. ``BRPI L1-0.01-Laplace802``."""
-        return f"{self.method} {regularizer_label(self.regularizer, self.lam)}-{self.basis_label}"
-
-    @property
-    def resolved_solver(self) -> str:
-        return default_solver(self.regularizer) if self.solver == "auto" else self.solver
-
-    @property
-    def key(self) -> str:
-        return "cartpole:" + ",".join(f"{k}={v}" for k, v in config_to_dict(self).items() if k != "env")
 
 
 _CONFIGS = {"lqr": LQRConfig, "cartpole": CartPoleConfig}
