@@ -214,7 +214,16 @@ def test_osqp_max_iter_is_honest():
     assert sol.status is solvers.Status.MAX_ITER and sol.raw_status == "maximum iterations reached"
 
 
-@pytest.mark.parametrize("backend,opts", [("ECOS", {"max_iters": 1}), ("SCS", {"max_iters": 2})])
+def _backend(name, *args):
+    """A cvxpy backend parameter, skipped with a reason where the backend is not installed."""
+    import cvxpy as cp
+
+    missing = name not in cp.installed_solvers()
+    reason = f"cvxpy backend {name} is not installed (optional: the test extra ships SCS and Clarabel)"
+    return pytest.param(name, *args, marks=pytest.mark.skipif(missing, reason=reason), id=name)
+
+
+@pytest.mark.parametrize("backend,opts", [_backend("ECOS", {"max_iters": 1}), _backend("SCS", {"max_iters": 2})])
 def test_cvxpy_backend_iteration_limit_is_honest(backend, opts):
     p = solvers.SqrtLasso(EA, EB, lam=0.3)
     with pytest.warns(solvers.ConvergenceWarning, match=rf"\[cvxpy:{backend}\] stopped"):
@@ -237,7 +246,9 @@ def test_cvxpy_unknown_backend():
         CvxpySolver("")
 
 
-@pytest.mark.parametrize("backend,rtol", [("SCS", 1e-4), ("ECOS", 1e-6), ("CLARABEL", 1e-6)])
+@pytest.mark.parametrize(
+    "backend,rtol", [_backend("SCS", 1e-4), _backend("ECOS", 1e-6), _backend("CLARABEL", 1e-6)]
+)
 def test_cvxpy_backends_agree(backend, rtol):
     p = solvers.WeightedSqrtLasso(EA, EB)
     sol = solvers.solve(p, f"cvxpy:{backend}", **({"eps": 1e-8} if backend == "SCS" else {}))
