@@ -22,10 +22,13 @@ def test_readme_starts_with_the_two_setup_commands():
     assert README.index("```bash") < README.index("\n## ")
 
 
-def test_ci_runs_the_readme_test_command():
+def test_ci_runs_the_readme_test_command_in_a_fresh_venv():
     test_command = _blocks("bash")[0].strip().splitlines()[1]
-    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
-    assert test_command.replace("pip install", "python -m pip install") in ci
+    lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()]
+    assert test_command in lines, "the README's test command must stand in .ci/run as one line"
+    venv = next(i for i, line in enumerate(lines) if "-m venv" in line)
+    activate = next(i for i, line in enumerate(lines) if "/bin/activate" in line)
+    assert venv < activate < lines.index(test_command), "CI must create and enter a fresh venv first"
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
