@@ -16,8 +16,8 @@ Examples
 True
 """
 
-from ._base import BaseSolver, Solver
-from ._certificate import certificate, dual_point
+from ._base import DEFAULT_TOL, BaseSolver, Solver
+from ._certificate import certificate, certificate_scale, dual_point
 from ._exceptions import ConvergenceWarning, SolverError
 from ._problems import Gram, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
 from ._registry import available_solvers, get_solver, register_solver, solve
@@ -28,6 +28,7 @@ __version__ = "0.1.0"
 __all__ = [
     "BaseSolver",
     "ConvergenceWarning",
+    "DEFAULT_TOL",
     "Gram",
     "Lasso",
     "LeastSquares",
@@ -41,6 +42,7 @@ __all__ = [
     "WeightedSqrtLasso",
     "available_solvers",
     "certificate",
+    "certificate_scale",
     "dual_point",
     "get_solver",
     "register_solver",

@@ -7,7 +7,10 @@ from typing import Any, Protocol, runtime_checkable
 from ._problems import Problem
 from ._solution import Solution
 
-__all__ = ["Solver", "BaseSolver"]
+__all__ = ["Solver", "BaseSolver", "DEFAULT_TOL"]
+
+#: Tolerance assumed for a solver that declares none (see :class:`Solver`).
+DEFAULT_TOL = 1e-8
 
 
 @runtime_checkable
@@ -18,6 +21,17 @@ class Solver(Protocol):
     ----------
     name : str
         Registry key, lowercase with hyphens (``"clarabel"``, ``"cd"``, ...).
+
+    Notes
+    -----
+    **Declared tolerance.** A solver declares the accuracy it promises as a relative
+    tolerance ``tol`` on the certificate: ``certificate(w) ≤ tol · S`` with ``S`` from
+    :func:`solvers.certificate_scale` (for duality gaps ``S = max(objective(w), 1e-300)``,
+    so ``optimal`` then implies ``f(w) − f* ≤ tol · f(w)``). It is read, in this order,
+    from ``Solution.info["tol"]`` (set by the solver when the tolerance depends on the
+    options of the call), from a ``tol`` attribute of the solver, else
+    :data:`DEFAULT_TOL`. :func:`solvers.solve` keeps an ``optimal`` status only when the
+    certificate it recomputes holds at that tolerance; ``tol`` is optional in the protocol.
     """
 
     name: str
@@ -34,11 +48,13 @@ class Solver(Protocol):
 class BaseSolver:
     """Base class for solvers that support a fixed set of problem kinds.
 
-    Subclasses set ``name`` and ``kinds`` and implement ``solve``.
+    Subclasses set ``name`` and ``kinds`` and implement ``solve``; they may override
+    ``tol`` (the declared tolerance, see :class:`Solver`) or set ``info["tol"]`` per solve.
     """
 
     name: str = "base"
     kinds: frozenset[str] = frozenset()
+    tol: float = DEFAULT_TOL
 
     def supports(self, problem: Problem) -> bool:
         return getattr(problem, "kind", None) in self.kinds

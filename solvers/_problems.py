@@ -194,8 +194,17 @@ class Problem:
         """Value of the objective at ``w``."""
         return self.loss(w) + self.penalty(w)
 
-    def to_cvxpy(self):
+    def to_cvxpy(self, *, epigraph: bool = False):
         """The same objective as a cvxpy problem.
+
+        Parameters
+        ----------
+        epigraph : bool, default False
+            For the norm loss, state ``‖b − Aw‖`` as ``t`` with the constraint
+            ``cvxpy.SOC(t, b − Aw)`` (``problem.constraints[0]``): the same optimum, and the
+            constraint's dual gives the dual point ``u = −dual_value[1]`` of the loss,
+            which certifies optima with a zero residual. The objective's value then
+            needs ``t`` as well as ``w``.
 
         Returns
         -------
@@ -206,13 +215,20 @@ class Problem:
 
         w = cp.Variable(self.p, name="w")
         r = self.b - self.A @ w
-        loss = cp.norm2(r) if self.sqrt_loss else cp.sum_squares(r)
+        constraints = []
+        if self.sqrt_loss and epigraph:
+            t = cp.Variable(name="t")
+            constraints.append(cp.SOC(t, r))
+            loss = t
+        else:
+            loss = cp.norm2(r) if self.sqrt_loss else cp.sum_squares(r)
         terms = [loss]
         if self.l1:
             terms.append(cp.sum(cp.multiply(self.weights, cp.abs(w))))
         if self.ridge > 0:
             terms.append(self.ridge * cp.sum_squares(w))
-        return cp.Problem(cp.Minimize(cp.sum(cp.hstack(terms)) if len(terms) > 1 else terms[0])), w
+        objective = cp.Minimize(cp.sum(cp.hstack(terms)) if len(terms) > 1 else terms[0])
+        return cp.Problem(objective, constraints), w
 
     def __repr__(self) -> str:
         extra = self._repr_extra()

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 import time
+import warnings
 from typing import Any
 
 import numpy as np
 
-from ._base import Solver
-from ._certificate import evaluate
+from ._base import DEFAULT_TOL, Solver
+from ._certificate import certificate_scale, evaluate
+from ._exceptions import ConvergenceWarning
 from ._problems import Problem
 from ._solution import Solution, Status
 
@@ -92,7 +95,7 @@ def available_solvers(problem: Problem | None = None) -> list[str]:
 
 
 def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, **options: Any) -> Solution:
-    """Solve a regression problem with a registered solver.
+    r"""Solve a regression problem with a registered solver.
 
     Parameters
     ----------
@@ -109,7 +112,10 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
     -------
     Solution
         ``objective`` and ``gap`` are recomputed here from ``w`` by the problem and by
-        :func:`certificate`, so they mean the same for every solver.
+        :func:`certificate`, so they mean the same for every solver. ``info["tol"]``
+        is the tolerance the status was judged at and ``info["certificate_scale"]``
+        the scale ``S`` below; ``info["claimed_status"]`` is the solver's own status when
+        the rule overrode it.
 
     Raises
     ------
@@ -120,6 +126,22 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
         message lists those that do), or a malformed ``warm_start``.
     SolverError
         The backend failed; carries its raw status.
+
+    Notes
+    -----
+    **One status rule for every solver.** The status ``optimal`` is kept only when the
+    objective and the certificate recomputed here are finite and
+
+    .. math:: \mathrm{certificate}(w) \le \mathrm{tol} \cdot S,
+
+    with ``tol`` the solver's *declared* tolerance (``Solution.info["tol"]`` when the
+    solver sets it for this solve, else the solver's ``tol`` attribute, else
+    :data:`solvers.DEFAULT_TOL`) and ``S`` from :func:`solvers.certificate_scale`
+    (``max(objective, 1e-300)`` for duality gaps). Before demoting, the certificate is
+    refined once (``certificate(..., refine=True)``). An ``optimal`` claim that fails
+    becomes ``optimal_inaccurate``; a non-finite objective or certificate becomes
+    ``error``; both with a :class:`ConvergenceWarning` naming the solver, the
+    certificate and the tolerance. Other statuses are passed through unchanged.
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a solvers.Problem (e.g. solvers.Lasso(A, b, lam=0.1)), got {type(problem).__name__}")
@@ -135,15 +157,60 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
     elapsed = time.perf_counter() - t0
     if not isinstance(sol, Solution):
         raise TypeError(f"solver {name!r} must return a solvers.Solution, got {type(sol).__name__}")
+    return _judge(problem, impl, name, sol, elapsed)
+
+
+def _declared_tol(impl, sol: Solution, name: str) -> float:
+    tol = sol.info.get("tol", getattr(impl, "tol", DEFAULT_TOL)) if isinstance(sol.info, dict) else DEFAULT_TOL
+    try:
+        tol = float(tol)
+    except (TypeError, ValueError):
+        raise TypeError(f"solver {name!r} declares tol={tol!r}; expected a float in [0, 1)") from None
+    if not (0.0 <= tol < 1.0):
+        raise ValueError(f"solver {name!r} declares tol={tol!r}; expected a float in [0, 1)")
+    return tol
+
+
+def _judge(problem: Problem, impl, name: str, sol: Solution, elapsed: float) -> Solution:
+    """Recompute objective and certificate from ``w`` and apply the status rule of :func:`solve`."""
+    tol = _declared_tol(impl, sol, name)
+    info = {**sol.info, "tol": tol}
+    status = Status(sol.status)
+    solve_time = sol.solve_time if sol.solve_time > 0 else elapsed
     w = np.asarray(sol.w, dtype=np.float64)
     if w.shape != (problem.p,) or not np.all(np.isfinite(w)):
-        return dataclasses.replace(sol, status=Status.ERROR, objective=float("nan"), gap=float("inf"))
-    objective, gap = evaluate(problem, w, dual=sol.info.get("dual") if problem.l1 else None)
-    return dataclasses.replace(
-        sol,
-        w=w,
-        status=Status(sol.status),
-        objective=objective,
-        gap=gap,
-        solve_time=sol.solve_time if sol.solve_time > 0 else elapsed,
+        info["claimed_status"] = status.value
+        _warn_status(name, status, Status.ERROR, "w is not a finite array of shape (p,)", tol)
+        return dataclasses.replace(
+            sol, status=Status.ERROR, objective=float("nan"), gap=float("inf"), info=info, solve_time=solve_time
+        )
+    dual = info.get("dual") if problem.l1 else None
+    with np.errstate(over="ignore", invalid="ignore"):
+        objective, gap = evaluate(problem, w, dual=dual)
+        finite = math.isfinite(objective) and math.isfinite(gap)
+        scale = certificate_scale(problem, objective) if finite else float("nan")
+        if finite and status is Status.OPTIMAL and not gap <= tol * scale and problem.l1:
+            objective, gap = evaluate(problem, w, dual=dual, refine=True)
+    info["certificate_scale"] = scale
+    if not finite:
+        info["claimed_status"] = status.value
+        _warn_status(name, status, Status.ERROR, f"objective {objective!r} and certificate {gap!r} are not both finite", tol)
+        status = Status.ERROR
+    elif status is Status.OPTIMAL and not gap <= tol * scale:
+        info["claimed_status"] = status.value
+        _warn_status(
+            name, status, Status.OPTIMAL_INACCURATE,
+            f"certificate {gap:.3g} > tol·S = {tol:g}·{scale:.3g} (relative {gap / scale:.3g})", tol,
+        )
+        status = Status.OPTIMAL_INACCURATE
+    return dataclasses.replace(sol, w=w, status=status, objective=objective, gap=gap, solve_time=solve_time, info=info)
+
+
+def _warn_status(name: str, claimed: Status, status: Status, why: str, tol: float) -> None:
+    warnings.warn(
+        f"[{name}] reported {claimed.value!r}, but solve() gives status {status.value!r}: {why} "
+        f"(declared tol={tol:g}); the point is returned. Cross-check with solver='clarabel' or tighten the "
+        "solver's tolerance.",
+        ConvergenceWarning,
+        stacklevel=4,
     )

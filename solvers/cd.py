@@ -880,6 +880,7 @@ class _Run:
             strategy=self.opts["strategy"],
             fallback=self.used_fallback,
             certificate_floor=getattr(self, "floor", 0.0),
+            tol=self.tol,  # declared tolerance, judged by solvers.solve()
         )
         if dual is not None:
             info["dual"] = dual

@@ -37,11 +37,14 @@ class ClosedFormSolver(BaseSolver):
     """Direct solver for ``LeastSquares`` and ``Ridge`` problems.
 
     ``warm_start`` is accepted and ignored (``info["warm_start"] = "ignored"``); there
-    are no options.
+    are no options. The declared tolerance ``tol = 1e-10`` (see :class:`~solvers.Solver`)
+    is what a backward-stable factorization reaches on moderately conditioned data;
+    :func:`solvers.solve` reports ``optimal_inaccurate`` where it is not met.
     """
 
     name = "closed-form"
     kinds = frozenset({"least-squares", "ridge"})
+    tol = 1e-10
 
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
         if options:

@@ -52,6 +52,10 @@ class OSQPSolver(BaseSolver):
     tolerance : float
         Relative objective accuracy this solver promises at its default settings
         (``|f − f*| ≤ tolerance·max(|f*|, 1)``); the cross-validation tests use it.
+    tol : float
+        The declared certificate tolerance at the default settings (see
+        :class:`~solvers.Solver`); per solve it is ``max(tol, 1e3·max(eps_abs, eps_rel))``
+        (``info["tol"]``).
 
     Notes
     -----
@@ -67,6 +71,7 @@ class OSQPSolver(BaseSolver):
     name = "osqp"
     kinds = frozenset({"least-squares", "ridge", "lasso"})
     tolerance = 1e-6
+    tol = 1e-6
     DEFAULTS: dict[str, Any] = {
         "eps_abs": 1e-9,
         "eps_rel": 1e-9,
@@ -141,7 +146,11 @@ class OSQPSolver(BaseSolver):
             gap=float("nan"),
             solve_time=elapsed,
             raw_status=raw,
-            info={"polish": int(res.info.status_polish), "warm_start": warm_start is not None},
+            info={
+                "polish": int(res.info.status_polish),
+                "warm_start": warm_start is not None,
+                "tol": min(max(self.tol, 1e3 * max(float(settings["eps_abs"]), float(settings["eps_rel"]))), 0.5),
+            },
         )
 
     def __repr__(self) -> str:

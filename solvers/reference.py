@@ -44,7 +44,17 @@ from ._polish import polish as _polish
 from ._problems import Problem
 from ._solution import Solution, Status
 
-__all__ = ["CvxpySolver", "ClarabelSolver", "CLARABEL_TIGHT"]
+__all__ = ["CvxpySolver", "ClarabelSolver", "CLARABEL_TIGHT", "CVXPY_TOL"]
+
+#: Declared relative tolerances of ``"cvxpy:NAME"`` at the backend's default settings
+#: (the worst certificate over the conformance fixtures, ×5 or more).
+CVXPY_TOL: dict[str, float] = {"CLARABEL": 1e-6, "ECOS": 1e-6, "SCS": 1e-3, "OSQP": 1e-3}
+
+
+def _check_tol(tol) -> float:
+    if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or not (0 < float(tol) < 1):
+        raise ValueError(f"tol must be a float in (0, 1), got {tol!r}")
+    return float(tol)
 
 ALL_KINDS = frozenset({"least-squares", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"})
 
@@ -78,6 +88,18 @@ def _warn(solver: str, status: Status, raw: str, hint: str) -> None:
     )
 
 
+def _cvxpy_dual(problem: Problem, prob):
+    """The loss dual ``u`` of an epigraph statement (:meth:`Problem.to_cvxpy` with ``epigraph=True``), or None."""
+    if not (problem.sqrt_loss and prob.constraints):
+        return None
+    val = prob.constraints[0].dual_value
+    try:
+        u = -np.asarray(val[1], dtype=np.float64).reshape(problem.n)
+    except (TypeError, ValueError, IndexError):
+        return None
+    return u if np.all(np.isfinite(u)) else None
+
+
 def _run_cvxpy(prob, backend: str, options: dict, name: str, what: str) -> None:
     """``prob.solve(solver=backend, **options)`` with cvxpy's failures mapped to :class:`SolverError`.
 
@@ -102,6 +124,10 @@ class CvxpySolver(BaseSolver):
     backend : str
         A cvxpy solver name (``cvxpy.installed_solvers()``), e.g. ``"SCS"``, ``"ECOS"``,
         ``"CLARABEL"``. Case-insensitive.
+    tol : float, optional
+        The declared relative tolerance of the certificate (see :class:`~solvers.Solver`).
+        Default: :data:`CVXPY_TOL` for the backend (measured on the conformance fixtures
+        at the backend's default settings, with margin), else 1e-4.
     **defaults
         Default keyword arguments of ``cvxpy.Problem.solve`` (overridden per call).
 
@@ -117,11 +143,12 @@ class CvxpySolver(BaseSolver):
 
     kinds = ALL_KINDS
 
-    def __init__(self, backend: str, **defaults: Any):
+    def __init__(self, backend: str, tol: float | None = None, **defaults: Any):
         if not isinstance(backend, str) or not backend:
             raise TypeError(f"backend must be a non-empty str (a cvxpy solver name), got {backend!r}")
         self.backend = backend.upper()
         self.name = f"cvxpy:{self.backend}"
+        self.tol = _check_tol(CVXPY_TOL.get(self.backend, 1e-4) if tol is None else tol)
         self.defaults = dict(defaults)
 
     def _check_installed(self) -> None:
@@ -135,7 +162,7 @@ class CvxpySolver(BaseSolver):
         self._check_installed()
         opts = {**self.defaults, **options}
         t0 = time.perf_counter()
-        prob, w = problem.to_cvxpy()
+        prob, w = problem.to_cvxpy(epigraph=True)
         if warm_start is not None:
             w.value = np.asarray(warm_start, dtype=np.float64)
             opts.setdefault("warm_start", True)
@@ -161,8 +188,15 @@ class CvxpySolver(BaseSolver):
             gap=float("nan"),
             solve_time=elapsed,
             raw_status=raw,
-            info={"backend": self.backend, "warm_start": warm_start is not None},
+            info=self._info(problem, prob, warm_start),
         )
+
+    def _info(self, problem: Problem, prob, warm_start) -> dict:
+        info = {"backend": self.backend, "warm_start": warm_start is not None}
+        dual = _cvxpy_dual(problem, prob)
+        if dual is not None:
+            info["dual"] = dual
+        return info
 
     def __repr__(self) -> str:
         return f"CvxpySolver(backend={self.backend!r})"
@@ -271,6 +305,9 @@ class ClarabelSolver(BaseSolver):
         if status is not Status.OPTIMAL:
             _warn(self.name, status, raw, "Loosen tol_gap_abs/tol_gap_rel/tol_feas or raise max_iter.")
         info: dict[str, Any] = {
+            # Clarabel stops on the gap of its own conic form; measured on the original
+            # problem the certificate is up to ~30x that (conformance fixtures): declare 100x
+            "tol": min(100.0 * max(float(settings["tol_gap_rel"]), float(settings["tol_gap_abs"])), 0.5),
             "formulation": formulation,
             "polished": report["polished"],
             "gap_before_polish": report["gap_before"],
@@ -296,7 +333,7 @@ class ClarabelSolver(BaseSolver):
     def _solve_stated(self, problem: Problem, settings: dict):
         import cvxpy as cp
 
-        prob, w = problem.to_cvxpy()
+        prob, w = problem.to_cvxpy(epigraph=True)
         _run_cvxpy(prob, cp.CLARABEL, settings, self.name, "cvxpy + Clarabel")
         raw_cvx = str(prob.status)
         # recover Clarabel's own status word for an honest raw_status
@@ -307,7 +344,7 @@ class ClarabelSolver(BaseSolver):
         if raw not in _CLARABEL_STATUS or w.value is None or not np.all(np.isfinite(w.value)):
             raise SolverError("cvxpy + Clarabel returned no usable solution", solver=self.name, raw_status=raw or raw_cvx)
         iters = int(prob.solver_stats.num_iters or 0)
-        return np.array(w.value, dtype=np.float64).reshape(problem.p), raw, iters, None
+        return np.array(w.value, dtype=np.float64).reshape(problem.p), raw, iters, _cvxpy_dual(problem, prob)
 
     def _solve_compressed(self, problem: Problem, settings: dict):
         import clarabel

@@ -369,6 +369,12 @@ def check_fixture(
         fails.append(f"iterations must be an int >= 0, got {sol.iterations!r}")
     if not (isinstance(sol.solve_time, float) and sol.solve_time >= 0):
         fails.append(f"solve_time must be a float >= 0, got {sol.solve_time!r}")
+    claimed = sol.info.get("claimed_status")
+    if claimed == Status.OPTIMAL.value:
+        fails.append(
+            f"the solver claimed 'optimal' but its certificate {sol.gap:.3g} fails its declared tol={sol.info.get('tol'):g} "
+            f"(solve() reports {sol.status.value!r})"
+        )
     if sol.status is Status.ERROR:
         return CheckResult(fixture.name, False, tuple(fails + ["status 'error' (no usable w)"]), status=str(sol.status))
     if sol.status is not Status.OPTIMAL and not warned:

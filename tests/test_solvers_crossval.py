@@ -171,6 +171,14 @@ def test_conformance_check_catches_wrong_solvers():
     with pytest.raises(AssertionError, match=r"check_solver\('liar'\): 0/\d+ fixtures passed"):
         check_solver(_Liar(), regimes=["tall"])
     rep = check_solver(_Liar(), regimes=["tall"], raise_on_failure=False)
+    # solve() itself demotes the false 'optimal' claims, and the check reports the claim
+    assert all(r.status == "optimal_inaccurate" for r in rep.results)
+    assert all(any("claimed 'optimal'" in f for f in r.failures) for r in rep.results)
+    # a liar that declares a loose tolerance keeps its 'optimal' label; the comparison with
+    # the reference still catches it
+    loose = _Liar()
+    loose.tol = 0.9
+    rep = check_solver(loose, regimes=["tall"], raise_on_failure=False)
     assert all(any("relative error" in f for f in r.failures) for r in rep.results)
     assert any(any("certificate" in f for f in r.failures) for r in rep.results)
     rep = check_solver(_Liar(status="max_iter", eps=0.0), regimes=["tall"], raise_on_failure=False)

@@ -1,0 +1,144 @@
+"""Reliability of the solver side: one status rule in ``solve()`` for every solver.
+
+``optimal`` only when the certificate recomputed by ``solve()`` holds at the solver's
+declared tolerance (``certificate ≤ tol · S``, ``S = solvers.certificate_scale``).
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import solvers
+from solvers._certificate import evaluate
+
+RNG = np.random.default_rng(12)
+A = RNG.standard_normal((30, 6))
+B = A @ np.array([1.0, -2, 0, 0, 0.5, 0]) + 0.1 * RNG.standard_normal(30)
+
+
+class _Fixed:
+    """Returns a fixed point labelled 'optimal', declaring the tolerance it is given."""
+
+    name = "fixed"
+
+    def __init__(self, w, tol, where="info"):
+        self.w, self.where = w, where
+        if where == "attribute":
+            self.tol = tol
+        self._tol = tol
+
+    def supports(self, problem):
+        return True
+
+    def solve(self, problem, *, warm_start=None, **options):
+        info = {"tol": self._tol} if self.where == "info" else {}
+        return solvers.Solution(w=self.w, objective=0.0, status="optimal", solver=self.name, iterations=1, gap=0.0,
+                                solve_time=0.0, info=info)
+
+
+PROBLEMS = [
+    solvers.LeastSquares(A, B),
+    solvers.Ridge(A, B, lam=0.7),
+    solvers.Lasso(A, B, lam=1.5),
+    solvers.SqrtLasso(A, B, lam=0.3),
+    solvers.WeightedSqrtLasso(A, B),
+]
+
+
+@pytest.mark.parametrize("problem", PROBLEMS, ids=lambda p: p.kind)
+@pytest.mark.parametrize("where", ["info", "attribute"])
+def test_status_rule_is_pinned_at_the_declared_tolerance(problem, where):
+    ref = solvers.solve(problem, "clarabel")
+    w = ref.w + 1e-4 * RNG.standard_normal(problem.p)
+    F, g = evaluate(problem, w, refine=True)  # the certificate solve() reports before demoting
+    S = solvers.certificate_scale(problem, F)
+    assert g > 0
+    # certificate = 2·tol·S: never optimal, with a warning naming the solver and the tolerance
+    tol = g / (2.0 * S)
+    with pytest.warns(solvers.ConvergenceWarning, match=r"\[fixed\] reported 'optimal'.*certificate .*declared tol="):
+        bad = solvers.solve(problem, _Fixed(w, tol, where))
+    assert bad.status is solvers.Status.OPTIMAL_INACCURATE
+    assert bad.info["claimed_status"] == "optimal" and bad.info["tol"] == pytest.approx(tol)
+    assert bad.gap == pytest.approx(g, rel=1e-9)
+    # certificate = 0.5·tol·S: optimal, silently
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", solvers.ConvergenceWarning)
+        good = solvers.solve(problem, _Fixed(w, 4.0 * tol, where))
+    assert good.status is solvers.Status.OPTIMAL and "claimed_status" not in good.info
+
+
+def test_undeclared_tolerance_is_the_default():
+    class Bare:
+        name = "bare"
+
+        def supports(self, problem):
+            return True
+
+        def solve(self, problem, *, warm_start=None, **options):
+            return solvers.Solution(w=np.zeros(problem.p), objective=0.0, status="optimal", solver="bare", iterations=0,
+                                    gap=0.0, solve_time=0.0)
+
+    with pytest.warns(solvers.ConvergenceWarning, match=r"declared tol=1e-08"):
+        sol = solvers.solve(PROBLEMS[1], Bare())
+    assert sol.info["tol"] == solvers.DEFAULT_TOL and sol.status is solvers.Status.OPTIMAL_INACCURATE
+
+
+def test_declared_tolerance_is_validated():
+    w = np.zeros(6)
+    for bad in (-1.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match=r"solver 'fixed' declares tol=.*expected a float in \[0, 1\)"):
+            solvers.solve(PROBLEMS[0], _Fixed(w, bad))
+    with pytest.raises(TypeError, match=r"declares tol='x'"):
+        solvers.solve(PROBLEMS[0], _Fixed(w, "x"))
+
+
+@pytest.mark.parametrize("name", ["clarabel", "osqp", "closed-form", "cd", "cvxpy:CLARABEL", "cvxpy:SCS"])
+def test_every_builtin_declares_its_tolerance(name):
+    impl = solvers.get_solver(name)
+    problem = next(p for p in PROBLEMS if impl.supports(p))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        sol = solvers.solve(problem, impl)
+    assert 0 < sol.info["tol"] < 1
+    assert sol.info["certificate_scale"] > 0
+    if sol.status is solvers.Status.OPTIMAL:
+        assert sol.gap <= sol.info["tol"] * sol.info["certificate_scale"]
+
+
+def test_declared_tolerances_follow_the_options():
+    p = PROBLEMS[2]
+    assert solvers.solve(p, "clarabel").info["tol"] == pytest.approx(1e-8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        assert solvers.solve(p, "clarabel", tol_gap_rel=1e-6, tol_gap_abs=1e-6).info["tol"] == pytest.approx(1e-4)
+        assert solvers.solve(p, "osqp", eps_abs=1e-5, eps_rel=1e-5).info["tol"] == pytest.approx(1e-2)
+        assert solvers.solve(p, "cd", tol=1e-7).info["tol"] == 1e-7
+    assert solvers.get_solver("cvxpy:SCS").tol == 1e-3
+    assert solvers.reference.CvxpySolver("SCS", tol=1e-2).tol == 1e-2
+    with pytest.raises(ValueError, match=r"tol must be a float in \(0, 1\), got -1"):
+        solvers.reference.CvxpySolver("SCS", tol=-1)
+
+
+def test_cd_status_comes_from_the_one_certificate():
+    """cd at tol=1e-15: whatever its own stop rule says, solve() judges the recomputed certificate."""
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        X = rng.standard_normal((35, 5))
+        p = solvers.Lasso(X, X @ rng.standard_normal(5) + rng.standard_normal(35), lam=0.5)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+            sol = solvers.solve(p, "cd", tol=1e-15)
+        if sol.status is solvers.Status.OPTIMAL:
+            assert sol.gap <= 1e-15 * sol.objective
+
+
+def test_non_finite_point_or_objective_is_an_error():
+    with pytest.warns(solvers.ConvergenceWarning, match=r"gives status 'error'"):
+        sol = solvers.solve(PROBLEMS[0], _Fixed(np.full(6, np.nan), 0.1))
+    assert sol.status is solvers.Status.ERROR and sol.info["claimed_status"] == "optimal"
+    # a finite w whose objective overflows
+    big = solvers.LeastSquares(1e200 * A, B)
+    with pytest.warns(solvers.ConvergenceWarning, match=r"not both finite"):
+        sol = solvers.solve(big, _Fixed(np.full(6, 1e200), 0.1))
+    assert sol.status is solvers.Status.ERROR and not np.isfinite(sol.objective)
