@@ -432,3 +432,83 @@ def test_outcome_hook_agrees_with_step():
             assert t2 == terminated
             if terminated or truncated:
                 obs, _ = env.reset()
+
+
+# ------------------------------------------------- hostile input (issue 12, item 8)
+def _has_pygame():
+    try:
+        import pygame  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_cartpole_check_env_render_is_optional_as_in_gymnasium():
+    """check_env passes on the raw env; its render check needs pygame, as for CartPole-v1."""
+    env = gym.make("cvxlspi/CartPoleBalance-v0").unwrapped
+    run_check_env(env)  # skip_render_check=True: no pygame needed, nothing imports it
+    if _has_pygame():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            check_env(env)  # the full check, render modes included
+    else:
+        # gymnasium's own CartPole-v1 fails the render check the same way without pygame
+        with pytest.raises(gym.error.DependencyNotInstalled, match=r"cvxlspi\[render\]"):
+            check_env(env)
+        with pytest.raises(gym.error.DependencyNotInstalled, match="render_mode needs pygame"):
+            CartPoleBalance(render_mode="rgb_array")
+
+
+def test_stepping_after_termination_warns_as_gymnasium_does():
+    for env in (InvertedPendulum(), CartPoleBalance()):
+        env.reset(seed=0)
+        action = 0
+        for _ in range(1000):
+            terminated = env.step(action)[2]
+            if terminated:
+                break
+        assert terminated
+        with pytest.warns(UserWarning, match="already returned terminated = True"):
+            env.step(action)
+        # once per episode, and a reset clears it
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            env.step(action)
+            env.reset(seed=1)
+            env.step(action)
+
+
+@pytest.mark.parametrize("action", [[1e200], [1e160], np.array([1e300])])
+def test_lqr_env_refuses_overflowing_actions(action):
+    env = LQREnv()
+    s0, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action is too large: aᵀRa = inf"):
+        env.step(action)
+    # the refused step left the episode untouched
+    obs, reward, *_ = env.step([0.1])
+    assert np.isfinite(reward) and np.isfinite(obs).all()
+    assert reward == pytest.approx(-(s0[0] ** 2 + 0.01))
+
+
+@pytest.mark.parametrize(
+    "action, pattern",
+    [
+        ("a", r"action must be a real array of shape \(1,\), got str 'a'"),
+        (["0.5"], r"action must be a real array of shape \(1,\), got list \['0.5'\]"),
+        (np.array([1 + 2j]), r"action must be a real array of shape \(1,\), got ndarray"),
+        (None, r"action must be a real array of shape \(1,\), got NoneType None"),
+    ],
+)
+def test_lqr_env_names_a_non_numeric_action(action, pattern):
+    env = LQREnv()
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match=pattern):
+        env.step(action)
+
+
+@pytest.mark.parametrize("env_factory", [CartPoleBalance, InvertedPendulum])
+def test_discrete_envs_name_a_string_action(env_factory):
+    env = env_factory()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be 0 .*got 'a'"):
+        env.step("a")

@@ -14,6 +14,19 @@ from cvxlspi.envs.lqr_env import _check_max_steps
 
 __all__ = ["CartPoleBalance"]
 
+_RENDER_INSTALL = 'pip install "cvxlspi[render]"  (or "gymnasium[classic-control]")'
+
+
+def _require_pygame() -> None:
+    """Rendering is optional, as in gymnasium: fail at construction, naming the extra."""
+    try:
+        import pygame  # noqa: F401
+    except ImportError:
+        raise gym.error.DependencyNotInstalled(
+            f"render_mode needs pygame, which is not installed; run `{_RENDER_INSTALL}`, "
+            "or pass render_mode=None"
+        ) from None
+
 
 class CartPoleBalance(gym.Env):
     """Gymnasium's CartPole-v1 dynamics seen through the thesis' eyes (Sec. 5.2, 6.2).
@@ -39,7 +52,10 @@ class CartPoleBalance(gym.Env):
     dtype : numpy float dtype, default float64
         dtype of the observations.
     render_mode : None or "rgb_array" or "human"
-        Passed to gymnasium's CartPole renderer.
+        Passed to gymnasium's CartPole renderer.  Rendering is optional, as in
+        gymnasium: it needs pygame (extra ``cvxlspi[render]``), and asking for a
+        render mode without it raises ``gymnasium.error.DependencyNotInstalled``
+        here, at construction.  Without a render mode pygame is never imported.
 
     Notes
     -----
@@ -57,6 +73,12 @@ class CartPoleBalance(gym.Env):
     shortens and lengthens episodes (e.g. ``k = 500``, CartPole-v1's limit).
     Constructing the class directly uses the ``max_episode_steps`` argument
     above instead.
+
+    ``gymnasium.utils.env_checker.check_env`` passes on ``env.unwrapped``; its
+    render check (which makes the env once per declared render mode) needs
+    pygame, exactly as for gymnasium's own CartPole-v1, so without pygame pass
+    ``skip_render_check=True``.  Stepping after termination warns, as
+    CartPole-v1 does.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -84,6 +106,8 @@ class CartPoleBalance(gym.Env):
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
+        if render_mode is not None:
+            _require_pygame()
         self.max_episode_steps = _check_max_steps(max_episode_steps)
         self.reward_timing = reward_timing
         self.render_mode = render_mode

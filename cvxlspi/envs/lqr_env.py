@@ -154,13 +154,28 @@ class LQREnv(gym.Env):
         self._t = 0
 
     def _action(self, action) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
         m = self.model.action_dim
+        raw = np.asarray(action)
+        # strings, objects, complex and datetimes would be parsed or truncated silently
+        if raw.dtype == object or not (np.issubdtype(raw.dtype, np.integer) or np.issubdtype(raw.dtype, np.floating)):
+            raise TypeError(
+                f"action must be a real array of shape ({m},), got {type(action).__name__} {action!r}"
+            )
+        a = raw.astype(np.float64)
         if a.size != m or a.ndim > 1:
             raise ValueError(f"action must have shape ({m},), got shape {a.shape}")
         a = a.reshape(m)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a}")
+        # an action whose cost aᵀRa or effect Ba overflows would return reward -inf
+        # or an infinite state: refuse it instead of silently breaking the episode
+        with np.errstate(over="ignore", invalid="ignore"):
+            cost = float(a @ self.model.R @ a)
+            effect = self.model.B @ a
+        if not (np.isfinite(cost) and np.all(np.isfinite(effect))):
+            raise ValueError(
+                f"action is too large: aᵀRa = {cost} and Ba = {effect} must be finite, got action {a}"
+            )
         return a
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

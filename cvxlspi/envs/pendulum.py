@@ -6,7 +6,7 @@ import numbers
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 
 from cvxlspi.envs.lqr_env import _check_max_steps
 
@@ -107,6 +107,7 @@ class InvertedPendulum(gym.Env):
         self.action_space = spaces.Discrete(3)
         self._state: np.ndarray | None = None
         self._t = 0
+        self._steps_beyond_terminated: int | None = None
 
     # ------------------------------------------------------------- dynamics
     def _accel(self, theta, theta_dot, u):
@@ -145,17 +146,30 @@ class InvertedPendulum(gym.Env):
             s = self.np_random.uniform(-self.init_scale, self.init_scale, size=2)
         self._state = s
         self._t = 0
+        self._steps_beyond_terminated = None
         return s.copy(), {}
 
     def step(self, action):
+        """Advance one control interval; stepping after termination warns (as CartPole-v1 does)."""
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         a = self._check_action(action)
+        if self._steps_beyond_terminated is not None:
+            # gymnasium's CartPoleEnv convention: keep simulating, warn once per episode
+            if self._steps_beyond_terminated == 0:
+                logger.warn(
+                    "You are calling 'step()' even though this environment has already returned "
+                    "terminated = True. You should always call 'reset()' once you receive "
+                    "'terminated = True' -- any further steps are undefined behavior."
+                )
+            self._steps_beyond_terminated += 1
         u = self.forces[a] + self.np_random.uniform(-self.noise, self.noise)
         theta, theta_dot = self._integrate(self._state[0], self._state[1], u)
         self._state = np.array([theta, theta_dot], dtype=np.float64)
         self._t += 1
         terminated = bool(abs(theta) > np.pi / 2)
+        if terminated and self._steps_beyond_terminated is None:
+            self._steps_beyond_terminated = 0
         truncated = self.max_episode_steps is not None and self._t >= self.max_episode_steps
         return self._state.copy(), -1.0 if terminated else 0.0, terminated, bool(truncated), {}
 
