@@ -17,6 +17,9 @@ import contextlib
 import dataclasses
 import json
 import math
+import os
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,7 +29,7 @@ from cvxlspi.experiments.config import CartPoleConfig, LQRConfig, config_to_dict
 from cvxlspi.experiments.report import THESIS, OutputDir, jsonable, markdown_table
 from cvxlspi.experiments.sweep import TaskSeeds, check_parallel_options
 
-__all__ = ["reproduce", "run_one", "write_comparison"]
+__all__ = ["check_out_dir", "check_reproduce_options", "reproduce", "run_one", "write_comparison"]
 
 WHICH = ("all", "lqr", "cartpole")
 
@@ -37,6 +40,87 @@ def _check_int(value, name, minimum):
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value}")
     return int(value)
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def check_out_dir(out, name: str = "out") -> Path:
+    """Return ``out`` as a Path after checking it can be a directory.
+
+    Raises ``ValueError`` if ``out`` or one of its parents is an existing file, and if it is
+    the current directory or holds it (the run is written beside ``out`` and swapped in).
+    """
+    if not isinstance(out, (str, os.PathLike)):
+        raise TypeError(f"{name} must be a str or Path, got {type(out).__name__}")
+    path = Path(out)
+    for q in (path, *path.parents):
+        if q.exists() and not q.is_dir():
+            what = "is a file" if q == path else f"is under the file {str(q)!r}"
+            raise ValueError(f"{name} must be a directory, got {str(path)!r}, which {what}")
+    resolved, cwd = path.resolve(), Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents:
+        raise ValueError(
+            f"{name} must not be the current directory or one holding it, got {str(path)!r}; "
+            "pass a subdirectory such as 'results'"
+        )
+    return path
+
+
+def check_reproduce_options(which="all", quick=False, out="results", n_jobs=1, backend="loky", scheduler=None,
+                            seed=0) -> None:
+    """Validate the arguments of :func:`reproduce` before anything runs (the CLI's usage errors).
+
+    ``n_jobs`` is bounded by the number of CPUs this process may use (unless the work goes to
+    a dask ``scheduler`` elsewhere): more local workers than cores only oversubscribe the machine,
+    and very large values exhaust its semaphores.
+    """
+    if not isinstance(which, str) or which not in WHICH:
+        raise ValueError(f"which must be one of {WHICH}, got {which!r}")
+    if not isinstance(quick, (bool, np.bool_)):
+        raise TypeError(f"quick must be a bool, got {type(quick).__name__}")
+    check_parallel_options(n_jobs, backend, scheduler)
+    n_cpu = _cpu_count()
+    if scheduler is None and n_jobs > n_cpu:
+        raise ValueError(f"n_jobs must be <= the number of CPUs ({n_cpu}) or -1 (all of them), got {n_jobs}")
+    _check_int(seed, "seed", 0)
+    check_out_dir(out)
+    if backend == "dask":
+        from cvxlspi.experiments.sweep import _import_dask
+
+        _import_dask()
+
+
+@contextlib.contextmanager
+def _staged_dir(out: Path):
+    """Write into a hidden sibling of ``out`` and swap it in whole once the run has finished.
+
+    The sibling starts as a copy of ``out`` (runs of ``lqr`` and ``cartpole`` accumulate). An
+    interrupted or failing run removes it and leaves ``out`` exactly as it was, so nothing that
+    looks complete ever describes a half-written run.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        if out.exists():
+            shutil.copytree(out, tmp, dirs_exist_ok=True)
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+        old.rmdir()
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -72,9 +156,12 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
         Reduced budgets (fewer data sets, settings and iterations; the same files) for a smoke run.
     out : str or Path, default "results"
         Output directory (created). Running ``lqr`` and ``cartpole`` separately into the same
-        directory accumulates (the manifest and ``comparison.md`` cover both).
+        directory accumulates (the manifest and ``comparison.md`` cover both). The run is written
+        into a hidden sibling ``.<out>.partial-*`` and swapped in when it has finished: an
+        interrupted run leaves ``out`` as it was.
     n_jobs : int, default 1
-        Parallel workers (``-1``: all cores).
+        Parallel workers (``-1``: all cores); at most the number of CPUs unless a dask
+        ``scheduler`` is given.
     backend : {"loky", "dask"}
     scheduler : str, optional
         dask scheduler address (``tcp://host:8786``); default a local cluster of ``n_jobs`` workers.
@@ -95,14 +182,16 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
     TypeError, ValueError
         Bad arguments; ``ImportError`` naming ``cvxlspi[dask]`` if dask is requested but missing.
     """
-    if not isinstance(which, str) or which not in WHICH:
-        raise ValueError(f"which must be one of {WHICH}, got {which!r}")
-    if not isinstance(quick, (bool, np.bool_)):
-        raise TypeError(f"quick must be a bool, got {type(quick).__name__}")
-    check_parallel_options(n_jobs, backend, scheduler)
-    seed = _check_int(seed, "seed", 0)
-    if not isinstance(out, (str, Path)):
-        raise TypeError(f"out must be a str or Path, got {type(out).__name__}")
+    check_reproduce_options(which, quick, out, n_jobs, backend, scheduler, seed)
+    seed = int(seed)
+    final = Path(out)
+    with _staged_dir(final) as staging:
+        info = _reproduce_into(staging, which, quick, n_jobs, backend, scheduler, seed, progress)
+    info["out"] = str(final)
+    return info
+
+
+def _reproduce_into(out: Path, which, quick, n_jobs, backend, scheduler, seed, progress) -> dict:
     from cvxlspi.experiments.cartpole import CartPoleBudget, run_cartpole
     from cvxlspi.experiments.lqr import LQRBudget, run_lqr
 
@@ -270,6 +359,60 @@ def _config_from_options(opts: dict):
     raise ValueError(f"env must be 'lqr' or 'cartpole' (the thesis' experiments), got {env!r}")
 
 
+def check_save_path(save, name: str = "save") -> Path:
+    """Check, before any work, that ``save`` can be written: its directory exists and it is no directory."""
+    if not isinstance(save, (str, os.PathLike)):
+        raise TypeError(f"{name} must be a str or Path, got {type(save).__name__}")
+    path = Path(save)
+    if path.is_dir():
+        raise ValueError(f"{name} must be a file path, got the directory {str(path)!r}")
+    parent = path.parent
+    if not parent.is_dir():
+        raise ValueError(
+            f"{name} must be in an existing directory, got {str(path)!r}: "
+            f"{str(parent)!r} {'is not a directory' if parent.exists() else 'does not exist'}"
+        )
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{name} must be in a writable directory, got {str(path)!r}")
+    return path
+
+
+def _memory_bytes() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+#: samples per random Cart-Pole episode, an upper estimate (4583 in 200 episodes are measured)
+_CARTPOLE_STEPS_PER_EPISODE = 25
+
+
+def check_fit_size(n_samples: int, n_features: int, what: str) -> None:
+    """Refuse a fit whose arrays cannot fit in memory, before building any of them.
+
+    The estimate counts 8 bytes per float for the feature matrices Φ and Φ' and one more
+    n × p array (the evaluation problem), plus two p × p arrays (Gram and a copy):
+    ``8 (3 n p + 2 p²)``. It must stay below half of the machine's memory.
+    """
+    need = 8.0 * (3.0 * n_samples * n_features + 2.0 * float(n_features) ** 2)
+    total = _memory_bytes()
+    if total is not None and need > total / 2:
+        raise ValueError(
+            f"{what} gives {n_features} features for about {n_samples} samples: the fit needs about "
+            f"{need / 2**30:.3g} GiB (8·(3np + 2p²) bytes), more than half of this machine's "
+            f"{total / 2**30:.3g} GiB; choose a smaller basis"
+        )
+
+
+def _check_config_size(config) -> None:
+    if config.env == "lqr":
+        n = config.n_samples
+    else:
+        n = config.n_episodes * _CARTPOLE_STEPS_PER_EPISODE
+    check_fit_size(n, config.n_features, f"basis {config.basis_label!r}")
+
+
 def run_one(config, save=None, seed: int | None = None, index: int = 0) -> dict:
     """Fit one configuration on one data set and summarise it (``cvxlspi run``).
 
@@ -308,6 +451,9 @@ def run_one(config, save=None, seed: int | None = None, index: int = 0) -> dict:
         raise TypeError(f"config must be an LQRConfig, a CartPoleConfig or a dict of options, got {type(config).__name__}")
     seed = _check_int(opt_seed if seed is None else seed, "seed", 0)
     index = _check_int(index, "index", 0)
+    if save is not None:  # fail now, not after the whole fit
+        check_save_path(save)
+    _check_config_size(config)
     fit = lqr_fit if config.env == "lqr" else cartpole_fit
     t0 = time.perf_counter()
     summary, model = fit(config, index, TaskSeeds(seed, config.key, index))
