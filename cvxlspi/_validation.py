@@ -12,6 +12,9 @@ import numbers
 import numpy as np
 
 __all__ = [
+    "check_choice",
+    "check_gamma",
+    "check_real",
     "check_int",
     "check_positive_float",
     "check_matrix",
@@ -32,6 +35,46 @@ def check_int(value, name: str, *, minimum: int | None = None) -> int:
     if minimum is not None and value < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
     return value
+
+
+def check_choice(value, name: str, choices) -> str:
+    """Return ``value`` if it is one of the strings ``choices``; ``TypeError``/``ValueError`` otherwise."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a string, one of {list(choices)}, got {type(value).__name__} {value!r}")
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+    return value
+
+
+def check_real(value, name: str, *, low=None, high=None, low_open: bool = False, high_open: bool = False) -> float:
+    """Return ``value`` as a finite float in the interval given by ``low``/``high`` (closed unless ``*_open``).
+
+    Bools, strings, complex numbers and non-finite values are refused.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    bad = not np.isfinite(v)
+    if low is not None:
+        bad |= v <= low if low_open else v < low
+    if high is not None:
+        bad |= v >= high if high_open else v > high
+    if bad:
+        lo = "-inf" if low is None else low
+        hi = "inf" if high is None else high
+        brackets = ("(" if low_open or low is None else "[", ")" if high_open or high is None else "]")
+        raise ValueError(f"{name} must be a finite number in {brackets[0]}{lo}, {hi}{brackets[1]}, got {value!r}")
+    return v
+
+
+def check_gamma(gamma) -> float:
+    """Return the discount ``gamma`` as a float in [0, 1); ``TypeError``/``ValueError`` otherwise."""
+    if isinstance(gamma, (bool, np.bool_)) or not isinstance(gamma, numbers.Real):
+        raise TypeError(f"gamma must be a real number in [0, 1), got {type(gamma).__name__} {gamma!r}")
+    gamma = float(gamma)
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
+    return gamma
 
 
 def check_finite(x: np.ndarray, name: str) -> np.ndarray:

@@ -6,7 +6,7 @@ Every basis is a function of a state and an action (thesis §3.4, eq. 3.29–3.3
   :class:`Quadratic` take the concatenated input :math:`z = [s, a]` (thesis §3.4: "the input x
   should be the vector [s, a]");
 - :class:`ActionBlocks` builds a basis for a *discrete* action set from a state-only basis
-  :math:`\psi`, :math:`\phi(s, a) = e_a \otimes \psi(s)` (eq. 3.31, ERRATA 27).
+  :math:`\psi`, :math:`\phi(s, a) = e_a \otimes \psi(s)` (eq. 3.31, docs/errata.md item 27).
 
 Separable structure
 -------------------
@@ -45,7 +45,7 @@ Array conventions: ``states`` is ``(n, state_dim)``, continuous ``actions`` ``(n
 References
 ----------
 Thesis "Regularized Least-squares Policy Iteration", §3.4 (eq. 3.29–3.35), §6.1.1 (eq. 6.3),
-§6.1.2; ERRATA items 16, 17, 24 and 27. A. Solin and S. Särkkä, "Hilbert space methods for
+§6.1.2; docs/errata.md items 16, 17, 24 and 27. A. Solin and S. Särkkä, "Hilbert space methods for
 reduced-rank Gaussian process regression", Statistics and Computing 30 (2020).
 """
 
@@ -76,7 +76,62 @@ __all__ = [
     "QuadraticForm",
     "ActionBlocks",
     "GreedyStepUndefined",
+    "BASIS_TYPES",
+    "register_basis",
+    "basis_to_dict",
+    "basis_from_dict",
 ]
+
+#: basis classes known to :func:`basis_from_dict`, by the ``"type"`` name of their dicts
+BASIS_TYPES: dict = {}
+
+
+def register_basis(cls):
+    """Class decorator: make a :class:`Basis` subclass loadable by :func:`basis_from_dict`.
+
+    The class implements ``to_dict()`` (a JSON-able dict with ``"type": cls.__name__`` and its
+    fitted state) and the class method ``from_dict(d)`` (its inverse).
+    """
+    BASIS_TYPES[cls.__name__] = cls
+    return cls
+
+
+def basis_to_dict(basis) -> dict:
+    """A JSON-able description of a registered basis, fitted state included (``basis.to_dict()``)."""
+    if not isinstance(basis, Basis) or type(basis).__name__ not in BASIS_TYPES:
+        raise TypeError(f"cannot serialise a basis of type {type(basis).__name__} (known: {sorted(BASIS_TYPES)}; "
+                        "register a Basis subclass with @register_basis)")
+    return basis.to_dict()
+
+
+def basis_from_dict(d):
+    """Inverse of :func:`basis_to_dict`: a named ``ValueError`` for anything malformed."""
+    if not isinstance(d, dict):
+        raise ValueError(f"a basis description must be a dict, got {type(d).__name__}")
+    kind = d.get("type")
+    cls = BASIS_TYPES.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise ValueError(f"unknown basis type {kind!r} (known: {sorted(BASIS_TYPES)})")
+    try:
+        return cls.from_dict(d)
+    except KeyError as exc:
+        raise ValueError(f"basis description (type {kind!r}) lacks the key {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"basis description (type {kind!r}) is malformed: {exc}") from None
+
+
+def _json_array(x, name: str) -> np.ndarray:
+    """A saved list of numbers as a float array (named error for anything else)."""
+    if isinstance(x, bool) or not isinstance(x, (list, numbers.Real)):
+        raise ValueError(f"{name} must be a list of numbers, got {type(x).__name__}")
+    try:
+        arr = np.asarray(x)
+    except (ValueError, TypeError, RecursionError) as exc:
+        raise ValueError(f"{name} must be a rectangular (nested) list of numbers: {exc}") from None
+    real = np.issubdtype(arr.dtype, np.number) and not np.issubdtype(arr.dtype, np.complexfloating)
+    if arr.dtype == object or not real:
+        raise ValueError(f"{name} must be a (nested) list of real numbers, got dtype {arr.dtype}")
+    return arr.astype(np.float64)
 
 
 class GreedyStepUndefined(ValueError):
@@ -129,6 +184,21 @@ class Basis:
         self._state_dim_arg = _check_dim_arg(state_dim, "state_dim", 1)
         self._action_dim_arg = _check_dim_arg(action_dim, "action_dim", 0)
         self._check_dims_consistent()
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def _saved_dims(self) -> dict:
+        dims = self._dims()
+        ds, da = (None, None) if dims is None else dims
+        return {"state_dim": ds, "action_dim": da}
+
+    def to_dict(self) -> dict:
+        """A JSON-able description, fitted state included (inverse: :meth:`from_dict`)."""
+        raise TypeError(f"{type(self).__name__} does not implement to_dict (register it with @register_basis)")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Basis":
+        """Rebuild a basis from :meth:`to_dict` (on :class:`Basis`: any registered type)."""
+        return basis_from_dict(d)
 
     # ------------------------------------------------------------------ hooks
     def _implied_input_dim(self) -> int | None:
@@ -449,6 +519,7 @@ class _MonomialBasis(Basis):
         return out
 
 
+@register_basis
 class Polynomial(_MonomialBasis):
     r"""All monomials of :math:`z = [s, a]` of total degree at most ``degree`` (thesis §3.4.1).
 
@@ -472,6 +543,13 @@ class Polynomial(_MonomialBasis):
     state_dim, action_dim : int, optional
         Input split; otherwise set by :meth:`fit`. ``action_dim=0`` gives a state-only basis.
     """
+
+    def to_dict(self) -> dict:
+        return {"type": "Polynomial", "degree": self.degree, "constant": self.constant, **self._saved_dims()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Polynomial":
+        return cls(d["degree"], d["constant"], state_dim=d["state_dim"], action_dim=d["action_dim"])
 
     def __init__(self, degree: int, constant: bool = True, *, state_dim=None, action_dim=None):
         self.degree = check_int(degree, "degree", minimum=0)
@@ -551,6 +629,7 @@ class QuadraticForm:
         return np.einsum("ni,ij,nj->n", Z, self.H, Z) + self.c
 
 
+@register_basis
 class Quadratic(_MonomialBasis):
     r"""Exact LQR basis: the constant and all degree-2 monomials of :math:`z = [s, a]`.
 
@@ -560,7 +639,7 @@ class Quadratic(_MonomialBasis):
     quadratic form plus a constant). Ordering: the constant, the squares in input order, then the
     cross products :math:`z_iz_j` (i < j) in lexicographic order. For 1-D state and action this
     is exactly the thesis' eq. (6.3), ``(1, s^2, a^2, s*a)``, so weights compare directly with
-    the ERRATA reference values ``(w1, w2, w3, w4)``.
+    the docs/errata.md reference values ``(w1, w2, w3, w4)``.
 
     Parameters
     ----------
@@ -568,6 +647,14 @@ class Quadratic(_MonomialBasis):
     action_dim : int >= 0
     constant : bool, default True
     """
+
+    def to_dict(self) -> dict:
+        return {"type": "Quadratic", "state_dim": self._state_dim_arg, "action_dim": self._action_dim_arg,
+                "constant": self.constant}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Quadratic":
+        return cls(d["state_dim"], d["action_dim"], constant=d["constant"])
 
     def __init__(self, state_dim: int, action_dim: int, constant: bool = True):
         state_dim = check_int(state_dim, "state_dim", minimum=1)
@@ -675,7 +762,7 @@ class Quadratic(_MonomialBasis):
         With :math:`Q = z^\top H z + c`, :math:`\partial Q/\partial a = 2H_{aa}a + 2H_{as}s = 0`
         gives :math:`K = H_{aa}^{-1}H_{as}`, a maximum iff :math:`H_{aa}` is negative definite.
         In 1-D this is the thesis' :math:`L = w_4 / (2 w_3)` (eq. 6.5), defined only for
-        :math:`w_3 < 0` (ERRATA 24).
+        :math:`w_3 < 0` (docs/errata.md item 24).
 
         Returns
         -------
@@ -701,7 +788,7 @@ class Quadratic(_MonomialBasis):
             )
             raise GreedyStepUndefined(
                 "greedy step undefined: H_aa (the action block of the quadratic form) must be negative "
-                "definite so that Q(s, .) has a unique maximum over a; " + detail + " (ERRATA 24)"
+                "definite so that Q(s, .) has a unique maximum over a; " + detail + " (docs/errata.md item 24)"
             )
         return np.linalg.solve(form.H_aa, form.H_as)
 
@@ -725,6 +812,7 @@ def _check_box(low, high) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+@register_basis
 class GaussianRBF(Basis):
     r"""Gaussian radial basis functions on :math:`z = [s, a]` (thesis §3.4.2, eq. 3.34).
 
@@ -757,6 +845,15 @@ class GaussianRBF(Basis):
     width : ndarray (d,)
         Per-dimension widths actually used.
     """
+
+    def to_dict(self) -> dict:
+        return {"type": "GaussianRBF", "centers": self.centers.tolist(), "width": self.width.tolist(),
+                "constant": self.constant, **self._saved_dims()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GaussianRBF":
+        return cls(_json_array(d["centers"], "centers"), _json_array(d["width"], "width"), d["constant"],
+                   state_dim=d["state_dim"], action_dim=d["action_dim"])
 
     def __init__(self, centers, width=None, constant: bool = True, *, state_dim=None, action_dim=None):
         C = check_matrix(centers, "centers", allow_empty=False)
@@ -871,8 +968,9 @@ class GaussianRBF(Basis):
 # ---------------------------------------------------------------------------
 # Laplace (Hilbert-space / Dirichlet-Laplacian eigenfunction) basis
 # ---------------------------------------------------------------------------
+@register_basis
 class Laplace(Basis):
-    r"""Laplace-operator eigenfunctions on the box :math:`\prod_j [-L_j, L_j]` (thesis §3.4.3, ERRATA 16).
+    r"""Laplace-operator eigenfunctions on the box :math:`\prod_j [-L_j, L_j]` (thesis §3.4.3, docs/errata.md item 16).
 
     .. math::
 
@@ -881,7 +979,7 @@ class Laplace(Basis):
         \lambda_k = \sum_{j=1}^d \Big(\frac{\pi k_j}{2 L_j}\Big)^2,
 
     with the product over **all** d inputs of z = [s, a] (the thesis' (3.35) stops at d − 1,
-    ERRATA 16). :math:`M^d` functions plus the optional constant (eq. 3.30): M = 20 on the 1-D
+    docs/errata.md item 16). :math:`M^d` functions plus the optional constant (eq. 3.30): M = 20 on the 1-D
     LQR's (s, a) gives 401 features. Ordering: the constant, then k in C order over the inputs
     (the last input's index varies fastest): ``(1,1), (1,2), ..., (1,M), (2,1), ...``.
 
@@ -903,7 +1001,7 @@ class Laplace(Basis):
         Resolution (frequencies per input).
     bounds : array_like of shape (d,), optional
         Half-widths :math:`L_j > 0`. Default: set by :meth:`fit` to ``1.1 · max_i |z_ij|`` per input
-        (thesis §6.1.2, ERRATA 16).
+        (thesis §6.1.2, docs/errata.md item 16).
     constant : bool, default True
     state_dim, action_dim : int, optional
         Split of z; otherwise set by :meth:`fit`.
@@ -918,6 +1016,16 @@ class Laplace(Basis):
     BOUNDS_MARGIN = 1.1
     #: inputs beyond ``bounds * (1 + OUTSIDE_RTOL)`` trigger a UserWarning (the sines are periodic)
     OUTSIDE_RTOL = 0.01
+
+    def to_dict(self) -> dict:
+        L = self._L()
+        return {"type": "Laplace", "M": self.M, "bounds": None if L is None else np.asarray(L).tolist(),
+                "constant": self.constant, **self._saved_dims()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Laplace":
+        bounds = None if d["bounds"] is None else _json_array(d["bounds"], "bounds")
+        return cls(d["M"], bounds, d["constant"], state_dim=d["state_dim"], action_dim=d["action_dim"])
 
     def __init__(self, M: int, bounds=None, constant: bool = True, *, state_dim=None, action_dim=None):
         self.M = check_int(M, "M", minimum=1)
@@ -1064,15 +1172,16 @@ class Laplace(Basis):
 # ---------------------------------------------------------------------------
 # Discrete actions
 # ---------------------------------------------------------------------------
+@register_basis
 class ActionBlocks(Basis):
-    r"""Basis for a finite action set :math:`\{0, \dots, n_a - 1\}` (thesis eq. 3.31, ERRATA 27).
+    r"""Basis for a finite action set :math:`\{0, \dots, n_a - 1\}` (thesis eq. 3.31, docs/errata.md item 27).
 
     .. math:: \phi(s, a) = e_a \otimes \psi(s) =
               \big(\psi(s)\mathbb 1_{a=0},\ \dots,\ \psi(s)\mathbb 1_{a=n_a-1}\big),
 
     one block of the state features ψ per action, so ``n_features = n_actions * k``. With a
     state basis that has a constant, every block has its own constant (thesis (3.30)–(3.31),
-    ERRATA 17): ``ActionBlocks(Laplace(M=10), 2)`` on a 2-d state has 2·(10²+1) = 202 features,
+    docs/errata.md item 17): ``ActionBlocks(Laplace(M=10), 2)`` on a 2-d state has 2·(10²+1) = 202 features,
     M = 20 gives 802. Feature ``a * k + i`` is feature i of ψ in the block of action a.
 
     Separable form: ``state_factor(s)`` is ψ(s) tiled n_actions times and
@@ -1093,6 +1202,16 @@ class ActionBlocks(Basis):
     """
 
     discrete = True
+
+    def to_dict(self) -> dict:
+        return {"type": "ActionBlocks", "n_actions": self.n_actions, "state_basis": basis_to_dict(self.state_basis)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ActionBlocks":
+        inner = d["state_basis"]
+        if isinstance(inner, dict) and inner.get("type") == "ActionBlocks":
+            raise ValueError("the state_basis of ActionBlocks cannot itself be ActionBlocks")
+        return cls(basis_from_dict(inner), d["n_actions"])
 
     def __init__(self, state_basis: Basis, n_actions: int):
         if not isinstance(state_basis, Basis) or isinstance(state_basis, ActionBlocks):

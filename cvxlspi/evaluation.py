@@ -11,12 +11,12 @@ actions :math:`a'_i = \pi(s'_i)` of the evaluated policy, write
 where :math:`m_i \in \{0, 1\}` masks the bootstrap term of terminated transitions (see
 *Terminal transitions*). The three evaluation rules give a pair :math:`(A, b)`:
 
-``"lstdq"`` — LSTD-Q / least-squares fixed point (thesis eq. 3.22–3.24, ERRATA 3)
+``"lstdq"`` — LSTD-Q / least-squares fixed point (thesis eq. 3.22–3.24, docs/errata.md item 3)
     :math:`A = \Phi^\top C / N,\ b = \Phi^\top r / N` (square, p × p).
-``"brm"`` — Bellman-residual minimisation, BRPI (thesis eq. 3.20–3.21, ERRATA 2)
+``"brm"`` — Bellman-residual minimisation, BRPI (thesis eq. 3.20–3.21, docs/errata.md item 2)
     :math:`A = C / \sqrt N,\ b = r / \sqrt N` (N × p). Biased under stochastic transitions
-    (ERRATA 5: the limit Gram is :math:`C^\top\Delta C + \gamma^2 E[\mathrm{Cov}\,\phi']`).
-``"brm-double"`` — double-sampled, unbiased BRM (ERRATA 5; not in the thesis)
+    (docs/errata.md item 5: the limit Gram is :math:`C^\top\Delta C + \gamma^2 E[\mathrm{Cov}\,\phi']`).
+``"brm-double"`` — double-sampled, unbiased BRM (docs/errata.md item 5; not in the thesis)
     Two independent next states :math:`s'_{i,1}, s'_{i,2}` from the same :math:`(s_i, a_i)`
     give :math:`C_1, C_2` and the unbiased estimate of the squared Bellman residual
 
@@ -66,13 +66,13 @@ Ridge with LSTD-Q
     on the normal equations of :math:`Aw = b`, which squares the condition number of A. It is
     *not* the :math:`(A + \lambda I)^{-1}b` form of regularised LSTD (Kolter & Ng 2009;
     Farahmand et al. 2009's L2-regularised fixed point). Which one the thesis means is left
-    open by ERRATA 26; for λ → 0 both tend to :math:`A^{-1}b`.
+    open by docs/errata.md item 26; for λ → 0 both tend to :math:`A^{-1}b`.
 
 Scaling (``scale``)
     ``"mean"`` (default) divides by N as above, so ``lam`` of ridge/lasso/sqrt-lasso means
-    the same for any batch size (ERRATA 4, 26). ``"sum"`` uses the thesis' unnormalised
+    the same for any batch size (docs/errata.md items 4, 26). ``"sum"`` uses the thesis' unnormalised
     sums (:math:`A = \Phi^\top C`, :math:`A = C`). The unregularised and the weighted
-    square-root LASSO solutions (SPICE weights, ERRATA 8) do not depend on it.
+    square-root LASSO solutions (SPICE weights, docs/errata.md item 8) do not depend on it.
 
 Weighted square-root LASSO weights
     ``"lstdq"``: SPICE weights of the p × p system, :math:`\lambda_i = \|a_i\|/\sqrt p`
@@ -81,11 +81,11 @@ Weighted square-root LASSO weights
     ``"brm"`` with :math:`\|c_i\|^2` replaced by its unbiased estimate.
 
 Terminal transitions (``terminal``)
-    ``"zero"`` (default, the standard choice of ERRATA 26 and gymnasium): rows of
+    ``"zero"`` (default, the standard choice of docs/errata.md item 26 and gymnasium): rows of
     :math:`\Phi'` of *terminated* transitions are 0 (Q(terminal) = 0); *truncated* ones
     bootstrap as usual. ``"bootstrap"``: every transition bootstraps, termination included.
     With rewards :math:`r \le 0` (CartPole's :math:`-\theta^2`) zeroing makes termination
-    look better than living on (ERRATA 26), which BRPI exploits by learning to fall;
+    look better than living on (docs/errata.md item 26), which BRPI exploits by learning to fall;
     bootstrapping removes that incentive.
 
 The builder :class:`EvaluationData` computes Φ, r and the masks once per batch; only
@@ -95,7 +95,7 @@ from the cached state factor of the next states,
 
 References
 ----------
-Thesis §3.1–3.3 (eq. 3.10–3.24) and §4.4; ERRATA items 1–5, 8, 24, 26. M. G. Lagoudakis and
+Thesis §3.1–3.3 (eq. 3.10–3.24) and §4.4; docs/errata.md items 1–5, 8, 24, 26. M. G. Lagoudakis and
 R. Parr, "Least-squares policy iteration", JMLR 4 (2003).
 """
 
@@ -108,7 +108,8 @@ import numpy as np
 
 import solvers
 
-from cvxlspi._validation import check_matrix, check_vector
+from cvxlspi._validation import check_choice, check_gamma, check_matrix
+from cvxlspi.vocabulary import EVALUATIONS, NEEDS_LAM, PSD_MODES, REGULARIZERS, SCALES, TERMINALS, problem_class
 
 __all__ = [
     "EVALUATIONS",
@@ -116,6 +117,7 @@ __all__ = [
     "TERMINALS",
     "BatchArrays",
     "EvaluationData",
+    "Evaluator",
     "LinearSystem",
     "build_linear_system",
     "build_problem",
@@ -124,58 +126,39 @@ __all__ = [
     "check_regularizer",
 ]
 
-EVALUATIONS = ("lstdq", "brm", "brm-double")
-REGULARIZERS = ("none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
-TERMINALS = ("zero", "bootstrap")
-SCALES = ("mean", "sum")
-PSD_MODES = ("clip", "raise")
-_NEEDS_LAM = ("ridge", "lasso", "sqrt-lasso")
-
-
-# ----------------------------------------------------------------------------- validation
-def _check_choice(value, name: str, choices) -> str:
-    if not isinstance(value, str):
-        raise TypeError(f"{name} must be a string, one of {list(choices)}, got {type(value).__name__} {value!r}")
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
-    return value
-
-
-def check_gamma(gamma) -> float:
-    """Return ``gamma`` as a float in [0, 1); ``TypeError``/``ValueError`` otherwise."""
-    if isinstance(gamma, bool) or not isinstance(gamma, (numbers.Real, np.floating)):
-        raise TypeError(f"gamma must be a real number in [0, 1), got {type(gamma).__name__} {gamma!r}")
-    gamma = float(gamma)
-    if not 0.0 <= gamma < 1.0:
-        raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
-    return gamma
-
 
 def check_regularizer(regularizer, lam):
     """Validate a (regularizer, lam) pair; return ``(regularizer, lam_as_float_or_None)``.
 
     ``"ridge"``, ``"lasso"`` and ``"sqrt-lasso"`` need ``lam >= 0``; ``"none"`` and
-    ``"wsqrt-lasso"`` (SPICE weights, no hyper-parameter, ERRATA 8) refuse one.
+    ``"wsqrt-lasso"`` (SPICE weights, no hyper-parameter, docs/errata.md item 8) refuse one.
     """
-    _check_choice(regularizer, "regularizer", REGULARIZERS)
-    if regularizer in _NEEDS_LAM:
+    check_choice(regularizer, "regularizer", REGULARIZERS)
+    if regularizer in NEEDS_LAM:
         if lam is None:
             raise ValueError(f"lam is required for regularizer={regularizer!r} (a number >= 0), got None")
-        if isinstance(lam, bool) or not isinstance(lam, (numbers.Real, np.floating, np.integer)):
+        if isinstance(lam, (bool, np.bool_)) or not isinstance(lam, numbers.Real):
             raise TypeError(f"lam must be a real number >= 0, got {type(lam).__name__} {lam!r}")
         lam = float(lam)
         if not (np.isfinite(lam) and lam >= 0):
             raise ValueError(f"lam must be a finite number >= 0, got {lam!r}")
         return regularizer, lam
     if lam is not None:
-        why = "it has no hyper-parameter (SPICE weights, ERRATA 8)" if regularizer == "wsqrt-lasso" else "it is unregularized"
+        why = ("it has no hyper-parameter (SPICE weights, docs/errata.md item 8)" if regularizer == "wsqrt-lasso"
+               else "it is unregularized")
         raise ValueError(f"lam must be None for regularizer={regularizer!r} ({why}), got {lam!r}")
     return regularizer, None
 
 
 @dataclass(frozen=True, eq=False)
 class BatchArrays:
-    """Validated arrays of a batch of transitions (a duck-typed view of ``Transitions``)."""
+    """Validated arrays of a batch of transitions (read from a ``Transitions`` or a duck-typed object).
+
+    Attributes
+    ----------
+    next_state_sets : list of ndarray
+        ``[next_states]``, or ``[next_states, next_states2]`` for a double-sampled batch.
+    """
 
     states: np.ndarray
     actions: np.ndarray
@@ -200,52 +183,62 @@ class BatchArrays:
     def action_dim(self) -> int:
         return 1 if self.actions.ndim == 1 else self.actions.shape[1]
 
+    @property
+    def next_state_sets(self) -> list:
+        return [self.next_states] + ([] if self.next_states2 is None else [self.next_states2])
+
     @classmethod
     def from_transitions(cls, transitions) -> "BatchArrays":
-        """Read a ``cvxlspi.Transitions`` (or any object with the same attributes)."""
+        """Read a ``cvxlspi.Transitions``, or any object with the same attributes.
+
+        A duck-typed batch goes through the validation of :class:`~cvxlspi.transitions.Transitions`
+        (boolean flags, finite real arrays, integer discrete actions); missing ``terminated`` /
+        ``truncated`` mean False. An attribute ``discrete`` is honoured: ``discrete=True`` needs
+        integer actions, ``discrete=False`` reads integer actions as real numbers.
+        """
+        from cvxlspi.transitions import Transitions
+
         if isinstance(transitions, BatchArrays):
             return transitions
-        missing = [k for k in ("states", "actions", "rewards", "next_states") if not hasattr(transitions, k)]
-        if missing:
+        if not isinstance(transitions, Transitions):
+            transitions = _as_transitions(transitions, Transitions)
+        t = transitions
+        return cls(t.states, t.actions, t.rewards, t.next_states, t.terminated, t.truncated, t.next_states2,
+                   t.discrete, t.rewards2, t.terminated2)
+
+
+def _as_transitions(obj, Transitions):
+    """A duck-typed batch as a validated ``Transitions`` (named errors prefixed ``transitions.``)."""
+    missing = [k for k in ("states", "actions", "rewards", "next_states") if not hasattr(obj, k)]
+    if missing:
+        raise TypeError(
+            "transitions must be a cvxlspi.Transitions (attributes states, actions, rewards, next_states, "
+            f"terminated, truncated), got {type(obj).__name__} without {missing}"
+        )
+    actions = obj.actions
+    discrete = getattr(obj, "discrete", None)
+    if discrete is not None:
+        if not isinstance(discrete, (bool, np.bool_)):
+            raise TypeError(f"transitions.discrete must be a bool, got {type(discrete).__name__} {discrete!r}")
+        raw = np.asarray(actions)
+        if discrete and not (np.issubdtype(raw.dtype, np.integer) or raw.dtype == np.bool_):
             raise TypeError(
-                "transitions must be a cvxlspi.Transitions (attributes states, actions, rewards, next_states, "
-                f"terminated, truncated), got {type(transitions).__name__} without {missing}"
+                f"transitions.actions must be integer action indices when transitions.discrete is True, got "
+                f"dtype {raw.dtype}"
             )
-        S = check_matrix(transitions.states, "transitions.states", allow_empty=False)
-        n, ds = S.shape
-        raw = np.asarray(transitions.actions)
-        discrete = bool(getattr(transitions, "discrete", np.issubdtype(raw.dtype, np.integer)))
-        if discrete:
-            a = raw[:, 0] if raw.ndim == 2 and raw.shape[1] == 1 else raw
-            if a.ndim != 1 or a.shape[0] != n:
-                raise ValueError(f"transitions.actions must have shape ({n},) (discrete), got shape {raw.shape}")
-            A = a.astype(np.int64)
-        else:
-            A = check_matrix(raw, "transitions.actions", n_rows=n)
-        r = check_vector(transitions.rewards, "transitions.rewards", length=n)
-        S2 = check_matrix(transitions.next_states, "transitions.next_states", n_cols=ds, n_rows=n, cols_label="state_dim")
-
-        def flags(name):
-            v = getattr(transitions, name, None)
-            if v is None:
-                return np.zeros(n, dtype=bool)
-            v = np.asarray(v).astype(bool).reshape(-1)
-            if v.shape != (n,):
-                raise ValueError(f"transitions.{name} must have shape ({n},), got shape {np.shape(v)}")
-            return v
-
-        nxt2 = getattr(transitions, "next_states2", None)
-        r2 = getattr(transitions, "rewards2", None)
-        t2 = getattr(transitions, "terminated2", None)
-        if nxt2 is not None:
-            nxt2 = check_matrix(nxt2, "transitions.next_states2", n_cols=ds, n_rows=n, cols_label="state_dim")
-        elif r2 is not None or t2 is not None:
-            raise ValueError("transitions.rewards2/terminated2 need transitions.next_states2, got next_states2=None")
-        if r2 is not None:
-            r2 = check_vector(r2, "transitions.rewards2", length=n)
-        if t2 is not None:
-            t2 = flags("terminated2")
-        return cls(S, A, r, S2, flags("terminated"), flags("truncated"), nxt2, discrete, r2, t2)
+        if not discrete and np.issubdtype(raw.dtype, np.integer):
+            actions = raw.astype(np.float64)
+    n = np.shape(obj.states)[0] if np.ndim(obj.states) else 0
+    fields = {k: getattr(obj, k) for k in ("states", "rewards", "next_states")}
+    for k in ("terminated", "truncated"):
+        v = getattr(obj, k, None)
+        fields[k] = np.zeros(n, dtype=bool) if v is None else v
+    for k in ("next_states2", "rewards2", "terminated2"):
+        fields[k] = getattr(obj, k, None)
+    try:
+        return Transitions(actions=actions, **fields)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"transitions.{exc}") from None
 
 
 def check_basis_matches(basis, batch: BatchArrays) -> None:
@@ -325,24 +318,24 @@ class LinearSystem:
         return np.linalg.lstsq(self.A, self.b, rcond=None)[0]
 
 
-def make_problem(system: LinearSystem, regularizer: str = "none", lam=None) -> solvers.Problem:
+def make_problem(system: LinearSystem, regularizer: str = "none", lam=None, *,
+                 check_input: bool = True) -> solvers.Problem:
     """Wrap a :class:`LinearSystem` into the ``solvers`` problem of the chosen regularizer.
 
     ``"none"`` → :class:`solvers.LeastSquares`, ``"ridge"`` → :class:`solvers.Ridge`,
     ``"lasso"`` → :class:`solvers.Lasso`, ``"sqrt-lasso"`` → :class:`solvers.SqrtLasso`,
     ``"wsqrt-lasso"`` → :class:`solvers.WeightedSqrtLasso` with ``system.spice_weights``.
+    ``check_input=False`` skips the validation of ``(regularizer, lam)`` (for an inner loop
+    that validated them once).
     """
-    regularizer, lam = check_regularizer(regularizer, lam)
-    A, b = system.A, system.b
+    if check_input:
+        regularizer, lam = check_regularizer(regularizer, lam)
+    cls = problem_class(regularizer)
+    if regularizer == "wsqrt-lasso":
+        return cls(system.A, system.b, weights=system.spice_weights)
     if regularizer == "none":
-        return solvers.LeastSquares(A, b)
-    if regularizer == "ridge":
-        return solvers.Ridge(A, b, lam=lam)
-    if regularizer == "lasso":
-        return solvers.Lasso(A, b, lam=lam)
-    if regularizer == "sqrt-lasso":
-        return solvers.SqrtLasso(A, b, lam=lam)
-    return solvers.WeightedSqrtLasso(A, b, weights=system.spice_weights)
+        return cls(system.A, system.b)
+    return cls(system.A, system.b, lam=lam)
 
 
 class EvaluationData:
@@ -358,34 +351,44 @@ class EvaluationData:
     gamma : float in [0, 1)
     terminal : {"zero", "bootstrap"}, default "zero"
     scale : {"mean", "sum"}, default "mean"
+    check_input : bool, default True
+        False skips the validation of the arguments and of the basis against the batch
+        (``transitions`` must then be a :class:`BatchArrays`), for callers that did it.
 
     Attributes
     ----------
     Phi : ndarray (N, p)
         Features of the batch, computed once.
+    masks : list of ndarray (N,)
+        Per next-state set: 1.0 where the next state bootstraps, 0.0 for terminated
+        transitions when ``terminal="zero"``.
     mask : ndarray (N,)
-        1.0 where the next state bootstraps, 0.0 for terminated transitions when
-        ``terminal="zero"``.
+        ``masks[0]``.
     """
 
-    def __init__(self, transitions, basis, gamma, *, terminal: str = "zero", scale: str = "mean"):
-        self.batch = BatchArrays.from_transitions(transitions)
-        self.gamma = check_gamma(gamma)
-        self.terminal = _check_choice(terminal, "terminal", TERMINALS)
-        self.scale = _check_choice(scale, "scale", SCALES)
-        check_basis_matches(basis, self.batch)
+    def __init__(self, transitions, basis, gamma, *, terminal: str = "zero", scale: str = "mean",
+                 check_input: bool = True):
+        if check_input:
+            self.batch = BatchArrays.from_transitions(transitions)
+            self.gamma = check_gamma(gamma)
+            self.terminal = check_choice(terminal, "terminal", TERMINALS)
+            self.scale = check_choice(scale, "scale", SCALES)
+            check_basis_matches(basis, self.batch)
+        else:
+            self.batch, self.gamma, self.terminal, self.scale = transitions, float(gamma), terminal, scale
         self.basis = basis
         bt = self.batch
         self.Phi = np.ascontiguousarray(basis(bt.states, bt.actions))
         self.rewards = bt.rewards
-        self.mask = (~bt.terminated).astype(np.float64) if terminal == "zero" else np.ones(bt.n)
-        self._all_bootstrap = bool(self.mask.all())
+        zero = terminal == "zero"
+        self.mask = (~bt.terminated).astype(np.float64) if zero else np.ones(bt.n)
         # second sample (brm-double): its own reward and termination when recorded
         self.rewards2 = bt.rewards2 if bt.rewards2 is not None else bt.rewards
-        if bt.terminated2 is not None:
-            self.mask2 = (~bt.terminated2).astype(np.float64) if terminal == "zero" else np.ones(bt.n)
+        if bt.terminated2 is not None and zero:
+            mask2 = (~bt.terminated2).astype(np.float64)
         else:
-            self.mask2 = self.mask
+            mask2 = np.ones(bt.n) if bt.terminated2 is not None else self.mask
+        self.masks = [self.mask] + ([mask2] if bt.next_states2 is not None else [])
         self._sf = {}
         self._gram = None
         self._Phi_r = None
@@ -401,6 +404,11 @@ class EvaluationData:
     @property
     def has_second_sample(self) -> bool:
         return self.batch.next_states2 is not None
+
+    @property
+    def divisor(self) -> float:
+        """N for ``scale="mean"``, 1 for ``"sum"``."""
+        return float(self.n_samples) if self.scale == "mean" else 1.0
 
     def next_states(self, which: int = 1) -> np.ndarray:
         """The next states (``which=2``: the double sample)."""
@@ -419,25 +427,40 @@ class EvaluationData:
             self._sf[which] = np.ascontiguousarray(self.basis.state_factor(self.next_states(which)))
         return self._sf[which]
 
-    def next_features(self, next_actions, which: int = 1) -> np.ndarray:
-        r"""Masked :math:`\Phi'` with rows :math:`m_i\,\phi(s'_i, a'_i)`."""
-        S2 = self.next_states(which)
+    def check_next_actions(self, next_actions, which: int = 1) -> np.ndarray:
+        """Validated actions at next-state set ``which`` (a callable is applied to its states)."""
         if callable(next_actions):
-            next_actions = next_actions(S2)
+            next_actions = next_actions(self.next_states(which))
         if self.batch.discrete:
             a = np.asarray(next_actions)
             if a.ndim == 2 and a.shape[1] == 1:
                 a = a[:, 0]
             if a.shape != (self.n_samples,):
                 raise ValueError(f"next actions must have shape ({self.n_samples},), got shape {a.shape}")
+            return a
+        return check_matrix(next_actions, "next actions", n_rows=self.n_samples, n_cols=self.batch.action_dim,
+                            cols_label="action_dim")
+
+    def next_features(self, next_actions, which: int = 1, rows=None) -> np.ndarray:
+        r"""Masked :math:`\Phi'` with rows :math:`m_i\,\phi(s'_i, a'_i)` (only ``rows`` if given).
+
+        With ``rows`` (an index array), ``next_actions`` holds the actions of those rows and
+        is trusted (no validation): the incremental route of :class:`Evaluator`.
+        """
+        if rows is None:
+            a = self.check_next_actions(next_actions, which)
+            S2 = self.next_states(which)
         else:
-            a = check_matrix(next_actions, "next actions", n_rows=self.n_samples, n_cols=self.batch.action_dim,
-                             cols_label="action_dim")
+            a = next_actions
+            S2 = self.next_states(which)[rows]
         if hasattr(self.basis, "greedy_gain"):  # cheap direct evaluation (Quadratic)
             F = self.basis(S2, a)
         else:
-            F = self.next_state_factor(which) * self.basis.action_factor(a)
-        mask = self.mask if which == 1 else self.mask2
+            sf = self.next_state_factor(which)
+            F = (sf if rows is None else sf[rows]) * self.basis.action_factor(a)
+        mask = self.masks[which - 1]
+        if rows is not None:
+            mask = mask[rows]
         if not mask.all():
             F = F * mask[:, None]
         return F
@@ -447,9 +470,6 @@ class EvaluationData:
             self._gram = self.Phi.T @ self.Phi
             self._Phi_r = self.Phi.T @ self.rewards
         return self._gram, self._Phi_r
-
-    def _spice(self, A, rows):
-        return np.linalg.norm(A, axis=0) / np.sqrt(rows)
 
     def linear_system(self, next_actions, evaluation: str = "lstdq", next_actions2=None,
                       psd: str = "clip") -> LinearSystem:
@@ -470,77 +490,213 @@ class EvaluationData:
         -------
         LinearSystem
         """
-        _check_choice(evaluation, "evaluation", EVALUATIONS)
-        _check_choice(psd, "psd", PSD_MODES)
-        N = self.n_samples
-        g = self.gamma
-        div = float(N) if self.scale == "mean" else 1.0
-        if evaluation == "lstdq":
-            G, Pr = self._PhiT_Phi()
-            Fn = self.next_features(next_actions)
-            A = (G - g * (self.Phi.T @ Fn)) / div
-            b = Pr / div
-            return LinearSystem(A, b, evaluation, N, self.scale, self._spice(A, A.shape[0]))
-        if evaluation == "brm":
-            Fn = self.next_features(next_actions)
-            sq = np.sqrt(div)
-            A = (self.Phi - g * Fn) / sq
-            b = self.rewards / sq
-            return LinearSystem(A, b, evaluation, N, self.scale, self._spice(A, N))
-        # double sampling
-        if next_actions2 is None:
-            if not callable(next_actions):
-                raise ValueError(
-                    "next_actions2 is required for evaluation='brm-double' when next_actions is an array "
-                    "(or pass the policy as a callable)"
-                )
-            next_actions2 = next_actions
-        self.next_states(2)  # raises a clear error when missing
-        bt = self.batch
-        if bt.terminated2 is None and bt.terminated.any():
-            raise ValueError(
-                f"evaluation='brm-double' needs transitions.terminated2 (termination of the second sample) when "
-                f"any transition is terminated ({int(bt.terminated.sum())} of {N} are), got None: record it "
-                "(collect(..., double_sample=True) does) or use 'lstdq'/'brm'"
-            )
-        C1 = self.Phi - g * self.next_features(next_actions, 1)
-        C2 = self.Phi - g * self.next_features(next_actions2, 2)
-        r1, r2 = self.rewards, self.rewards2
-        M = 0.5 * (C1.T @ C2 + C2.T @ C1) / div
-        m = 0.5 * (C1.T @ r2 + C2.T @ r1) / div
-        kappa = float(r1 @ r2) / div
-        lam, V = np.linalg.eigh(0.5 * (M + M.T))
-        thr = max(float(np.abs(lam).max()), 1e-300) * M.shape[0] * np.finfo(float).eps * 10
-        n_clipped = 0
-        min_eig = float(lam.min())
-        if min_eig < -thr:
-            n_neg = int(np.sum(lam < -thr))
-            if psd == "raise":
-                raise ValueError(
-                    f"the double-sampled Gram matrix M is indefinite ({n_neg} negative eigenvalues, smallest "
-                    f"{min_eig:.3g}, largest {lam.max():.3g}); use more samples, a regularizer, evaluation='lstdq', "
-                    "or psd='clip'"
-                )
-            n_clipped += n_neg
-        pos = lam > thr
-        lam_p = np.where(pos, lam, 0.0)
-        Vm = V.T @ m
-        z = np.zeros_like(Vm)
-        z[pos] = Vm[pos] / np.sqrt(lam_p[pos])
-        delta = kappa - float(z @ z)
-        if delta < 0:
-            n_clipped += 1
-            delta = 0.0
-        A = np.vstack([np.sqrt(lam_p)[:, None] * V.T, np.zeros((1, V.shape[0]))])
-        b = np.concatenate([z, [np.sqrt(delta)]])
-        # SPICE analogue: ||a_i|| = sqrt(M_ii) (clipped), divided by sqrt(N) as for "brm"
-        return LinearSystem(A, b, evaluation, N, self.scale, self._spice(A, N), n_clipped, min_eig)
+        check_choice(evaluation, "evaluation", EVALUATIONS)
+        check_choice(psd, "psd", PSD_MODES)
+        actions = [next_actions]
+        if evaluation == "brm-double":
+            if next_actions2 is None:
+                if not callable(next_actions):
+                    raise ValueError(
+                        "next_actions2 is required for evaluation='brm-double' when next_actions is an array "
+                        "(or pass the policy as a callable)"
+                    )
+                next_actions2 = next_actions
+            actions.append(next_actions2)
+        ev = Evaluator(self, evaluation, psd=psd, incremental=False)
+        return ev.system([self.check_next_actions(a, j + 1) for j, a in enumerate(actions)])
 
     def problem(self, next_actions, evaluation: str = "lstdq", regularizer: str = "none", lam=None,
                 next_actions2=None, psd: str = "clip") -> solvers.Problem:
         """The ``solvers`` problem of one evaluation step (:meth:`linear_system` + :func:`make_problem`)."""
         check_regularizer(regularizer, lam)
         return make_problem(self.linear_system(next_actions, evaluation, next_actions2, psd), regularizer, lam)
+
+
+def _spice(A, rows) -> np.ndarray:
+    return np.linalg.norm(A, axis=0) / np.sqrt(rows)
+
+
+def _changed_rows(new, old) -> np.ndarray:
+    """Indices of the rows where two action arrays differ (exact comparison)."""
+    d = new != old
+    return np.flatnonzero(d.any(axis=1) if d.ndim == 2 else d)
+
+
+class Evaluator:
+    r"""The linear system of each policy-evaluation step, updated over the rows that changed.
+
+    Policy iteration evaluates a new policy at every step, but only the rows of
+    :math:`\Phi'` whose greedy next action changed differ from the last step. The evaluator
+    keeps the per-batch statistics and replaces those rows only:
+
+    - ``"lstdq"``: :math:`T = \Phi^\top\Phi'`, updated by :math:`\Phi_R^\top(\Phi'_{R,new} - \Phi'_{R,old})`
+      (:math:`\Phi^\top\Phi` and :math:`\Phi^\top r` never change);
+    - ``"brm"``: the rows of :math:`C = \Phi - \gamma\Phi'`, and the column norms of C through
+      :math:`\mathrm{diag}(C^\top C)` (the SPICE weights);
+    - ``"brm-double"``: :math:`C_1^\top C_2`, :math:`C_1^\top r_2` and :math:`C_2^\top r_1`, updated over
+      the union of the changed rows of both sets.
+
+    When more than ``rebuild_share`` of the rows changed, a fresh build is cheaper and is done
+    instead (it also resets round-off accumulated by the updates).
+
+    Parameters
+    ----------
+    data : EvaluationData
+    evaluation : {"lstdq", "brm", "brm-double"}
+    psd : {"clip", "raise"}, default "clip"
+    incremental : bool, default True
+        False rebuilds the system from scratch at every call (the reference route).
+    rebuild_share : float in [0, 1], default 0.5
+
+    Attributes
+    ----------
+    rows_updated : float
+        Share of the rows of Φ′ recomputed by the last :meth:`system` call (1.0 for a fresh build).
+    """
+
+    def __init__(self, data: EvaluationData, evaluation: str, *, psd: str = "clip", incremental: bool = True,
+                 rebuild_share: float = 0.5):
+        self.data = data
+        self.evaluation = evaluation
+        self.psd = psd
+        self.incremental = bool(incremental)
+        self.rebuild_share = float(rebuild_share)
+        self.n_sets = 2 if evaluation == "brm-double" else 1
+        if self.n_sets == 2:
+            data.next_states(2)  # a clear error when the second sample is missing
+            bt = data.batch
+            if bt.terminated2 is None and bt.terminated.any():
+                raise ValueError(
+                    f"evaluation='brm-double' needs transitions.terminated2 (termination of the second sample) "
+                    f"when any transition is terminated ({int(bt.terminated.sum())} of {bt.n} are), got None: "
+                    "record it (collect(..., double_sample=True) does) or use 'lstdq'/'brm'"
+                )
+        self._actions = None  # last actions per next-state set
+        self._F = None  # last masked Φ' per set
+        self._stats = None
+        self.rows_updated = 1.0
+
+    # -- one evaluation step
+    def system(self, next_actions) -> LinearSystem:
+        """The system of the policy whose actions at the next-state sets are ``next_actions``.
+
+        Parameters
+        ----------
+        next_actions : list of ndarray
+            One array per next-state set (``[a1]``, or ``[a1, a2]`` for ``"brm-double"``),
+            already validated (:meth:`EvaluationData.next_features` shapes).
+        """
+        if len(next_actions) != self.n_sets:
+            raise ValueError(f"next_actions must hold {self.n_sets} action array(s) for evaluation="
+                             f"{self.evaluation!r}, got {len(next_actions)}")
+        rows = None
+        if self.incremental and self._actions is not None:
+            rows = [_changed_rows(a, old) for a, old in zip(next_actions, self._actions)]
+            n = self.data.n_samples
+            if max(r.size for r in rows) > self.rebuild_share * n:
+                rows = None
+        if rows is None:
+            self._build(next_actions)
+            self.rows_updated = 1.0
+        else:
+            self._update(next_actions, rows)
+            self.rows_updated = float(np.union1d(*rows).size if len(rows) == 2 else rows[0].size) / self.data.n_samples
+        if self.incremental:
+            self._actions = [np.array(a, copy=True) for a in next_actions]
+        return self._system()
+
+    def _build(self, next_actions):
+        d, g = self.data, self.data.gamma
+        F = [d.next_features(a, j + 1) for j, a in enumerate(next_actions)]
+        if self.evaluation == "lstdq":
+            self._stats = {"T": d.Phi.T @ F[0]}
+        elif self.evaluation == "brm":
+            C = d.Phi - g * F[0]
+            self._stats = {"C": C, "colsq": np.einsum("ij,ij->j", C, C)}
+        else:
+            C1, C2 = d.Phi - g * F[0], d.Phi - g * F[1]
+            self._stats = {"C1": C1, "C2": C2, "C12": C1.T @ C2, "m1": C1.T @ d.rewards2, "m2": C2.T @ d.rewards}
+        self._F = F if self.incremental else None
+
+    def _update(self, next_actions, rows):
+        d, g, st = self.data, self.data.gamma, self._stats
+        new = [d.next_features(a[r], j + 1, rows=r) if r.size else None
+               for j, (a, r) in enumerate(zip(next_actions, rows))]
+        if self.evaluation == "lstdq":
+            r = rows[0]
+            if r.size:
+                st["T"] += d.Phi[r].T @ (new[0] - self._F[0][r])
+        elif self.evaluation == "brm":
+            r = rows[0]
+            if r.size:
+                C_new = d.Phi[r] - g * new[0]
+                C_old = st["C"][r]
+                st["colsq"] += np.einsum("ij,ij->j", C_new, C_new) - np.einsum("ij,ij->j", C_old, C_old)
+                st["C"][r] = C_new
+        else:
+            # the union of the changed rows of both sets: a row of C1ᵀC2 moves if either factor moves
+            u = np.union1d(rows[0], rows[1])
+            if u.size:
+                for j, r in enumerate(rows):
+                    if r.size:
+                        self._F[j][r] = new[j]
+                C1o, C2o = st["C1"][u], st["C2"][u]
+                C1n, C2n = d.Phi[u] - g * self._F[0][u], d.Phi[u] - g * self._F[1][u]
+                st["C12"] += C1n.T @ C2n - C1o.T @ C2o
+                st["m1"] += (C1n - C1o).T @ d.rewards2[u]
+                st["m2"] += (C2n - C2o).T @ d.rewards[u]
+                st["C1"][u], st["C2"][u] = C1n, C2n
+            return
+        for j, r in enumerate(rows):
+            if r.size:
+                self._F[j][r] = new[j]
+
+    def _system(self) -> LinearSystem:
+        d, g, st = self.data, self.data.gamma, self._stats
+        N, div = d.n_samples, d.divisor
+        if self.evaluation == "lstdq":
+            G, Pr = d._PhiT_Phi()
+            A = (G - g * st["T"]) / div
+            return LinearSystem(A, Pr / div, "lstdq", N, d.scale, _spice(A, A.shape[0]))
+        if self.evaluation == "brm":
+            sq = np.sqrt(div)
+            A = st["C"] / sq
+            spice = np.sqrt(np.maximum(st["colsq"], 0.0) / div) / np.sqrt(N)
+            return LinearSystem(A, d.rewards / sq, "brm", N, d.scale, spice)
+        M = 0.5 * (st["C12"] + st["C12"].T) / div
+        m = 0.5 * (st["m1"] + st["m2"]) / div
+        kappa = float(d.rewards @ d.rewards2) / div
+        return _double_sampled_system(M, m, kappa, N, d.scale, self.psd)
+
+
+def _double_sampled_system(M, m, kappa, N, scale, psd) -> LinearSystem:
+    r"""The exact factor :math:`(A, b)` of :math:`w^\top Mw - 2m^\top w + \kappa` (module notes)."""
+    lam, V = np.linalg.eigh(0.5 * (M + M.T))
+    thr = max(float(np.abs(lam).max()), 1e-300) * M.shape[0] * np.finfo(float).eps * 10
+    n_clipped = 0
+    min_eig = float(lam.min())
+    if min_eig < -thr:
+        n_neg = int(np.sum(lam < -thr))
+        if psd == "raise":
+            raise ValueError(
+                f"the double-sampled Gram matrix M is indefinite ({n_neg} negative eigenvalues, smallest "
+                f"{min_eig:.3g}, largest {lam.max():.3g}); use more samples, a regularizer, evaluation='lstdq', "
+                "or psd='clip'"
+            )
+        n_clipped += n_neg
+    pos = lam > thr
+    lam_p = np.where(pos, lam, 0.0)
+    Vm = V.T @ m
+    z = np.zeros_like(Vm)
+    z[pos] = Vm[pos] / np.sqrt(lam_p[pos])
+    delta = kappa - float(z @ z)
+    if delta < 0:
+        n_clipped += 1
+        delta = 0.0
+    A = np.vstack([np.sqrt(lam_p)[:, None] * V.T, np.zeros((1, V.shape[0]))])
+    b = np.concatenate([z, [np.sqrt(delta)]])
+    # SPICE analogue: ||a_i|| = sqrt(M_ii) (clipped), divided by sqrt(N) as for "brm"
+    return LinearSystem(A, b, "brm-double", N, scale, _spice(A, N), n_clipped, min_eig)
 
 
 def _prepare(transitions, basis, policy_or_next_actions, gamma, evaluation, terminal, scale):
@@ -555,7 +711,7 @@ def _prepare(transitions, basis, policy_or_next_actions, gamma, evaluation, term
 def build_linear_system(transitions, basis, policy_or_next_actions, gamma, evaluation: str = "lstdq", *,
                         terminal: str = "zero", scale: str = "mean", psd: str = "clip") -> LinearSystem:
     """The raw pair (A, b) of one policy-evaluation step; see :func:`build_problem`."""
-    _check_choice(evaluation, "evaluation", EVALUATIONS)
+    check_choice(evaluation, "evaluation", EVALUATIONS)
     data, p, a2 = _prepare(transitions, basis, policy_or_next_actions, gamma, evaluation, terminal, scale)
     return data.linear_system(p, evaluation, a2, psd)
 

@@ -15,7 +15,7 @@ Four routes, chosen by ``method``:
     :math:`K = H_{aa}^{-1}H_{as}` from the fitted weights (thesis eq. 6.5 in 1-D,
     :math:`L = w_4 / (2w_3)`). If :math:`H_{aa}` is not negative definite the greedy step is
     undefined and :class:`GreedyStepUndefined` is raised — never a silent fallback to a grid
-    (ERRATA item 24).
+    (docs/errata.md item 24).
 ``"naive"``
     Reference implementation that builds every feature vector :math:`\phi(s_i, a_j)` (in
     chunks) and takes the argmax; same answer as ``"grid"``/``"discrete"``, used by the
@@ -35,8 +35,9 @@ import numbers
 
 import numpy as np
 
-from cvxlspi._validation import check_int, check_matrix, check_vector
+from cvxlspi._validation import check_choice, check_int, check_matrix, check_vector
 from cvxlspi.bases import GreedyStepUndefined  # defined where it is raised; re-exported here
+from cvxlspi.vocabulary import GREEDY_METHODS
 
 __all__ = [
     "GreedyStep",
@@ -47,7 +48,7 @@ __all__ = [
     "DEFAULT_GRID",
 ]
 
-METHODS = ("auto", "discrete", "grid", "closed-form", "naive")
+METHODS = GREEDY_METHODS
 #: the thesis' action grid (§6.1.2): 201 points in [-3, 3]
 DEFAULT_GRID = dict(low=-3.0, high=3.0, n=201)
 #: product grids larger than this are refused (pass an explicit grid instead)
@@ -130,10 +131,7 @@ class GreedyStep:
     """
 
     def __init__(self, basis, actions=None, method: str = "auto"):
-        if not isinstance(method, str):
-            raise TypeError(f"method must be a string, one of {list(METHODS)}, got {type(method).__name__} {method!r}")
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+        check_choice(method, "method", METHODS)
         self.basis = basis
         discrete = bool(getattr(basis, "discrete", False))
         if method == "auto":
@@ -291,7 +289,7 @@ def greedy_actions(basis, w, states, actions=None, method: str = "auto") -> np.n
     Raises
     ------
     GreedyStepUndefined
-        Quadratic basis whose action block is not negative definite (ERRATA item 24).
+        Quadratic basis whose action block is not negative definite (docs/errata.md item 24).
     ValueError
         Unknown ``method`` or candidates that do not fit the basis.
 

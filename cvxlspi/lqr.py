@@ -16,7 +16,7 @@ Naming: the thesis (Ch. 5) calls the weights :math:`Z_1, Z_2` and the gain
 
 Everything is computed with python-control (:func:`control.dlyap`,
 :func:`control.dare`) on the :math:`\\sqrt\\gamma`-scaled system, following the
-recipe at the end of ``ERRATA.md`` (items 18-22).  This module is pure linear
+recipe at the end of ``docs/errata.md`` (items 18-22).  This module is pure linear
 algebra: it does not import gymnasium (see :mod:`cvxlspi.envs.lqr_env` for the
 environment).
 """
@@ -46,7 +46,7 @@ _GAP_RTOL = 1e-9
 class InfiniteValueError(ValueError):
     """The discounted value of a linear policy is infinite.
 
-    Raised when :math:`\\rho(\\sqrt\\gamma(A - BK)) \\ge 1` (ERRATA item 22).  The
+    Raised when :math:`\\rho(\\sqrt\\gamma(A - BK)) \\ge 1` (docs/errata.md item 22).  The
     attribute ``spectral_radius`` holds that discounted spectral radius.
     """
 
@@ -92,7 +92,7 @@ class PolicyValue:
 class QFunction:
     """Q-function of a linear policy as a quadratic form in :math:`z = [s; a]`.
 
-    :math:`Q(s, a) = -(z^\\top H z + c)` with (thesis 5.24, ERRATA item 19)
+    :math:`Q(s, a) = -(z^\\top H z + c)` with (thesis 5.24, docs/errata.md item 19)
 
     .. math::
 
@@ -381,11 +381,11 @@ class LQR:
     Policies are linear, :math:`a = -K s` (thesis (5.4) with :math:`L = K`).  The
     value of ``K`` is finite iff :math:`\\rho(\\sqrt\\gamma (A-BK)) < 1`; closed-loop
     stability :math:`\\rho(A - BK) < 1` is a different (stronger) condition
-    (ERRATA item 22), reported by :meth:`is_stable`.
+    (docs/errata.md item 22), reported by :meth:`is_stable`.
 
     References
     ----------
-    Thesis Sec. 5.1, eqs. (5.1)-(5.32); ERRATA items 18-22.
+    Thesis Sec. 5.1, eqs. (5.1)-(5.32); docs/errata.md items 18-22.
     G. Hewer, "An iterative technique for the computation of the steady state
     gains for the discrete optimal regulator", IEEE TAC 16(4), 1971.
 
@@ -464,7 +464,7 @@ class LQR:
         """The 1-D example of thesis Sec. 6.1.
 
         :math:`s' = 0.9 s + a + w`, :math:`\\operatorname{Var} w = 0.01`,
-        :math:`\\gamma = 0.99`, :math:`Q = R = 1` (ERRATA item 23).
+        :math:`\\gamma = 0.99`, :math:`Q = R = 1` (docs/errata.md item 23).
         """
         return cls(0.9, 1.0, 1.0, 1.0, gamma=0.99, noise_cov=0.01)
 
@@ -522,7 +522,7 @@ class LQR:
     def finite_value(self, K) -> bool:
         """Whether the discounted value of ``K`` is finite, :math:`\\rho(\\sqrt\\gamma(A-BK)) < 1`.
 
-        Weaker than :meth:`is_stable` (ERRATA item 22).
+        Weaker than :meth:`is_stable` (docs/errata.md item 22).
         """
         return self.spectral_radius(K, discounted=True) < 1.0
 
@@ -547,7 +547,7 @@ class LQR:
 
         Notes
         -----
-        Solves (thesis 5.20-5.21, ERRATA item 18)
+        Solves (thesis 5.20-5.21, docs/errata.md item 18)
 
         .. math::
 
@@ -593,7 +593,7 @@ class LQR:
 
         Notes
         -----
-        ERRATA item 19: the reward enters with a minus sign and
+        docs/errata.md item 19: the reward enters with a minus sign and
         :math:`+\\gamma\\mathbb E[V(s')]` outside the bracket; (5.24) itself is right.
         """
         v = self.policy_value(K)
@@ -614,7 +614,7 @@ class LQR:
 
             K^+ = \\gamma (R + \\gamma B^\\top P_K B)^{-1} B^\\top P_K A
 
-        (thesis 5.31 corrected: the printed formula has :math:`Z_2` twice, ERRATA
+        (thesis 5.31 corrected: the printed formula has :math:`Z_2` twice, docs/errata.md
         item 20).
 
         Raises
@@ -691,10 +691,10 @@ class LQR:
     def optimal_gain(self) -> np.ndarray:
         """Optimal gain :math:`K^* = \\gamma (R + \\gamma B^\\top P^* B)^{-1} B^\\top P^* A`.
 
-        :math:`P^*` solves the discounted DARE (thesis 5.32, ERRATA item 21),
+        :math:`P^*` solves the discounted DARE (thesis 5.32, docs/errata.md item 21),
         i.e. the standard DARE of :math:`(\\sqrt\\gamma A, \\sqrt\\gamma B, Q, R)`.
         The optimal closed loop can be unstable although its value is finite
-        (ERRATA item 22).
+        (docs/errata.md item 22).
         """
         return np.array(self.optimal_value().K)
 

@@ -180,7 +180,7 @@ class LinearPolicy(Policy):
     ----------
     K : array_like of shape (action_dim, state_dim), or a scalar for 1-D systems
         The thesis calls it L (:math:`a = -Ls`).  ``LinearPolicy(0)`` on a 1-D system is
-        the zero-action start of ERRATA item 24; for an n-D system pass
+        the zero-action start of docs/errata.md item 24; for an n-D system pass
         ``np.zeros((action_dim, state_dim))``.
     """
 

@@ -9,9 +9,14 @@ where the loss is the LSTD-Q fixed-point residual (``evaluation="lstdq"``, LSPI)
 Bellman residual (``"brm"``, BRPI) or its double-sampled unbiased version (``"brm-double"``)
 — see :mod:`cvxlspi.evaluation` — and the greedy step is :mod:`cvxlspi.greedy`.
 
+:meth:`LSPI.fit` is a short loop over three parts: an :class:`~cvxlspi.evaluation.Evaluator`
+(the linear system of the current policy, updated over the rows whose next action changed),
+an :class:`Improver` (the greedy step on the batch's next-state sets) and a :class:`StopRule`
+(change metrics, one cycle detector, the stop criteria).
+
 References
 ----------
-Thesis §3.3 (eq. 3.27–3.28), §4.4, §6; ERRATA items 1–5, 24, 26. Lagoudakis & Parr,
+Thesis §3.3 (eq. 3.27–3.28), §4.4, §6; docs/errata.md items 1–5, 24, 26. Lagoudakis & Parr,
 "Least-squares policy iteration", JMLR 4 (2003).
 """
 
@@ -31,30 +36,39 @@ import numpy as np
 
 import solvers
 
-from cvxlspi import bases as _bases
+from cvxlspi._validation import check_choice, check_gamma, check_int, check_real
+from cvxlspi.bases import Basis, basis_from_dict, basis_to_dict
 from cvxlspi.evaluation import (
-    EVALUATIONS,
-    PSD_MODES,
-    SCALES,
-    TERMINALS,
     BatchArrays,
     EvaluationData,
-    _check_choice,
+    Evaluator,
     check_basis_matches,
-    check_gamma,
     check_regularizer,
     make_problem,
 )
-from cvxlspi.greedy import METHODS as GREEDY_METHODS
 from cvxlspi.greedy import GreedyStep, GreedyStepUndefined
-from cvxlspi.policies import GreedyPolicy, Policy, RandomPolicy
+from cvxlspi.policies import GreedyPolicy, RandomPolicy
+from cvxlspi.vocabulary import (
+    EVALUATIONS,
+    GREEDY_METHODS,
+    ON_CYCLE,
+    PSD_MODES,
+    SCALES,
+    STOP_REASONS,
+    TERMINALS,
+    default_solver,
+    problem_kind,
+)
 
-__all__ = ["LSPI", "IterationRecord", "ConvergenceWarning", "NotFittedError"]
+__all__ = ["LSPI", "IterationRecord", "BatchPolicy", "Improver", "StopRule", "ConvergenceWarning",
+           "NotFittedError"]
 
 ConvergenceWarning = solvers.ConvergenceWarning
-ON_CYCLE = ("stop", "continue")
-STOP_REASONS = ("policy-stable", "weights-stable", "cycle", "max_iter", "solver-failure")
 _OPTIMAL = ("optimal", "optimal_inaccurate")
+#: format version written by :meth:`LSPI.to_dict`
+FORMAT_VERSION = 1
+#: nesting depth of a saved model beyond which loading refuses it (a real model needs < 10)
+MAX_DEPTH = 32
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -93,6 +107,11 @@ class IterationRecord:
         Period of a detected policy cycle (chattering), e.g. 2 for π_k = π_{k−2}.
     n_clipped : int
         ``"brm-double"``: eigenvalues of the double-sampled Gram clipped to 0.
+    lam : float or None
+        The regularization parameter of this evaluation step (None for "none"/"wsqrt-lasso").
+    rows_updated : float
+        Share of the rows of Φ′ recomputed for this step (1.0: a fresh build; less: the
+        incremental update of :class:`~cvxlspi.evaluation.Evaluator`).
     stop_reason : str or None
         Set on the last record only: the criterion that stopped the iteration, one of
         ``"policy-stable"``, ``"weights-stable"``, ``"cycle"``, ``"max_iter"``,
@@ -115,6 +134,8 @@ class IterationRecord:
     gain: np.ndarray | None = None
     cycle: int | None = None
     n_clipped: int = 0
+    lam: float | None = None
+    rows_updated: float = 1.0
     stop_reason: str | None = None
 
     def to_dict(self) -> dict:
@@ -137,6 +158,8 @@ class IterationRecord:
         missing = [k for k in required if k not in r]
         if unknown or missing:
             raise ValueError(f"malformed history record (unknown keys {unknown}, missing keys {missing})")
+        if r.get("lam") is not None:
+            r = {**r, "lam": _float_from_json(r["lam"])}
         try:
             return cls(**{**r, "weights": _floats_from_json(r["weights"], "history weights"),
                           "gain": None if r.get("gain") is None else _floats_from_json(r["gain"], "history gain"),
@@ -184,46 +207,52 @@ def _floats_from_json(x, name):
     return out
 
 
-# ------------------------------------------------------------------- basis (de)serialisation
-def basis_to_dict(basis) -> dict:
-    """A JSON-able description of a basis (known classes of :mod:`cvxlspi.bases`), fitted state included."""
-    if isinstance(basis, _bases.ActionBlocks):
-        return {"type": "ActionBlocks", "n_actions": basis.n_actions, "state_basis": basis_to_dict(basis.state_basis)}
-    dims = basis._dims() if hasattr(basis, "_dims") else None
-    ds, da = (None, None) if dims is None else dims
-    if isinstance(basis, _bases.Quadratic):
-        return {"type": "Quadratic", "state_dim": basis._state_dim_arg, "action_dim": basis._action_dim_arg,
-                "constant": basis.constant}
-    if isinstance(basis, _bases.Polynomial):
-        return {"type": "Polynomial", "degree": basis.degree, "constant": basis.constant, "state_dim": ds,
-                "action_dim": da}
-    if isinstance(basis, _bases.GaussianRBF):
-        return {"type": "GaussianRBF", "centers": basis.centers.tolist(), "width": basis.width.tolist(),
-                "constant": basis.constant, "state_dim": ds, "action_dim": da}
-    if isinstance(basis, _bases.Laplace):
-        L = basis._L()
-        return {"type": "Laplace", "M": basis.M, "bounds": None if L is None else np.asarray(L).tolist(),
-                "constant": basis.constant, "state_dim": ds, "action_dim": da}
-    raise TypeError(f"cannot serialise a basis of type {type(basis).__name__} (known: Quadratic, Polynomial, "
-                    "GaussianRBF, Laplace, ActionBlocks)")
+
+def _json_float(x):
+    """Finite floats as numbers; nan/inf/-inf as the strings 'nan'/'inf'/'-inf' (strict JSON)."""
+    x = float(x)
+    return x if np.isfinite(x) else repr(x)
 
 
-def basis_from_dict(d: dict):
-    """Inverse of :func:`basis_to_dict`."""
-    kind = d.get("type")
-    if kind == "ActionBlocks":
-        return _bases.ActionBlocks(basis_from_dict(d["state_basis"]), d["n_actions"])
-    if kind == "Quadratic":
-        return _bases.Quadratic(d["state_dim"], d["action_dim"], constant=d["constant"])
-    if kind == "Polynomial":
-        return _bases.Polynomial(d["degree"], d["constant"], state_dim=d["state_dim"], action_dim=d["action_dim"])
-    if kind == "GaussianRBF":
-        return _bases.GaussianRBF(np.asarray(d["centers"]), np.asarray(d["width"]), d["constant"],
-                                  state_dim=d["state_dim"], action_dim=d["action_dim"])
-    if kind == "Laplace":
-        return _bases.Laplace(d["M"], None if d["bounds"] is None else np.asarray(d["bounds"]), d["constant"],
-                              state_dim=d["state_dim"], action_dim=d["action_dim"])
-    raise ValueError(f"unknown basis type {kind!r} in the saved model")
+def _json_floats(a):
+    """A float array as nested lists with non-finite entries encoded by :func:`_json_float`."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 0:
+        return _json_float(a)
+    return [_json_floats(x) for x in a]
+
+
+def _float_from_json(x):
+    if isinstance(x, bool) or not isinstance(x, (numbers.Real, str)):
+        raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
+    if isinstance(x, str) and x not in ("nan", "inf", "-inf"):
+        raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
+    return float(x)
+
+
+def _floats_from_json(x, name):
+    def conv(v):
+        if isinstance(v, list):
+            return [conv(u) for u in v]
+        return _float_from_json(v)
+    if not isinstance(x, list):
+        raise ValueError(f"{name} must be a list of numbers, got {type(x).__name__}")
+    try:
+        out = np.asarray(conv(x), dtype=np.float64)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
+    return out
+
+
+def _check_depth(obj, limit: int = MAX_DEPTH) -> None:
+    """Refuse containers nested deeper than ``limit`` (walked without recursion)."""
+    stack = [(obj, 0)]
+    while stack:
+        x, depth = stack.pop()
+        if isinstance(x, (dict, list)):
+            if depth >= limit:
+                raise ValueError(f"saved model is nested deeper than {limit} levels; it is not a cvxlspi.LSPI model")
+            stack.extend((v, depth + 1) for v in (x.values() if isinstance(x, dict) else x))
 
 
 def _basis_from_saved(d, where: str):
@@ -231,14 +260,134 @@ def _basis_from_saved(d, where: str):
         raise ValueError(f"saved model: {where} must be a dict describing a basis, got {type(d).__name__}")
     try:
         return basis_from_dict(d)
-    except KeyError as exc:
-        raise ValueError(f"saved model: {where} (type {d.get('type')!r}) lacks the key {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"saved model: {where} is malformed: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"saved model: {where} {str(exc).replace('basis description ', '', 1)}") from None
 
 
-def _signature(idx: np.ndarray) -> str:
-    return hashlib.sha1(np.ascontiguousarray(idx).view(np.uint8)).hexdigest()
+# ------------------------------------------------------------------- the parts of the loop
+@dataclass(frozen=True, eq=False)
+class BatchPolicy:
+    """A policy as policy iteration sees it: its actions on each next-state set of the batch.
+
+    Attributes
+    ----------
+    actions : list of ndarray
+        One array per next-state set (``[a1]``, or ``[a1, a2]`` for a double-sampled batch).
+    indices : list of ndarray or None
+        Candidate indices of the actions (discrete and grid greedy steps).
+    gain : ndarray or None
+        K of :math:`a = -Ks` (closed-form greedy step).
+    """
+
+    actions: list
+    indices: list | None = None
+    gain: np.ndarray | None = None
+
+    @property
+    def signature(self):
+        """What identifies the policy on the batch: a digest of the indices, or the gain."""
+        if self.indices is not None:
+            return hashlib.sha1(np.ascontiguousarray(np.concatenate(self.indices)).view(np.uint8)).hexdigest()
+        return self.gain
+
+
+class Improver:
+    """The greedy step on the batch's next-state sets: weights → :class:`BatchPolicy`.
+
+    Parameters
+    ----------
+    step : GreedyStep
+    data : EvaluationData
+        Gives the next-state sets and their cached state factors.
+    n_sets : int
+        1, or 2 for a double-sampled evaluation.
+    """
+
+    def __init__(self, step: GreedyStep, data: EvaluationData, n_sets: int):
+        self.step, self.data, self.n_sets = step, data, n_sets
+
+    def __call__(self, w) -> BatchPolicy:
+        sets = [self.data.next_states(j) for j in range(1, self.n_sets + 1)]
+        if self.step.method == "closed-form":
+            gain = self.step.gain(w)
+            return BatchPolicy([-S @ gain.T for S in sets], gain=gain)
+        idx = [self.step.indices(w, S, state_factor=self.data.next_state_factor(j + 1)) for j, S in enumerate(sets)]
+        return BatchPolicy([self.step.candidates[i] for i in idx], indices=idx)
+
+
+@dataclass(frozen=True)
+class Change:
+    """How the policy moved in one step (see :class:`IterationRecord`)."""
+
+    changed: float
+    action_change: float
+    cycle: int | None
+    reason: str | None
+
+
+class StopRule:
+    """Change metrics, cycle detection and the stop criteria of policy iteration.
+
+    Parameters
+    ----------
+    tol : float
+        Relative tolerance of continuous actions and of gains (see :class:`LSPI`).
+    weight_tol : float or None
+        Stop when ``‖w_k − w_{k−1}‖ ≤ weight_tol · ‖w_k‖``; None: no weight criterion.
+    on_cycle : {"stop", "continue"}
+    discrete : bool
+        Discrete actions are compared exactly.
+    """
+
+    def __init__(self, tol: float, weight_tol: float | None, on_cycle: str, discrete: bool):
+        self.tol, self.weight_tol, self.on_cycle, self.discrete = tol, weight_tol, on_cycle, discrete
+        self.policies: list = []  # the improved policies, iteration k at index k − 1
+        self.cycle_detected = False
+
+    def _same(self, p: BatchPolicy, q: BatchPolicy) -> bool:
+        a, b = p.signature, q.signature
+        if isinstance(a, str) or isinstance(b, str):
+            return a == b
+        return float(np.linalg.norm(a - b)) <= self.tol * max(float(np.linalg.norm(a)), 1e-300)
+
+    def _action_diff(self, new, old):
+        if self.discrete:
+            return np.asarray(new) != np.asarray(old)
+        d = np.abs(np.asarray(new, dtype=float) - np.asarray(old, dtype=float))
+        scale = max(float(np.max(np.abs(old))) if np.size(old) else 0.0, 1e-300)
+        return (d > self.tol * scale).any(axis=1) if d.ndim == 2 else d > self.tol * scale
+
+    def __call__(self, k: int, new: BatchPolicy, old: BatchPolicy, weight_change: float) -> Change:
+        """Compare π_k (``new``) with π_{k−1} (``old``) and decide whether to stop."""
+        if new.indices is not None and old.indices is not None:
+            diffs = [i != j for i, j in zip(new.indices, old.indices)]
+        else:
+            diffs = [self._action_diff(b, a) for b, a in zip(new.actions, old.actions)]
+        diff = np.logical_or.reduce(diffs)
+        changed = float(np.mean(diff)) if np.size(diff) else 0.0
+        b1, a1 = np.asarray(new.actions[0], dtype=float), np.asarray(old.actions[0], dtype=float)
+        num = float(np.max(np.abs(b1 - a1))) if b1.size else 0.0
+        den = float(np.max(np.abs(a1))) if a1.size else 0.0
+        action_change = num / den if den > 0 else (0.0 if num == 0 else float("inf"))
+        # one cycle detector: the new policy equals a non-consecutive earlier one (chattering)
+        cycle = None
+        if changed > 0:
+            for j in range(len(self.policies) - 2, -1, -1):
+                if self._same(new, self.policies[j]):
+                    cycle = k - (j + 1)
+                    break
+        self.policies.append(new)
+        reason = None
+        if cycle is not None:
+            self.cycle_detected = True
+            if self.on_cycle == "stop":
+                reason = "cycle"
+        if reason is None:
+            if changed == 0.0:
+                reason = "policy-stable"
+            elif self.weight_tol is not None and k > 1 and weight_change <= self.weight_tol:
+                reason = "weights-stable"
+        return Change(changed, action_change, cycle, reason)
 
 
 # ------------------------------------------------------------------------------ estimator
@@ -261,9 +410,9 @@ class LSPI:
     lam : float, optional
         Needed by ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso".
         Its scale follows ``scale`` (default: per-sample means, see :mod:`cvxlspi.evaluation`).
-    solver : str or solvers.Solver, default "cd"
+    solver : str or solvers.Solver, default "auto"
         Any registered solver supporting the problem kind; ``"auto"`` picks ``"closed-form"``
-        for none/ridge and ``"cd"`` for the L1 kinds.
+        for none/ridge and ``"cd"`` for the L1 kinds, so naming a regularizer is enough.
     actions : array_like, optional
         Candidate actions of the greedy step (default: 201-point grid on [−3, 3] per action
         dimension for continuous bases; all actions for discrete ones; none for the closed
@@ -284,7 +433,7 @@ class LSPI:
         convergence there).
     policy0 : None, "random", Policy or callable, default None
         Initial policy π0 evaluated first. None: the zero action for continuous actions (so a
-        Quadratic basis on an LQR starts from K0 = 0, the thesis' L0 = 0, ERRATA 24) and action
+        Quadratic basis on an LQR starts from K0 = 0, the thesis' L0 = 0, docs/errata.md item 24) and action
         0 for discrete actions (the greedy policy of w = 0 under lowest-index tie breaking).
         ``"random"``: uniformly random discrete actions / N(0, 1) continuous actions drawn with
         ``seed`` — a one-sample (unbiased for LSTD-Q) evaluation of the random data policy.
@@ -318,7 +467,7 @@ class LSPI:
     ``"optimal_inaccurate"``.
 
     **The default configuration** (``evaluation="lstdq"``, ``regularizer="wsqrt-lasso"``,
-    ``solver="cd"``) is the issue's contract, but on the exact :class:`Quadratic` basis it
+    ``solver="auto"``, i.e. ``"cd"``) is the thesis' WL1 method, but on the exact :class:`Quadratic` basis it
     usually fails: the SPICE weights of the square p × p LSTD-Q system shrink the a² weight
     to 0, so the closed-form greedy step is undefined and :meth:`fit` raises
     :class:`~cvxlspi.greedy.GreedyStepUndefined`. With that basis use
@@ -358,7 +507,7 @@ class LSPI:
     True
     """
 
-    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="wsqrt-lasso", lam=None, solver="cd",
+    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="wsqrt-lasso", lam=None, solver="auto",
                  actions=None, max_iter=20, tol=1e-6, policy0=None, seed=None, terminal="zero",
                  solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop",
                  weight_tol=None):
@@ -415,28 +564,24 @@ class LSPI:
 
     # ------------------------------------------------------------------ validation
     def _validate(self):
-        if not isinstance(self.basis, _bases.Basis) and not (callable(self.basis) and hasattr(self.basis, "fit")):
+        if not isinstance(self.basis, Basis) and not (callable(self.basis) and hasattr(self.basis, "fit")):
             raise TypeError(f"basis must be a cvxlspi.bases.Basis, got {type(self.basis).__name__}")
         gamma = check_gamma(self.gamma)
-        _check_choice(self.evaluation, "evaluation", EVALUATIONS)
+        check_choice(self.evaluation, "evaluation", EVALUATIONS)
         regularizer, lam = check_regularizer(self.regularizer, self.lam)
-        _check_choice(self.terminal, "terminal", TERMINALS)
-        _check_choice(self.scale, "scale", SCALES)
-        _check_choice(self.psd, "psd", PSD_MODES)
-        _check_choice(self.on_cycle, "on_cycle", ON_CYCLE)
-        _check_choice(self.greedy, "greedy", GREEDY_METHODS)
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, numbers.Integral):
+        check_choice(self.terminal, "terminal", TERMINALS)
+        check_choice(self.scale, "scale", SCALES)
+        check_choice(self.psd, "psd", PSD_MODES)
+        check_choice(self.on_cycle, "on_cycle", ON_CYCLE)
+        check_choice(self.greedy, "greedy", GREEDY_METHODS)
+        if isinstance(self.max_iter, (bool, np.bool_)) or not isinstance(self.max_iter, numbers.Integral):
             raise TypeError(f"max_iter must be an int >= 1, got {type(self.max_iter).__name__} {self.max_iter!r}")
-        if self.max_iter < 1:
-            raise ValueError(f"max_iter must be an int >= 1, got {self.max_iter}")
-        for name in ("tol", "weight_tol"):
-            v = getattr(self, name)
-            if v is None and name == "weight_tol":
-                continue
-            if isinstance(v, bool) or not isinstance(v, numbers.Real):
-                raise TypeError(f"{name} must be a real number >= 0, got {type(v).__name__} {v!r}")
-            if not (v >= 0 and np.isfinite(v)):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        check_int(self.max_iter, "max_iter", minimum=1)
+        check_real(self.tol, "tol", low=0.0)
+        if self.weight_tol is not None:
+            check_real(self.weight_tol, "weight_tol", low=0.0)
+        if not isinstance(self.verbose, (bool, np.bool_)):
+            raise TypeError(f"verbose must be a bool, got {type(self.verbose).__name__} {self.verbose!r}")
         opts = {} if self.solver_options is None else self.solver_options
         if not isinstance(opts, dict):
             raise TypeError(f"solver_options must be a dict or None, got {type(opts).__name__}")
@@ -445,22 +590,31 @@ class LSPI:
         p0 = self.policy0
         if not (p0 is None or (isinstance(p0, str) and p0 == "random") or callable(p0)):
             raise ValueError(f"policy0 must be None, 'random', a Policy or a callable states -> actions, got {p0!r}")
-        # solver: resolve and check it supports the problem kind (on a tiny dummy problem)
-        solver = self.solver
-        if isinstance(solver, str) and solver == "auto":
-            solver = "closed-form" if regularizer in ("none", "ridge") else "cd"
+        # the one default-solver rule; support is asked by the kinds a solver declares
+        solver = default_solver(regularizer) if isinstance(self.solver, str) and self.solver == "auto" else self.solver
         try:
             impl = solvers.get_solver(solver)
         except ValueError as exc:
             raise ValueError(f"solver: {exc}") from None
-        dummy = make_problem(_DummySystem, regularizer, lam)
-        if not impl.supports(dummy):
-            able = solvers.available_solvers(dummy)
+        kind = problem_kind(regularizer)
+        kinds = getattr(impl, "kinds", None)
+        if kinds is not None and kind not in kinds:
+            able = [name for name in solvers.available_solvers()
+                    if kind in getattr(solvers.get_solver(name), "kinds", ())]
             raise ValueError(
                 f"solver {getattr(impl, 'name', solver)!r} does not support regularizer={regularizer!r} "
-                f"({dummy.kind!r} problems); solvers that do: {able} (or solver='auto')"
+                f"({kind!r} problems); solvers that do: {able} (or solver='auto')"
             )
         return gamma, regularizer, lam, impl, opts
+
+    # ------------------------------------------------------------------ hooks of the loop
+    def _lam_at(self, k: int, system, lam):
+        """The λ of evaluation step ``k`` (a fixed ``lam`` by default; a selection rule can override)."""
+        return lam
+
+    def _select(self, history) -> int:
+        """Index into ``history`` of the iterate :meth:`fit` returns (the last by default)."""
+        return len(history) - 1
 
     # ------------------------------------------------------------------ fitting
     def _initial_policy(self, batch: BatchArrays):
@@ -476,20 +630,8 @@ class LSPI:
             return pol
         return lambda S: np.asarray(p0(S))
 
-    def _initial_actions(self, batch: BatchArrays, which_states):
-        """π0 at ``which_states`` (a fresh policy per call; :meth:`fit` draws both sets from one)."""
-        return self._initial_policy(batch)(which_states)
-
     _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
                "gain_", "_step_")
-
-    def _action_diff(self, b, a, discrete):
-        """Per-state flag: did the greedy action change (exactly; relative > tol for continuous actions)?"""
-        if discrete:
-            return np.asarray(b) != np.asarray(a)
-        d = np.abs(np.asarray(b, dtype=float) - np.asarray(a, dtype=float))
-        scale = max(float(np.max(np.abs(a))) if np.size(a) else 0.0, 1e-300)
-        return (d > self.tol * scale).any(axis=1) if d.ndim == 2 else d > self.tol * scale
 
     def _clear_fitted(self):
         for name in self._FITTED:
@@ -510,13 +652,36 @@ class LSPI:
                     "grid greedy step (greedy='grid')")
         return msg
 
+    def _setup(self, transitions, gamma):
+        """Validate the batch once, fit the basis copy; return the evaluation data and the greedy step."""
+        batch = BatchArrays.from_transitions(transitions)
+        if self.evaluation == "brm-double" and batch.next_states2 is None:
+            raise ValueError(
+                "evaluation='brm-double' needs transitions.next_states2 (a second independent next state per "
+                "transition), got None; collect with double_sample=True or use 'lstdq'/'brm'"
+            )
+        check_basis_matches(self.basis, batch)
+        basis_ = copy.deepcopy(self.basis)
+        try:
+            # fit on states and next states: Q is evaluated at both (Laplace bounds must cover s')
+            S_all = [batch.states] + batch.next_state_sets
+            basis_.fit(np.concatenate(S_all), np.concatenate([batch.actions] * len(S_all)))
+        except ValueError as exc:
+            raise ValueError(f"basis does not fit the transitions: {exc}") from None
+        self._clear_fitted()
+        self.basis_ = basis_
+        self.n_features_ = basis_.n_features
+        data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale, check_input=False)
+        return data, GreedyStep(basis_, actions=self.actions, method=self.greedy)
+
     def fit(self, transitions) -> "LSPI":
         """Run policy iteration on a batch of transitions; return ``self``.
 
         Parameters
         ----------
         transitions : cvxlspi.Transitions
-            The batch (``next_states2`` needed for ``evaluation="brm-double"``).
+            The batch (``next_states2`` needed for ``evaluation="brm-double"``). Any object
+            with the same attributes is validated as a ``Transitions`` would be.
 
         Returns
         -------
@@ -539,78 +704,45 @@ class LSPI:
             solver did not report optimality.
         """
         gamma, regularizer, lam, impl, opts = self._validate()
-        batch = BatchArrays.from_transitions(transitions)
-        if self.evaluation == "brm-double" and batch.next_states2 is None:
-            raise ValueError(
-                "evaluation='brm-double' needs transitions.next_states2 (a second independent next state per "
-                "transition), got None; collect with double_sample=True or use 'lstdq'/'brm'"
-            )
-        check_basis_matches(self.basis, batch)
-        basis_ = copy.deepcopy(self.basis)
-        try:
-            # fit on states and next states: Q is evaluated at both (Laplace bounds must cover s')
-            S_all = [batch.states, batch.next_states] + ([batch.next_states2] if batch.next_states2 is not None else [])
-            A_all = np.concatenate([batch.actions] * len(S_all))
-            basis_.fit(np.concatenate(S_all), A_all)
-        except ValueError as exc:
-            raise ValueError(f"basis does not fit the transitions: {exc}") from None
-        self._clear_fitted()
-        self.basis_ = basis_
-        self.n_features_ = basis_.n_features
-        data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale)
-        step = GreedyStep(basis_, actions=self.actions, method=self.greedy)
-        closed = step.method == "closed-form"
-        double = self.evaluation == "brm-double"
-        S1 = batch.next_states
-        S2 = batch.next_states2 if double else None
+        data, step = self._setup(transitions, gamma)
+        n_sets = 2 if self.evaluation == "brm-double" else 1
+        evaluator = Evaluator(data, self.evaluation, psd=self.psd)
+        improve = Improver(step, data, n_sets)
         # weight-change stop: closed form uses tol; discrete/grid only when weight_tol is given
+        closed = step.method == "closed-form"
         wtol = self.weight_tol if self.weight_tol is not None else (self.tol if closed else None)
+        stop = StopRule(self.tol, wtol, self.on_cycle, data.batch.discrete)
+        pi0 = self._initial_policy(data.batch)  # one instance: independent random actions at s'1 and s'2
+        policy = BatchPolicy([data.check_next_actions(pi0, j) for j in range(1, n_sets + 1)])
 
-        pi0 = self._initial_policy(batch)  # one instance: independent random actions at s'1 and s'2
-        a1 = pi0(S1)
-        a2 = pi0(S2) if double else None
-        idx_old = idx2_old = None
-        w_prev = None
-        seen: dict[str, int] = {}
-        gains: list[np.ndarray] = []
-        history, solutions = [], []
-        cycle_detected = False
-        reason = None
-        w = None
+        history, solutions, reason, w_prev = [], [], None, None
         for k in range(1, self.max_iter + 1):
+            # 1. evaluate π_{k-1}: build or update the linear system, then solve the regression
             t0 = time.perf_counter()
-            system = data.linear_system(a1, self.evaluation, a2, self.psd)
-            problem = make_problem(system, regularizer, lam)
+            system = evaluator.system(policy.actions)
+            lam_k = self._lam_at(k, system, lam)
+            problem = make_problem(system, regularizer, lam_k, check_input=False)
             t1 = time.perf_counter()
             sol = solvers.solve(problem, solver=impl, warm_start=w_prev, **opts)
             t2 = time.perf_counter()
             w = np.asarray(sol.w, dtype=np.float64)
-            wnorm = float(np.linalg.norm(w))
-            weight_change = float("inf") if w_prev is None else float(np.linalg.norm(w - w_prev)) / max(wnorm, 1e-300)
+            weight_change = (float("inf") if w_prev is None
+                             else float(np.linalg.norm(w - w_prev)) / max(float(np.linalg.norm(w)), 1e-300))
             common = dict(iteration=k, weights=w.copy(), status=str(sol.status), solver=sol.solver,
                           solver_iterations=int(sol.iterations), gap=float(sol.gap), objective=float(sol.objective),
                           weight_change=weight_change, time_features=t1 - t0, time_solve=t2 - t1,
-                          n_clipped=system.n_clipped)
+                          n_clipped=system.n_clipped, lam=lam_k, rows_updated=evaluator.rows_updated)
+            solutions.append(sol)
             if str(sol.status) == "error":  # the weights mean nothing: stop, not converged
-                history.append(IterationRecord(**common, changed=float("nan"), action_change=float("nan"),
-                                               time_greedy=0.0, stop_reason="solver-failure"))
-                solutions.append(sol)
                 reason = "solver-failure"
+                history.append(IterationRecord(**common, changed=float("nan"), action_change=float("nan"),
+                                               time_greedy=0.0, stop_reason=reason))
                 warnings.warn(f"LSPI: the solver {sol.solver!r} failed (status 'error') at iteration {k}; stopping "
                               "with converged_=False", ConvergenceWarning, stacklevel=2)
                 break
-            gain = None
-            idx_new = None
+            # 2. improve: the greedy policy π_k on the next-state sets
             try:
-                if closed:
-                    gain = step.gain(w)
-                    b1 = -S1 @ gain.T
-                    b2 = -S2 @ gain.T if double else None
-                else:
-                    idx_new = step.indices(w, S1, state_factor=data.next_state_factor(1))
-                    b1 = step.candidates[idx_new]
-                    idx2 = step.indices(w, S2, state_factor=data.next_state_factor(2)) if double else None
-                    b2 = step.candidates[idx2] if double else None
+                new = improve(w)
             except GreedyStepUndefined as exc:
                 self._clear_fitted()
                 err = GreedyStepUndefined(self._undefined_message(k, exc))
@@ -619,94 +751,65 @@ class LSPI:
                 err.history = history
                 raise err from None
             t3 = time.perf_counter()
-
-            # how much did the policy change on the batch's next states (both sets for brm-double)?
-            if idx_new is not None and idx_old is not None:
-                diff = idx_new != idx_old
-                if double:
-                    diff = diff | (idx2 != idx2_old)
-            else:
-                diff = self._action_diff(b1, a1, batch.discrete)
-                if double:
-                    diff = diff | self._action_diff(b2, a2, batch.discrete)
-            changed = float(np.mean(diff)) if np.size(diff) else 0.0
-            num = np.abs(np.asarray(b1, dtype=float) - np.asarray(a1, dtype=float))
-            den = float(np.max(np.abs(np.asarray(a1, dtype=float)))) if np.size(a1) else 0.0
-            action_change = float(num.max() / den) if den > 0 else (0.0 if num.max() == 0 else float("inf"))
-
-            # cycle detection (chattering): the new policy equals a non-consecutive earlier one
-            cycle = None
-            if idx_new is not None:
-                sig = _signature(idx_new if not double else np.concatenate([idx_new, idx2]))
-                if sig in seen and changed > 0:
-                    cycle = k - seen[sig]
-                seen[sig] = k
-            elif gain is not None:
-                for j, g in enumerate(gains[:-1]):
-                    if np.linalg.norm(gain - g) <= self.tol * max(np.linalg.norm(gain), 1e-300) and changed > 0:
-                        cycle = len(gains) - j
-                        break
-                gains.append(gain)
-
-            # stopping: a cycle first, then an unchanged policy, then (closed form / weight_tol) weights
-            if cycle is not None:
-                cycle_detected = True
-                if self.on_cycle == "stop":
-                    reason = "cycle"
-            if reason is None:
-                if changed == 0.0:
-                    reason = "policy-stable"
-                elif wtol is not None and w_prev is not None and weight_change <= wtol:
-                    reason = "weights-stable"
-            rec = IterationRecord(**common, changed=changed, action_change=action_change, time_greedy=t3 - t2,
-                                  gain=None if gain is None else gain.copy(), cycle=cycle, stop_reason=reason)
+            # 3. stop rule: a cycle, an unchanged policy, or stable weights
+            change = stop(k, new, policy, weight_change)
+            reason = change.reason
+            rec = IterationRecord(**common, changed=change.changed, action_change=change.action_change,
+                                  time_greedy=t3 - t2, gain=None if new.gain is None else new.gain.copy(),
+                                  cycle=change.cycle, stop_reason=reason)
             history.append(rec)
-            solutions.append(sol)
             if self.verbose:
-                g = "" if gain is None else f" K={np.array2string(gain.ravel(), precision=6)}"
-                print(f"[LSPI] iter {k:3d}  status={rec.status}  changed={changed:.3%}  "
-                      f"dw={weight_change:.3g}{g}  t=({rec.time_features:.3f}, {rec.time_solve:.3f}, "
-                      f"{rec.time_greedy:.3f}) s" + (f"  CYCLE period {cycle}" if cycle else "")
-                      + (f"  stop: {reason}" if reason else ""))
-            if reason == "cycle":
-                warnings.warn(
-                    f"LSPI: policy cycle (chattering) of period {cycle} detected at iteration {k}: the greedy "
-                    "policy repeats an earlier one; stopping with the last weights. Try a regularizer, more "
-                    "data or evaluation='lstdq'.",
-                    ConvergenceWarning, stacklevel=2,
-                )
+                self._print(rec)
             if reason is not None:
                 break
-            w_prev = w
-            a1, a2 = b1, b2
-            idx_old = idx_new
-            idx2_old = idx2 if (double and idx_new is not None) else None
+            policy, w_prev = new, w
         else:
             reason = "max_iter"
             history[-1] = dataclasses.replace(history[-1], stop_reason=reason)
+        self._warn(history, reason, stop.cycle_detected)
+        last_ok = history[-1].status in _OPTIMAL
+        self.history_, self.solutions_ = history, solutions
+        self.cycle_detected_ = stop.cycle_detected
+        self.stop_reason_ = reason
+        best = self._select(history)
+        self._finish(history[best].weights, len(history), reason in ("policy-stable", "weights-stable") and last_ok)
+        return self
+
+    def _print(self, rec) -> None:
+        g = "" if rec.gain is None else f" K={np.array2string(rec.gain.ravel(), precision=6)}"
+        print(f"[LSPI] iter {rec.iteration:3d}  status={rec.status}  changed={rec.changed:.3%}  "
+              f"dw={rec.weight_change:.3g}{g}  t=({rec.time_features:.3f}, {rec.time_solve:.3f}, "
+              f"{rec.time_greedy:.3f}) s" + (f"  CYCLE period {rec.cycle}" if rec.cycle else "")
+              + (f"  stop: {rec.stop_reason}" if rec.stop_reason else ""))
+
+    def _warn(self, history, reason, cycle_detected) -> None:
+        """The ConvergenceWarnings of a finished fit (a solver failure has warned already)."""
+        last = history[-1]
+        if reason == "cycle":
+            warnings.warn(
+                f"LSPI: policy cycle (chattering) of period {last.cycle} detected at iteration {last.iteration}: "
+                "the greedy policy repeats an earlier one; stopping with the last weights. Try a regularizer, more "
+                "data or evaluation='lstdq'.",
+                ConvergenceWarning, stacklevel=3,
+            )
+        elif reason == "max_iter":
             warnings.warn(
                 f"LSPI did not converge in max_iter={self.max_iter} iterations (last share of greedy actions "
-                f"changed: {history[-1].changed:.3%}, relative weight change "
-                f"{history[-1].weight_change:.3g}); increase max_iter"
+                f"changed: {last.changed:.3%}, relative weight change "
+                f"{last.weight_change:.3g}); increase max_iter"
                 + (" — a policy cycle was detected" if cycle_detected else ""),
-                ConvergenceWarning, stacklevel=2,
+                ConvergenceWarning, stacklevel=3,
             )
-        last_ok = history[-1].status in _OPTIMAL
-        converged = reason in ("policy-stable", "weights-stable") and last_ok
+        last_ok = last.status in _OPTIMAL
         bad = [r.iteration for r in history if r.status not in _OPTIMAL]
-        if bad and reason != "solver-failure":  # (a solver failure has warned already)
+        if bad and reason != "solver-failure":
             warnings.warn(f"LSPI: the solver did not report optimality at iterations {bad} "
                           f"(statuses {[history[i - 1].status for i in bad]})"
                           + ("" if last_ok else "; the last solve is not optimal, so converged_=False"),
-                          ConvergenceWarning, stacklevel=2)
-        self.history_, self.solutions_ = history, solutions
-        self.cycle_detected_ = cycle_detected
-        self.stop_reason_ = reason
-        self._finish(w, len(history), converged)
-        return self
+                          ConvergenceWarning, stacklevel=3)
 
     def _finish(self, w, n_iter, converged, sol=None):
-        self.weights_ = w.copy()
+        self.weights_ = np.array(w, dtype=np.float64)
         self.n_iter_ = int(n_iter)
         self.converged_ = bool(converged)
         self._step_ = GreedyStep(self.basis_, actions=self.actions, method=self.greedy)
@@ -768,7 +871,7 @@ class LSPI:
                 params[k] = v if isinstance(v, str) else getattr(v, "name", repr(v))
             else:
                 params[k] = v
-        out = {"format": "cvxlspi.LSPI", "version": 1, "params": params}
+        out = {"format": "cvxlspi.LSPI", "version": FORMAT_VERSION, "params": params}
         if hasattr(self, "weights_"):
             out["fitted"] = {
                 "basis_": basis_to_dict(self.basis_),
@@ -790,9 +893,26 @@ class LSPI:
 
     @classmethod
     def from_dict(cls, d: dict) -> "LSPI":
-        """Rebuild a model from :meth:`to_dict`; every malformed entry raises a named ``ValueError``."""
+        """Rebuild a model from :meth:`to_dict`.
+
+        Every parameter is validated here, as :meth:`fit` would (a model that loads can be
+        refitted), and so are the format version and the fitted state.
+
+        Raises
+        ------
+        ValueError
+            Not a saved model, an unknown format version, containers nested deeper than
+            :data:`MAX_DEPTH`, a malformed basis, weights or history.
+        TypeError, ValueError
+            A parameter of the wrong type or value, named as ``saved model: ...``.
+        """
         if not isinstance(d, dict) or d.get("format") != "cvxlspi.LSPI":
             raise ValueError("not a saved cvxlspi.LSPI model (missing format='cvxlspi.LSPI')")
+        _check_depth(d)
+        version = d.get("version")
+        if isinstance(version, bool) or version != FORMAT_VERSION:
+            raise ValueError(f"saved model: unsupported format version {version!r}; this cvxlspi reads version "
+                             f"{FORMAT_VERSION}")
         raw = d.get("params")
         if not isinstance(raw, dict):
             raise ValueError(f"saved model: 'params' must be a dict, got {type(raw).__name__}")
@@ -807,45 +927,55 @@ class LSPI:
         if isinstance(params.get("policy0"), dict):
             params["policy0"] = None
         if params.get("actions") is not None:
+            if not isinstance(params["actions"], list):
+                raise ValueError(f"saved model: params.actions must be a list, got {type(params['actions']).__name__}")
             params["actions"] = np.asarray(params["actions"])
         model = cls(**params)
+        try:
+            model._validate()
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"saved model: {exc}") from None
         f = d.get("fitted")
         if f:
-            if not isinstance(f, dict):
-                raise ValueError(f"saved model: 'fitted' must be a dict, got {type(f).__name__}")
-            need = ["basis_", "weights_", "n_iter_", "converged_", "cycle_detected_", "history_"]
-            missing = [k for k in need if k not in f]
-            if missing:
-                raise ValueError(f"saved model: 'fitted' lacks the key(s) {missing}")
-            model.basis_ = _basis_from_saved(f["basis_"], "fitted.basis_")
-            model.n_features_ = model.basis_.n_features
-            w = _floats_from_json(f["weights_"], "fitted.weights_")
-            if w.shape != (model.n_features_,):
-                raise ValueError(f"saved model: fitted.weights_ must have length n_features={model.n_features_} "
-                                 f"of the saved basis, got shape {w.shape}")
-            if not isinstance(f["history_"], list):
-                raise ValueError(f"saved model: fitted.history_ must be a list, got {type(f['history_']).__name__}")
-            model.history_ = [IterationRecord.from_dict(r) for r in f["history_"]]
-            model.solutions_ = []
-            model.cycle_detected_ = bool(f["cycle_detected_"])
-            reason = f.get("stop_reason_")
-            if reason is not None and reason not in STOP_REASONS:
-                raise ValueError(f"saved model: fitted.stop_reason_ must be one of {list(STOP_REASONS)}, got {reason!r}")
-            model.stop_reason_ = reason
-            n_iter = f["n_iter_"]
-            if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 0:
-                raise ValueError(f"saved model: fitted.n_iter_ must be an int >= 0, got {n_iter!r}")
-            model._finish(w, n_iter, bool(f["converged_"]))
+            model._load_fitted(f)
         return model
+
+    def _load_fitted(self, f) -> None:
+        if not isinstance(f, dict):
+            raise ValueError(f"saved model: 'fitted' must be a dict, got {type(f).__name__}")
+        need = ["basis_", "weights_", "n_iter_", "converged_", "cycle_detected_", "history_"]
+        missing = [k for k in need if k not in f]
+        if missing:
+            raise ValueError(f"saved model: 'fitted' lacks the key(s) {missing}")
+        self.basis_ = _basis_from_saved(f["basis_"], "fitted.basis_")
+        self.n_features_ = self.basis_.n_features
+        w = _floats_from_json(f["weights_"], "fitted.weights_")
+        if w.shape != (self.n_features_,):
+            raise ValueError(f"saved model: fitted.weights_ must have length n_features={self.n_features_} "
+                             f"of the saved basis, got shape {w.shape}")
+        if not isinstance(f["history_"], list):
+            raise ValueError(f"saved model: fitted.history_ must be a list, got {type(f['history_']).__name__}")
+        for key in ("converged_", "cycle_detected_"):
+            if not isinstance(f[key], bool):
+                raise ValueError(f"saved model: fitted.{key} must be true or false, got {f[key]!r}")
+        self.history_ = [IterationRecord.from_dict(r) for r in f["history_"]]
+        self.solutions_ = []
+        self.cycle_detected_ = f["cycle_detected_"]
+        reason = f.get("stop_reason_")
+        if reason is not None and reason not in STOP_REASONS:
+            raise ValueError(f"saved model: fitted.stop_reason_ must be one of {list(STOP_REASONS)}, got {reason!r}")
+        self.stop_reason_ = reason
+        n_iter = f["n_iter_"]
+        if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 0:
+            raise ValueError(f"saved model: fitted.n_iter_ must be an int >= 0, got {n_iter!r}")
+        self._finish(w, n_iter, f["converged_"])
 
     @classmethod
     def load(cls, path) -> "LSPI":
         """Read a model written by :meth:`save` (JSON; never pickle)."""
         with open(path, encoding="utf-8") as fh:
-            return cls.from_dict(json.load(fh))
-
-
-class _DummySystem:  # a 2 x 1 system to ask solvers whether they support a kind
-    A = np.array([[1.0], [2.0]])
-    b = np.array([1.0, 0.0])
-    spice_weights = np.array([1.0])
+            try:
+                d = json.load(fh)
+            except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+                raise ValueError(f"{path} is not a saved cvxlspi.LSPI model (not JSON: {exc})") from None
+        return cls.from_dict(d)

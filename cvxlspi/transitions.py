@@ -108,14 +108,14 @@ class Transitions:
     next_states : array_like, shape (n, ds)
         :math:`s'_i`.
     terminated : array_like of bool, shape (n,)
-        True when :math:`s'_i` is terminal (no bootstrapping, ERRATA item 26).
+        True when :math:`s'_i` is terminal (no bootstrapping, docs/errata.md item 26).
     truncated : array_like of bool, shape (n,)
         True when the episode was cut after this transition by a time limit
         (bootstrap as usual).  Both flags can be True on the same row (failure on
         the last allowed step); ``terminated`` then decides.
     next_states2 : array_like, shape (n, ds), optional
         A second next state drawn independently from the same
-        :math:`(s_i, a_i)`, for double-sampled Bellman residuals (ERRATA item 5).
+        :math:`(s_i, a_i)`, for double-sampled Bellman residuals (docs/errata.md item 5).
     rewards2 : array_like, shape (n,), optional
         Reward of the second sample :math:`(s_i, a_i, s'_{i,2})`; needs ``next_states2``.
         Required for an unbiased double-sampled residual when the reward depends on
@@ -444,7 +444,7 @@ def collect(
         batch.  Later resets continue the env's own generator.
     double_sample : bool, default False
         Also draw ``next_states2`` with ``env.unwrapped.sample_next(s, a, rng)``
-        (an independent second next state; ERRATA item 5) and record the reward and
+        (an independent second next state; docs/errata.md item 5) and record the reward and
         termination flag of that second transition in ``rewards2`` / ``terminated2``.
         These come from the env hook ``env.unwrapped.outcome(s, a, s2) -> (reward,
         terminated)``; the built-in ``LQREnv`` and ``InvertedPendulum`` are handled

@@ -1,6 +1,6 @@
 """Tests of cvxlspi.bases.
 
-Expected values come from independent routes: the ERRATA reference values, quadrature
+Expected values come from independent routes: the docs/errata.md reference values, quadrature
 (orthonormality), finite differences (Laplacian eigenfunctions), explicit per-feature loops
 written here from the formulas, brute-force grid maximisation, and the exact LQR Q weights.
 """
@@ -138,7 +138,7 @@ def test_identity_property(kind, ds, da, seed):
 
 # --------------------------------------------------------------------------- Laplace
 def test_laplace_errata_reference_values():
-    # ERRATA "Laplace basis, L = [2, 3], M = 3, x = [0.3, -1.1], with constant"
+    # docs/errata.md reference values, "Laplace basis, L = [2, 3], M = 3, x = [0.3, -1.1], with constant"
     basis = Laplace(M=3, bounds=[2, 3], state_dim=1, action_dim=1)
     phi = basis(np.array([0.3]), np.array([-1.1]))[0]
     np.testing.assert_allclose(phi[:4], [1, 0.332925678, 0.36264864, 0.0620995327], rtol=1e-8)
@@ -313,7 +313,7 @@ def test_quadratic_form_reproduces_features(ds, da, constant):
 
 
 def test_greedy_gain_exact_lqr_weights():
-    # ERRATA reference Q weights (1, s^2, a^2, sa) at L = 0: greedy step is the first PI iterate
+    # docs/errata.md reference Q weights (1, s^2, a^2, sa) at L = 0: greedy step is the first PI iterate
     q = Quadratic(1, 1)
     K = q.greedy_gain([-4.9974760222, -5.0479555780, -5.9974760222, -8.9954568400])
     assert K.shape == (1, 1)

@@ -55,9 +55,9 @@ def test_lstdq_and_brm_formulas_by_hand(small):
     br = build_linear_system(t, basis, -K * t.next_states, GAMMA, "brm", scale="sum")
     np.testing.assert_allclose(br.A, C, rtol=1e-12, atol=1e-12)  # thesis (3.21)
     np.testing.assert_allclose(br.b, t.rewards)
-    # thesis WL1 weights: ||c_i|| / sqrt(N), n = samples (ERRATA 8)
+    # thesis WL1 weights: ||c_i|| / sqrt(N), n = samples (docs/errata.md item 8)
     np.testing.assert_allclose(br.spice_weights, np.linalg.norm(C, axis=0) / np.sqrt(N), rtol=1e-12)
-    # ERRATA 2: w = (C'C)^-1 C' r, and ERRATA 3: w = A^-1 b; the problems give the same
+    # docs/errata.md item 2: w = (C'C)^-1 C' r, and docs/errata.md item 3: w = A^-1 b; the problems give the same
     p = build_problem(t, basis, LinearPolicy(K), GAMMA, "brm", "none")
     w = solvers.solve(p, solver="closed-form").w
     np.testing.assert_allclose(w, np.linalg.solve(C.T @ C, C.T @ t.rewards), rtol=1e-9)
@@ -104,14 +104,14 @@ def test_double_sampled_indefinite_gram_clip_or_raise():
 
 @pytest.mark.parametrize("K", [0.0, 0.5351587706])
 def test_population_lstdq_weights_match_oracle(K):
-    """N = 2e5: LSTD-Q weights w2..w4 approach the oracle's Q weights of a = -K s (ERRATA 24)."""
+    """N = 2e5: LSTD-Q weights w2..w4 approach the oracle's Q weights of a = -K s (docs/errata.md item 24)."""
     lqr = LQR.thesis_1d()
     t = _iid_lqr_batch(200_000, seed=11)
     basis = Quadratic(1, 1).fit(t.states, t.actions)
     w = solvers.solve(build_problem(t, basis, LinearPolicy(K), GAMMA, "lstdq", "none"), solver="closed-form").w
     q = lqr.q_matrix(K)  # Q = -(z'Hz + c)
     expected = np.array([-q.H[0, 0], -q.H[1, 1], -2 * q.H[0, 1]])
-    if K == 0.0:  # ERRATA reference values
+    if K == 0.0:  # docs/errata.md reference values
         np.testing.assert_allclose(expected, [-5.0479555780, -5.9974760222, -8.9954568400], atol=1e-9)
     np.testing.assert_allclose(w[1:], expected, rtol=5e-3)
 
@@ -126,7 +126,7 @@ def test_population_brm_is_biased_and_double_sampling_is_not():
     w_dbl = solvers.solve(build_problem(t, basis, LinearPolicy(0.0), GAMMA, "brm-double", "none"),
                           solver="closed-form").w
     np.testing.assert_allclose(w_dbl[1:], expected, rtol=1e-2)  # measured: ~0.2 %
-    assert np.min(np.abs(w_brm[1:] / expected - 1)) > 5e-2  # ERRATA 5; measured: 10-12 % too small
+    assert np.min(np.abs(w_brm[1:] / expected - 1)) > 5e-2  # docs/errata.md item 5; measured: 10-12 % too small
 
 
 def _terminal_batch():
@@ -164,7 +164,7 @@ def test_problem_kinds_scaling_and_cvxpy(small):
         prob, w = p.to_cvxpy()
         w.value = np.ones(p.p)
         assert prob.objective.value == pytest.approx(p.objective(np.ones(p.p)), rel=1e-10)
-    # the weighted sqrt-lasso solution does not depend on the scaling (ERRATA 8)
+    # the weighted sqrt-lasso solution does not depend on the scaling (docs/errata.md item 8)
     w_mean = solvers.solve(build_problem(t, basis, pol, GAMMA, "brm", "wsqrt-lasso"), solver="clarabel").w
     w_sum = solvers.solve(build_problem(t, basis, pol, GAMMA, "brm", "wsqrt-lasso", scale="sum"), solver="clarabel").w
     np.testing.assert_allclose(w_mean, w_sum, rtol=1e-5, atol=1e-7)

@@ -128,7 +128,7 @@ def test_config_validation_and_round_trip():
     with pytest.raises(ValueError, match="gamma"):
         LQRConfig(gamma=1.0)
     with pytest.raises(ValueError, match=r"2\*\(M\*\*2 \+ 1\)"):
-        CartPoleConfig(basis="laplace", size=801)  # the thesis' header typo (ERRATA 17)
+        CartPoleConfig(basis="laplace", size=801)  # the thesis' header typo (docs/errata.md item 17)
     with pytest.raises(ValueError, match="regularizer"):
         LQRConfig(regularizer="l1")
     c = CartPoleConfig(evaluation="brm", basis="laplace", size=802, regularizer="sqrt-lasso", lam=0.01)
@@ -180,7 +180,7 @@ def test_reproduce_quick_lqr_files_manifest_and_headline(tmp_path):
     assert manifest["versions"]["numpy"] == np.__version__
     assert manifest["stages"]["lqr"]["wall_time_s"] > 0 and manifest["stages"]["lqr"]["failures"] == []
     assert set(expected) - {"manifest.json"} <= set(manifest["files"])
-    # headline: LSPI with the exact quadratic basis converges to the DARE gain (ERRATA 24)
+    # headline: LSPI with the exact quadratic basis converges to the DARE gain (docs/errata.md item 24)
     lspi = info["summary"]["lqr"]["exact"]["LSPI"]
     assert abs(lspi["final_mean"] - K_STAR) < 3e-3
     assert "0.5351587706" in (tmp_path / "comparison.md").read_text()

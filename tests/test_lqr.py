@@ -3,7 +3,7 @@
 Expected values come from routes independent of python-control: the Kronecker
 (vectorized) Lyapunov solve, scalar closed forms, Riccati residuals, Riccati value
 iteration, brute-force minimization, Monte-Carlo rollouts (within standard
-errors), and the reference values of ERRATA.md.
+errors), and the reference values of docs/errata.md.
 """
 
 import numpy as np
@@ -71,7 +71,7 @@ def test_thesis_1d_reference_optimum(m1):
     # brute-force minimizer of the scalar P(L)
     res = minimize_scalar(p_scalar, bounds=(0.0, 1.5), method="bounded", options={"xatol": 1e-12})
     assert K[0, 0] == pytest.approx(res.x, abs=1e-6)
-    # closed-loop poles (ERRATA reference table)
+    # closed-loop poles (docs/errata.md reference table)
     assert 0.9 - K[0, 0] == pytest.approx(0.3648412294, abs=1e-9)
     assert m1.spectral_radius(K, discounted=True) == pytest.approx(0.3630124398, abs=1e-9)
 
@@ -83,7 +83,7 @@ def test_thesis_1d_value_at_fixed_gains(m1):
         assert v.P[0, 0] == pytest.approx(P_ref, abs=1e-11)
         assert v.P[0, 0] == pytest.approx(p_scalar(L), rel=1e-12)
         assert v.c == pytest.approx(GAMMA / (1 - GAMMA) * 0.01 * P_ref, rel=1e-10)
-    # finite value although the closed loop is unstable (ERRATA item 22)
+    # finite value although the closed loop is unstable (docs/errata.md item 22)
     v = m1.policy_value(1.902)
     assert v.P[0, 0] == pytest.approx(765.0, abs=0.05)
     assert not m1.is_stable(1.902) and m1.finite_value(1.902)
@@ -147,7 +147,7 @@ def test_wrong_531_regression_guard(m1):
 
 
 def test_destabilizing_optimum():
-    # ERRATA item 22: the discounted optimum can leave the closed loop unstable
+    # docs/errata.md item 22: the discounted optimum can leave the closed loop unstable
     m = LQR(1.004, 1.0, 1.0, 1e5, gamma=0.99)
     K = m.optimal_gain()
     assert K[0, 0] == pytest.approx(0.002287, abs=5e-7)
@@ -458,7 +458,7 @@ def test_non_finite_states_and_actions_rejected(m1, bad):
 def test_q_function_to_quadratic_weights_sign(m1):
     from cvxlspi.bases import Quadratic
 
-    # ERRATA reference weights (1, s^2, a^2, s a) at K*, as in test_thesis_1d_q_weights
+    # docs/errata.md reference weights (1, s^2, a^2, s a) at K*, as in test_thesis_1d_q_weights
     w = m1.q_matrix(0.5351587706).to_quadratic_weights()
     np.testing.assert_allclose(w, [-1.4668264646, -2.1881294364, -2.4668264646, -2.6402876363], atol=2e-9)
     # any dimension: basis(s, a) @ w equals the oracle's Q(s, a); and the greedy gains agree

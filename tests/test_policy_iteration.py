@@ -1,7 +1,7 @@
 """LSPI / BRPI estimator: statistical checks against the exact LQR oracle, solver agreement,
 CartPole smoke test, convergence/cycle reporting, persistence and named errors.
 
-Expected values come from :class:`cvxlspi.lqr.LQR` (python-control) and the ERRATA's
+Expected values come from :class:`cvxlspi.lqr.LQR` (python-control) and docs/errata.md's
 reference values, never from the code under test.
 """
 
@@ -22,7 +22,7 @@ from cvxlspi.policies import GreedyPolicy, LinearPolicy, RandomPolicy
 from cvxlspi.policy_iteration import LSPI, ConvergenceWarning, NotFittedError
 from cvxlspi.transitions import Transitions, collect
 
-K_STAR = 0.5351587706  # ERRATA reference values
+K_STAR = 0.5351587706  # docs/errata.md reference values
 BRPI_LIMIT = 0.54710320
 N_SETS = 10
 
@@ -57,10 +57,10 @@ def test_lspi_reaches_kstar_like_exact_policy_iteration(lqr1, lqr_batches):
     G = _gains(lqr_batches)
     mean = G.mean(axis=0)
     se = G.std(axis=0, ddof=1) / np.sqrt(N_SETS)
-    # ERRATA 24: data means 0.7491/0.5511/0.5349/0.5348 track exact PI to within ~1e-3
+    # docs/errata.md item 24: data means 0.7491/0.5511/0.5349/0.5348 track exact PI to within ~1e-3
     for k in range(4):
         assert abs(mean[k] - exact[k + 1]) < 4 * se[k] + 1.5e-3, (k, mean[k], exact[k + 1], se[k])
-    # the issue: K* within 5e-3 by iteration 3-4. ERRATA 24 gives a per-data-set sd of ~0.0019-0.0023
+    # the issue: K* within 5e-3 by iteration 3-4. docs/errata.md item 24 gives a per-data-set sd of ~0.0019-0.0023
     # at iterations 3-8, so a per-set bound of 5e-3 would fail ~1 % of sets by chance: bound the
     # mean over the N_SETS data sets (se ~ 7e-4) at every iteration 3..8 instead.
     for k in range(2, 8):
@@ -72,7 +72,7 @@ def test_brpi_converges_to_its_biased_limit(lqr_batches):
     G = _gains(lqr_batches, evaluation="brm")[:, -1]
     se = G.std(ddof=1) / np.sqrt(N_SETS)
     assert abs(G.mean() - BRPI_LIMIT) < 4 * se + 2e-3, (G.mean(), se)
-    assert G.mean() - K_STAR > 0.008  # the +2.2 % bias of ERRATA 5 / 24 is visible
+    assert G.mean() - K_STAR > 0.008  # the +2.2 % bias of docs/errata.md items 5 / 24 is visible
 
 
 def test_double_sampled_brm_removes_the_bias(lqr_batches):
@@ -153,7 +153,7 @@ def test_lspi_dean_3d_small_cost_gap():
     s = 2 * rng.standard_normal((N, 3))
     a = 2 * rng.standard_normal((N, 3))
     t = Transitions(s, a, m.reward(s, a), m.sample(s, a, rng), np.zeros(N, bool), np.zeros(N, bool))
-    K0 = 0.5 * np.eye(3)  # K = 0 has infinite value here (open loop unstable, ERRATA 22)
+    K0 = 0.5 * np.eye(3)  # K = 0 has infinite value here (open loop unstable, docs/errata.md item 22)
     assert m.finite_value(K0)
     model = LSPI(Quadratic(3, 3), regularizer="none", solver="closed-form", policy0=LinearPolicy(K0)).fit(t)
     opt = m.optimal_value()

@@ -6,7 +6,7 @@ one run (:func:`cartpole_task`: fit, then greedy test episodes), the grids (:fun
 re-runs every setting that succeeded at least once on 10 fresh data sets (Fig 6.6), measures the
 two open choices (γ and terminal handling) on a subset, and writes the outputs.
 
-Setting (ERRATA 25): ``cvxlspi/CartPoleBalance-v0`` — gymnasium's CartPole-v1 dynamics, 12°
+Setting (docs/errata.md item 25): ``cvxlspi/CartPoleBalance-v0`` — gymnasium's CartPole-v1 dynamics, 12°
 termination, state :math:`s = [\theta, \dot\theta]`, actions {0, 1} (push left/right, the
 thesis' {−1, +1}), reward :math:`-\theta_{t+1}^2`; data: 200 episodes of the uniformly random
 policy (time limit 200), about 4400 transitions.
@@ -200,7 +200,7 @@ def table61_plan(budget: CartPoleBudget) -> list[CartPoleConfig]:
 
 
 def ablation_plan(budget: CartPoleBudget) -> list[CartPoleConfig]:
-    """γ × terminal handling on a subset of settings (the thesis gives neither, ERRATA 26)."""
+    """γ × terminal handling on a subset of settings (the thesis gives neither, docs/errata.md item 26)."""
     return [_cfg(budget, ev, b, n, r, lam, gamma=g, terminal=term)
             for ev in budget.evaluations for r, lam in budget.ablation_regs for b, n in budget.ablation_bases
             for g in budget.ablation_gammas for term in budget.ablation_terminals]
@@ -257,7 +257,7 @@ def _table61(out, stage, budget, configs, results) -> dict:
             f"Cell: ✓ if the greedy policy balanced {THESIS_STEPS} steps in at least one of {budget.n_test} test "
             f"episodes on at least one data set; `k/n (m)` = data sets with a 200-step episode / data sets "
             f"(data sets with a {budget.test_steps}-step episode); [thesis mark]. γ = {budget.gamma}, terminal "
-            f"= {budget.terminal}, max_iter = {budget.max_iter}. Thesis header 801 read as 802 (ERRATA 17); "
+            f"= {budget.terminal}, max_iter = {budget.max_iter}. Thesis header 801 read as 802 (docs/errata.md item 17); "
             "the thesis did not run LSPI + WL1 (—).\n\n"
             + markdown_table(rows_md, ["method", "regularizer", *cols])
             + f"\nAgreement with the thesis' marks: {agree}/{compared} cells.\n")

@@ -6,20 +6,22 @@ solver, budgets); *which data* is a separate choice, the dataset index of a swee
 unless a grid overrides it, so a reader can follow one run from the defaults below.
 
 Labels follow the thesis' figures and Table 6.1: ``None``, ``WL1`` (weighted square-root
-LASSO, no parameter, ERRATA 8), ``L1-λ`` (square-root LASSO (4.7), ERRATA 26) and ``L2-λ``
+LASSO, no parameter, docs/errata.md item 8), ``L1-λ`` (square-root LASSO (4.7), docs/errata.md item 26) and ``L2-λ``
 (ridge), then the basis and its size.
 
 References
 ----------
-Thesis §6.1 (LQR), §6.2 (Cart-Pole), Table 6.1; ERRATA items 17, 23–26.
+Thesis §6.1 (LQR), §6.2 (Cart-Pole), Table 6.1; docs/errata.md items 17, 23–26.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass
+
+from cvxlspi._validation import check_choice, check_int, check_real
+from cvxlspi.vocabulary import EVALUATIONS, REGULARIZERS, default_solver
 
 __all__ = [
     "LQRConfig",
@@ -32,10 +34,6 @@ __all__ = [
     "config_from_dict",
 ]
 
-#: regularizers of the policy-evaluation problem (names of :class:`cvxlspi.LSPI`)
-REGULARIZERS = ("none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
-#: policy evaluation: LSTD-Q fixed point (LSPI), Bellman residual (BRPI), double-sampled BRM
-EVALUATIONS = ("lstdq", "brm", "brm-double")
 _METHOD = {"lstdq": "LSPI", "brm": "BRPI", "brm-double": "BRPI-DS"}
 _REG_LABEL = {"none": "None", "wsqrt-lasso": "WL1", "sqrt-lasso": "L1", "ridge": "L2", "lasso": "Lasso"}
 
@@ -46,40 +44,6 @@ def regularizer_label(regularizer: str, lam: float | None) -> str:
     return base if lam is None else f"{base}-{lam:g}"
 
 
-def default_solver(regularizer: str) -> str:
-    """The fast solver per regularizer: ``"closed-form"`` for none/ridge, ``"cd"`` otherwise."""
-    return "closed-form" if regularizer in ("none", "ridge") else "cd"
-
-
-def _check_choice(value, name, choices):
-    if not isinstance(value, str):
-        raise TypeError(f"{name} must be a str, got {type(value).__name__} {value!r}")
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
-
-
-def _check_int(value, name, minimum):
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
-
-
-def _check_real(value, name, low=None, high=None, low_open=False, high_open=False):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    bad = not math.isfinite(v)
-    if low is not None:
-        bad |= v <= low if low_open else v < low
-    if high is not None:
-        bad |= v >= high if high_open else v > high
-    if bad:
-        lo = "(" if low_open else "["
-        hi = ")" if high_open else "]"
-        raise ValueError(f"{name} must be in {lo}{low}, {high}{hi}, got {value!r}")
-
-
 def _solver_options(cfg) -> dict | None:
     """Options passed to ``solvers.solve`` by every evaluation step of a configuration."""
     if cfg.resolved_solver == "cd" and cfg.cd_sweeps is not None:
@@ -88,21 +52,21 @@ def _solver_options(cfg) -> dict | None:
 
 
 def _check_common(cfg) -> None:
-    _check_choice(cfg.evaluation, "evaluation", EVALUATIONS)
-    _check_choice(cfg.regularizer, "regularizer", REGULARIZERS)
+    check_choice(cfg.evaluation, "evaluation", EVALUATIONS)
+    check_choice(cfg.regularizer, "regularizer", REGULARIZERS)
     if cfg.regularizer in ("none", "wsqrt-lasso"):
         if cfg.lam is not None:
             raise ValueError(f"lam must be None for regularizer={cfg.regularizer!r} (it has no parameter), got {cfg.lam!r}")
     else:
         if cfg.lam is None:
             raise ValueError(f"lam is required for regularizer={cfg.regularizer!r}, got None")
-        _check_real(cfg.lam, "lam", low=0.0, low_open=True)
+        check_real(cfg.lam, "lam", low=0.0, low_open=True)
     if not isinstance(cfg.solver, str):
         raise TypeError(f"solver must be a str, got {type(cfg.solver).__name__}")
-    _check_real(cfg.gamma, "gamma", 0.0, 1.0, high_open=True)
-    _check_int(cfg.max_iter, "max_iter", 1)
+    check_real(cfg.gamma, "gamma", low=0.0, high=1.0, high_open=True)
+    check_int(cfg.max_iter, "max_iter", minimum=1)
     if cfg.cd_sweeps is not None:
-        _check_int(cfg.cd_sweeps, "cd_sweeps", 1)
+        check_int(cfg.cd_sweeps, "cd_sweeps", minimum=1)
 
 
 class _ConfigIdentity:
@@ -136,12 +100,12 @@ class LQRConfig(_ConfigIdentity):
 
     :math:`s' = 0.9s + a + w`, :math:`\operatorname{Var} w = 0.01`, :math:`r = -(s^2 + a^2)`,
     :math:`\gamma = 0.99`; data: one trajectory of ``n_samples`` steps from :math:`s_0 = 0`
-    with random actions :math:`a_t \sim \mathcal N(0, 1)` (ERRATA 23).
+    with random actions :math:`a_t \sim \mathcal N(0, 1)` (docs/errata.md item 23).
 
     Parameters
     ----------
     evaluation : {"lstdq", "brm", "brm-double"}
-        LSPI (LSTD-Q), BRPI (Bellman residual) or double-sampled BRM (ERRATA 5).
+        LSPI (LSTD-Q), BRPI (Bellman residual) or double-sampled BRM (docs/errata.md item 5).
     basis : {"quadratic", "rbf", "laplace"}
         Exact basis (1, s², a², sa) (eq. 6.3), Gaussian RBFs on [s, a] or Laplace functions.
     size : int
@@ -167,7 +131,7 @@ class LQRConfig(_ConfigIdentity):
     cd_sweeps : int or None, default 500
         Budget of coordinate-descent sweeps per evaluation step (solver "cd"), without the
         Clarabel fallback: policy iteration needs approximate evaluations only, and the few
-        evaluation problems on which CD stalls (square LSTD systems, ERRATA 14) otherwise cost
+        evaluation problems on which CD stalls (square LSTD systems, docs/errata.md item 14) otherwise cost
         100× the rest. Steps that hit the budget keep status ``max_iter`` and are counted in
         the tables (``inexact``). ``None``: the solver's defaults (exact, with fallback).
     """
@@ -193,12 +157,12 @@ class LQRConfig(_ConfigIdentity):
 
     def __post_init__(self):
         _check_common(self)
-        _check_choice(self.basis, "basis", ("quadratic", "rbf", "laplace"))
+        check_choice(self.basis, "basis", ("quadratic", "rbf", "laplace"))
         if self.basis != "quadratic":
-            _check_int(self.size, "size", 1)
-        _check_int(self.n_samples, "n_samples", 2)
-        _check_int(self.n_actions, "n_actions", 2)
-        _check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
+            check_int(self.size, "size", minimum=1)
+        check_int(self.n_samples, "n_samples", minimum=2)
+        check_int(self.n_actions, "n_actions", minimum=2)
+        check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
         if not self.action_low < self.action_high:
             raise ValueError(f"action_low must be < action_high, got {self.action_low} and {self.action_high}")
 
@@ -218,7 +182,7 @@ class LQRConfig(_ConfigIdentity):
 
 @dataclass(frozen=True)
 class CartPoleConfig(_ConfigIdentity):
-    r"""One learning run on Cart-Pole balancing (thesis §6.2, ERRATA 25).
+    r"""One learning run on Cart-Pole balancing (thesis §6.2, docs/errata.md item 25).
 
     ``cvxlspi/CartPoleBalance-v0``: state :math:`s = [\theta, \dot\theta]`, two actions,
     reward :math:`-\theta^2`; data: ``n_episodes`` episodes of the uniformly random policy.
@@ -231,13 +195,13 @@ class CartPoleConfig(_ConfigIdentity):
         State basis inside :class:`~cvxlspi.bases.ActionBlocks` (one block per action).
     size : int
         Number of **features** as in Table 6.1: RBF 200/400/800 (= 2 × 100/200/400 centers,
-        no constant), Laplace 202/802 (= 2 × (M² + 1), M = 10/20; ERRATA 17).
+        no constant), Laplace 202/802 (= 2 × (M² + 1), M = 10/20; docs/errata.md item 17).
     gamma : float, default 0.95
-        Not given by the thesis (ERRATA 26); 0.95 as in Lagoudakis & Parr's pendulum.
+        Not given by the thesis (docs/errata.md item 26); 0.95 as in Lagoudakis & Parr's pendulum.
     terminal : {"bootstrap", "zero"}, default "bootstrap"
         ``"zero"``: the standard Q(terminal) = 0 (terminated rows of Φ' are zero).
         ``"bootstrap"``: treat terminations like time limits (bootstrap from the post-failure
-        state). With r = −θ² ≤ 0, zeroing makes failing early attractive (ERRATA 26).
+        state). With r = −θ² ≤ 0, zeroing makes failing early attractive (docs/errata.md item 26).
     n_episodes : int, default 200
     n_test : int, default 10
         Greedy test episodes per learned policy (seeded, the same for every configuration).
@@ -269,19 +233,19 @@ class CartPoleConfig(_ConfigIdentity):
 
     def __post_init__(self):
         _check_common(self)
-        _check_choice(self.basis, "basis", ("rbf", "laplace"))
-        _check_choice(self.terminal, "terminal", ("bootstrap", "zero"))
-        _check_int(self.size, "size", 2)
+        check_choice(self.basis, "basis", ("rbf", "laplace"))
+        check_choice(self.terminal, "terminal", ("bootstrap", "zero"))
+        check_int(self.size, "size", minimum=2)
         if self.basis == "laplace":
             M = math.isqrt(self.size // 2 - 1) if self.size >= 4 else 0
             if self.size % 2 or M < 1 or 2 * (M * M + 1) != self.size:
                 raise ValueError(f"size must be 2*(M**2 + 1) for a Laplace basis (e.g. 202, 802), got {self.size}")
         elif self.size % 2:
             raise ValueError(f"size must be even for an RBF basis (2 actions × centers), got {self.size}")
-        _check_int(self.n_episodes, "n_episodes", 1)
-        _check_int(self.n_test, "n_test", 1)
-        _check_int(self.test_steps, "test_steps", 1)
-        _check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
+        check_int(self.n_episodes, "n_episodes", minimum=1)
+        check_int(self.n_test, "n_test", minimum=1)
+        check_int(self.test_steps, "test_steps", minimum=1)
+        check_real(self.rbf_width_factor, "rbf_width_factor", low=0.0, low_open=True)
 
     @property
     def M(self) -> int:

@@ -4,7 +4,7 @@ Read top to bottom: the budgets (:class:`LQRBudget`), the data (:func:`lqr_datas
 (:func:`lqr_task`), the grid of runs per figure (:func:`lqr_plan`), then the figures and tables
 (:func:`lqr_report`). :func:`run_lqr` does all of it.
 
-Setting (ERRATA 23): :math:`s' = 0.9 s + a + w`, :math:`\operatorname{Var} w = 0.01`,
+Setting (docs/errata.md item 23): :math:`s' = 0.9 s + a + w`, :math:`\operatorname{Var} w = 0.01`,
 :math:`r = -(s^2 + a^2)`, :math:`\gamma = 0.99`, one trajectory of 2000 steps from
 :math:`s_0 \sim \mathcal N(0, 1)` with :math:`a_t \sim \mathcal N(0, 1)`; the optimum is
 :math:`a = -K^* s`, :math:`K^* = 0.5351587706` (the thesis' L).
@@ -12,7 +12,7 @@ Setting (ERRATA 23): :math:`s' = 0.9 s + a + w`, :math:`\operatorname{Var} w = 0
 Outputs
 -------
 - ``fig6_1_gain_per_iteration.png``: K per iteration, exact quadratic basis, LSPI and BRPI
-  (each data set a thin line, the mean bold), with K* and BRPI's biased limit 0.5471 (ERRATA 24);
+  (each data set a thin line, the mean bold), with K* and BRPI's biased limit 0.5471 (docs/errata.md item 24);
 - ``fig6_2_ranges.png``: histograms of the states and actions of data set 0;
 - ``fig6_3_lspi_rbf_{best,mean,worst}.png``, ``fig6_4_brpi_laplace_{best,mean,worst}.png``:
   the best hyper-parameters per regularizer (smallest *mean* policy error over the data sets),
@@ -57,7 +57,7 @@ S_GRID = np.linspace(-4.0, 4.0, 161)
 LINEAR_TOL = 0.05
 #: weights with |w_i| <= ZERO_RTOL · max|w| count as zeros (CD also gives exact zeros)
 ZERO_RTOL = 1e-8
-#: BRPI's biased population limit on this problem (ERRATA 24)
+#: BRPI's biased population limit on this problem (docs/errata.md item 24)
 BRPI_LIMIT = 0.54710320
 DATA_KEY = "data:lqr"
 

@@ -33,13 +33,13 @@ __all__ = [
     "figure",
 ]
 
-#: Numbers and claims of thesis chapter 6 that ``comparison.md`` checks (ERRATA 17, 23–25).
+#: Numbers and claims of thesis chapter 6 that ``comparison.md`` checks (docs/errata.md items 17, 23–25).
 THESIS: dict[str, Any] = {
     "lqr_optimal_gain": 0.535,
     "lqr_exact_basis_iterations": 2,  # "the estimated L will converge to the optimal L in just two iterations"
-    "lqr_wsqrt_901_zeros": 555,  # of 901 (M = 30, ERRATA 17)
+    "lqr_wsqrt_901_zeros": 555,  # of 901 (M = 30, docs/errata.md item 17)
     "lqr_best_rbf": {"ridge": "L2-0.01-500", "sqrt-lasso": "L1-0.01-500"},
-    # Table 6.1 (ERRATA 17: the header's 801 read as 802). True = ✓, False = X, None = "—" (not run)
+    # Table 6.1 (docs/errata.md item 17: the header's 801 read as 802). True = ✓, False = X, None = "—" (not run)
     "table61": {
         "LSPI": {
             "None": [False, False, False, True, True],

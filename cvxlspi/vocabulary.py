@@ -1,0 +1,70 @@
+"""The names cvxlspi accepts, defined once: regularizers, evaluation rules and option values.
+
+Every module of the RL side imports its choices from here, so a name is spelled in one
+place. Problem kinds are the solver side's: each regularizer maps to a problem class of
+:mod:`solvers`, whose ``kind`` attribute is the kind a solver declares it supports.
+"""
+
+from __future__ import annotations
+
+import solvers
+
+__all__ = [
+    "EVALUATIONS",
+    "REGULARIZERS",
+    "NEEDS_LAM",
+    "TERMINALS",
+    "SCALES",
+    "PSD_MODES",
+    "GREEDY_METHODS",
+    "ON_CYCLE",
+    "STOP_REASONS",
+    "problem_class",
+    "problem_kind",
+    "default_solver",
+]
+
+#: policy-evaluation rules: LSTD-Q fixed point, Bellman residual, double-sampled Bellman residual
+EVALUATIONS = ("lstdq", "brm", "brm-double")
+#: penalties of the evaluation problem
+REGULARIZERS = ("none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
+#: the regularizers with a scalar hyper-parameter ``lam``
+NEEDS_LAM = ("ridge", "lasso", "sqrt-lasso")
+#: handling of terminated transitions
+TERMINALS = ("zero", "bootstrap")
+#: per-sample means or the thesis' sums
+SCALES = ("mean", "sum")
+#: handling of an indefinite double-sampled Gram matrix
+PSD_MODES = ("clip", "raise")
+#: routes of the greedy step (:mod:`cvxlspi.greedy`)
+GREEDY_METHODS = ("auto", "discrete", "grid", "closed-form", "naive")
+#: what policy iteration does when the greedy policy repeats an earlier one
+ON_CYCLE = ("stop", "continue")
+#: why policy iteration stopped
+STOP_REASONS = ("policy-stable", "weights-stable", "cycle", "max_iter", "solver-failure")
+
+_PROBLEM_CLASS = {
+    "none": solvers.LeastSquares,
+    "ridge": solvers.Ridge,
+    "lasso": solvers.Lasso,
+    "sqrt-lasso": solvers.SqrtLasso,
+    "wsqrt-lasso": solvers.WeightedSqrtLasso,
+}
+# the solvers with a closed form or a certified coordinate descent for each kind
+_DEFAULT_SOLVER = {"none": "closed-form", "ridge": "closed-form", "lasso": "cd", "sqrt-lasso": "cd",
+                   "wsqrt-lasso": "cd"}
+
+
+def problem_class(regularizer: str) -> type:
+    """The :mod:`solvers` problem class of ``regularizer`` (a name of :data:`REGULARIZERS`)."""
+    return _PROBLEM_CLASS[regularizer]
+
+
+def problem_kind(regularizer: str) -> str:
+    """The solver-side problem kind of ``regularizer`` (e.g. ``"none"`` → ``"least-squares"``)."""
+    return _PROBLEM_CLASS[regularizer].kind
+
+
+def default_solver(regularizer: str) -> str:
+    """The solver ``solver="auto"`` picks: ``"closed-form"`` for none/ridge, ``"cd"`` for the L1 kinds."""
+    return _DEFAULT_SOLVER[regularizer]
