@@ -57,6 +57,7 @@ import math
 import numbers
 import warnings
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -588,15 +589,18 @@ class QuadraticForm:
 
     Unpacks as ``H, c = form`` (the contract's ``(H, c)``).
 
-    Sign convention: :math:`q = +(z^\top H z + c)`, the opposite of the LQR oracle's
-    :class:`cvxlspi.lqr.QFunction` (:math:`Q = -(z^\top H z + c)`); see
-    :meth:`Quadratic.quadratic_form`.
+    Sign convention: :math:`q = \mathrm{sign}\,(z^\top H z + c)` with ``sign = +1`` here
+    (:meth:`Quadratic.quadratic_form`); the LQR oracle's :class:`cvxlspi.lqr.QFunction` is
+    the same form with ``sign = -1`` (:math:`Q = -(z^\top H z + c)`, thesis eq. 5.24).
     """
 
     H: np.ndarray
     c: float
     state_dim: int
     action_dim: int
+
+    #: the form is ``sign * (zᵀHz + c)``
+    sign: ClassVar[float] = 1.0
 
     def __iter__(self):
         yield self.H
@@ -618,15 +622,18 @@ class QuadraticForm:
     def H_aa(self) -> np.ndarray:
         return self.H[self.state_dim :, self.state_dim :]
 
-    def __call__(self, states, actions=None) -> np.ndarray:
-        """Evaluate zᵀHz + c row-wise."""
+    def _rows(self, states, actions) -> np.ndarray:
+        """Validated rows ``z = [s, a]``."""
         S = check_matrix(states, "states", n_cols=self.state_dim, cols_label="state_dim")
-        if self.action_dim:
-            A = check_matrix(actions, "actions", n_cols=self.action_dim, n_rows=S.shape[0], cols_label="action_dim")
-            Z = np.hstack([S, A])
-        else:
-            Z = S
-        return np.einsum("ni,ij,nj->n", Z, self.H, Z) + self.c
+        if not self.action_dim:
+            return S
+        A = check_matrix(actions, "actions", n_cols=self.action_dim, n_rows=S.shape[0], cols_label="action_dim")
+        return np.hstack([S, A])
+
+    def __call__(self, states, actions=None) -> np.ndarray:
+        """Evaluate ``sign * (zᵀHz + c)`` row-wise."""
+        Z = self._rows(states, actions)
+        return self.sign * (np.einsum("ni,ij,nj->n", Z, self.H, Z) + self.c)
 
 
 @register_basis
@@ -808,7 +815,8 @@ def _check_box(low, high) -> tuple[np.ndarray, np.ndarray]:
             raise ValueError(f"low and high must have the same length, got {lo.size} and {hi.size}")
     if np.any(hi <= lo):
         j = int(np.flatnonzero(hi <= lo)[0])
-        raise ValueError(f"high must be > low in every dimension, got low[{j}]={float(lo[j])!r}, high[{j}]={float(hi[j])!r}")
+        raise ValueError(f"high must be > low in every dimension, got low[{j}]={float(lo[j])!r}, "
+                         f"high[{j}]={float(hi[j])!r}")
     return lo, hi
 
 
@@ -1247,7 +1255,8 @@ class ActionBlocks(Basis):
 
     def _check_actions(self, actions, da, n_rows):
         if actions is None:
-            raise ValueError(f"actions must be an integer array of shape (n,) with values in [0, {self.n_actions}), got None")
+            raise ValueError(f"actions must be an integer array of shape (n,) with values in [0, {self.n_actions}), "
+                             "got None")
         try:
             arr = np.asarray(actions)
         except Exception as exc:

@@ -13,6 +13,8 @@ Configurations (thesis §6.1.2 and §6.2):
   Laplace features (``ActionBlocks(Laplace(M=10 | 20), 2)``), LSPI + ridge λ = 0.1 with
   200 / 400 / 800 RBFs (``ActionBlocks(GaussianRBF(100 | 200 | 400 centers,
   constant=False), 2)``).
+- Linear system per iteration on Cart-Pole with 802 Laplace features: a fresh build
+  against the incremental update over the rows whose next action changed.
 - Greedy step, n = 2000 states, 201 actions, p = 401 (Laplace M = 20 on (s, a)): the
   separable route (``basis.q_grid``, and the LSPI path with the cached state factor)
   against building every feature vector (``method="naive"``).
@@ -145,6 +147,54 @@ def _greedy_ratio(quick: bool):
     }
 
 
+def _incremental_routes(data, quick: bool):
+    """Per iteration: a fresh build of the linear system against the incremental update.
+
+    Cart-Pole with ``ActionBlocks(Laplace(M=20), 2)`` (802 features, M = 10 / 202 features
+    with ``quick``): an LSPI run gives the sequence of evaluated policies; both routes of
+    :class:`~cvxlspi.evaluation.Evaluator` then build the systems of the same sequence, timed
+    side by side (best of 3), with their largest relative difference.
+    """
+    from cvxlspi.bases import ActionBlocks, Laplace
+    from cvxlspi.evaluation import EvaluationData, Evaluator
+    from cvxlspi.greedy import GreedyStep
+    from cvxlspi.policy_iteration import LSPI, Improver
+
+    M = 10 if quick else 20
+    out = []
+    for evaluation, kw in (("lstdq", dict(regularizer="ridge", lam=0.1)),
+                           ("brm", dict(regularizer="ridge", lam=0.1, terminal="bootstrap"))):
+        model = LSPI(ActionBlocks(Laplace(M=M), 2), gamma=0.95, evaluation=evaluation, max_iter=6, **kw)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model.fit(data)
+        ev_data = EvaluationData(data, model.basis_, 0.95, terminal=model.terminal)
+        improve = Improver(GreedyStep(model.basis_), ev_data, 1)
+        policies = [[np.zeros(len(data), dtype=np.int64)]] + [improve(r.weights).actions for r in model.history_]
+        inc, ref = Evaluator(ev_data, evaluation), Evaluator(ev_data, evaluation, incremental=False)
+        rows = []
+        for k, acts in enumerate(policies, start=1):
+            t_ref, s_ref = _best_of(lambda: ref.system(acts), 3)
+            if k == 1:  # the first system is a fresh build on both routes
+                t0 = time.perf_counter()
+                s_inc = inc.system(acts)
+                best = time.perf_counter() - t0
+            else:  # timed from the previous policy's state, at each repeat
+                best = np.inf
+                for _ in range(3):
+                    inc.system(policies[k - 2])
+                    t0 = time.perf_counter()
+                    s_inc = inc.system(acts)
+                    best = min(best, time.perf_counter() - t0)
+            diff = float(np.linalg.norm(s_inc.A - s_ref.A) / np.linalg.norm(s_ref.A))
+            rows.append({"iteration": k, "rows_updated": inc.rows_updated, "time_fresh": t_ref,
+                         "time_incremental": best, "ratio_incremental_over_fresh": best / t_ref,
+                         "max_rel_diff": diff})
+        out.append({"evaluation": evaluation, "n_features": int(model.n_features_), "n_samples": len(data),
+                    "iterations": rows})
+    return out
+
+
 def run_pi_bench(quick: bool = False, out=None) -> dict:
     """Run the ``pi`` benchmark; return the results and write them as JSON to ``out`` (if given).
 
@@ -166,6 +216,7 @@ def run_pi_bench(quick: bool = False, out=None) -> dict:
     data = {"lqr": _lqr_data(), "cartpole": _cartpole_data()}
     fits = [_fit_one(env, name, make, kw, data[env], max_iter) for env, name, make, kw in _configs(quick)]
     greedy = _greedy_ratio(quick)
+    incremental = _incremental_routes(data["cartpole"], quick)
     result = {
         "meta": {
             "benchmark": "pi",
@@ -178,6 +229,7 @@ def run_pi_bench(quick: bool = False, out=None) -> dict:
         },
         "fits": fits,
         "greedy": greedy,
+        "incremental": incremental,
     }
     if out is not None:
         with open(out, "w", encoding="utf-8") as fh:
@@ -202,6 +254,13 @@ def _print(result: dict) -> None:
           f"(same actions: {g['same_actions']})")
     if not g.get("representative", True):
         print(f"NOTE: {g['note']}")
+    for inc in result.get("incremental", []):
+        print(f"\nlinear system per iteration, Cart-Pole {inc['evaluation']}, p={inc['n_features']}, "
+              f"N={inc['n_samples']}: fresh build vs update over the changed rows")
+        for r in inc["iterations"]:
+            print(f"  iter {r['iteration']:2d}  rows {r['rows_updated']:6.1%}  fresh {r['time_fresh'] * 1e3:7.1f} ms  "
+                  f"incremental {r['time_incremental'] * 1e3:7.1f} ms  ratio {r['ratio_incremental_over_fresh']:.2f}  "
+                  f"rel diff {r['max_rel_diff']:.1e}")
 
 
 def main(argv=None) -> int:

@@ -26,9 +26,12 @@ from __future__ import annotations
 import numbers
 import warnings
 from dataclasses import dataclass
+from typing import ClassVar
 
 import control
 import numpy as np
+
+from cvxlspi.bases import QuadraticForm
 
 __all__ = [
     "LQR",
@@ -89,7 +92,7 @@ class PolicyValue:
 
 
 @dataclass(frozen=True)
-class QFunction:
+class QFunction(QuadraticForm):
     """Q-function of a linear policy as a quadratic form in :math:`z = [s; a]`.
 
     :math:`Q(s, a) = -(z^\\top H z + c)` with (thesis 5.24, docs/errata.md item 19)
@@ -100,8 +103,9 @@ class QFunction:
                              \\gamma B^\\top P A & R + \\gamma B^\\top P B \\end{bmatrix},
         \\qquad c = \\frac{\\gamma}{1-\\gamma}\\operatorname{tr}(\\Sigma P).
 
-    Note the minus sign: :meth:`cvxlspi.bases.Quadratic.quadratic_form` writes the
-    same function as :math:`+(z^\\top H' z + c')`, so :math:`H' = -H`, :math:`c' = -c`;
+    It is the one quadratic form of the package, :class:`cvxlspi.bases.QuadraticForm`,
+    with ``sign = -1``: :meth:`cvxlspi.bases.Quadratic.quadratic_form` writes the same
+    function with ``sign = +1``, so :math:`H' = -H`, :math:`c' = -c`;
     :meth:`to_quadratic_weights` converts to that basis' weight vector.
 
     Attributes
@@ -114,25 +118,7 @@ class QFunction:
         n and m.
     """
 
-    H: np.ndarray
-    c: float
-    state_dim: int
-    action_dim: int
-
-    @property
-    def H_ss(self) -> np.ndarray:
-        """State block ``H[:n, :n]``."""
-        return self.H[: self.state_dim, : self.state_dim]
-
-    @property
-    def H_as(self) -> np.ndarray:
-        """Action-state block ``H[n:, :n]`` (shape (m, n))."""
-        return self.H[self.state_dim :, : self.state_dim]
-
-    @property
-    def H_aa(self) -> np.ndarray:
-        """Action block ``H[n:, n:]`` (shape (m, m))."""
-        return self.H[self.state_dim :, self.state_dim :]
+    sign: ClassVar[float] = -1.0
 
     def greedy_gain(self) -> np.ndarray:
         """Gain of the greedy policy :math:`\\arg\\max_a Q(s, a) = -H_{aa}^{-1} H_{as} s`."""
@@ -176,11 +162,9 @@ class QFunction:
             )
         return basis.weights_from_q(-self.H, -self.c)
 
-    def __call__(self, states, actions) -> np.ndarray:
-        """Evaluate :math:`Q(s, a)` row-wise; states (N, n), actions (N, m)."""
-        S, U = _state_action_rows(states, actions, self.state_dim, self.action_dim)
-        Z = np.hstack([S, U])
-        return -(np.einsum("ij,jk,ik->i", Z, self.H, Z) + self.c)
+    def _rows(self, states, actions) -> np.ndarray:
+        """Validated rows ``z = [s, a]``: states (N, n), actions (N, m)."""
+        return np.hstack(_state_action_rows(states, actions, self.state_dim, self.action_dim))
 
 
 @dataclass(frozen=True)
@@ -246,9 +230,14 @@ def _as_rows(x, dim: int, name: str) -> np.ndarray:
     if isinstance(x, (str, bytes)) or x is None:
         raise TypeError(f"{name} must be an array of real numbers, got {type(x).__name__}")
     try:
-        X = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:  # ragged lists, non-numeric entries
+        X = np.asarray(x)
+    except (TypeError, ValueError) as exc:  # ragged lists
         raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from exc
+    # complex values would lose their imaginary part, strings and dates would be parsed
+    if X.dtype == object or not (np.issubdtype(X.dtype, np.floating) or np.issubdtype(X.dtype, np.integer)
+                                 or X.dtype == np.bool_):
+        raise TypeError(f"{name} must be an array of real numbers, got dtype {X.dtype}")
+    X = X.astype(np.float64, copy=False)
     if X.ndim == 0 and dim == 1:
         X = X.reshape(1, 1)
     elif X.ndim == 1:

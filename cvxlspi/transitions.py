@@ -5,6 +5,7 @@ from __future__ import annotations
 import numbers
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -306,8 +307,9 @@ class Transitions:
             If neither ``path`` nor ``path + ".npz"`` exists.
         ValueError
             If the file is not an ``.npz`` archive (e.g. a text, ``.npy`` or
-            pickle file), lacks a field, holds object arrays (they would need
-            pickle), or has a missing, non-scalar or unknown ``format_version``.
+            pickle file), is corrupted (a bad checksum) or truncated, lacks a field,
+            holds object arrays (they would need pickle), or has a missing, non-scalar
+            or unknown ``format_version``.
         """
         path = os.fspath(path)
         if not path.endswith(".npz") and not os.path.exists(path) and os.path.exists(path + ".npz"):
@@ -346,11 +348,15 @@ class Transitions:
     def _read(data, field: str, path: str) -> np.ndarray:
         try:
             return data[field]
-        except ValueError as exc:  # object arrays need pickle
-            raise ValueError(
-                f"{path}: field {field!r} holds an object array, which cannot be read with "
-                "allow_pickle=False (Transitions.save never writes pickled data)"
-            ) from exc
+        except ValueError as exc:
+            if "allow_pickle" in str(exc):  # object arrays need pickle
+                raise ValueError(
+                    f"{path}: field {field!r} holds an object array, which cannot be read with "
+                    "allow_pickle=False (Transitions.save never writes pickled data)"
+                ) from exc
+            raise ValueError(f"{path}: field {field!r} is truncated or corrupted ({exc})") from exc
+        except (zipfile.BadZipFile, EOFError, OSError, zlib.error) as exc:  # CRC mismatch, cut-off member
+            raise ValueError(f"{path}: field {field!r} is truncated or corrupted ({exc})") from exc
 
     def summary(self) -> str:
         """Human-readable overview: sizes, episodes, reward and state ranges."""

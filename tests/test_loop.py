@@ -218,3 +218,66 @@ def test_basis_registry_round_trip():
     np.testing.assert_array_equal(b(x, np.array([0, 1, 1, 0, 1])), c(x, np.array([0, 1, 1, 0, 1])))
     with pytest.raises(ValueError, match="unknown basis type"):
         basis_from_dict({"type": "Pickle"})
+
+
+# -- files and LQR inputs ------------------------------------------------------------------------
+def _saved_batch(tmp_path):
+    rng = np.random.default_rng(0)
+    n = 2000
+    t = Transitions(rng.standard_normal((n, 2)), rng.integers(0, 2, n), rng.standard_normal(n),
+                    rng.standard_normal((n, 2)), np.zeros(n, bool), np.zeros(n, bool))
+    return t.save(tmp_path / "batch.npz")
+
+
+def test_transitions_load_flipped_byte_is_a_value_error(tmp_path):
+    path = _saved_batch(tmp_path)
+    raw = bytearray(open(path, "rb").read())
+    flipped = 0
+    for pos in range(200, len(raw) - 200, max(1, len(raw) // 50)):  # bytes inside the members' data
+        bad = bytearray(raw)
+        bad[pos] ^= 0xFF
+        p = tmp_path / f"bad{pos}.npz"
+        p.write_bytes(bytes(bad))
+        try:
+            Transitions.load(p)
+        except ValueError:
+            flipped += 1
+    assert flipped >= 1  # every corruption that is detected is a ValueError (never BadZipFile)
+
+
+def test_transitions_load_truncated_member_is_reported_as_such(tmp_path):
+    import zipfile
+
+    path = _saved_batch(tmp_path)
+    with zipfile.ZipFile(path) as z:
+        members = {name: z.read(name) for name in z.namelist()}
+    members["states.npy"] = members["states.npy"][: len(members["states.npy"]) // 2]
+    p = tmp_path / "cut.npz"
+    with zipfile.ZipFile(p, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    with pytest.raises(ValueError, match="'states' is truncated or corrupted"):
+        Transitions.load(p)
+
+
+@pytest.mark.parametrize("bad", [np.array([[1.0 + 2.0j]]), np.array([["1.0"]]),
+                                 np.array(["2020-01-01"], dtype="datetime64[D]")])
+def test_lqr_refuses_complex_string_and_date_inputs(bad):
+    m = LQR.thesis_1d()
+    with pytest.raises(TypeError, match="actions must be an array of real numbers"):
+        m.reward(np.ones((1, 1)), bad)
+    with pytest.raises(TypeError, match="states must be an array of real numbers"):
+        m.sample(bad, np.ones((1, 1)), np.random.default_rng(0))
+
+
+def test_one_quadratic_form_for_the_basis_and_the_lqr_oracle():
+    from cvxlspi.bases import Quadratic, QuadraticForm
+
+    m = LQR.thesis_1d()
+    q = m.q_matrix(np.array([[0.3]]))
+    assert isinstance(q, QuadraticForm) and q.sign == -1.0
+    w = q.to_quadratic_weights()
+    form = Quadratic(1, 1).quadratic_form(w)
+    s, a = np.array([[0.7], [-1.2]]), np.array([[0.1], [2.0]])
+    np.testing.assert_allclose(form(s, a), q(s, a), rtol=1e-12)
+    np.testing.assert_allclose(form.H, -q.H, rtol=1e-12)
