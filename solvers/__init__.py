@@ -19,6 +19,7 @@ True
 from ._base import DEFAULT_TOL, BaseSolver, Solver
 from ._certificate import certificate, certificate_scale, dual_point
 from ._exceptions import ConvergenceWarning, SolverError
+from ._model import KINDS, Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
 from ._problems import Gram, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
 from ._registry import available_solvers, get_solver, register_solver, solve
 from ._solution import Solution, Status
@@ -26,6 +27,15 @@ from ._solution import Solution, Status
 __version__ = "0.1.0"
 
 __all__ = [
+    "KINDS",
+    "Kind",
+    "L1Penalty",
+    "Loss",
+    "NoPenalty",
+    "NormLoss",
+    "Penalty",
+    "RidgePenalty",
+    "SquaredLoss",
     "BaseSolver",
     "ConvergenceWarning",
     "DEFAULT_TOL",

@@ -1,8 +1,11 @@
 """Optimality certificates, computed the same way for every solver.
 
-The certificate of a point ``w`` is an upper bound on ``objective(w) − objective(w*)``
-where a dual-feasible point can be built from the residual (L1 kinds with positive
-weights, ridge with ``λ > 0``), and otherwise the KKT residual of the smooth part.
+The certificate of a point ``w`` is the duality gap ``P(w) − D(u)`` of the loss ×
+penalty model (:mod:`solvers._model`) at a dual-feasible point ``u`` (scaled into the
+dual domain by the loss and the penalty), an upper bound on ``P(w) − P(w*)``, whenever
+the penalty gives a dual with a finite value (an L1 weight > 0 or a ridge weight > 0);
+otherwise the KKT residual of the loss. This is the only implementation of the gap in
+Python.
 """
 
 from __future__ import annotations
@@ -17,11 +20,11 @@ _TINY = 1e-300
 
 
 def has_duality_gap(problem: Problem) -> bool:
-    """True when the certificate of ``problem`` is a duality gap (an L1 weight > 0, or ridge λ > 0).
+    """True when the certificate of ``problem`` is a duality gap (an L1 weight > 0, or a ridge weight > 0).
 
     Otherwise it is the KKT residual of the smooth loss.
     """
-    return (problem.l1 and bool(np.any(problem.weights > 0))) or problem.ridge > 0
+    return problem.penalty.has_gap
 
 
 def certificate_scale(problem: Problem, objective: float) -> float:
@@ -35,8 +38,8 @@ def certificate_scale(problem: Problem, objective: float) -> float:
     """
     if has_duality_gap(problem):
         return max(float(objective), _TINY)
-    amax = float(np.sqrt(np.max(np.einsum("ij,ij->j", problem.A, problem.A))))
-    if problem.sqrt_loss:
+    amax = float(np.max(np.linalg.norm(problem.A, axis=0)))  # norm() rescales: no overflow
+    if problem.loss.degree == 1:
         return max(amax, _TINY)
     return max(2.0 * amax * float(np.linalg.norm(problem.b)), _TINY)
 
@@ -49,58 +52,37 @@ def _project_out(A_Z: np.ndarray, r: np.ndarray) -> np.ndarray:
     return r - A_Z @ coef
 
 
-def _max_ratio(A: np.ndarray, u: np.ndarray, lam: np.ndarray, zero: np.ndarray) -> float:
-    """``max_i |a_iᵀu| / λ_i`` over the columns with positive weight (no copy of A when none is zero)."""
-    if not np.any(zero):
-        return float(np.max(np.abs(A.T @ u) / lam))
-    keep = ~zero
-    if not np.any(keep):
-        return 0.0
-    return float(np.max(np.abs(A.T @ u)[keep] / lam[keep]))
+def _feasible(problem: Problem, u: np.ndarray) -> np.ndarray:
+    """``u`` scaled (and projected) into the dual domain of the loss × penalty."""
+    pen = problem.penalty
+    fixed = pen.fixed_dual
+    if np.any(fixed):
+        u = _project_out(problem.A[:, fixed], u)
+    s = problem.loss.dual_scale(u, pen.dual_ratio(problem.A.T @ u))
+    return u / s if s > 0 else np.zeros_like(u)
+
+
+def _dual_value(problem: Problem, u: np.ndarray) -> float:
+    """``D(u) = bᵀu − L*(u) − R*(Aᵀu)`` at a dual-feasible ``u``."""
+    pen = problem.penalty
+    value = float(problem.b @ u) - problem.loss.conjugate(u)
+    if np.any(pen.ridge > 0):
+        value -= pen.conjugate(problem.A.T @ u)
+    return value
 
 
 def dual_point(problem: Problem, w) -> np.ndarray:
     r"""A dual-feasible point built from the residual ``r = b − Aw``.
 
-    Square-root kinds (ERRATA item 15): ``u = r / max(‖r‖, maxᵢ |aᵢᵀr|/λᵢ)``, feasible
-    for :math:`\max_u b^\top u` s.t. :math:`\|u\|_2 \le 1,\ |a_i^\top u| \le \lambda_i`.
-    Squared-loss L1 kind: ``θ = 2r·min(1, minᵢ λᵢ/|2aᵢᵀr|)``, feasible for
+    The loss's candidate (``r`` for the norm, ``2r`` for the squared loss), with the part
+    along the columns that carry no penalty projected out, scaled into the dual domain:
+    square-root kinds ``u = r / max(‖r‖, maxᵢ |aᵢᵀr|/λᵢ)``, feasible for
+    :math:`\max_u b^\top u` s.t. :math:`\|u\|_2 \le 1,\ |a_i^\top u| \le \lambda_i`;
+    squared-loss L1 kind ``θ = 2r·min(1, minᵢ λᵢ/|2aᵢᵀr|)``, feasible for
     :math:`\max_\theta b^\top\theta - \|\theta\|^2/4` s.t. :math:`|a_i^\top\theta| \le \lambda_i`.
-    Columns with zero weight must satisfy ``aᵢᵀu = 0``: ``r`` is first projected
-    onto the orthogonal complement of their span (a no-op at the optimum).
     """
     w = problem._check_w(w)
-    return _dual_from_residual(problem, problem.b - problem.A @ w)
-
-
-def _dual_from_residual(problem: Problem, r: np.ndarray) -> np.ndarray:
-    A = problem.A
-    lam = problem.weights
-    zero = lam <= 0
-    r = _project_out(A[:, zero], r) if np.any(zero) else r
-    ratio = _max_ratio(A, r, lam, zero)
-    if problem.sqrt_loss:
-        scale = max(float(np.linalg.norm(r)), ratio)
-        return r / scale if scale > 0 else np.zeros_like(r)
-    theta = 2.0 * r
-    if ratio > 0:
-        theta *= min(1.0, 1.0 / (2.0 * ratio))
-    return theta
-
-
-def _scaled_dual_gap(problem: Problem, w: np.ndarray, u: np.ndarray, primal: float) -> float:
-    """Gap at a candidate dual point ``u`` after scaling it into the feasible set."""
-    A, b, lam = problem.A, problem.b, problem.weights
-    zero = lam <= 0
-    if np.any(zero):
-        u = _project_out(A[:, zero], u)
-    ratio = _max_ratio(A, u, lam, zero)
-    if problem.sqrt_loss:
-        scale = max(1.0, float(np.linalg.norm(u)), ratio)
-        u = u / scale
-        return max(primal - float(b @ u), 0.0)
-    u = u / max(1.0, ratio)
-    return max(primal - float(b @ u - 0.25 * (u @ u)), 0.0)
+    return _feasible(problem, problem.loss.dual_from_residual(problem.b - problem.A @ w))
 
 
 def certificate(problem: Problem, w, dual=None, *, refine: bool = False) -> float:
@@ -132,6 +114,9 @@ def certificate(problem: Problem, w, dual=None, *, refine: bool = False) -> floa
         * ``lasso`` (some weight > 0): the duality gap :math:`P(w) - (b^\top\theta - \|\theta\|^2/4)`.
         * ``ridge`` with ``λ > 0``: the duality gap with the dual
           :math:`b^\top\theta - \|\theta\|^2/4 - \|A^\top\theta\|^2/(4\lambda)` at ``θ = 2r``.
+        All the duality gaps are the one gap :math:`P(w) - D(u)` of :mod:`solvers._model`
+        (:math:`D(u) = b^\top u - L^*(u) - R^*(A^\top u)`) at the best of the candidates.
+
         * ``least-squares`` (and every kind with all weights 0): the KKT residual
           :math:`\|\nabla_w \mathrm{loss}\|_\infty` — ``‖2Aᵀr‖∞`` for squared losses,
           ``‖Aᵀr‖∞/‖r‖`` for the unsquared norm.
@@ -157,31 +142,26 @@ def _support_duals(problem: Problem, w: np.ndarray):
     Unlike the residual-based point they do not depend on the accuracy of ``w`` on ``S``,
     and they certify optima with a zero residual.
     """
-    A, b, lam = problem.A, problem.b, problem.weights
-    mag = np.abs(w) * np.sqrt(np.einsum("ij,ij->j", A, A))
+    A, b, pen = problem.A, problem.b, problem.penalty
+    mag = np.abs(w) * np.linalg.norm(A, axis=0)
     top = float(mag.max()) if mag.size else 0.0
+    fixed = pen.fixed_dual
     seen = set()
     for tau in _SUPPORT_THRESHOLDS:
-        S = (lam <= 0) | (mag > tau * top) if top > 0 else (lam <= 0)
+        S = fixed | (mag > tau * top) if top > 0 else fixed
         key = S.tobytes()
         if key in seen or not np.any(S):
             continue
         seen.add(key)
         A_S = A[:, S]
-        t = np.where(lam[S] > 0, lam[S] * np.sign(w[S]), 0.0)
+        t = np.where(fixed[S], 0.0, pen.subgradient_on(np.flatnonzero(S), w))
         try:
             v, *_ = np.linalg.lstsq(A_S.T, t, rcond=None)
             coef, *_ = np.linalg.lstsq(A_S, b, rcond=None)
         except np.linalg.LinAlgError:
             continue
-        e = b - A_S @ coef
-        if problem.sqrt_loss:
-            ne = float(np.linalg.norm(e))
-            u = v + (np.sqrt(max(1.0 - float(v @ v), 0.0)) / ne) * e if ne > 0 else v
-        else:
-            u = v + 2.0 * e
         # (I − P) b at round-off level (b in range(A_S)) is noise: v alone is then the point
-        for cand in (u, v):
+        for cand in (problem.loss.complete_dual(v, b - A_S @ coef), v):
             if np.all(np.isfinite(cand)):
                 yield cand
 
@@ -193,35 +173,24 @@ def evaluate(problem: Problem, w, dual=None, *, refine: bool = False) -> tuple[f
     """``(objective(w), certificate(w, dual))`` with one product ``A w`` and one ``Aᵀ r``.
 
     Used by :func:`solvers.solve` to report the same two numbers for every solver.
-    ``refine=True`` also tries the support dual point of :func:`_support_duals` (L1 kinds;
-    one least-squares solve on the support), which :func:`solvers.solve` does before it
-    declares a point not optimal.
+    ``refine=True`` also tries the support dual points of :func:`_support_duals` (L1
+    penalties; least-squares solves on the support), which :func:`solvers.solve` does
+    before it declares a point not optimal.
     """
     w = problem._check_w(w)
-    A, b = problem.A, problem.b
+    A, b, loss, pen = problem.A, problem.b, problem.loss, problem.penalty
     r = b - A @ w
-    loss = float(np.linalg.norm(r)) if problem.sqrt_loss else float(r @ r)
-    primal = loss + float(problem.weights @ np.abs(w) + problem.ridge * (w @ w))
-    if problem.l1 and np.any(problem.weights > 0):
-        u = _dual_from_residual(problem, r)
-        value = float(b @ u) if problem.sqrt_loss else float(b @ u - 0.25 * (u @ u))
-        gap = max(primal - value, 0.0)
-        if dual is not None:
-            cand = np.asarray(dual, dtype=np.float64)
-            if cand.shape != (problem.n,) or not np.all(np.isfinite(cand)):
-                raise ValueError(f"dual must be a finite array of shape ({problem.n},), got shape {cand.shape}")
-            gap = min(gap, _scaled_dual_gap(problem, w, cand, primal))
-        if refine and gap > 0:
-            for cand in _support_duals(problem, w):
-                gap = min(gap, _scaled_dual_gap(problem, w, cand, primal))
-        return primal, gap
-    if problem.ridge > 0:
-        theta = 2.0 * r
-        At = A.T @ theta
-        value = float(b @ theta - 0.25 * (theta @ theta) - (At @ At) / (4.0 * problem.ridge))
-        return primal, max(primal - value, 0.0)
-    grad = A.T @ r
-    if problem.sqrt_loss:
-        nr = float(np.linalg.norm(r))
-        return primal, (float(np.max(np.abs(grad)) / nr) if nr > 0 else 0.0)
-    return primal, float(2.0 * np.max(np.abs(grad)))
+    primal = loss.value(r) + pen.value(w)
+    if not pen.has_gap:
+        return primal, loss.kkt(A.T @ r, r)
+    candidates = [loss.dual_from_residual(r)]
+    if dual is not None:
+        cand = np.asarray(dual, dtype=np.float64)
+        if cand.shape != (problem.n,) or not np.all(np.isfinite(cand)):
+            raise ValueError(f"dual must be a finite array of shape ({problem.n},), got shape {cand.shape}")
+        candidates.append(cand)
+    gap = min(max(primal - _dual_value(problem, _feasible(problem, u)), 0.0) for u in candidates)
+    if refine and gap > 0 and np.any(pen.l1 > 0):
+        for u in _support_duals(problem, w):
+            gap = min(gap, max(primal - _dual_value(problem, _feasible(problem, u)), 0.0))
+    return primal, gap

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg.lapack as lapack
 
-from ._problems import Problem, WeightedSqrtLasso
+from ._problems import Problem, _ModelProblem
 
 __all__ = ["Compressed", "compress"]
 
@@ -83,14 +83,7 @@ class Compressed:
         A2 = np.zeros((k + 1, p))
         A2[:k] = self.M
         b2 = np.append(self.z, self.c)
-        if isinstance(problem, WeightedSqrtLasso):
-            return WeightedSqrtLasso(A2, b2, weights=problem.weights)
-        import dataclasses
-
-        try:
-            return dataclasses.replace(problem, A=A2, b=b2)
-        except (TypeError, ValueError):  # a subclass with its own constructor: no proxy
-            return problem
+        return _ModelProblem(A2, b2, problem.loss, problem.penalty)
 
 
 def _ormqr(qr: np.ndarray, tau: np.ndarray, C: np.ndarray, trans: bytes) -> np.ndarray:

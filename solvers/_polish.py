@@ -60,23 +60,21 @@ def _newton(
     ``hess`` (default ``problem``) is an equivalent problem, e.g. the compressed proxy, whose
     columns give the Gram block ``A_Sᵀ A_S`` of the Hessian more cheaply.
     """
-    A, b = problem.A, problem.b
+    A, b, loss = problem.A, problem.b, problem.loss
     A_S = A[:, S]
     H_S = (hess if hess is not None else problem).A[:, S]
     G_S = H_S.T @ H_S
     G_S = 0.5 * (G_S + G_S.T)
-    lam_S = problem.weights[S] * sigma  # linear part of the penalty on the orthant
-    ridge = problem.ridge
+    lin, quad = problem.penalty.orthant(S, sigma)  # the penalty is smooth on the orthant
     v = w0[S].copy()
     nb = float(np.linalg.norm(b)) or 1.0
 
     def f(v):
-        r = b - A_S @ v
-        loss = float(np.linalg.norm(r)) if problem.sqrt_loss else float(r @ r)
-        return loss + float(lam_S @ v) + ridge * float(v @ v)
+        return loss.value(b - A_S @ v) + float(lin @ v) + float(quad @ (v * v))
 
     fv = f(v)
-    if problem.sqrt_loss and float(np.linalg.norm(b - A_S @ v)) <= 1e-9 * nb:
+    nonsmooth_at_zero = loss.degree == 1  # ‖r‖ is not differentiable at r = 0
+    if nonsmooth_at_zero and float(np.linalg.norm(b - A_S @ v)) <= 1e-9 * nb:
         # zero residual (b in range(A)): the loss is not smooth here; the candidate is the
         # interpolating point on the guessed support, kept only if it fits b exactly.
         cand, *_ = scipy.linalg.lstsq(A_S, b, lapack_driver="gelsd", check_finite=False)
@@ -87,18 +85,12 @@ def _newton(
         return out
     for _ in range(max_iter):
         r = b - A_S @ v
-        if problem.sqrt_loss:
-            nr = float(np.linalg.norm(r))
-            if nr <= 1e-9 * nb:  # the loss is not smooth at r = 0
-                return None
-            Atu = A_S.T @ r / nr
-            g = -Atu + lam_S
-            H = (G_S - np.outer(Atu, Atu)) / nr
-        else:
-            g = -2.0 * (A_S.T @ r) + lam_S + 2.0 * ridge * v
-            H = 2.0 * G_S
-            if ridge > 0:
-                H = H + 2.0 * ridge * np.eye(S.size)
+        if nonsmooth_at_zero and float(np.linalg.norm(r)) <= 1e-9 * nb:
+            return None
+        g = -(A_S.T @ loss.gradient(r)) + lin + 2.0 * quad * v
+        H = loss.hessian(A_S, G_S, r)
+        if np.any(quad > 0):
+            H = H + np.diag(2.0 * quad)
         step = _solve_sym(H, -g)
         if not np.all(np.isfinite(step)):
             return None
@@ -123,13 +115,14 @@ def _newton(
 def _search(problem: Problem, w: np.ndarray, dual) -> tuple[np.ndarray, np.ndarray | None]:
     """The best verified candidate on ``problem`` (``w`` itself when none is better)."""
     f0 = problem.objective(w)
-    g0 = certificate(problem, w, dual=dual if problem.l1 else None)
+    l1 = bool(np.any(problem.penalty.l1 > 0))
+    g0 = certificate(problem, w, dual=dual)
     best, best_gap, best_f, best_support = w, g0, f0, None
-    lam = problem.weights
+    lam = problem.penalty.l1
     scale = np.abs(w) * np.linalg.norm(problem.A, axis=0)
     top = float(scale.max()) if scale.size else 0.0
     seen = set()
-    if problem.l1 and np.all(lam > 0):
+    if l1 and np.all(lam > 0):
         # w = 0 is the optimum for λ ≥ λ_max, where the interior point converges slowly
         zero = np.zeros(problem.p)
         fz = problem.objective(zero)
@@ -137,8 +130,8 @@ def _search(problem: Problem, w: np.ndarray, dual) -> tuple[np.ndarray, np.ndarr
             gz = certificate(problem, zero, dual=dual)
             if gz < best_gap:
                 best, best_gap, best_f, best_support = zero, gz, fz, np.zeros(0, dtype=np.intp)
-    for tau in _THRESHOLDS if problem.l1 else (0.0,):
-        if problem.l1:
+    for tau in _THRESHOLDS if l1 else (0.0,):
+        if l1:
             S_mask = (lam <= 0) | (scale > tau * top)
         else:
             S_mask = np.ones(problem.p, dtype=bool)
@@ -160,7 +153,7 @@ def _search(problem: Problem, w: np.ndarray, dual) -> tuple[np.ndarray, np.ndarr
         fc = problem.objective(cand)
         if fc > best_f + 1e-14 * max(abs(best_f), 1.0):
             continue
-        gc = certificate(problem, cand, dual=dual if problem.l1 else None)
+        gc = certificate(problem, cand, dual=dual)
         # keep a strictly lower objective, or an equal one with a smaller certificate
         if gc < best_gap or fc < best_f - 1e-15 * abs(best_f):
             best, best_gap, best_f, best_support = cand, gc, fc, S
@@ -187,7 +180,7 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
         ``{"polished": bool, "gap_before": float, "gap_after": float, "support": int}``.
     """
     w = np.asarray(w, dtype=np.float64)
-    d = dual if problem.l1 else None
+    d = dual if problem.penalty.has_gap else None
     f0 = problem.objective(w)
     g0 = certificate(problem, w, dual=d)
     tries = []
@@ -208,12 +201,12 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
         if work is not problem and S.size:
             # iterative refinement: Newton steps with the gradient from A and b (O(n|S|) each)
             # and the Hessian block from the compressed factor
-            sigma = np.where(problem.weights[S] > 0, np.sign(cand[S]), 0.0)
+            sigma = np.where(problem.penalty.l1[S] > 0, np.sign(cand[S]), 0.0)
             try:
                 ref = _newton(problem, cand, S, sigma, max_iter=2, hess=work)
             except (np.linalg.LinAlgError, ValueError):
                 ref = None
-            pos = problem.weights[S] > 0
+            pos = problem.penalty.l1[S] > 0
             if ref is not None and np.all(np.isfinite(ref)) and not np.any(np.sign(ref[S][pos]) * sigma[pos] < 0):
                 cand = ref
         support = int(S.size)

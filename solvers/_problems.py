@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import ClassVar
 from numbers import Real
 
 import numpy as np
+
+from ._model import KINDS, Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
 
 __all__ = [
     "Problem",
@@ -118,10 +121,31 @@ class Problem:
     b: np.ndarray
 
     kind = "abstract"
-    #: True for the problems whose loss is the (unsquared) norm ‖b − Aw‖.
-    sqrt_loss = False
-    #: True for problems with an L1 penalty Σ weights_i |w_i|.
-    l1 = False
+    #: The loss of the model (:mod:`solvers._model`); set by each subclass.
+    _loss: ClassVar[Loss] = SquaredLoss()
+
+    @property
+    def loss(self) -> Loss:
+        """The loss ``L`` of ``L(b − Aw) + R(w)`` (:class:`~solvers.SquaredLoss` or :class:`~solvers.NormLoss`)."""
+        return self._loss
+
+    @cached_property
+    def penalty(self) -> Penalty:
+        """The penalty ``R`` (callable: ``problem.penalty(w)`` is its value at ``w``)."""
+        return self._make_penalty()
+
+    def _make_penalty(self) -> Penalty:
+        return NoPenalty(self.p)
+
+    @property
+    def sqrt_loss(self) -> bool:
+        """True when the loss is the (unsquared) norm ‖b − Aw‖."""
+        return isinstance(self.loss, NormLoss)
+
+    @property
+    def l1(self) -> bool:
+        """True for problems with an L1 penalty Σ weights_i |w_i|."""
+        return isinstance(self.penalty, L1Penalty)
 
     def __post_init__(self):
         A = _as_matrix(self.A, "A")
@@ -147,12 +171,13 @@ class Problem:
     @property
     def weights(self) -> np.ndarray:
         """Per-coordinate L1 weights (zeros for problems without an L1 penalty); read-only."""
-        return _ro(np.zeros(self.p))
+        return self.penalty.l1
 
     @property
     def ridge(self) -> float:
         """Coefficient of ``‖w‖²`` (0 unless the problem is a ridge)."""
-        return 0.0
+        rho = self.penalty.ridge
+        return float(rho[0]) if rho.size and np.all(rho == rho[0]) else float("nan")
 
     @cached_property
     def gram(self) -> Gram:
@@ -182,17 +207,10 @@ class Problem:
             raise ValueError(f"{name} must contain only finite values, got NaN/inf")
         return w
 
-    def loss(self, w) -> float:
-        r = self.residual(w)
-        return float(np.linalg.norm(r)) if self.sqrt_loss else float(r @ r)
-
-    def penalty(self, w) -> float:
-        w = self._check_w(w)
-        return float(self.weights @ np.abs(w) + self.ridge * (w @ w))
-
     def objective(self, w) -> float:
-        """Value of the objective at ``w``."""
-        return self.loss(w) + self.penalty(w)
+        """Value of the objective ``L(b − Aw) + R(w)`` at ``w``."""
+        w = self._check_w(w)
+        return self.loss.value(self.b - self.A @ w) + self.penalty.value(w)
 
     def to_cvxpy(self, *, epigraph: bool = False):
         """The same objective as a cvxpy problem.
@@ -214,21 +232,9 @@ class Problem:
         import cvxpy as cp
 
         w = cp.Variable(self.p, name="w")
-        r = self.b - self.A @ w
-        constraints = []
-        if self.sqrt_loss and epigraph:
-            t = cp.Variable(name="t")
-            constraints.append(cp.SOC(t, r))
-            loss = t
-        else:
-            loss = cp.norm2(r) if self.sqrt_loss else cp.sum_squares(r)
-        terms = [loss]
-        if self.l1:
-            terms.append(cp.sum(cp.multiply(self.weights, cp.abs(w))))
-        if self.ridge > 0:
-            terms.append(self.ridge * cp.sum_squares(w))
-        objective = cp.Minimize(cp.sum(cp.hstack(terms)) if len(terms) > 1 else terms[0])
-        return cp.Problem(objective, constraints), w
+        loss, constraints = self.loss.cvxpy(self.b - self.A @ w, epigraph=epigraph)
+        pen = self.penalty.cvxpy(w)
+        return cp.Problem(cp.Minimize(loss if pen is None else loss + pen), constraints), w
 
     def __repr__(self) -> str:
         extra = self._repr_extra()
@@ -245,7 +251,7 @@ class LeastSquares(Problem):
     .. math:: \min_w \; \|b - A w\|_2^2
     """
 
-    kind = "least-squares"
+    kind = Kind.LEAST_SQUARES.value
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -266,11 +272,8 @@ class _ScalarPenalty(Problem):
 class _UniformL1(_ScalarPenalty):
     """An L1 penalty with the same weight ``lam`` on every coordinate."""
 
-    l1 = True
-
-    @property
-    def weights(self) -> np.ndarray:
-        return _ro(np.full(self.p, self.lam))
+    def _make_penalty(self) -> Penalty:
+        return L1Penalty(self.p, self.lam)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -281,11 +284,10 @@ class Ridge(_ScalarPenalty):
               \qquad \hat w = (A^\top A + \lambda I)^{-1} A^\top b
     """
 
-    kind = "ridge"
+    kind = Kind.RIDGE.value
 
-    @property
-    def ridge(self) -> float:
-        return self.lam
+    def _make_penalty(self) -> Penalty:
+        return RidgePenalty(self.p, self.lam) if self.lam > 0 else NoPenalty(self.p)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -295,7 +297,7 @@ class Lasso(_UniformL1):
     .. math:: \min_w \; \|b - A w\|_2^2 + \lambda \|w\|_1
     """
 
-    kind = "lasso"
+    kind = Kind.LASSO.value
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -305,8 +307,8 @@ class SqrtLasso(_UniformL1):
     .. math:: \min_w \; \|b - A w\|_2 + \lambda \|w\|_1
     """
 
-    kind = "sqrt-lasso"
-    sqrt_loss = True
+    kind = Kind.SQRT_LASSO.value
+    _loss = NormLoss()
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -326,9 +328,8 @@ class WeightedSqrtLasso(Problem):
     """
 
     _weights: np.ndarray | None = field(default=None, repr=False)
-    kind = "wsqrt-lasso"
-    l1 = True
-    sqrt_loss = True
+    kind = Kind.WSQRT_LASSO.value
+    _loss = NormLoss()
 
     def __init__(self, A, b, weights=None):
         object.__setattr__(self, "A", A)
@@ -348,9 +349,8 @@ class WeightedSqrtLasso(Problem):
         wts.flags.writeable = False
         object.__setattr__(self, "_weights", wts)
 
-    @property
-    def weights(self) -> np.ndarray:
-        return self._weights
+    def _make_penalty(self) -> Penalty:
+        return L1Penalty(self.p, self._weights)
 
     @property
     def spice(self) -> bool:
@@ -359,3 +359,26 @@ class WeightedSqrtLasso(Problem):
 
     def _repr_extra(self) -> str:
         return ", weights=spice" if self.spice else f", weights=[{self._weights.min():.3g} .. {self._weights.max():.3g}]"
+
+
+class _ModelProblem(Problem):
+    """A problem given directly by its loss and penalty (used for exact internal transforms).
+
+    Not one of the public kinds (``kind = "model"``): the built-in solvers do not list it,
+    but the certificate, the polish and the Clarabel formulations accept it.
+    """
+
+    kind = "model"
+
+    def __init__(self, A, b, loss: Loss, penalty: Penalty):
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", b)
+        self.__post_init__()
+        if not isinstance(loss, Loss) or not isinstance(penalty, Penalty) or penalty.p != self.p:
+            raise TypeError("loss must be a solvers Loss and penalty a Penalty with p = A.shape[1]")
+        object.__setattr__(self, "_loss_obj", loss)
+        object.__setattr__(self, "penalty", penalty)
+
+    @property
+    def loss(self) -> Loss:
+        return self._loss_obj

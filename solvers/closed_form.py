@@ -27,6 +27,7 @@ import scipy.linalg
 
 from ._base import BaseSolver
 from ._exceptions import SolverError
+from ._model import Kind
 from ._problems import Problem
 from ._solution import Solution, Status
 
@@ -43,7 +44,7 @@ class ClosedFormSolver(BaseSolver):
     """
 
     name = "closed-form"
-    kinds = frozenset({"least-squares", "ridge"})
+    kinds = frozenset({Kind.LEAST_SQUARES.value, Kind.RIDGE.value})
     tol = 1e-10
 
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:

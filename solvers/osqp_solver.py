@@ -25,6 +25,7 @@ import scipy.sparse as sp
 
 from ._base import BaseSolver
 from ._exceptions import ConvergenceWarning, SolverError
+from ._model import Kind
 from ._problems import Problem
 from ._solution import Solution, Status
 
@@ -69,7 +70,7 @@ class OSQPSolver(BaseSolver):
     """
 
     name = "osqp"
-    kinds = frozenset({"least-squares", "ridge", "lasso"})
+    kinds = frozenset({Kind.LEAST_SQUARES.value, Kind.RIDGE.value, Kind.LASSO.value})
     tolerance = 1e-6
     tol = 1e-6
     DEFAULTS: dict[str, Any] = {
@@ -95,11 +96,11 @@ class OSQPSolver(BaseSolver):
         p = problem.p
         norms = np.sqrt(np.maximum(np.diag(g.G), 0.0))
         d = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
-        lam = problem.weights * d
-        l1 = problem.l1 and bool(np.any(lam > 0))
+        pen = problem.penalty
+        lam = pen.l1 * d
+        l1 = bool(np.any(lam > 0))
         H = 2.0 * (d[:, None] * g.G * d[None, :])
-        if problem.ridge > 0:
-            H[np.diag_indices(p)] += 2.0 * problem.ridge * d**2
+        H[np.diag_indices(p)] += 2.0 * pen.ridge * d**2
         q_v = -2.0 * d * g.Atb
         if l1:
             P = sp.block_diag([sp.triu(sp.csc_matrix(H)), sp.csc_matrix((p, p))], format="csc")

@@ -41,7 +41,8 @@ from ._base import BaseSolver
 from ._compress import compress as _compress_cached
 from ._exceptions import ConvergenceWarning, SolverError
 from ._polish import polish as _polish
-from ._problems import Problem
+from ._model import KINDS
+from ._problems import Problem, _ModelProblem
 from ._solution import Solution, Status
 
 __all__ = ["CvxpySolver", "ClarabelSolver", "CLARABEL_TIGHT", "CVXPY_TOL"]
@@ -56,7 +57,7 @@ def _check_tol(tol) -> float:
         raise ValueError(f"tol must be a float in (0, 1), got {tol!r}")
     return float(tol)
 
-ALL_KINDS = frozenset({"least-squares", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"})
+ALL_KINDS = frozenset(KINDS)
 
 #: Clarabel settings of the reference. 1e-10 is the tightest value at which Clarabel
 #: still reports ``Solved`` on the ERRATA instance (1e-12 ends ``AlmostSolved``).
@@ -215,8 +216,30 @@ _CLARABEL_STATUS = {
 }
 
 
-def _has_duality_gap(problem: Problem) -> bool:
-    return (problem.l1 and bool(np.any(problem.weights > 0))) or problem.ridge > 0
+def _pow2(x: np.ndarray) -> np.ndarray:
+    """The power of two nearest to ``x`` (> 0): scaling by it is exact in floating point."""
+    return np.exp2(np.round(np.log2(x)))
+
+
+def equilibration(problem: Problem) -> tuple[np.ndarray, float]:
+    r"""Exact scaling ``w = β·diag(d)·v`` that gives the columns of ``A·diag(d)`` and ``b/β`` unit norm.
+
+    ``dᵢ`` and ``β`` are powers of two (zero columns and ``b = 0`` keep 1), so the
+    scaled problem
+
+    .. math:: \min_v\; L(b/eta - A\,\mathrm{diag}(d)\,v) + R'(v), \qquad
+              P(w) = eta^{k} P'(v)
+
+    (``k`` the loss's degree, ``R'`` from :meth:`Penalty.transformed`) is the original one
+    up to no rounding at all, and its dual points map back as ``u = β^{k−1} u'``.
+    """
+    norms = np.linalg.norm(problem.A, axis=0)
+    d = np.ones_like(norms)
+    pos = norms > 0
+    d[pos] = 1.0 / _pow2(norms[pos])
+    nb = float(np.linalg.norm(problem.b))
+    beta = float(_pow2(np.array(nb))) if nb > 0 else 1.0
+    return d, beta
 
 
 class ClarabelSolver(BaseSolver):
@@ -285,10 +308,19 @@ class ClarabelSolver(BaseSolver):
         settings = {**self.settings, **options}
         self._check_settings(settings)
         t0 = time.perf_counter()
-        if formulation == "stated":
-            w, raw, iters, dual = self._solve_stated(problem, settings)
-        else:
-            w, raw, iters, dual = self._solve_compressed(problem, settings)
+        d, beta = equilibration(problem)
+        k = problem.loss.degree
+        w, raw, iters, dual = self._run(problem, formulation, settings, d, beta)
+        f_scaled = problem.objective(w) / beta**k
+        if problem.penalty.has_gap and 1e-12 < f_scaled < 0.5:
+            # Clarabel's gap tolerances are absolute below an objective of 1: an optimum far
+            # below ‖b‖ (b nearly in range(A)) is re-solved with b scaled to put it near 1
+            beta2 = beta * float(_pow2(np.array(f_scaled ** (1.0 / k))))
+            w2, raw2, iters2, dual2 = self._run(problem, formulation, settings, d, beta2)
+            if _CLARABEL_STATUS.get(raw2) is Status.OPTIMAL or _CLARABEL_STATUS[raw] is not Status.OPTIMAL:
+                if problem.objective(w2) <= problem.objective(w) or _CLARABEL_STATUS[raw] is not Status.OPTIMAL:
+                    w, raw, dual, beta = w2, raw2, dual2, beta2
+            iters += iters2
         ipm_w = w
         report = {"polished": False, "gap_before": float("nan"), "gap_after": float("nan"), "support": None}
         if polish:
@@ -296,11 +328,11 @@ class ClarabelSolver(BaseSolver):
         elapsed = time.perf_counter() - t0
         status = _CLARABEL_STATUS[raw]
         upgraded = False
-        if status is Status.OPTIMAL_INACCURATE and report["polished"] and _has_duality_gap(problem):
+        if status is Status.OPTIMAL_INACCURATE and report["polished"] and problem.penalty.has_gap:
             # the polished point carries its own proof: a duality gap within Clarabel's
-            # own tight criterion (gap ≤ tol_gap_abs + tol_gap_rel·|f|)
-            f = problem.objective(w)
-            if report["gap_after"] <= settings["tol_gap_abs"] + settings["tol_gap_rel"] * abs(f):
+            # own tight criterion (gap ≤ tol_gap_abs + tol_gap_rel·|f|, on the scaled problem)
+            f = problem.objective(w) / beta**k
+            if report["gap_after"] / beta**k <= settings["tol_gap_abs"] + settings["tol_gap_rel"] * abs(f):
                 status, upgraded = Status.OPTIMAL, True
         if status is not Status.OPTIMAL:
             _warn(self.name, status, raw, "Loosen tol_gap_abs/tol_gap_rel/tol_feas or raise max_iter.")
@@ -309,6 +341,7 @@ class ClarabelSolver(BaseSolver):
             # problem the certificate is up to ~30x that (conformance fixtures): declare 100x
             "tol": min(100.0 * max(float(settings["tol_gap_rel"]), float(settings["tol_gap_abs"])), 0.5),
             "formulation": formulation,
+            "equilibration": {"column_scale_range": (float(d.min()), float(d.max())), "b_scale": beta},
             "polished": report["polished"],
             "gap_before_polish": report["gap_before"],
             "status_certified_by_polish": upgraded,
@@ -330,6 +363,17 @@ class ClarabelSolver(BaseSolver):
         )
 
     # -- formulations -------------------------------------------------------------------
+    def _run(self, problem: Problem, formulation: str, settings: dict, d: np.ndarray, beta: float):
+        """One Clarabel solve of the problem scaled by ``w = β·diag(d)·v``; returns ``w`` and the dual in original units."""
+        k = problem.loss.degree
+        scaled_pen = problem.penalty.transformed(d, beta, k)
+        if formulation == "stated":
+            scaled = _ModelProblem(problem.A * d, problem.b / beta, problem.loss, scaled_pen)
+            v, raw, iters, dual = self._solve_stated(scaled, settings)
+        else:
+            v, raw, iters, dual = self._solve_compressed(problem, settings, d, beta, scaled_pen)
+        return beta * d * v, raw, iters, (None if dual is None else beta ** (k - 1) * dual)
+
     def _solve_stated(self, problem: Problem, settings: dict):
         import cvxpy as cp
 
@@ -346,45 +390,47 @@ class ClarabelSolver(BaseSolver):
         iters = int(prob.solver_stats.num_iters or 0)
         return np.array(w.value, dtype=np.float64).reshape(problem.p), raw, iters, _cvxpy_dual(problem, prob)
 
-    def _solve_compressed(self, problem: Problem, settings: dict):
+    def _solve_compressed(self, problem: Problem, settings: dict, d, beta, pen):
+        """Clarabel on the compressed loss of the equilibrated problem: ``M·diag(d)``, ``z/β``, ``c/β``."""
         import clarabel
 
         comp = _compress_cached(problem)
-        M, z, c = comp.M, comp.z, comp.c
+        M, z, c = comp.M * d, comp.z / beta, comp.c / beta
         k, p = M.shape
-        lam = problem.weights
-        l1 = problem.l1 and bool(np.any(lam > 0))
+        lam, rho = pen.l1, pen.ridge
+        l1 = bool(np.any(lam > 0))
+        norm_loss = problem.loss.degree == 1
         Ms = sp.csc_matrix(M)
         Ip = sp.identity(p, format="csc")
         blocks_A, blocks_b, cones = [], [], []
-        if problem.sqrt_loss:
-            # x = [w (p), s (p, if l1), t]; min t + λᵀs ; (t, z − Mw, c) ∈ SOC ; |w| ≤ s
+        if norm_loss:
+            # x = [w (p), s (p, if l1), t]; min t + λᵀs + Σρw² ; (t, z − Mw, c) ∈ SOC ; |w| ≤ s
             ns = p if l1 else 0
             nx = p + ns + 1
             q = np.zeros(nx)
             q[-1] = 1.0
             if l1:
                 q[p : p + ns] = lam
-            P = sp.csc_matrix((nx, nx))
+            P = sp.diags(np.concatenate([2.0 * rho, np.zeros(nx - p)]), format="csc")
             soc_rows = [sp.csc_matrix(([-1.0], ([0], [nx - 1])), shape=(1, nx)), sp.hstack([Ms, sp.csc_matrix((k, nx - p))])]
             soc_b = [np.zeros(1), z]
             if c > 0:
                 soc_rows.append(sp.csc_matrix((1, nx)))
                 soc_b.append(np.array([c]))
         else:
-            # x = [w (p), y (k), s (p, if l1)]; min ‖y‖² + ridge‖w‖² + λᵀs ; Mw − y = z ; |w| ≤ s
+            # x = [w (p), y (k), s (p, if l1)]; min ‖y‖² + Σρw² + λᵀs ; Mw − y = z ; |w| ≤ s
             ns = p if l1 else 0
             nx = p + k + ns
             q = np.zeros(nx)
             if l1:
                 q[p + k :] = lam
-            diag = np.concatenate([np.full(p, 2.0 * problem.ridge), np.full(k, 2.0), np.zeros(ns)])
+            diag = np.concatenate([2.0 * rho, np.full(k, 2.0), np.zeros(ns)])
             P = sp.diags(diag, format="csc")
             blocks_A.append(sp.hstack([Ms, -sp.identity(k), sp.csc_matrix((k, ns))]))
             blocks_b.append(z)
             cones.append(clarabel.ZeroConeT(k))
         if l1:
-            off = nx - ns - (1 if problem.sqrt_loss else 0)
+            off = nx - ns - (1 if norm_loss else 0)
             left = sp.csc_matrix((p, off - p))
             right = sp.csc_matrix((p, nx - off - ns))
             # w − s ≤ 0 and −w − s ≤ 0, as Ax + slack = 0, slack ≥ 0
@@ -392,7 +438,7 @@ class ClarabelSolver(BaseSolver):
             blocks_A.append(sp.hstack([-Ip, left, -Ip, right]))
             blocks_b += [np.zeros(p), np.zeros(p)]
             cones.append(clarabel.NonnegativeConeT(2 * p))
-        if problem.sqrt_loss:
+        if norm_loss:
             blocks_A += soc_rows
             blocks_b += soc_b
             cones.append(clarabel.SecondOrderConeT(1 + k + (1 if c > 0 else 0)))
@@ -411,7 +457,7 @@ class ClarabelSolver(BaseSolver):
         if raw not in _CLARABEL_STATUS or x.size != nx or not np.all(np.isfinite(x)):
             raise SolverError("Clarabel returned no usable solution", solver=self.name, raw_status=raw)
         dual = None
-        if problem.sqrt_loss:
+        if norm_loss:
             zd = np.asarray(res.z, dtype=np.float64)[-(1 + k + (1 if c > 0 else 0)) :]
             # Clarabel's dual of the cone slack (t, z − Mw, c) is (1, −u_k, −u_c) (Aᵀy + q = 0
             # with the slack rows −t and +Mw); in the original space u = Q u_k + e⊥ u_c.

@@ -35,6 +35,7 @@ import numpy as np
 
 from ._certificate import certificate
 from ._exceptions import ConvergenceWarning, SolverError
+from ._model import KINDS  # re-exported: the one vocabulary of problem kinds
 from ._problems import Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
 from ._registry import get_solver, solve
 from ._solution import Solution, Status
@@ -55,7 +56,6 @@ __all__ = [
     "REGIMES",
 ]
 
-KINDS = ("least-squares", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
 REGIMES = ("tall", "square", "wide", "rank-deficient", "zero-column", "scaled", "in-range")
 #: λ as fractions of λ_max (the smallest λ for which w* = 0).
 LAMBDA_FRACTIONS = (0.001, 0.01, 0.1, 1.0)
@@ -293,7 +293,7 @@ def unique_optimum(problem: Problem, ref: Solution | None = None) -> bool:
 
 def _gap_scale(problem: Problem) -> float:
     """Scale of the certificate: ``f(0)`` for duality gaps, ``‖∇loss(0)‖∞`` for KKT residuals."""
-    if (problem.l1 and np.any(problem.weights > 0)) or problem.ridge > 0:
+    if problem.penalty.has_gap:
         return max(_f0(problem), 1e-300)
     corr = float(np.max(np.abs(problem.A.T @ problem.b)))
     return max(corr / float(np.linalg.norm(problem.b)) if problem.sqrt_loss else 2.0 * corr, 1e-300)

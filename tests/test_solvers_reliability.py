@@ -142,3 +142,69 @@ def test_non_finite_point_or_objective_is_an_error():
     with pytest.warns(solvers.ConvergenceWarning, match=r"not both finite"):
         sol = solvers.solve(big, _Fixed(np.full(6, 1e200), 0.1))
     assert sol.status is solvers.Status.ERROR and not np.isfinite(sol.objective)
+
+
+# -- the reference stays a reference on badly scaled data ------------------------------------
+
+
+def _repro():
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((30, 6))
+    y = X @ np.array([1.0, -2, 0, 0, 0.5, 0]) + 0.1 * rng.standard_normal(30)
+    return X, y
+
+
+@pytest.mark.parametrize("formulation", ["compressed", "stated"])
+def test_clarabel_is_exact_on_tiny_columns(formulation):
+    """SPICE weights make the weighted sqrt-LASSO invariant to column scaling: 1e-7·X has the optimum of X."""
+    X, y = _repro()
+    f_star = solvers.solve(solvers.WeightedSqrtLasso(X, y), "cd").objective  # certified, on well-scaled data
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", solvers.ConvergenceWarning)
+        sol = solvers.solve(solvers.WeightedSqrtLasso(1e-7 * X, y), "clarabel", formulation=formulation)
+    assert sol.status is solvers.Status.OPTIMAL
+    assert sol.objective == pytest.approx(f_star, rel=1e-10) and f_star == pytest.approx(3.7268435981, rel=1e-9)
+    assert sol.gap <= 1e-10 * sol.objective
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_clarabel_is_exact_on_rescaled_columns(seed):
+    X, y = _repro()
+    rng = np.random.default_rng(seed)
+    scale = 10.0 ** rng.uniform(-8, 8, X.shape[1])
+    f_star = solvers.solve(solvers.WeightedSqrtLasso(X, y), "cd").objective
+    sol = solvers.solve(solvers.WeightedSqrtLasso(X * scale, y), "clarabel")
+    assert sol.status is solvers.Status.OPTIMAL and sol.objective == pytest.approx(f_star, rel=1e-9)
+
+
+def _cubic(Z):
+    import itertools
+
+    m = Z.shape[1]
+    cols = [Z[:, i] for i in range(m)]
+    cols += [Z[:, i] * Z[:, j] for i, j in itertools.combinations_with_replacement(range(m), 2)]
+    cols += [Z[:, i] * Z[:, j] * Z[:, k] for i, j, k in itertools.combinations_with_replacement(range(m), 3)]
+    return np.column_stack(cols)
+
+
+def test_clarabel_on_cubic_polynomial_features():
+    """A diabetes-like design: 10 correlated standardized features, one binary, cubic features (cond ~1e18)."""
+    rng = np.random.default_rng(0)
+    Z = rng.standard_normal((442, 10)) @ (rng.standard_normal((10, 10)) * 0.5 + np.eye(10))
+    Z[:, 1] = (Z[:, 1] > 0).astype(float)  # x² = x: exactly dependent columns
+    Z = (Z - Z.mean(0)) / Z.std(0) / np.sqrt(442)
+    A = _cubic(Z)
+    y = 50.0 * (Z @ rng.standard_normal(10) + 0.3 * rng.standard_normal(442))
+    p = solvers.WeightedSqrtLasso(A, y - y.mean())
+    assert np.linalg.cond(A) > 1e15
+    ref = solvers.solve(p, "cd")
+    assert ref.status is solvers.Status.OPTIMAL
+    for formulation in ("compressed", "stated"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+            sol = solvers.solve(p, "clarabel", formulation=formulation)
+        if sol.status is solvers.Status.OPTIMAL:
+            assert sol.gap <= 1e-8 * sol.objective
+            assert sol.objective == pytest.approx(ref.objective, rel=1e-8)
+        # (and the run that produced this test ends optimal for both forms)
+        assert sol.status is solvers.Status.OPTIMAL
