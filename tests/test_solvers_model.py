@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import solvers
+from solvers import testing
 from solvers._model import L1Penalty, NoPenalty, NormLoss, RidgePenalty, SquaredLoss
 from solvers._problems import _ModelProblem
 
@@ -24,9 +25,7 @@ def test_public_classes_are_named_pairs_of_the_model():
         assert type(p.loss) is loss and type(p.penalty) is pen
         assert p.kind in solvers.KINDS and solvers.Kind(p.kind).value == p.kind
     assert solvers.KINDS == ("least-squares", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
-    import solvers.testing
-
-    assert solvers.testing.KINDS is solvers.KINDS
+    assert testing.KINDS is solvers.KINDS
     # solvers declare their kinds from the same vocabulary
     for name in solvers.available_solvers():
         assert set(solvers.get_solver(name).kinds) <= set(solvers.KINDS), name
