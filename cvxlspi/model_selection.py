@@ -1,0 +1,344 @@
+r"""Choosing λ from the data: K-fold cross-validation by episode for one evaluation step.
+
+At each policy-evaluation step of :class:`~cvxlspi.LSPI` with ``lam="cv"`` (or an explicit
+array of λ), the batch is split into ``n_folds`` folds **by episode** (transitions of one
+episode are never on both sides of a split, so the held-out error is not flattered by
+the strong correlation of consecutive transitions). For every fold the evaluation problem
+is solved on the other folds along a λ path and scored on the held-out fold; the λ with
+the lowest mean held-out error is then used on the whole batch.
+
+Criteria (``criterion``)
+    With :math:`\delta_i(w) = r_i - c_i^\top w` the sampled TD errors of held-out
+    transitions (:math:`c_i = \phi(s_i, a_i) - \gamma m_i \phi(s'_i, \pi(s'_i))`) and
+    :math:`\Phi_h` their features:
+
+    ``"bellman"`` — mean squared held-out TD error :math:`\frac1{n_h}\sum_{i\in h}\delta_i^2`:
+        the held-out loss of ``"brm"``, in the units of the reward, and the default for
+        both evaluations (see *Measured* below for why it beats the LSTD residual).
+    ``"fixed-point"`` — the held-out LSTD residual
+        :math:`\|\Phi_h^\top \delta_h / n_h\|_2^2`, the step's own loss for ``"lstdq"``.
+        Its scale depends on the features: directions of w that the held-out features
+        hardly excite cost nothing, so it rewards large, badly-determined weights and
+        picks the smallest λ of the path.
+    ``"projected-bellman"`` — the held-out mean squared projected Bellman error
+        :math:`(\Phi_h^\top\delta_h/n_h)^\top G^{+}(\Phi_h^\top\delta_h/n_h)`
+        with the training fold's Gram :math:`G = \Phi_t^\top\Phi_t / n_t`.
+
+λ scale
+    The folds are solved in the per-sample (``scale="mean"``) form, where λ means the
+    same for any number of transitions; with ``scale="sum"`` the path and the chosen λ are
+    converted to the unnormalised form of the full batch (:func:`lam_factor`).
+
+Measured (Cart-Pole protocol of ``cvxlspi bench control``: 10 datasets of 200 random
+episodes, ``ActionBlocks(Laplace(M=10), 2)``, γ = 0.95, LSTD-Q, 20 iterations, datasets
+whose median test episode reaches 500 steps): see the README section *Choosing λ* and
+:mod:`cvxlspi.bench_control`.
+"""
+
+from __future__ import annotations
+
+import numbers
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+import solvers
+
+__all__ = [
+    "CRITERIA",
+    "CVResult",
+    "episode_ids",
+    "fold_ids",
+    "lam_factor",
+    "lambda_path",
+    "cross_validate",
+]
+
+CRITERIA = ("bellman", "fixed-point", "projected-bellman")
+SPLITS = ("episode", "transition")
+_CV_KINDS = ("ridge", "lasso", "sqrt-lasso")
+_CV_EVALUATIONS = ("lstdq", "brm")
+#: default number of λ on the path and ratio λ_min / λ_max
+N_LAMS = 20
+RIDGE_RATIO = 1e-12
+L1_RATIO = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class CVResult:
+    """The outcome of one cross-validation.
+
+    Attributes
+    ----------
+    lam : float
+        The chosen λ (in the scale of the evaluation data, see :func:`lam_factor`).
+    lams : ndarray (L,)
+        The path, in decreasing order (same scale as ``lam``).
+    errors : ndarray (L,)
+        Mean held-out criterion per λ (over folds).
+    fold_errors : ndarray (n_folds, L)
+    criterion : str
+    split : {"episode", "transition"}
+        ``"transition"`` only when the batch carries no episode boundaries.
+    n_folds : int
+    """
+
+    lam: float
+    lams: np.ndarray
+    errors: np.ndarray
+    fold_errors: np.ndarray
+    criterion: str
+    split: str
+    n_folds: int
+
+    @property
+    def index(self) -> int:
+        """Position of :attr:`lam` on the path."""
+        return int(np.argmin(self.errors))
+
+
+# ----------------------------------------------------------------------------- folds
+def episode_ids(terminated, truncated) -> np.ndarray | None:
+    """Episode index of every transition from the end flags; None when no episode ends.
+
+    A transition with ``terminated`` or ``truncated`` set ends its episode; the next one
+    starts a new episode (the order of :func:`cvxlspi.collect`). An unfinished last
+    episode counts as one.
+    """
+    ends = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
+    if ends.size == 0 or not ends[:-1].any():
+        # zero or one boundary at the very end: a single episode (or unknown boundaries)
+        return None
+    return np.concatenate([[0], np.cumsum(ends[:-1])]).astype(np.int64)
+
+
+def _check_n_folds(n_folds) -> int:
+    if isinstance(n_folds, bool) or not isinstance(n_folds, numbers.Integral):
+        raise TypeError(f"cv must be an int >= 2 (the number of folds), got {type(n_folds).__name__} {n_folds!r}")
+    if n_folds < 2:
+        raise ValueError(f"cv must be an int >= 2 (the number of folds), got {n_folds}")
+    return int(n_folds)
+
+
+def fold_ids(terminated, truncated, n_folds: int = 5, seed: int | None = None):
+    """Assign every transition to one of ``n_folds`` folds, by episode.
+
+    Parameters
+    ----------
+    terminated, truncated : array_like of bool, shape (n,)
+        End flags of the batch (:class:`cvxlspi.Transitions`).
+    n_folds : int >= 2
+    seed : int or None
+        None: episode ``j`` goes to fold ``j mod n_folds`` (deterministic, like
+        scikit-learn's unshuffled ``KFold``); an int: the episodes are shuffled first with
+        ``numpy.random.default_rng(seed)``.
+
+    Returns
+    -------
+    folds : ndarray of int (n,)
+    split : {"episode", "transition"}
+        ``"transition"`` when the batch has no episode boundaries (a single trajectory,
+        or a batch without flags): the transitions themselves are then the units of the
+        split, and the result says so.
+
+    Raises
+    ------
+    ValueError
+        ``n_folds`` larger than the number of episodes (or of transitions).
+    """
+    n_folds = _check_n_folds(n_folds)
+    ids = episode_ids(terminated, truncated)
+    n = np.asarray(terminated).shape[0]
+    if ids is None:
+        split, units, n_units = "transition", np.arange(n), n
+    else:
+        split, units, n_units = "episode", ids, int(ids.max()) + 1
+    if n_folds > n_units:
+        what = "episodes" if split == "episode" else "transitions (the batch has no episode boundaries)"
+        raise ValueError(f"cv={n_folds} folds need at least {n_folds} {what}, got {n_units}; use fewer folds "
+                         "or more data")
+    order = np.arange(n_units) if seed is None else np.random.default_rng(seed).permutation(n_units)
+    fold_of_unit = np.empty(n_units, dtype=np.int64)
+    fold_of_unit[order] = np.arange(n_units) % n_folds
+    return fold_of_unit[units], split
+
+
+# ----------------------------------------------------------------------------- λ path
+def lam_factor(evaluation: str, regularizer: str, scale: str, n: int) -> float:
+    r"""λ in the data's ``scale`` = factor × λ in the per-sample (``"mean"``) form.
+
+    ``"lstdq"`` multiplies (A, b) by N under ``scale="sum"``, ``"brm"`` by √N; a squared
+    loss (ridge, lasso) scales by the square of that, a square-root loss by it.
+    """
+    if scale == "mean":
+        return 1.0
+    f = float(n) if evaluation == "lstdq" else float(np.sqrt(n))
+    return f if regularizer == "sqrt-lasso" else f * f
+
+
+def lambda_path(A, b, regularizer: str, n_lams: int = N_LAMS, ratio: float | None = None) -> np.ndarray:
+    r"""A decreasing geometric λ path for a regression on ``(A, b)``.
+
+    ``"lasso"``: from :math:`\lambda_{max} = 2\|A^\top b\|_\infty` (w = 0 optimal above it);
+    ``"sqrt-lasso"``: from :math:`\|A^\top b\|_\infty / \|b\|_2`; both down to ``ratio`` =
+    1e-4 of it. ``"ridge"`` has no λ_max: from :math:`\sigma_{max}(A)^2`, where shrinkage
+    starts to bite, down to 1e-12 of it (LSTD-Q systems are nearly singular, and the useful
+    ridge is tiny).
+    """
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if regularizer == "ridge":
+        top = float(np.linalg.norm(A, 2)) ** 2
+        ratio = RIDGE_RATIO if ratio is None else ratio
+    elif regularizer == "lasso":
+        top = 2.0 * float(np.max(np.abs(A.T @ b)))
+        ratio = L1_RATIO if ratio is None else ratio
+    elif regularizer == "sqrt-lasso":
+        nb = float(np.linalg.norm(b))
+        top = float(np.max(np.abs(A.T @ b))) / nb if nb > 0 else 0.0
+        ratio = L1_RATIO if ratio is None else ratio
+    else:
+        raise ValueError(f"lambda_path: regularizer must be one of {list(_CV_KINDS)}, got {regularizer!r}")
+    if not top > 0:
+        top = 1.0  # b = 0 or A = 0: any path gives w = 0
+    return top * np.logspace(0.0, np.log10(ratio), n_lams)
+
+
+def check_lams(lam) -> np.ndarray | None:
+    """``"cv"`` → None (default path); an array of >= 2 λ >= 0 → sorted decreasing; else named errors."""
+    if isinstance(lam, str):
+        if lam != "cv":
+            raise ValueError(f"lam must be a number >= 0, 'cv' or an array of λ to cross-validate, got {lam!r}")
+        return None
+    try:
+        arr = np.asarray(lam, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"lam must be a number >= 0, 'cv' or an array of λ, got {type(lam).__name__}") from None
+    if arr.ndim != 1 or arr.size < 2:
+        raise ValueError(f"an explicit λ path (lam=array) must be 1-D with at least 2 values, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"the λ path must hold finite values >= 0, got min {np.nanmin(arr)!r}")
+    return np.sort(arr)[::-1].copy()
+
+
+# ----------------------------------------------------------------------------- one CV
+def _ridge_path(A, b, lams):
+    """Ridge solutions for every λ from one thin SVD of A (λ = 0: minimum-norm least squares)."""
+    U, s, Vt = np.linalg.svd(A, full_matrices=False)
+    Ub = U.T @ b
+    tiny = s[0] * max(A.shape) * np.finfo(float).eps if s.size else 0.0
+    s2 = s * s
+    out = np.empty((len(lams), A.shape[1]))
+    for k, lam in enumerate(lams):
+        if lam > 0:
+            out[k] = Vt.T @ (s / (s2 + lam) * Ub)
+        else:
+            inv = np.where(s > tiny, 1.0 / np.where(s > tiny, s, 1.0), 0.0)
+            out[k] = Vt.T @ (inv * Ub)
+    return out
+
+
+def _l1_path(A, b, regularizer, lams, solver, options):
+    """Warm-started L1 solutions along a decreasing path (``solvers.solve_path`` when available)."""
+    cls = solvers.Lasso if regularizer == "lasso" else solvers.SqrtLasso
+    path = getattr(solvers, "solve_path", None)
+    if path is not None:
+        sols = path(cls(A, b, lam=float(lams[0])), lams, solver=solver, **options)
+        return np.array([np.asarray(s.w, dtype=np.float64) for s in sols])
+    out = np.empty((len(lams), A.shape[1]))
+    w = None
+    for k, lam in enumerate(lams):
+        w = np.asarray(solvers.solve(cls(A, b, lam=float(lam)), solver=solver, warm_start=w, **options).w)
+        out[k] = w
+    return out
+
+
+def _fold_system(Phi, C, r, idx, evaluation):
+    n = int(idx.sum())
+    if evaluation == "lstdq":
+        P = Phi[idx]
+        return P.T @ C[idx] / n, P.T @ r[idx] / n
+    return C[idx] / np.sqrt(n), r[idx] / np.sqrt(n)
+
+
+def _held_out(W, Phi, C, r, tr, te, criterion):
+    n_te = int(te.sum())
+    if criterion == "bellman":
+        R = r[te][None, :] - W @ C[te].T
+        return np.mean(R * R, axis=1)
+    P = Phi[te]
+    D = W @ (P.T @ C[te]).T / n_te - (P.T @ r[te]) / n_te  # (L, p): Φ_hᵀδ_h / n_h per λ
+    if criterion == "fixed-point":
+        return np.sum(D * D, axis=1)
+    Pt = Phi[tr]
+    G = Pt.T @ Pt / int(tr.sum())
+    Gi = np.linalg.pinv(G, rcond=1e-10, hermitian=True)
+    return np.einsum("lp,pq,lq->l", D, Gi, D)
+
+
+def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regularizer: str = "ridge",
+                   lams=None, criterion: str = "bellman", scale: str = "mean", split: str = "episode",
+                   solver="cd", solver_options=None) -> CVResult:
+    r"""K-fold cross-validation of λ for one evaluation step.
+
+    Parameters
+    ----------
+    Phi : ndarray (N, p)
+        Features :math:`\phi(s_i, a_i)` of the batch.
+    C : ndarray (N, p)
+        :math:`\Phi - \gamma\Phi'` for the evaluated policy (masked :math:`\Phi'`).
+    rewards : ndarray (N,)
+    folds : ndarray of int (N,)
+        Fold of every transition (:func:`fold_ids`).
+    evaluation : {"lstdq", "brm"}
+    regularizer : {"ridge", "lasso", "sqrt-lasso"}
+    lams : array_like, optional
+        The path, in the data's ``scale`` (default: :func:`lambda_path` of the full
+        batch's per-sample system).
+    criterion : {"bellman", "fixed-point", "projected-bellman"}, default "bellman"
+    scale : {"mean", "sum"}
+        Scale of λ (the evaluation data's), see :func:`lam_factor`.
+    split : str
+        Recorded in the result (:func:`fold_ids` returns it).
+    solver, solver_options
+        For the L1 kinds (ridge uses one SVD per fold for the whole path).
+
+    Returns
+    -------
+    CVResult
+    """
+    if regularizer not in _CV_KINDS:
+        raise ValueError(f"lam='cv' needs a regularizer with a λ, one of {list(_CV_KINDS)}, got {regularizer!r}")
+    if evaluation not in _CV_EVALUATIONS:
+        raise ValueError(f"lam='cv' supports evaluation in {list(_CV_EVALUATIONS)}, got {evaluation!r} "
+                         "(the double-sampled system has no per-transition rows to split)")
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {list(CRITERIA)}, got {criterion!r}")
+    folds = np.asarray(folds)
+    N = Phi.shape[0]
+    factor = lam_factor(evaluation, regularizer, scale, N)
+    if lams is None:
+        A, b = _fold_system(Phi, C, rewards, np.ones(N, dtype=bool), evaluation)
+        lams_mean = lambda_path(A, b, regularizer)
+    else:
+        lams_mean = np.asarray(lams, dtype=np.float64) / factor
+    opts = dict(solver_options or {})
+    K = int(folds.max()) + 1
+    fold_err = np.empty((K, len(lams_mean)))
+    with warnings.catch_warnings():
+        # fold solves along the path are a means to an end: convergence is reported for the final solve
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        for f in range(K):
+            te = folds == f
+            tr = ~te
+            A, b = _fold_system(Phi, C, rewards, tr, evaluation)
+            W = _ridge_path(A, b, lams_mean) if regularizer == "ridge" else \
+                _l1_path(A, b, regularizer, lams_mean, solver, opts)
+            fold_err[f] = _held_out(W, Phi, C, rewards, tr, te, criterion)
+    err = fold_err.mean(axis=0)
+    err = np.where(np.isfinite(err), err, np.inf)
+    k = int(np.argmin(err))  # ties: the first, i.e. the largest λ (the simpler model)
+    lams_out = lams_mean * factor
+    return CVResult(lam=float(lams_out[k]), lams=lams_out, errors=err, fold_errors=fold_err,
+                    criterion=criterion, split=split, n_folds=K)

@@ -1,0 +1,149 @@
+"""Cross-validation of λ (cvxlspi.model_selection): folds by episode, the pick against brute force."""
+
+import numpy as np
+import pytest
+
+import solvers
+from cvxlspi import model_selection as ms
+
+
+def _episodes(lengths):
+    """End flags of consecutive episodes of the given lengths (last step terminated)."""
+    term = np.zeros(sum(lengths), dtype=bool)
+    term[np.cumsum(lengths) - 1] = True
+    return term, np.zeros_like(term)
+
+
+# ----------------------------------------------------------------------------- folds
+def test_folds_never_split_an_episode():
+    rng = np.random.default_rng(0)
+    lengths = rng.integers(1, 30, size=37)
+    term, trunc = _episodes(lengths)
+    folds, split = ms.fold_ids(term, trunc, n_folds=5, seed=3)
+    assert split == "episode"
+    ep = np.repeat(np.arange(len(lengths)), lengths)
+    for e in range(len(lengths)):
+        assert np.unique(folds[ep == e]).size == 1
+    # every fold gets episodes, balanced to within one
+    per_fold = np.bincount([folds[ep == e][0] for e in range(len(lengths))], minlength=5)
+    assert per_fold.max() - per_fold.min() <= 1
+
+
+def test_truncation_also_ends_an_episode():
+    term = np.array([0, 0, 0, 0, 0, 0], dtype=bool)
+    trunc = np.array([0, 1, 0, 1, 0, 1], dtype=bool)
+    assert ms.episode_ids(term, trunc).tolist() == [0, 0, 1, 1, 2, 2]
+
+
+def test_folds_deterministic_under_seed():
+    term, trunc = _episodes([5] * 20)
+    a, _ = ms.fold_ids(term, trunc, 4, seed=7)
+    b, _ = ms.fold_ids(term, trunc, 4, seed=7)
+    c, _ = ms.fold_ids(term, trunc, 4, seed=8)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    d, _ = ms.fold_ids(term, trunc, 4, seed=None)  # round robin over episodes
+    assert d[::5].tolist() == [0, 1, 2, 3] * 5
+
+
+def test_more_folds_than_episodes_is_a_named_error():
+    term, trunc = _episodes([10, 10, 10])
+    with pytest.raises(ValueError, match=r"cv=5 folds need at least 5 episodes, got 3"):
+        ms.fold_ids(term, trunc, 5)
+
+
+def test_no_episode_boundaries_falls_back_to_transitions():
+    term = np.zeros(50, dtype=bool)
+    folds, split = ms.fold_ids(term, term, 5, seed=0)
+    assert split == "transition" and np.bincount(folds).tolist() == [10] * 5
+
+
+@pytest.mark.parametrize("bad, err", [(1, ValueError), (2.5, TypeError), (True, TypeError)])
+def test_bad_fold_count(bad, err):
+    term, trunc = _episodes([3] * 10)
+    with pytest.raises(err, match="cv must be an int >= 2"):
+        ms.fold_ids(term, trunc, bad)
+
+
+# ----------------------------------------------------------------------------- the pick
+def _synthetic(n_ep=40, ep_len=10, p=30, sigma=1.0, seed=0):
+    """A BRM-style regression r = C w* + noise with many small coefficients (ridge helps)."""
+    rng = np.random.default_rng(seed)
+    n = n_ep * ep_len
+    C = rng.standard_normal((n, p))
+    w_star = 0.15 * rng.standard_normal(p)
+    r = C @ w_star + sigma * rng.standard_normal(n)
+    term, trunc = _episodes([ep_len] * n_ep)
+    return C, r, term, trunc
+
+
+def _brute_force(C, r, folds, lams, regularizer):
+    """Independent route: every (fold, λ) solved from scratch by the Clarabel/closed-form reference."""
+    err = np.zeros(len(lams))
+    for f in np.unique(folds):
+        tr, te = folds != f, folds == f
+        n = tr.sum()
+        A, b = C[tr] / np.sqrt(n), r[tr] / np.sqrt(n)
+        for k, lam in enumerate(lams):
+            if regularizer == "ridge":
+                w = solvers.solve(solvers.Ridge(A, b, lam=lam), solver="closed-form").w
+            else:
+                cls = solvers.Lasso if regularizer == "lasso" else solvers.SqrtLasso
+                w = solvers.solve(cls(A, b, lam=lam), solver="clarabel").w
+            err[k] += np.mean((r[te] - C[te] @ w) ** 2)
+    return err / len(np.unique(folds))
+
+
+@pytest.mark.parametrize("regularizer", ["ridge", "lasso", "sqrt-lasso"])
+def test_cv_picks_the_brute_force_lambda(regularizer):
+    C, r, term, trunc = _synthetic()
+    folds, split = ms.fold_ids(term, trunc, 5, seed=0)
+    A, b = C / np.sqrt(len(r)), r / np.sqrt(len(r))
+    lams = ms.lambda_path(A, b, regularizer, n_lams=12, ratio=1e-3 if regularizer != "ridge" else 1e-4)
+    res = ms.cross_validate(C, C, r, folds, evaluation="brm", regularizer=regularizer, lams=lams,
+                            criterion="bellman", solver="cd", solver_options={"tol": 1e-12})
+    ref = _brute_force(C, r, folds, lams, regularizer)
+    best = int(np.argmin(ref))
+    assert 0 < best < len(lams) - 1, "the construction must have an interior optimum"
+    assert res.lam == pytest.approx(lams[best], rel=1e-12)
+    np.testing.assert_allclose(res.errors, ref, rtol=1e-6)
+    assert res.split == "episode" and res.n_folds == 5 and res.criterion == "bellman"
+
+
+def test_ridge_cv_matches_the_ridge_oracle_by_construction():
+    """Orthogonal design, equal coefficients: the prediction-optimal ridge is λ* = σ²p/‖w*‖² (per sample)."""
+    rng = np.random.default_rng(1)
+    n, p, sigma = 4000, 8, 1.0
+    C = rng.standard_normal((n, p))
+    w_star = np.full(p, 0.1)
+    r = C @ w_star + sigma * rng.standard_normal(n)
+    term, trunc = _episodes([20] * (n // 20))
+    folds, _ = ms.fold_ids(term, trunc, 10, seed=0)
+    lam_star = sigma**2 * p / (w_star @ w_star) / (0.9 * n)  # in the per-sample scale of a training fold
+    lams = lam_star * np.logspace(2, -2, 41)
+    res = ms.cross_validate(C, C, r, folds, evaluation="brm", regularizer="ridge", lams=lams)
+    assert res.lam == pytest.approx(lam_star, rel=1.6)  # within a factor ~2.5 of the oracle (noisy CV)
+    np.testing.assert_allclose(res.errors, _brute_force(C, r, folds, lams, "ridge"), rtol=1e-8)
+
+
+def test_sum_scale_converts_lambda():
+    C, r, term, trunc = _synthetic(seed=2)
+    folds, _ = ms.fold_ids(term, trunc, 5)
+    mean = ms.cross_validate(C, C, r, folds, evaluation="brm", regularizer="ridge")
+    summ = ms.cross_validate(C, C, r, folds, evaluation="brm", regularizer="ridge", scale="sum")
+    assert summ.lam == pytest.approx(mean.lam * len(r))
+    np.testing.assert_allclose(summ.errors, mean.errors)
+
+
+def test_named_errors():
+    C, r, term, trunc = _synthetic()
+    folds, _ = ms.fold_ids(term, trunc, 5)
+    with pytest.raises(ValueError, match=r"lam='cv' needs a regularizer with a λ.*got 'wsqrt-lasso'"):
+        ms.cross_validate(C, C, r, folds, regularizer="wsqrt-lasso")
+    with pytest.raises(ValueError, match=r"criterion must be one of"):
+        ms.cross_validate(C, C, r, folds, regularizer="ridge", criterion="aic")
+    with pytest.raises(ValueError, match="brm-double"):
+        ms.cross_validate(C, C, r, folds, evaluation="brm-double", regularizer="ridge")
+    with pytest.raises(ValueError, match="at least 2 values"):
+        ms.check_lams([0.1])
+    with pytest.raises(ValueError, match="'cv'"):
+        ms.check_lams("auto")
