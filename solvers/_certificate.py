@@ -38,7 +38,7 @@ def certificate_scale(problem: Problem, objective: float) -> float:
     """
     if has_duality_gap(problem):
         return max(float(objective), _TINY)
-    amax = float(np.max(np.linalg.norm(problem.A, axis=0)))  # norm() rescales: no overflow
+    amax = float(np.max(np.linalg.norm(problem.A, axis=0)))
     if problem.loss.degree == 1:
         return max(amax, _TINY)
     return max(2.0 * amax * float(np.linalg.norm(problem.b)), _TINY)

@@ -14,6 +14,7 @@ import numpy as np
 from ._base import DEFAULT_TOL, Solver
 from ._certificate import certificate_scale, evaluate
 from ._exceptions import ConvergenceWarning
+from ._magnitude import rescale
 from ._problems import Problem
 from ._solution import Solution, Status
 
@@ -152,12 +153,26 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
         raise ValueError(f"solver {name!r} does not support {problem.kind!r} problems; solvers that do: {able}")
     if warm_start is not None:
         warm_start = problem._check_w(warm_start, "warm_start")
+    rs = rescale(problem)  # extreme magnitudes: solve the exactly rescaled problem
+    work = problem if rs is None else rs.problem
+    if rs is not None and warm_start is not None:
+        warm_start = warm_start / rs.c
     t0 = time.perf_counter()
-    sol = impl.solve(problem, warm_start=warm_start, **options)
+    sol = impl.solve(work, warm_start=warm_start, **options)
     elapsed = time.perf_counter() - t0
     if not isinstance(sol, Solution):
         raise TypeError(f"solver {name!r} must return a solvers.Solution, got {type(sol).__name__}")
-    return _judge(problem, impl, name, sol, elapsed)
+    sol = _judge(work, impl, name, sol, elapsed)
+    if rs is None:
+        return sol
+    info = {**sol.info, "rescaled": {"A": rs.alpha, "b": rs.beta}}
+    if "dual" in info:
+        info["dual"] = rs.beta ** (rs.degree - 1) * np.asarray(info["dual"])
+    # a duality gap scales like the objective (β^k), a KKT residual ‖∇_w L‖ like α·β^(k−1)
+    g = rs.f if problem.penalty.has_gap else rs.alpha * rs.beta ** (rs.degree - 1)
+    if "certificate_scale" in info:
+        info["certificate_scale"] = g * info["certificate_scale"]
+    return dataclasses.replace(sol, w=rs.c * sol.w, objective=rs.f * sol.objective, gap=g * sol.gap, info=info)
 
 
 def _declared_tol(impl, sol: Solution, name: str) -> float:

@@ -208,3 +208,75 @@ def test_clarabel_on_cubic_polynomial_features():
             assert sol.objective == pytest.approx(ref.objective, rel=1e-8)
         # (and the run that produced this test ends optimal for both forms)
         assert sol.status is solvers.Status.OPTIMAL
+
+
+# -- extreme magnitudes -----------------------------------------------------------------------
+
+X0, Y0 = _repro()
+F_LS = float(np.sum((Y0 - X0 @ np.linalg.lstsq(X0, Y0, rcond=None)[0]) ** 2))  # ≈ 0.2174
+
+
+def _all_solvers(problem):
+    out = {}
+    for name in solvers.available_solvers(problem):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+            out[name] = solvers.solve(problem, name)
+    return out
+
+
+@pytest.mark.parametrize("scale", [1e-200, 1e-160, 1e-80, 1e80, 1e155])
+def test_extreme_column_magnitudes_are_solved_exactly(scale):
+    for name, sol in _all_solvers(solvers.LeastSquares(scale * X0, Y0)).items():
+        assert sol.status is solvers.Status.OPTIMAL, name
+        assert sol.objective == pytest.approx(F_LS, rel=1e-6), name
+        assert np.all(np.isfinite(sol.w)) and sol.info["rescaled"]["A"] > 0
+        assert sol.w == pytest.approx(np.linalg.lstsq(X0, Y0, rcond=None)[0] / scale, rel=1e-5), name
+
+
+def test_exact_magnitude_transforms_of_every_kind():
+    """(αA, βb) with λ transformed exactly has the optimum β^k·F(A, b): every solver, every kind."""
+    base = {
+        "ridge": (solvers.Ridge(X0, Y0, lam=0.3), lambda a, b: solvers.Ridge(a * X0, b * Y0, lam=0.3 * a * a), 2),
+        "lasso": (solvers.Lasso(X0, Y0, lam=2.0), lambda a, b: solvers.Lasso(a * X0, b * Y0, lam=2.0 * a * b), 2),
+        "sqrt-lasso": (solvers.SqrtLasso(X0, Y0, lam=0.1), lambda a, b: solvers.SqrtLasso(a * X0, b * Y0, lam=0.1 * a), 1),
+        "wsqrt-lasso": (solvers.WeightedSqrtLasso(X0, Y0), lambda a, b: solvers.WeightedSqrtLasso(a * X0, b * Y0), 1),
+    }
+    for kind, (p0, make, k) in base.items():
+        f0 = solvers.solve(p0, "clarabel").objective
+        for a, b in [(1e140, 1.0), (1e100, 1e100), (1e-140, 1.0), (1e-100, 1e-100), (1e70, 1e-70)]:
+            for name, sol in _all_solvers(make(a, b)).items():
+                assert np.isfinite(sol.objective) and np.isfinite(sol.gap), (kind, a, b, name)
+                if sol.status is solvers.Status.OPTIMAL:
+                    assert sol.objective == pytest.approx(b**k * f0, rel=1e-6), (kind, a, b, name)
+                assert sol.status in (solvers.Status.OPTIMAL, solvers.Status.OPTIMAL_INACCURATE, solvers.Status.MAX_ITER)
+            assert _all_solvers(make(a, b))["clarabel"].status is solvers.Status.OPTIMAL, (kind, a, b)
+
+
+def test_unrepresentable_answers_are_refused_by_name():
+    with pytest.raises(ValueError, match=r"objective's scale ‖b‖\^2 is not representable"):
+        solvers.solve(solvers.LeastSquares(X0, 1e160 * Y0), "closed-form")
+    with pytest.raises(ValueError, match=r"solution's scale ‖b‖/‖A‖ is not representable"):
+        solvers.solve(solvers.LeastSquares(1e-200 * X0, 1e150 * Y0), "closed-form")
+    with pytest.raises(ValueError, match=r"lam=1e-300 becomes 0 at unit scale"):
+        solvers.solve(solvers.Lasso(1e200 * X0, 1e100 * Y0, lam=1e-300), "cd")
+
+
+@pytest.mark.parametrize(
+    "problem",
+    [
+        solvers.Ridge(1e155 * X0, Y0, lam=0.3),
+        solvers.SqrtLasso(1e160 * X0, 1e160 * Y0, lam=0.1),
+        solvers.Lasso(1e-160 * X0, Y0, lam=1e-300),
+    ],
+    ids=["ridge-1e155", "sqrt-lasso-1e160", "lasso-1e-160"],
+)
+def test_issue_magnitude_cases_are_never_optimal_and_wrong(problem):
+    """λ negligible at this scale: the optimum is the least-squares one; 'optimal' only if certified."""
+    k = problem.loss.degree
+    f_expected = (problem.b[0] / Y0[0]) ** k * (F_LS if k == 2 else np.sqrt(F_LS))
+    for name, sol in _all_solvers(problem).items():
+        assert np.isfinite(sol.objective) and np.isfinite(sol.gap), name
+        assert sol.objective == pytest.approx(f_expected, rel=1e-6), name
+        if sol.status is solvers.Status.OPTIMAL:
+            assert sol.gap <= sol.info["tol"] * sol.info["certificate_scale"]
