@@ -15,6 +15,8 @@ Configurations (thesis §6.1.2 and §6.2):
   constant=False), 2)``).
 - Linear system per iteration on Cart-Pole with 802 Laplace features: a fresh build
   against the incremental update over the rows whose next action changed.
+- Scaling with N: fit time and peak memory of the chunked route for N = 10⁴, 10⁵ (and 10⁶
+  with ``--max-n 1000000``), Cart-Pole data repeated to N, 802 features.
 - Greedy step, n = 2000 states, 201 actions, p = 401 (Laplace M = 20 on (s, a)): the
   separable route (``basis.q_grid``, and the LSPI path with the cached state factor)
   against building every feature vector (``method="naive"``).
@@ -195,7 +197,56 @@ def _incremental_routes(data, quick: bool):
     return out
 
 
-def run_pi_bench(quick: bool = False, out=None) -> dict:
+def _tiled_batch(base, n: int, seed: int = 0):
+    """``n`` transitions: the Cart-Pole batch repeated, states jittered by 1e-3 (same layout and ranges)."""
+    from cvxlspi.transitions import Transitions
+
+    rng = np.random.default_rng(seed)
+    idx = np.resize(np.arange(len(base)), n)
+    jitter = 1e-3 * rng.standard_normal((n, base.states.shape[1]))
+    return Transitions(base.states[idx] + jitter, base.actions[idx], base.rewards[idx],
+                       base.next_states[idx] + jitter, base.terminated[idx], base.truncated[idx])
+
+
+def _scale_with_n(base, sizes, chunk_size: int = 10_000, max_iter: int = 3):
+    """Fit time and peak traced memory of the chunked route for each N (Cart-Pole, 802 features).
+
+    LSPI (LSTD-Q, ridge λ = 0.1, γ = 0.95) with ``ActionBlocks(Laplace(M=20), 2)`` on
+    :func:`_tiled_batch` data; the peak is measured by ``tracemalloc`` (numpy reports its
+    buffers to it) over the fit alone, the batch itself excluded. The smallest N is also
+    fitted in memory (``chunk_size=None``) for reference.
+    """
+    import tracemalloc
+
+    from cvxlspi.bases import ActionBlocks, Laplace
+    from cvxlspi.policy_iteration import LSPI
+
+    rows = []
+    for n in sizes:
+        data = _tiled_batch(base, n)
+        for chunk in ([None, chunk_size] if n == sizes[0] else [chunk_size]):
+            model = LSPI(ActionBlocks(Laplace(M=20), 2), gamma=0.95, regularizer="ridge", lam=0.1,
+                         max_iter=max_iter, chunk_size=chunk)
+            tracemalloc.start()
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                model.fit(data)
+            elapsed = time.perf_counter() - t0
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            h = model.history_
+            rows.append({"n_samples": n, "n_features": int(model.n_features_), "chunk_size": chunk,
+                         "iterations": len(h), "fit_time": elapsed, "peak_memory_mib": peak / 2**20,
+                         "time_features": float(sum(r.time_features for r in h)),
+                         "time_solve": float(sum(r.time_solve for r in h)),
+                         "time_greedy": float(sum(r.time_greedy for r in h)),
+                         "rows_updated": [r.rows_updated for r in h]})
+        del data
+    return rows
+
+
+def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dict:
     """Run the ``pi`` benchmark; return the results and write them as JSON to ``out`` (if given).
 
     Parameters
@@ -204,6 +255,9 @@ def run_pi_bench(quick: bool = False, out=None) -> dict:
         Small sizes (one configuration per family, n = 200 for the greedy ratio, 5 iterations).
     out : str or path-like, optional
         JSON output path.
+    max_n : int, optional
+        Largest N of the scaling section (N = 10⁴, 10⁵, 10⁶ up to it; default 10⁵, or 10⁴
+        with ``quick``). ``max_n=10**6`` takes a few minutes.
 
     Returns
     -------
@@ -217,6 +271,8 @@ def run_pi_bench(quick: bool = False, out=None) -> dict:
     fits = [_fit_one(env, name, make, kw, data[env], max_iter) for env, name, make, kw in _configs(quick)]
     greedy = _greedy_ratio(quick)
     incremental = _incremental_routes(data["cartpole"], quick)
+    max_n = (10**4 if quick else 10**5) if max_n is None else int(max_n)
+    scale = _scale_with_n(data["cartpole"], [n for n in (10**4, 10**5, 10**6) if n <= max_n] or [max_n])
     result = {
         "meta": {
             "benchmark": "pi",
@@ -230,6 +286,7 @@ def run_pi_bench(quick: bool = False, out=None) -> dict:
         "fits": fits,
         "greedy": greedy,
         "incremental": incremental,
+        "scale_with_n": scale,
     }
     if out is not None:
         with open(out, "w", encoding="utf-8") as fh:
@@ -254,6 +311,11 @@ def _print(result: dict) -> None:
           f"(same actions: {g['same_actions']})")
     if not g.get("representative", True):
         print(f"NOTE: {g['note']}")
+    print("\nscaling with N (Cart-Pole, LSTD-Q ridge, chunked statistics):")
+    for r in result.get("scale_with_n", []):
+        print(f"  N={r['n_samples']:8d}  p={r['n_features']}  chunk={str(r['chunk_size']):>6s}  it={r['iterations']}  "
+              f"fit {r['fit_time']:7.2f} s (features {r['time_features']:.2f}, solve {r['time_solve']:.2f}, "
+              f"greedy {r['time_greedy']:.2f})  peak {r['peak_memory_mib']:8.1f} MiB")
     for inc in result.get("incremental", []):
         print(f"\nlinear system per iteration, Cart-Pole {inc['evaluation']}, p={inc['n_features']}, "
               f"N={inc['n_samples']}: fresh build vs update over the changed rows")
@@ -268,9 +330,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="cvxlspi bench pi", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes")
     parser.add_argument("--out", default=None, help="JSON output path (default: bench_pi.json)")
+    parser.add_argument("--max-n", type=int, default=None,
+                        help="largest N of the scaling section (default 1e5, 1e4 with --quick; 1000000 for 1e6)")
     args = parser.parse_args(argv)
     out = args.out or ("bench_pi_quick.json" if args.quick else "bench_pi.json")
-    result = run_pi_bench(quick=args.quick, out=out)
+    result = run_pi_bench(quick=args.quick, out=out, max_n=args.max_n)
     _print(result)
     print(f"\nwrote {out}")
     return 0

@@ -101,6 +101,7 @@ R. Parr, "Least-squares policy iteration", JMLR 4 (2003).
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 from dataclasses import dataclass
 
@@ -108,7 +109,7 @@ import numpy as np
 
 import solvers
 
-from cvxlspi._validation import check_choice, check_gamma, check_matrix
+from cvxlspi._validation import check_choice, check_gamma, check_int, check_matrix
 from cvxlspi.vocabulary import EVALUATIONS, NEEDS_LAM, PSD_MODES, REGULARIZERS, SCALES, TERMINALS, problem_class
 
 __all__ = [
@@ -354,6 +355,9 @@ class EvaluationData:
     check_input : bool, default True
         False skips the validation of the arguments and of the basis against the batch
         (``transitions`` must then be a :class:`BatchArrays`), for callers that did it.
+    chunk_size : int, optional
+        Work in chunks of this many rows and keep no N × p matrix (``Phi`` is then None):
+        memory O(chunk_size · p + p²). See :class:`Evaluator`.
 
     Attributes
     ----------
@@ -367,7 +371,10 @@ class EvaluationData:
     """
 
     def __init__(self, transitions, basis, gamma, *, terminal: str = "zero", scale: str = "mean",
-                 check_input: bool = True):
+                 check_input: bool = True, chunk_size: int | None = None):
+        if chunk_size is not None:
+            chunk_size = check_int(chunk_size, "chunk_size", minimum=1)
+        self.chunk_size = chunk_size
         if check_input:
             self.batch = BatchArrays.from_transitions(transitions)
             self.gamma = check_gamma(gamma)
@@ -378,7 +385,7 @@ class EvaluationData:
             self.batch, self.gamma, self.terminal, self.scale = transitions, float(gamma), terminal, scale
         self.basis = basis
         bt = self.batch
-        self.Phi = np.ascontiguousarray(basis(bt.states, bt.actions))
+        self.Phi = None if chunk_size is not None else np.ascontiguousarray(basis(bt.states, bt.actions))
         self.rewards = bt.rewards
         zero = terminal == "zero"
         self.mask = (~bt.terminated).astype(np.float64) if zero else np.ones(bt.n)
@@ -399,7 +406,13 @@ class EvaluationData:
 
     @property
     def n_features(self) -> int:
-        return self.Phi.shape[1]
+        return self.basis.n_features
+
+    def chunks(self):
+        """Row slices of at most ``chunk_size`` rows (one slice of all rows without chunking)."""
+        n = self.n_samples
+        step = n if self.chunk_size is None else self.chunk_size
+        return (slice(i, min(i + step, n)) for i in range(0, n, step))
 
     @property
     def has_second_sample(self) -> bool:
@@ -465,10 +478,16 @@ class EvaluationData:
             F = F * mask[:, None]
         return F
 
-    def _PhiT_Phi(self):
+    def gram(self):
+        """``(ΦᵀΦ, Φᵀr)``, computed once (in row chunks when chunked)."""
         if self._gram is None:
-            self._gram = self.Phi.T @ self.Phi
-            self._Phi_r = self.Phi.T @ self.rewards
+            bt = self.batch
+            G, Pr = 0.0, 0.0
+            for c in self.chunks():
+                Phi = self.Phi[c] if self.Phi is not None else self.basis(bt.states[c], bt.actions[c])
+                G = G + Phi.T @ Phi
+                Pr = Pr + Phi.T @ self.rewards[c]
+            self._gram, self._Phi_r = G, Pr
         return self._gram, self._Phi_r
 
     def linear_system(self, next_actions, evaluation: str = "lstdq", next_actions2=None,
@@ -522,22 +541,132 @@ def _changed_rows(new, old) -> np.ndarray:
     return np.flatnonzero(d.any(axis=1) if d.ndim == 2 else d)
 
 
+def masked_next_features(basis, next_states, next_actions, mask) -> np.ndarray:
+    r"""Rows :math:`m_i\,\phi(s'_i, a'_i)` (separable product, or a direct evaluation for Quadratic)."""
+    if hasattr(basis, "greedy_gain"):  # cheap direct evaluation (Quadratic)
+        F = basis(next_states, next_actions)
+    else:
+        F = basis.state_factor(next_states) * basis.action_factor(next_actions)
+    return F if mask.all() else F * mask[:, None]
+
+
+def _block_cross(a, X, b, Y, n_actions: int) -> np.ndarray:
+    r"""ΦᵀΦ″ for block features :math:`\phi = e_a \otimes x`, :math:`\phi'' = e_b \otimes y` (ActionBlocks).
+
+    Only the rows with :math:`a_i = i` and :math:`b_i = j` contribute to block (i, j): the cost is
+    N k² instead of N p² for p = n_actions · k.
+    """
+    k = X.shape[1]
+    out = np.zeros((n_actions * k, n_actions * k))
+    for i in range(n_actions):
+        ri = a == i
+        for j in range(n_actions):
+            rows = ri & (b == j)
+            if rows.any():
+                out[i * k:(i + 1) * k, j * k:(j + 1) * k] = X[rows].T @ Y[rows]
+    return out
+
+
+def _block_vec(a, X, r, n_actions: int) -> np.ndarray:
+    k = X.shape[1]
+    out = np.zeros(n_actions * k)
+    for i in range(n_actions):
+        rows = a == i
+        if rows.any():
+            out[i * k:(i + 1) * k] = X[rows].T @ r[rows]
+    return out
+
+
+def chunk_statistics(basis, gamma, evaluation, states, actions, rewards, next_states, next_actions, masks,
+                     rewards2=None, gram: bool = True) -> dict:
+    r"""The p × p statistics of one chunk of rows: the unit of work of the chunked and dask routes.
+
+    Returns a dict of arrays to be summed over chunks: ``"lstdq"``: ``G`` = ΦᵀΦ, ``T`` = ΦᵀΦ′,
+    ``Pr`` = Φᵀr; ``"brm"``: ``CC`` = CᵀC, ``Cr`` = Cᵀr, ``rr`` = rᵀr; ``"brm-double"``:
+    ``C12`` = C₁ᵀC₂, ``m1`` = C₁ᵀr₂, ``m2`` = C₂ᵀr₁, ``rr`` = r₁ᵀr₂. ``next_states``,
+    ``next_actions`` and ``masks`` are lists with one entry per next-state set. ``gram=False``
+    leaves out ``G`` and ``Pr``, which do not depend on the policy.
+
+    For :class:`~cvxlspi.bases.ActionBlocks` the products are formed block by block from the
+    state features (n_actions² times fewer operations than on the dense features); C = Φ − γΦ′
+    then enters through its expansion, e.g. CᵀC = ΦᵀΦ − γ(ΦᵀΦ′ + Φ′ᵀΦ) + γ²Φ′ᵀΦ′.
+    """
+    if getattr(basis, "discrete", False):
+        return _block_statistics(basis, gamma, evaluation, states, actions, rewards, next_states, next_actions,
+                                 masks, rewards2, gram)
+    Phi = basis(states, actions)
+    F = [masked_next_features(basis, S2, a, m) for S2, a, m in zip(next_states, next_actions, masks)]
+    if evaluation == "lstdq":
+        out = {"T": Phi.T @ F[0]}
+        if gram:
+            out.update(G=Phi.T @ Phi, Pr=Phi.T @ rewards)
+        return out
+    if evaluation == "brm":
+        C = Phi - gamma * F[0]
+        return {"CC": C.T @ C, "Cr": C.T @ rewards, "rr": np.array(rewards @ rewards)}
+    C1, C2 = Phi - gamma * F[0], Phi - gamma * F[1]
+    return {"C12": C1.T @ C2, "m1": C1.T @ rewards2, "m2": C2.T @ rewards, "rr": np.array(rewards @ rewards2)}
+
+
+def _block_statistics(basis, g, evaluation, states, actions, rewards, next_states, next_actions, masks, rewards2,
+                      gram) -> dict:
+    na = basis.n_actions
+    a = np.asarray(actions)
+    psi = basis.state_features(states)
+    nxt = [basis.state_features(S2) * m[:, None] for S2, m in zip(next_states, masks)]
+    b = [np.asarray(x) for x in next_actions]
+    if evaluation == "lstdq":
+        out = {"T": _block_cross(a, psi, b[0], nxt[0], na)}
+        if gram:
+            out.update(G=_block_cross(a, psi, a, psi, na), Pr=_block_vec(a, psi, rewards, na))
+        return out
+    G = _block_cross(a, psi, a, psi, na)
+    if evaluation == "brm":
+        T = _block_cross(a, psi, b[0], nxt[0], na)
+        CC = G - g * (T + T.T) + g**2 * _block_cross(b[0], nxt[0], b[0], nxt[0], na)
+        Cr = _block_vec(a, psi, rewards, na) - g * _block_vec(b[0], nxt[0], rewards, na)
+        return {"CC": CC, "Cr": Cr, "rr": np.array(rewards @ rewards)}
+    T1 = _block_cross(a, psi, b[0], nxt[0], na)  # ΦᵀΦ′₁
+    T2 = _block_cross(a, psi, b[1], nxt[1], na)  # ΦᵀΦ′₂
+    C12 = G - g * T2 - g * T1.T + g**2 * _block_cross(b[0], nxt[0], b[1], nxt[1], na)
+    m1 = _block_vec(a, psi, rewards2, na) - g * _block_vec(b[0], nxt[0], rewards2, na)
+    m2 = _block_vec(a, psi, rewards, na) - g * _block_vec(b[1], nxt[1], rewards, na)
+    return {"C12": C12, "m1": m1, "m2": m2, "rr": np.array(rewards @ rewards2)}
+
+
+def _sum_statistics(parts) -> dict:
+    total = {k: np.array(v, dtype=np.float64, copy=True) for k, v in parts[0].items()}
+    for part in parts[1:]:
+        for k, v in part.items():
+            total[k] += v
+    return total
+
+
 class Evaluator:
     r"""The linear system of each policy-evaluation step, updated over the rows that changed.
 
     Policy iteration evaluates a new policy at every step, but only the rows of
     :math:`\Phi'` whose greedy next action changed differ from the last step. The evaluator
-    keeps the per-batch statistics and replaces those rows only:
+    keeps the per-batch statistics and replaces the contribution of those rows only:
 
-    - ``"lstdq"``: :math:`T = \Phi^\top\Phi'`, updated by :math:`\Phi_R^\top(\Phi'_{R,new} - \Phi'_{R,old})`
+    - ``"lstdq"``: :math:`T = \Phi^\top\Phi'` gains :math:`\Phi_R^\top(\Phi'_{R,new} - \Phi'_{R,old})`
       (:math:`\Phi^\top\Phi` and :math:`\Phi^\top r` never change);
-    - ``"brm"``: the rows of :math:`C = \Phi - \gamma\Phi'`, and the column norms of C through
-      :math:`\mathrm{diag}(C^\top C)` (the SPICE weights);
-    - ``"brm-double"``: :math:`C_1^\top C_2`, :math:`C_1^\top r_2` and :math:`C_2^\top r_1`, updated over
+    - ``"brm"``: the rows of :math:`C = \Phi - \gamma\Phi'` and the statistics :math:`C^\top C`,
+      :math:`C^\top r` (the column norms of C are the SPICE weights);
+    - ``"brm-double"``: :math:`C_1^\top C_2`, :math:`C_1^\top r_2` and :math:`C_2^\top r_1`, over
       the union of the changed rows of both sets.
 
     When more than ``rebuild_share`` of the rows changed, a fresh build is cheaper and is done
     instead (it also resets round-off accumulated by the updates).
+
+    **Chunked route** (``data.chunk_size`` set): no N × p matrix is kept. Every statistic is
+    summed over row chunks (:func:`chunk_statistics`), and an update recomputes the features
+    of the changed rows only, so memory is O(chunk · p + p²). The system is then built from
+    p × p statistics: ``"brm"`` becomes the exact (p + 1) × p factor of
+    :math:`\|r - Cw\|^2 = w^\top C^\top C w - 2 r^\top C w + r^\top r` (as ``"brm-double"``
+    does), which squares the condition number of C: prefer ``"lstdq"`` or a regularizer
+    with ill-conditioned features. With ``scheduler`` (a ``distributed.Client``, or a dask
+    scheduler name such as ``"threads"``), the chunks of a fresh build run as dask tasks.
 
     Parameters
     ----------
@@ -547,6 +676,8 @@ class Evaluator:
     incremental : bool, default True
         False rebuilds the system from scratch at every call (the reference route).
     rebuild_share : float in [0, 1], default 0.5
+    scheduler : distributed.Client or str, optional
+        Chunked route only: where the chunks of a fresh build are computed (dask).
 
     Attributes
     ----------
@@ -555,12 +686,14 @@ class Evaluator:
     """
 
     def __init__(self, data: EvaluationData, evaluation: str, *, psd: str = "clip", incremental: bool = True,
-                 rebuild_share: float = 0.5):
+                 rebuild_share: float = 0.5, scheduler=None):
         self.data = data
         self.evaluation = evaluation
         self.psd = psd
         self.incremental = bool(incremental)
         self.rebuild_share = float(rebuild_share)
+        self.scheduler = scheduler
+        self.chunked = data.chunk_size is not None
         self.n_sets = 2 if evaluation == "brm-double" else 1
         if self.n_sets == 2:
             data.next_states(2)  # a clear error when the second sample is missing
@@ -572,7 +705,8 @@ class Evaluator:
                     "record it (collect(..., double_sample=True) does) or use 'lstdq'/'brm'"
                 )
         self._actions = None  # last actions per next-state set
-        self._F = None  # last masked Φ' per set
+        self._F = None  # in-memory route: last masked Φ' per set
+        self._C = None  # in-memory "brm": the rows of C
         self._stats = None
         self.rows_updated = 1.0
 
@@ -584,7 +718,7 @@ class Evaluator:
         ----------
         next_actions : list of ndarray
             One array per next-state set (``[a1]``, or ``[a1, a2]`` for ``"brm-double"``),
-            already validated (:meth:`EvaluationData.next_features` shapes).
+            already validated (:meth:`EvaluationData.check_next_actions`).
         """
         if len(next_actions) != self.n_sets:
             raise ValueError(f"next_actions must hold {self.n_sets} action array(s) for evaluation="
@@ -592,81 +726,113 @@ class Evaluator:
         rows = None
         if self.incremental and self._actions is not None:
             rows = [_changed_rows(a, old) for a, old in zip(next_actions, self._actions)]
-            n = self.data.n_samples
-            if max(r.size for r in rows) > self.rebuild_share * n:
+            rows = rows[0] if len(rows) == 1 else np.union1d(*rows)
+            if rows.size > self.rebuild_share * self.data.n_samples:
                 rows = None
         if rows is None:
             self._build(next_actions)
             self.rows_updated = 1.0
         else:
-            self._update(next_actions, rows)
-            self.rows_updated = float(np.union1d(*rows).size if len(rows) == 2 else rows[0].size) / self.data.n_samples
+            if rows.size:
+                self._update(next_actions, rows)
+            self.rows_updated = rows.size / self.data.n_samples
         if self.incremental:
             self._actions = [np.array(a, copy=True) for a in next_actions]
         return self._system()
 
+    def _chunk_args(self, rows, next_actions):
+        d = self.data
+        bt = d.batch
+        return (d.basis, d.gamma, self.evaluation, bt.states[rows], bt.actions[rows], d.rewards[rows],
+                [S[rows] for S in bt.next_state_sets[: self.n_sets]], [a[rows] for a in next_actions],
+                [m[rows] for m in d.masks[: self.n_sets]], d.rewards2[rows], d._gram is None)
+
     def _build(self, next_actions):
         d, g = self.data, self.data.gamma
-        F = [d.next_features(a, j + 1) for j, a in enumerate(next_actions)]
+        if self.chunked:
+            chunks = list(d.chunks())
+            if self.scheduler is not None:
+                self._stats = _dask_statistics([self._chunk_args(c, next_actions) for c in chunks], self.scheduler)
+            else:
+                self._stats = _sum_statistics([chunk_statistics(*self._chunk_args(c, next_actions)) for c in chunks])
+            if "G" in self._stats:  # ΦᵀΦ and Φᵀr came with the first build: keep them
+                d._gram, d._Phi_r = self._stats.pop("G"), self._stats.pop("Pr")
+            return
+        F = [d.next_features(a, j + 1, rows=slice(None)) for j, a in enumerate(next_actions)]
         if self.evaluation == "lstdq":
             self._stats = {"T": d.Phi.T @ F[0]}
         elif self.evaluation == "brm":
-            C = d.Phi - g * F[0]
-            self._stats = {"C": C, "colsq": np.einsum("ij,ij->j", C, C)}
+            self._C = d.Phi - g * F[0]
+            self._stats = {"colsq": np.einsum("ij,ij->j", self._C, self._C)}
         else:
             C1, C2 = d.Phi - g * F[0], d.Phi - g * F[1]
-            self._stats = {"C1": C1, "C2": C2, "C12": C1.T @ C2, "m1": C1.T @ d.rewards2, "m2": C2.T @ d.rewards}
+            self._stats = {"C12": C1.T @ C2, "m1": C1.T @ d.rewards2, "m2": C2.T @ d.rewards}
         self._F = F if self.incremental else None
 
     def _update(self, next_actions, rows):
+        """Replace the contribution of ``rows`` (in chunks on the chunked route)."""
+        step = self.data.chunk_size if self.chunked else rows.size
+        for i in range(0, rows.size, step):
+            self._update_rows(next_actions, rows[i: i + step])
+
+    def _update_rows(self, next_actions, u):
         d, g, st = self.data, self.data.gamma, self._stats
-        new = [d.next_features(a[r], j + 1, rows=r) if r.size else None
-               for j, (a, r) in enumerate(zip(next_actions, rows))]
-        if self.evaluation == "lstdq":
-            r = rows[0]
-            if r.size:
-                st["T"] += d.Phi[r].T @ (new[0] - self._F[0][r])
-        elif self.evaluation == "brm":
-            r = rows[0]
-            if r.size:
-                C_new = d.Phi[r] - g * new[0]
-                C_old = st["C"][r]
-                st["colsq"] += np.einsum("ij,ij->j", C_new, C_new) - np.einsum("ij,ij->j", C_old, C_old)
-                st["C"][r] = C_new
-        else:
-            # the union of the changed rows of both sets: a row of C1ᵀC2 moves if either factor moves
-            u = np.union1d(rows[0], rows[1])
-            if u.size:
-                for j, r in enumerate(rows):
-                    if r.size:
-                        self._F[j][r] = new[j]
-                C1o, C2o = st["C1"][u], st["C2"][u]
-                C1n, C2n = d.Phi[u] - g * self._F[0][u], d.Phi[u] - g * self._F[1][u]
-                st["C12"] += C1n.T @ C2n - C1o.T @ C2o
-                st["m1"] += (C1n - C1o).T @ d.rewards2[u]
-                st["m2"] += (C2n - C2o).T @ d.rewards[u]
-                st["C1"][u], st["C2"][u] = C1n, C2n
+        if self.chunked:  # recompute the statistics of the rows under both policies: nothing N x p is kept
+            new = chunk_statistics(*self._chunk_args(u, next_actions))
+            old = chunk_statistics(*self._chunk_args(u, self._actions))
+            for k in new:
+                st[k] += new[k] - old[k]
             return
-        for j, r in enumerate(rows):
-            if r.size:
-                self._F[j][r] = new[j]
+        Phi = d.Phi[u]
+        new = [d.next_features(a[u], j + 1, rows=u) for j, a in enumerate(next_actions)]
+        old = [F[u] for F in self._F]
+        for F, Fn in zip(self._F, new):
+            F[u] = Fn
+        if self.evaluation == "lstdq":
+            st["T"] += Phi.T @ (new[0] - old[0])
+            return
+        Cn = [Phi - g * Fn for Fn in new]
+        Co = [Phi - g * Fo for Fo in old]
+        if self.evaluation == "brm":
+            st["colsq"] += np.einsum("ij,ij->j", Cn[0], Cn[0]) - np.einsum("ij,ij->j", Co[0], Co[0])
+            self._C[u] = Cn[0]
+            return
+        st["C12"] += Cn[0].T @ Cn[1] - Co[0].T @ Co[1]
+        st["m1"] += (Cn[0] - Co[0]).T @ d.rewards2[u]
+        st["m2"] += (Cn[1] - Co[1]).T @ d.rewards[u]
 
     def _system(self) -> LinearSystem:
         d, g, st = self.data, self.data.gamma, self._stats
         N, div = d.n_samples, d.divisor
         if self.evaluation == "lstdq":
-            G, Pr = d._PhiT_Phi()
+            G, Pr = d.gram()
             A = (G - g * st["T"]) / div
             return LinearSystem(A, Pr / div, "lstdq", N, d.scale, _spice(A, A.shape[0]))
-        if self.evaluation == "brm":
+        if self.evaluation == "brm" and not self.chunked:
             sq = np.sqrt(div)
-            A = st["C"] / sq
             spice = np.sqrt(np.maximum(st["colsq"], 0.0) / div) / np.sqrt(N)
-            return LinearSystem(A, d.rewards / sq, "brm", N, d.scale, spice)
+            return LinearSystem(self._C / sq, d.rewards / sq, "brm", N, d.scale, spice)
+        if self.evaluation == "brm":
+            system = _double_sampled_system(st["CC"] / div, st["Cr"] / div, float(st["rr"]) / div, N, d.scale, "clip")
+            return dataclasses.replace(system, evaluation="brm")
         M = 0.5 * (st["C12"] + st["C12"].T) / div
         m = 0.5 * (st["m1"] + st["m2"]) / div
-        kappa = float(d.rewards @ d.rewards2) / div
-        return _double_sampled_system(M, m, kappa, N, d.scale, self.psd)
+        return _double_sampled_system(M, m, float(d.rewards @ d.rewards2) / div, N, d.scale, self.psd)
+
+
+def _dask_statistics(args_per_chunk, scheduler) -> dict:
+    """:func:`chunk_statistics` of every chunk as dask tasks, summed by a tree of dask tasks."""
+    try:
+        import dask
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("scheduler= needs dask; install the optional extra: pip install 'cvxlspi[dask]'") from exc
+    parts = [dask.delayed(chunk_statistics)(*args) for args in args_per_chunk]
+    while len(parts) > 1:  # pairwise sums: a tree, so no single task holds every part
+        parts = [dask.delayed(_sum_statistics)(parts[i: i + 2]) for i in range(0, len(parts), 2)]
+    total = parts[0]
+    if hasattr(scheduler, "compute") and hasattr(scheduler, "gather"):  # a distributed.Client
+        return scheduler.compute(total).result()
+    return total.compute(scheduler=scheduler)
 
 
 def _double_sampled_system(M, m, kappa, N, scale, psd) -> LinearSystem:

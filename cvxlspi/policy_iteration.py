@@ -311,7 +311,11 @@ class Improver:
         if self.step.method == "closed-form":
             gain = self.step.gain(w)
             return BatchPolicy([-S @ gain.T for S in sets], gain=gain)
-        idx = [self.step.indices(w, S, state_factor=self.data.next_state_factor(j + 1)) for j, S in enumerate(sets)]
+        if self.data.chunk_size is None:  # the cached state factors of the next states
+            idx = [self.step.indices(w, S, state_factor=self.data.next_state_factor(j + 1))
+                   for j, S in enumerate(sets)]
+        else:  # chunk by chunk, from the states (no N x p factor is kept)
+            idx = [np.concatenate([self.step.indices(w, S[c]) for c in self.data.chunks()]) for S in sets]
         return BatchPolicy([self.step.candidates[i] for i in idx], indices=idx)
 
 
@@ -455,6 +459,12 @@ class LSPI:
         ``"brm-double"``: handling of an indefinite double-sampled Gram.
     on_cycle : {"stop", "continue"}, default "stop"
         What to do when the greedy policy repeats an earlier (non-consecutive) policy.
+    chunk_size : int, optional
+        Build every statistic in chunks of this many rows and keep no N × p matrix, so
+        memory is O(chunk_size · p + p²) and N can exceed memory for features (10⁶
+        transitions × 802 features fit in < 2 GiB). ``"brm"`` is then solved through its
+        p × p Gram matrix, which squares the condition number of C (see
+        :class:`~cvxlspi.evaluation.Evaluator`). None (default): in memory.
 
     Notes
     -----
@@ -510,7 +520,7 @@ class LSPI:
     def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="wsqrt-lasso", lam=None, solver="auto",
                  actions=None, max_iter=20, tol=1e-6, policy0=None, seed=None, terminal="zero",
                  solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop",
-                 weight_tol=None):
+                 weight_tol=None, chunk_size=None):
         self.basis = basis
         self.gamma = gamma
         self.evaluation = evaluation
@@ -530,6 +540,7 @@ class LSPI:
         self.psd = psd
         self.on_cycle = on_cycle
         self.weight_tol = weight_tol
+        self.chunk_size = chunk_size
 
     # ------------------------------------------------------------------ sklearn protocol
     @classmethod
@@ -580,6 +591,8 @@ class LSPI:
         check_real(self.tol, "tol", low=0.0)
         if self.weight_tol is not None:
             check_real(self.weight_tol, "weight_tol", low=0.0)
+        if self.chunk_size is not None:
+            check_int(self.chunk_size, "chunk_size", minimum=1)
         if not isinstance(self.verbose, (bool, np.bool_)):
             raise TypeError(f"verbose must be a bool, got {type(self.verbose).__name__} {self.verbose!r}")
         opts = {} if self.solver_options is None else self.solver_options
@@ -671,7 +684,8 @@ class LSPI:
         self._clear_fitted()
         self.basis_ = basis_
         self.n_features_ = basis_.n_features
-        data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale, check_input=False)
+        data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale, check_input=False,
+                              chunk_size=self.chunk_size)
         return data, GreedyStep(basis_, actions=self.actions, method=self.greedy)
 
     def fit(self, transitions) -> "LSPI":

@@ -281,3 +281,59 @@ def test_one_quadratic_form_for_the_basis_and_the_lqr_oracle():
     s, a = np.array([[0.7], [-1.2]]), np.array([[0.1], [2.0]])
     np.testing.assert_allclose(form(s, a), q(s, a), rtol=1e-12)
     np.testing.assert_allclose(form.H, -q.H, rtol=1e-12)
+
+
+# -- chunked statistics (memory O(chunk * p + p^2)) and dask ---------------------------------------
+def _gram_pieces(system):
+    """(AᵀA, Aᵀb, bᵀb): what every regression on the pair (A, b) depends on."""
+    return system.A.T @ system.A, system.A.T @ system.b, float(system.b @ system.b)
+
+
+@pytest.mark.parametrize("evaluation", ["lstdq", "brm", "brm-double"])
+def test_chunked_statistics_equal_the_in_memory_system(evaluation):
+    t = _blocks_batch(n=500)
+    basis = ActionBlocks(Laplace(4), 3).fit(np.concatenate([t.states, t.next_states, t.next_states2]))
+    mem = EvaluationData(t, basis, 0.95)
+    chk = EvaluationData(t, basis, 0.95, chunk_size=64)
+    assert chk.Phi is None
+    n_sets = 2 if evaluation == "brm-double" else 1
+    rng = np.random.default_rng(3)
+    acts = [rng.integers(0, 3, len(t)) for _ in range(n_sets)]
+    ev_mem, ev_chk, ev_ref = Evaluator(mem, evaluation), Evaluator(chk, evaluation), \
+        Evaluator(chk, evaluation, incremental=False)
+    for k in range(4):
+        if k:
+            for j in range(n_sets):
+                rows = rng.random(len(t)) < 0.2
+                acts[j] = np.where(rows, rng.integers(0, 3, len(t)), acts[j])
+        a, b, c = ev_mem.system(acts), ev_chk.system(acts), ev_ref.system(acts)
+        for x, y in zip(_gram_pieces(a), _gram_pieces(b)):
+            assert _rel(np.asarray(x), np.asarray(y)) <= 1e-9
+        for x, y in zip(_gram_pieces(b), _gram_pieces(c)):  # incremental vs fresh, chunked
+            assert _rel(np.asarray(x), np.asarray(y)) <= 1e-10
+        np.testing.assert_allclose(a.spice_weights, b.spice_weights, rtol=1e-8)
+
+
+def test_chunked_lspi_fit_matches_in_memory_fit():
+    t = _blocks_batch(n=600, double=False)
+    kw = dict(regularizer="ridge", lam=1e-3, max_iter=6, gamma=0.95)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        a = LSPI(ActionBlocks(Laplace(3), 3), **kw).fit(t)
+        b = LSPI(ActionBlocks(Laplace(3), 3), chunk_size=50, **kw).fit(t)
+    assert [r.changed for r in a.history_] == [r.changed for r in b.history_]
+    np.testing.assert_allclose(b.weights_, a.weights_, rtol=1e-7, atol=1e-9)
+    with pytest.raises(ValueError, match="chunk_size must be an int >= 1"):
+        LSPI(ActionBlocks(Laplace(3), 3), chunk_size=0, **kw).fit(t)
+
+
+def test_dask_statistics_on_a_local_cluster_equal_in_memory():
+    distributed = pytest.importorskip("distributed")
+    t = _blocks_batch(n=300)
+    basis = ActionBlocks(Laplace(3), 3).fit(np.concatenate([t.states, t.next_states, t.next_states2]))
+    acts = [np.random.default_rng(4).integers(0, 3, len(t))]
+    mem = Evaluator(EvaluationData(t, basis, 0.95), "lstdq").system(acts)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        chk = Evaluator(EvaluationData(t, basis, 0.95, chunk_size=70), "lstdq", scheduler=client).system(acts)
+    assert _rel(chk.A, mem.A) <= 1e-10 and _rel(chk.b, mem.b) <= 1e-10
