@@ -23,6 +23,7 @@ from ._model import KINDS, Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, 
 from ._problems import Gram, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
 from ._registry import available_solvers, get_solver, register_solver, solve
 from ._solution import Solution, Status
+from .path import solve_path
 
 __version__ = "0.1.0"
 
@@ -57,5 +58,6 @@ __all__ = [
     "get_solver",
     "register_solver",
     "solve",
+    "solve_path",
     "spice_weights",
 ]
