@@ -27,6 +27,7 @@ _BUILTIN: dict[str, str] = {
     "osqp": "solvers.osqp_solver:OSQPSolver",
     "closed-form": "solvers.closed_form:ClosedFormSolver",
     "cd": "solvers.cd:CoordinateDescent",
+    "cd+clarabel": "solvers._composite:CDThenClarabel",
 }
 _INSTANCES: dict[str, Solver] = {}
 

@@ -139,6 +139,228 @@ def _warm_jit():
     A, b = rng.standard_normal((30, 8)), rng.standard_normal(30)
     solve(P.WeightedSqrtLasso(A, b), solver="cd")
     solve(P.Lasso(A, b, lam=0.1), solver="cd")
+    _quiet(solve, P.WeightedSqrtLasso(A, b), solver="cd", strategy="plain")  # the compiled kernel
+    _quiet(solve, P.Lasso(A, b, lam=0.1), solver="cd", strategy="plain")
+
+
+# -- targets (issue: the solver core) ------------------------------------------------------
+TARGETS = {
+    "in_loop_median_cd_over_gram": 1.5,
+    "in_loop_max_cd_over_gram": 3.0,
+    "cold_first_solve_s": 10.0,
+    "warm_process_first_solve_s": 0.5,
+    "path20_over_one_solve": 3.0,
+    "pgg_n_cd_over_skglm": 2.0,
+    "clarabel_compressed_over_cd_min": 10.0,
+}
+
+
+# -- the policy-iteration sequence ------------------------------------------------------------
+def cartpole_pi_sequence(n: int = 4400, M: int = 20, gamma: float = 0.95, steps: int = 8, seed: int = 0):
+    """BRPI policy iteration on CartPole samples with the weighted sqrt-LASSO, as in the loop.
+
+    Random-action CartPole-v1 samples (inputs [θ, θ̇], reward −θ² as the thesis' balancing
+    task), 2 action blocks × (M² + 1) Laplace features. Step ``k`` solves
+    ``A_k = Φ − γΦ'(π_k)``, ``b = r`` warm-started from ``w_{k−1}``, and the next policy is
+    greedy in ``w_k``: ``π_{k+1}(s') = argmax_a φ(s', a)ᵀw_k``. Returns a list of
+    ``(A_k, b, w_{k−1} or None)``.
+    """
+    S, Act, _, S2, T, _ = _cartpole_samples(n, seed)
+    R = -S[:, 0] ** 2
+    bounds = 1.1 * np.max(np.abs(np.vstack([S, S2])), axis=0)
+    k = M * M + 1
+    F, F2 = laplace_features(S, M, bounds), laplace_features(S2, M, bounds)
+
+    def blocks(Fx, actions):
+        out = np.zeros((Fx.shape[0], 2 * k))
+        for a in (0, 1):
+            m = actions == a
+            out[m, a * k:(a + 1) * k] = Fx[m]
+        return out
+
+    Phi = blocks(F, Act)
+    policy = (S2[:, 1] > 0).astype(int)  # first policy: push towards θ̇
+    seq, w_prev = [], None
+    for _ in range(steps):
+        A = Phi - gamma * blocks(F2, policy) * (~T)[:, None]
+        sol = _quiet(solve, P.WeightedSqrtLasso(A, R), solver="cd", warm_start=w_prev)
+        seq.append((A, R, w_prev))
+        w_prev = sol.w
+        q = np.stack([F2 @ sol.w[a * k:(a + 1) * k] for a in (0, 1)], axis=1)
+        policy = np.argmax(q, axis=1)
+    return seq
+
+
+def lqr_pi_sequence(n: int = 2000, M: int = 20, gamma: float = 0.99, steps: int = 6, kind: str = "wsqrt-lasso",
+                    lam: float = 0.01, seed: int = 0, n_actions: int = 41):
+    """BRPI policy iteration on 1-D LQR samples with Laplace features on z = [s, a].
+
+    Samples as :func:`lqr_design` (random actions), greedy improvement over ``n_actions``
+    actions in [−3, 3]; ``kind`` is ``"wsqrt-lasso"`` or ``"sqrt-lasso"`` (with ``lam``).
+    Returns a list of ``(A_k, b, w_{k−1} or None)``.
+    """
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(-2, 2, n)
+    a = rng.standard_normal(n)
+    s2 = 0.9 * s + a + 0.1 * rng.standard_normal(n)
+    grid = np.linspace(-3, 3, n_actions)
+    bounds = 1.1 * np.max(np.abs(np.vstack([np.column_stack([s, a]), np.column_stack([s2, np.full(n, 3.0)])])), axis=0)
+    Phi = laplace_features(np.column_stack([s, a]), M, bounds)
+    b = -(s**2 + a**2)
+    a2 = -0.5 * s2  # first policy: a = −0.5 s
+    seq, w_prev = [], None
+    for _ in range(steps):
+        A = Phi - gamma * laplace_features(np.column_stack([s2, a2]), M, bounds)
+        pr = P.WeightedSqrtLasso(A, b) if kind == "wsqrt-lasso" else P.SqrtLasso(A, b, lam=lam)
+        sol = _quiet(solve, pr, solver="cd", warm_start=w_prev)
+        seq.append((A, b, w_prev))
+        w_prev = sol.w
+        Z = np.column_stack([np.repeat(s2, n_actions), np.tile(grid, n)])
+        q = (laplace_features(Z, M, bounds) @ sol.w).reshape(n, n_actions)
+        a2 = grid[np.argmax(q, axis=1)]
+    return seq
+
+
+def load_sequence(path) -> list:
+    """A captured sequence from an ``.npz`` with ``A{k}``, ``b{k}``, ``w{k}``, ``has_w{k}``, ``n``
+    (numeric arrays only: read without pickle)."""
+    with np.load(path, allow_pickle=False) as d:
+        return [(d[f"A{k}"], d[f"b{k}"], d[f"w{k}"] if bool(d[f"has_w{k}"]) else None) for k in range(int(d["n"]))]
+
+
+def in_loop(seq, name: str, make=None, repeat: int = 2) -> dict:
+    """Per step: Gram time, ``cd`` warm-started (as in the loop) and cold, both on a fresh
+    problem (Gram included), the ratios to the Gram, the status and the finishing stage."""
+    make = make or (lambda A, b: P.WeightedSqrtLasso(A, b))
+    rows = []
+    for k, (A, b, w0) in enumerate(seq):
+        t_gram, _ = _timed(lambda: A.T @ A, repeat=3)
+        t_w, s_w = _timed(lambda: _quiet(solve, make(A, b), solver="cd", warm_start=w0), repeat)
+        t_c, s_c = _timed(lambda: _quiet(solve, make(A, b), solver="cd"), repeat)
+        rows.append(dict(step=k, n=A.shape[0], p=A.shape[1], gram_s=t_gram, warm_s=t_w, cold_s=t_c,
+                         warm_over_gram=t_w / t_gram, cold_over_gram=t_c / t_gram, warm_status=str(s_w.status),
+                         cold_status=str(s_c.status), warm_stage=s_w.info.get("stage"), cold_stage=s_c.info.get("stage"),
+                         warm_steps=s_w.iterations, nnz=int(np.count_nonzero(s_w.w)), warm_started=w0 is not None))
+    warm = [r["warm_over_gram"] for r in rows if r["warm_started"]] or [r["warm_over_gram"] for r in rows]
+    return dict(sequence=name, steps=rows, median_warm_over_gram=float(np.median(warm)),
+                max_warm_over_gram=float(np.max(warm)),
+                median_cold_over_gram=float(np.median([r["cold_over_gram"] for r in rows])),
+                all_optimal=all(r["warm_status"] == "optimal" and r["cold_status"] == "optimal" for r in rows))
+
+
+def _print_in_loop(res):
+    print(f"\nin-loop: {res['sequence']}")
+    print(f"{'step':>4s} {'n x p':>10s} {'gram':>7s} {'warm':>7s} {'w/G':>5s} {'cold':>7s} {'c/G':>5s} {'stage':>12s} {'nnz':>4s} status")
+    for r in res["steps"]:
+        print(f"{r['step']:4d} {r['n']:5d}x{r['p']:<4d} {r['gram_s']:7.4f} {r['warm_s']:7.4f} {r['warm_over_gram']:5.2f} "
+              f"{r['cold_s']:7.4f} {r['cold_over_gram']:5.2f} {str(r['warm_stage']):>12s} {r['nnz']:4d} "
+              f"{r['warm_status']}/{r['cold_status']}")
+    print(f"median warm cd/Gram {res['median_warm_over_gram']:.2f} (target <= {TARGETS['in_loop_median_cd_over_gram']}), "
+          f"max {res['max_warm_over_gram']:.2f} (target <= {TARGETS['in_loop_max_cd_over_gram']}), "
+          f"every step optimal: {res['all_optimal']}", flush=True)
+
+
+def zero_residual(quick: bool, seed: int = 0) -> list:
+    """Square and wide systems with ``b ∈ range(A)`` (LSTD-Q's and n < p): cd vs compressed Clarabel."""
+    rng = np.random.default_rng(seed)
+    cases = [("square-100 wsqrt", 100, 100, "wsqrt"), ("wide-200x500 sqrt 0.01", 200, 500, "sqrt")]
+    if not quick:
+        cases += [("square-400 wsqrt", 400, 400, "wsqrt"), ("wide-100x1000 wsqrt", 100, 1000, "wsqrt")]
+    rows = []
+    for name, n, p, kind in cases:
+        A = rng.standard_normal((n, p))
+        b = A @ (rng.standard_normal(p) * (rng.random(p) < 0.1)) if n < p else rng.standard_normal(n)
+
+        def make(A=A, b=b, kind=kind):
+            if kind == "wsqrt":
+                return P.WeightedSqrtLasso(A, b)
+            return P.SqrtLasso(A, b, lam=0.01 * float(np.max(np.abs(A.T @ b))) / float(np.linalg.norm(b)))
+
+        t_cd, s_cd = _timed(lambda: _quiet(solve, make(), solver="cd"), 2)
+        t_cl, s_cl = _timed(lambda: _quiet(solve, make(), solver="clarabel", formulation="compressed"))
+        rows.append(dict(case=name, n=n, p=p, cd_s=t_cd, cd_status=str(s_cd.status), cd_stage=s_cd.info.get("stage"),
+                         clarabel_compressed_s=t_cl, clarabel_status=str(s_cl.status),
+                         ratio_clarabel_over_cd=t_cl / t_cd,
+                         rel_obj_cd_vs_clarabel=(s_cd.objective - s_cl.objective) / abs(s_cl.objective)))
+    print(f"\nzero residual: {'case':26s} {'cd':>8s} {'clarabel':>9s} {'cl/cd':>7s} {'dObj':>9s} stage / status")
+    for r in rows:
+        print(f"{'':15s}{r['case']:26s} {r['cd_s']:8.4f} {r['clarabel_compressed_s']:9.4f} {r['ratio_clarabel_over_cd']:7.1f} "
+              f"{r['rel_obj_cd_vs_clarabel']:+9.1e} {r['cd_stage']} / {r['cd_status']} (clarabel {r['clarabel_status']})")
+    return rows
+
+
+def cold_start() -> dict:
+    """Seconds to the first solve in a fresh interpreter: with an empty numba cache (a fresh
+    install) and again with the cache filled (every later process), for a problem the active
+    set finishes and for one that needs the compiled kernel (``strategy="plain"``)."""
+    import os
+    import subprocess
+    import tempfile
+
+    code = (
+        "import time; t0 = time.perf_counter()\n"
+        "import warnings, numpy as np, solvers\n"
+        "rng = np.random.default_rng(0); A = rng.standard_normal((200, 40)); b = rng.standard_normal(200)\n"
+        "with warnings.catch_warnings():\n"
+        "    warnings.simplefilter('ignore')\n"
+        "    solvers.solve(solvers.WeightedSqrtLasso(A, b), 'cd', strategy=STRATEGY)\n"
+        "print(time.perf_counter() - t0)\n"
+    )
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for strategy in ("auto", "plain"):
+            for when in ("fresh", "cached"):
+                res = subprocess.run([sys.executable, "-c", code.replace("STRATEGY", repr(strategy))], env=env,
+                                     capture_output=True, text=True, check=True)
+                out[f"{strategy}_{when}_s"] = float(res.stdout.strip().splitlines()[-1])
+    print(f"\ncold start (seconds to the first solve in a new process): active set {out['auto_fresh_s']:.2f} fresh / "
+          f"{out['auto_cached_s']:.2f} cached; compiled kernel {out['plain_fresh_s']:.2f} fresh (target <= "
+          f"{TARGETS['cold_first_solve_s']}) / {out['plain_cached_s']:.2f} cached (target <= "
+          f"{TARGETS['warm_process_first_solve_s']})", flush=True)
+    return out
+
+
+def path_row(A, b, name: str, n_lams: int = 20) -> dict:
+    """A ``n_lams``-point path (shared Gram, warm starts) against one solve at the smallest λ."""
+    from .path import lam_grid, solve_path
+
+    base = P.Lasso(A, b, lam=1.0)
+    lams = lam_grid(base, n_lams=n_lams, ratio=1e-2)
+    t_one, s_one = _timed(lambda: _quiet(solve, P.Lasso(A, b, lam=float(lams[-1])), solver="cd"), 2)
+    t_path, path = _timed(lambda: _quiet(solve_path, P.Lasso(A, b, lam=1.0), lams, solver="cd"), 2)
+    row = dict(case=name, n=A.shape[0], p=A.shape[1], n_lams=n_lams, one_solve_s=t_one, path_s=t_path,
+               path_over_one=t_path / t_one, all_optimal=all(s == "optimal" for s in path.statuses))
+    row.update(_skglm_path(A, b, lams))
+    print(f"\npath ({name}, {n_lams} λ from λmax to 0.01·λmax, lasso): path {t_path:.3f} s, one solve {t_one:.3f} s, "
+          f"ratio {row['path_over_one']:.2f} (target <= {TARGETS['path20_over_one_solve']}); all optimal: {row['all_optimal']}"
+          + (f"; skglm path {row['skglm_path_s']:.3f} s (cd/skglm {t_path / row['skglm_path_s']:.2f}, target <= "
+             f"{TARGETS['pgg_n_cd_over_skglm']})" if "skglm_path_s" in row else ""), flush=True)
+    return row
+
+
+def _skglm_path(A, b, lams) -> dict:
+    """skglm's Lasso along the same path (warm starts), if installed: its objective is
+    ``‖b − Aw‖²/(2n) + α‖w‖₁``, i.e. ours with ``α = λ/(2n)``."""
+    try:
+        from skglm import Lasso as SkLasso
+    except ImportError:
+        return {}
+    n = A.shape[0]
+    est = SkLasso(alpha=float(lams[0]) / (2 * n), fit_intercept=False, tol=1e-10, warm_start=True, max_iter=1000)
+
+    def run_path():
+        objs = []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for lam in lams:
+                est.set_params(alpha=float(lam) / (2 * n))
+                est.fit(A, b)
+                objs.append(P.Lasso(A, b, lam=float(lam)).objective(est.coef_))
+        return objs
+
+    t, objs = _timed(run_path, 1)
+    return dict(skglm_path_s=t, skglm_objectives=objs)
 
 
 def _skglm_wsqrt(problem):
@@ -260,7 +482,8 @@ def _machine() -> dict[str, Any]:
     return info
 
 
-def run(quick: bool = False, seed: int = 0, stated: bool | None = None, skglm: bool = True, repeat: int | None = None) -> dict:
+def run(quick: bool = False, seed: int = 0, stated: bool | None = None, skglm: bool = True, repeat: int | None = None,
+        sequences=None) -> dict:
     """Run the benchmark and return a JSON-serializable dict (see the module docstring).
 
     Parameters
@@ -275,6 +498,9 @@ def run(quick: bool = False, seed: int = 0, stated: bool | None = None, skglm: b
         Compare with skglm's ``SqrtLasso`` if it is importable (the ``bench`` extra).
     repeat : int, optional
         Best-of repeats for the fast solvers (default 5, quick: 3).
+    sequences : list of str, optional
+        ``.npz`` files of captured policy-evaluation sequences (:func:`load_sequence`), timed
+        in the in-loop table before the generated ones.
     """
     repeat = repeat or (3 if quick else 5)
     t_start = time.perf_counter()
@@ -299,11 +525,52 @@ def run(quick: bool = False, seed: int = 0, stated: bool | None = None, skglm: b
         row = _case(f"series-{5 * p}x{p}", A, b, src, stated=quick, skglm=False, repeat=repeat, lam_frac=0.01)
         series.append(row)
         _print_row(row)
+    # the in-loop sequences (policy iteration, warm starts), captured ones first
+    loops = []
+    for path in sequences or ():
+        loops.append(in_loop(load_sequence(path), f"captured {path}"))
+        _print_in_loop(loops[-1])
+    if quick:
+        gen = [("cartpole BRPI wsqrt 1100x202", lambda: cartpole_pi_sequence(1100, M=10, steps=4, seed=seed), None),
+               ("lqr BRPI wsqrt 1000x101", lambda: lqr_pi_sequence(1000, M=10, steps=4, seed=seed), None)]
+    else:
+        gen = [("cartpole BRPI wsqrt 4400x802", lambda: cartpole_pi_sequence(4400, M=20, steps=8, seed=seed), None),
+               ("lqr BRPI wsqrt 2000x401", lambda: lqr_pi_sequence(2000, M=20, steps=6, seed=seed), None),
+               ("lqr BRPI sqrt-lasso(0.01) 2000x401",
+                lambda: lqr_pi_sequence(2000, M=20, steps=6, kind="sqrt-lasso", seed=seed),
+                lambda A, b: P.SqrtLasso(A, b, lam=0.01))]
+    for name, build, make in gen:
+        loops.append(in_loop(build(), name, make))
+        _print_in_loop(loops[-1])
+    zr = zero_residual(quick, seed)
+    # a path, and p >> n, against skglm when it is installed
+    A, b, _ = cartpole_design(1000 if quick else 4100, M=10 if quick else 20, seed=seed)
+    paths = [path_row(A, b, f"cartpole-{A.shape[0]}x{A.shape[1]}")]
+    rng = np.random.default_rng(seed)
+    n, p = (100, 1000) if quick else (100, 5000)
+    Aw = rng.standard_normal((n, p))
+    bw = Aw[:, :10] @ rng.standard_normal(10) + 0.1 * rng.standard_normal(n)
+    paths.append(path_row(Aw, bw, f"p>>n-{n}x{p}"))
+    cold = cold_start()
+    figures = dict(
+        in_loop_median_cd_over_gram=max(r["median_warm_over_gram"] for r in loops),
+        in_loop_max_cd_over_gram=max(r["max_warm_over_gram"] for r in loops),
+        in_loop_all_optimal=all(r["all_optimal"] for r in loops),
+        cold_first_solve_s=cold["plain_fresh_s"],
+        warm_process_first_solve_s=max(cold["plain_cached_s"], cold["auto_cached_s"]),
+        path20_over_one_solve=paths[0]["path_over_one"],
+        pgg_n_cd_over_skglm=(paths[1]["path_s"] / paths[1]["skglm_path_s"]) if "skglm_path_s" in paths[1] else None,
+        clarabel_compressed_over_cd_min=min(c["ratio_clarabel_compressed_over_cd"] for c in cases + series),
+    )
+    print("\ntargets: " + "; ".join(
+        f"{k} = {v if not isinstance(v, float) else round(v, 3)} (target {TARGETS.get(k, '-')})" for k, v in figures.items()))
     return dict(
         benchmark="solvers", quick=quick, seed=seed, machine=_machine(), cases=cases, series=series,
+        in_loop=loops, zero_residual=zr, paths=paths, cold_start=cold, targets=TARGETS, figures=figures,
         total_s=time.perf_counter() - t_start,
         notes="times: best-of-repeat wall seconds of solvers.solve on a fresh problem (Gram included), "
-        "JIT warmed; ratios use wsqrt (SPICE-weighted sqrt-LASSO) unless prefixed lasso_",
+        "JIT warmed; ratios use wsqrt (SPICE-weighted sqrt-LASSO) unless prefixed lasso_; in-loop: warm-started "
+        "from the previous policy-evaluation step as policy iteration does",
     )
 
 
@@ -335,8 +602,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-stated", action="store_true", help="skip Clarabel on the problem as stated (slow)")
     ap.add_argument("--no-skglm", action="store_true", help="skip the optional skglm comparison")
+    ap.add_argument("--sequence", action="append", default=[], metavar="FILE.npz",
+                    help="a captured sequence of policy-evaluation problems (A{k}, b{k}, w{k}, has_w{k}, n) to time in loop")
     args = ap.parse_args(argv)
-    res = run(quick=args.quick, seed=args.seed, stated=False if args.no_stated else None, skglm=not args.no_skglm)
+    res = run(quick=args.quick, seed=args.seed, stated=False if args.no_stated else None, skglm=not args.no_skglm,
+              sequences=args.sequence)
     if args.out:
         with open(args.out, "w") as fh:
             json.dump(res, fh, indent=2, default=str)

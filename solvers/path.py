@@ -169,15 +169,16 @@ def _check_lams(lams) -> np.ndarray:
     return arr
 
 
-def _at_level(problem: Problem, lam: float) -> Problem:
+def _at_level(problem: Problem, lam: float, base: Problem | None = None) -> Problem:
     """``problem`` at penalty level ``lam``, sharing ``A``, ``b`` and the cached Gram / QR.
 
     A shallow copy keeps the read-only arrays and the instance's caches (the cached
     :attr:`~solvers.Problem.gram` lives in ``__dict__``) instead of copying ``A`` again.
+    Weighted kinds scale the weights of ``base`` (default ``problem``).
     """
     new = copy.copy(problem)
     if problem.kind == "wsqrt-lasso":
-        wts = np.asarray(problem.weights, dtype=np.float64) * lam
+        wts = np.asarray((base if base is not None else problem).weights, dtype=np.float64) * lam
         wts.flags.writeable = False
         object.__setattr__(new, "_weights", wts)
     else:
@@ -235,9 +236,11 @@ def solve_path(problem: Problem, lams, solver="cd", *, warm_start=None, **option
     sols: list[Solution | None] = [None] * arr.size
     probs: list[Problem | None] = [None] * arr.size
     w_prev = warm_start
+    prev = problem
     for j in order:
-        pj = _at_level(problem, float(arr[j]))
+        # a copy of the previous level: it shares whatever the solver cached on that one
+        pj = _at_level(prev, float(arr[j]), problem)
         sol = solve(pj, impl, warm_start=w_prev, **options)
         sols[j], probs[j] = sol, pj
-        w_prev = sol.w
+        w_prev, prev = sol.w, pj
     return SolutionPath(lams=arr, solutions=tuple(sols), problems=tuple(probs), solve_time=time.perf_counter() - t0)

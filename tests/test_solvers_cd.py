@@ -1,6 +1,6 @@
 """Tests of the Gram coordinate-descent solver ``"cd"`` (solvers/cd.py, solvers/_cd_kernels.py).
 
-Expected values come from independent routes: the ERRATA reference cases, bounded
+Expected values come from independent routes: the reference cases of docs/errata.md, bounded
 ``scipy.optimize.minimize_scalar`` for the coordinate minimizer, and cvxpy + Clarabel at
 tight tolerance (called directly here, not through ``solvers.reference``).
 """
@@ -123,7 +123,7 @@ def test_coordinate_minimizer_bad_input(args, exc, msg):
         coordinate_minimizer(*args)
 
 
-# -- the ERRATA fixed instance ---------------------------------------------------------------
+# -- the fixed instance of docs/errata.md -----------------------------------------------------------
 def test_errata_fixed_instance():
     A = np.array([[1, 2, 0], [0, 1, 1], [2, 0, 1], [1, 1, 1], [0, 3, 1], [1, 0, 2]], float)
     b = np.array([3, 1, 4, 1, 5, 9.0])
@@ -183,7 +183,7 @@ def test_zero_and_duplicate_columns():
 
 
 def test_column_scaling_invariance_of_spice_problem():
-    # ERRATA item 8: A → A·diag(s) gives w → w/s for the SPICE weights
+    # docs/errata.md item 8: A → A·diag(s) gives w → w/s for the SPICE weights
     rng = np.random.default_rng(7)
     A, b = rng.standard_normal((80, 10)), rng.standard_normal(80)
     s = np.logspace(-3, 3, 10)
@@ -193,10 +193,10 @@ def test_column_scaling_invariance_of_spice_problem():
 
 
 def test_plain_cd_stalls_in_zero_residual_regime_but_default_does_not():
-    # ERRATA item 14: n < p, b = Aw₀ ⇒ the optimum interpolates and plain cyclic CD stalls
+    # docs/errata.md item 14: n < p, b = Aw₀ ⇒ the optimum interpolates and plain cyclic CD stalls
     p = rng_problem(30, 120, seed=11, kind="wsqrt", in_range=True)
     ref = clarabel_objective(p)
-    with pytest.warns(solvers.ConvergenceWarning, match="ERRATA item 14"):
+    with pytest.warns(solvers.ConvergenceWarning, match="item 14"):
         plain = solvers.solve(p, solver="cd", strategy="plain")
     assert plain.status == "max_iter"
     assert plain.objective > ref * (1 + 1e-3)  # clearly above the optimum ...
@@ -204,7 +204,7 @@ def test_plain_cd_stalls_in_zero_residual_regime_but_default_does_not():
     good = solve_cd(p)
     assert good.status == "optimal"
     assert good.objective == pytest.approx(ref, rel=1e-8)
-    assert good.info["phase"] in ("support", "smoothing", "fallback")
+    assert good.info["stage"] in ("support", "smoothing", "basis-pursuit", "active-set")
 
 
 def test_lspi_square_system():
@@ -238,7 +238,7 @@ def test_tiny_max_iter_is_honest():
     with pytest.warns(solvers.ConvergenceWarning, match="max_iter"):
         sol = solvers.solve(p, solver="cd", max_iter=2)
     assert sol.status == "max_iter"
-    assert sol.info["fallback"] is None
+    assert sum(sol.info["steps"].values()) == sol.iterations == 2
     assert np.all(np.isfinite(sol.w))
     assert sol.objective <= p.objective(np.zeros(p.p))  # best iterate, not worse than the start
     assert sol.gap > 1e-10 * sol.objective
@@ -317,7 +317,7 @@ def _lqr_lstdq_lasso_problem():
     return build_problem(t, first.basis_, first.policy(), first.gamma, "lstdq", "lasso", lam=1e-2)
 
 
-def test_badly_scaled_small_lasso_is_certified_without_fallback():
+def test_badly_scaled_small_lasso_is_certified_natively():
     # cyclic CD crawls here (objective 0.47 after 2000 sweeps vs 0.077); the active-set
     # finish reaches the optimum, whose certificate sits at its own rounding floor
     p = _lqr_lstdq_lasso_problem()
@@ -326,7 +326,7 @@ def test_badly_scaled_small_lasso_is_certified_without_fallback():
     ref = clarabel_objective(p)
     sol = solve_cd(p)
     assert sol.status in ("optimal", "optimal_inaccurate")
-    assert sol.info["fallback"] is None
+    assert sol.info["stage"] in ("active-set", "support")
     assert sol.iterations < 500
     assert abs(sol.objective - ref) <= 1e-9 * ref
     assert sol.gap <= max(1e-10 * sol.objective, sol.info["certificate_floor"])

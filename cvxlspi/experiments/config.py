@@ -47,7 +47,7 @@ def regularizer_label(regularizer: str, lam: float | None) -> str:
 def _solver_options(cfg) -> dict | None:
     """Options passed to ``solvers.solve`` by every evaluation step of a configuration."""
     if cfg.resolved_solver == "cd" and cfg.cd_sweeps is not None:
-        return {"max_iter": int(cfg.cd_sweeps), "fallback": False}
+        return {"max_iter": int(cfg.cd_sweeps)}
     return None
 
 

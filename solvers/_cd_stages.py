@@ -1,0 +1,753 @@
+r"""The stages of the coordinate-descent solver :mod:`solvers.cd`, one small function each.
+
+Every stage has the same interface::
+
+    stage(state: State, budget: int) -> bool
+
+It works on ``state.w`` (improving it or leaving it as it was), charges its work to
+``state.steps`` (coordinate sweeps, active-set steps, LP solves: one unit each) without
+exceeding ``budget``, offers its candidates to :meth:`State.consider` (which certifies
+them on ``A`` with :func:`solvers.certificate`'s formula and keeps the best) and returns
+True when a candidate was certified optimal. The driver in :mod:`solvers.cd` runs them in
+a declared order.
+
+Stages
+------
+:func:`active_set`
+    Primal active-set (feature-sign) iterations on the Gram: the exact minimizer on a
+    support and sign pattern in closed form, from an incrementally updated Cholesky factor.
+    Finite, and independent of the conditioning that makes cyclic CD crawl. Pure LAPACK:
+    nothing is compiled.
+:func:`kernel_cd`
+    Working-set coordinate descent with Anderson extrapolation (the compiled kernel of
+    :mod:`solvers._cd_kernels`, celer/skglm style), stopped on the duality gap, with the
+    support finish after each accuracy level.
+:func:`basis_pursuit`
+    The zero-residual regime of the square-root kinds (``b ∈ range(A)``; plain CD stalls
+    there, docs/errata.md item 14): the weighted basis-pursuit LP
+    :math:`\min \sum_i\lambda_i|w_i|` s.t. :math:`Aw = b` on HiGHS (scipy), whose equality
+    marginals are the certifying dual point.
+:func:`smoothing`
+    The same regime by continuation: ‖r‖ replaced by :math:`\sqrt{\|r\|^2+\mu^2}`, μ
+    decreased geometrically with warm starts, the support finish at every level.
+
+The support finish (:func:`support_finish`, :func:`gram_finish`) is the closed-form
+minimizer on the current support and signs (see :mod:`solvers.cd`), refined on ``A``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg as sla
+
+from ._certificate import evaluate
+from ._problems import Problem
+
+__all__ = [
+    "State", "gram_gap", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
+    "gram_finish",
+]
+
+_COLSTATS = "_solvers_colstats"  # (Aᵀb, bᵀb, column norms²) cached on a problem without a Gram
+
+#: outcome codes of :func:`kernel_cd`'s inner runs
+CONVERGED, MAX_SWEEPS, STALLED = 0, 1, 2
+
+
+def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
+    """Duality gap from the Gram statistics on the coordinates ``idx[:m]`` (all: the problem's gap).
+
+    Returns ``(gap, primal)`` of the smoothed problem (``μ² = mu2``; 0 is the problem itself)
+    from ``η = ‖b − Aw‖²`` and ``ζ = Aᵀ(b − Aw)``. Square-root kinds: dual point
+    ``[r; μ]/s`` with ``s = max(√(η+μ²), maxᵢ |ζᵢ|/λᵢ)`` and ``bᵀr = η + wᵀζ``. Squared loss:
+    ``θ = 2r·min(1, minᵢ λᵢ/|2ζᵢ|)``. The dual points of :func:`solvers.certificate` (which
+    evaluates them on ``A``); coordinates with ``λᵢ = 0`` are left out of the scaling.
+
+    The one definition of the Gram gap: called as it is (numpy) by the stages and compiled by
+    numba for the kernel of :mod:`solvers._cd_kernels`.
+    """
+    pen = 0.0
+    btr = eta
+    ratio = 0.0
+    for k in range(m):  # a loop, not array expressions: numba compiles it in a fraction of the time
+        i = idx[k]
+        wi = w[i]
+        if wi != 0.0:
+            pen += lam[i] * abs(wi)
+            btr += wi * zeta[i]
+        if lam[i] > 0.0:
+            q = abs(zeta[i]) / lam[i]
+            if q > ratio:
+                ratio = q
+    if sqrt_loss:
+        loss = math.sqrt(eta + mu2)
+        s = loss if loss > ratio else ratio
+        primal = loss + pen
+        dual = (btr + mu2) / s if s > 0.0 else 0.0
+    else:
+        primal = eta + pen
+        sc = 1.0 / (2.0 * ratio) if 2.0 * ratio > 1.0 else 1.0
+        dual = 2.0 * sc * btr - sc * sc * eta
+    gap = primal - dual
+    return (gap if gap > 0.0 else 0.0), primal
+
+
+class State:
+    """What the stages share during one solve: the Gram statistics, the iterate, the budget.
+
+    Attributes
+    ----------
+    w : ndarray of shape (p,)
+        The current iterate (stages update it in place or replace it).
+    steps : int
+        Work units spent so far (sweeps, active-set steps, LP solves).
+    best : tuple or None
+        ``(objective, w, dual, certificate, stage)`` of the best point certified so far
+        (certified optimal first, then lowest objective).
+    """
+
+    def __init__(self, problem: Problem, warm_start, tol: float, max_iter: int, verbose: bool = False):
+        self.problem = problem
+        self.tol = tol
+        self.max_iter = max_iter
+        self.verbose = verbose
+        self.sqrt = bool(problem.sqrt_loss)
+        # p >> n: no Gram (p² memory, n·p² flops) unless it is cached already; its blocks come
+        # from columns of A on demand, ζ from the residual (a stage that needs the whole Gram,
+        # the compiled CD kernel, forms it through :attr:`G`)
+        self.residual_mode = "gram" not in problem.__dict__ and problem.p > 2 * problem.n
+        self._G = None
+        if self.residual_mode:
+            stats = problem.__dict__.get(_COLSTATS)
+            if stats is None:  # cached on the (immutable) problem like the Gram: a path shares it
+                A, b = problem.A, problem.b
+                stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(np.einsum("ij,ij->j", A, A)))
+                object.__setattr__(problem, _COLSTATS, stats)
+            self.Atb, self.bb, self.diag = stats
+        else:
+            g = problem.gram
+            self._G = g.G if g.G.flags.c_contiguous else np.ascontiguousarray(g.G)
+            self.Atb = np.ascontiguousarray(g.Atb, dtype=np.float64)
+            self.bb = float(g.bb)
+            self.diag = np.ascontiguousarray(np.diag(self._G), dtype=np.float64)
+        self.lam = np.ascontiguousarray(problem.weights, dtype=np.float64)
+        self.zero_col = self.diag <= 0.0
+        self.free = (self.lam <= 0.0) & ~self.zero_col  # unpenalized columns
+        p = problem.p
+        w = np.zeros(p) if warm_start is None else np.array(warm_start, dtype=np.float64)
+        w[self.zero_col] = 0.0
+        self.w = w
+        self.steps = 0
+        self.history: list[dict] = []
+        self.best = None
+        self.mu = 0.0
+        self.stalled = False  # CD stalled above tolerance (a zero-residual optimum?)
+        self.interpolates = False  # an active-set face fits b exactly
+        self.tried = set()  # stages that run at most once
+        self._cols = None  # (support bytes, A[:, S]) of the last support finish
+
+    # -- bookkeeping ------------------------------------------------------------------
+    @property
+    def p(self) -> int:
+        return self.w.size
+
+    def left(self) -> int:
+        return self.max_iter - self.steps
+
+    def log(self, msg: str) -> None:
+        if self.verbose:
+            print(f"[cd] {msg}")
+
+    @property
+    def G(self) -> np.ndarray:
+        """The whole Gram matrix (formed on first use in residual mode)."""
+        if self._G is None:
+            G = self.problem.gram.G
+            self._G = G if G.flags.c_contiguous else np.ascontiguousarray(G)
+        return self._G
+
+    def block(self, S, T) -> np.ndarray:
+        """``G[S, T]`` (from columns of ``A`` in residual mode)."""
+        if self._G is not None:
+            return self._G[np.ix_(S, T)]
+        A = self.problem.A
+        return self.columns(S).T @ A[:, T]
+
+    def zeta_eta(self, w):
+        """``ζ = Aᵀ(b − Aw)`` and ``η = ‖b − Aw‖² ≥ 0``: from the Gram (cost p·nnz(w)), or
+        from the residual in residual mode (cost n·p)."""
+        S = np.flatnonzero(w)
+        if S.size == 0:
+            return self.Atb.copy(), self.bb
+        wS = w[S]
+        if self._G is None:
+            r = self.problem.b - self.columns(S) @ wS
+            return self.problem.A.T @ r, float(r @ r)
+        zeta = self.Atb - wS @ self._G[S]  # G is symmetric: rows, not a column gather
+        eta = self.bb - float(wS @ (self.Atb[S] + zeta[S]))
+        return zeta, (eta if eta > 0.0 else 0.0)
+
+    def columns(self, S: np.ndarray) -> np.ndarray:
+        """``A[:, S]`` as a contiguous block, cached for the last support."""
+        key = S.tobytes()
+        if self._cols is not None and self._cols[0] == key:
+            return self._cols[1]
+        AS = np.ascontiguousarray(self.problem.A[:, S])
+        self._cols = (key, AS)
+        return AS
+
+    def consider(self, w, duals, stage: str) -> bool:
+        """Certify ``w`` on ``A`` (the certificate of :func:`solvers.certificate`, with each
+        offered dual point); remember the best point. True if certified optimal."""
+        duals = duals if isinstance(duals, list) else [duals]
+        F, gap, dual = None, np.inf, None
+        for u in duals:
+            F_u, g_u = evaluate(self.problem, w, u)
+            if g_u < gap or F is None:
+                F, gap, dual = F_u, g_u, u
+        ok = gap <= self.tol * F
+        self.history.append(dict(stage=stage, objective=F, gap=gap))
+        self.log(f"{stage}: objective {F:.14g}, certificate {gap:.3e} (need <= {self.tol * F:.3e})")
+        if self.best is None or (ok, -F) > (self.best[3] <= self.tol * self.best[0], -self.best[0]):
+            self.best = (F, w.copy(), dual, gap, stage)
+        return ok
+
+
+# -- the support finish ------------------------------------------------------------------
+def _factor(G_SS):
+    """Upper Cholesky factor (Fortran order, for LAPACK) of ``G_SS`` or None when singular."""
+    try:
+        R = sla.cholesky(np.asfortranarray(G_SS), lower=False, check_finite=False)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    d = np.abs(np.diag(R))
+    if d.size and not d.min() > 1e-7 * d.max():
+        return None
+    return np.asfortranarray(R)
+
+
+def _delete(R, drop):
+    """The factor of ``G_SS`` without the coordinates at positions ``drop`` (Givens, O(s²) each)."""
+    for k in sorted(np.flatnonzero(drop), reverse=True):
+        s = R.shape[0]
+        _, R1 = sla.qr_delete(np.eye(s), R, int(k), 1, which="col", check_finite=False)
+        R = np.asfortranarray(R1[: s - 1])
+    return R
+
+
+def _insert(R, g, d2):
+    """The factor with one more column: ``g = G[S, j]`` solved into ``r``, new diagonal √(d²)."""
+    m = R.shape[0]
+    R2 = np.zeros((m + 1, m + 1), order="F")
+    R2[:m, :m] = R
+    R2[:m, m] = g
+    R2[m, m] = np.sqrt(d2)
+    return R2
+
+
+def _restricted(st: State, R, S, c, why: bool = False):
+    """Minimizer of the smooth objective on support ``S`` with linear penalty ``c = λ_S ⊙ s``
+    (Gram only), or None when it is unbounded on the span or (nearly) interpolates
+    (``why=True``: a pair ``(x or None, "ok" | "unbounded" | "interpolates")``)."""
+    rhs = np.column_stack([st.Atb[S], c])
+    sol = sla.cho_solve((R, False), rhs, check_finite=False)
+    x_ls, z = sol[:, 0], sol[:, 1]
+    x, reason = None, "ok"
+    if not st.sqrt:
+        x = x_ls - 0.5 * z
+    else:
+        beta2 = st.bb - float(st.Atb[S] @ x_ls)
+        nu2 = float(c @ z)
+        if not nu2 < 1.0:
+            reason = "unbounded"
+        elif not beta2 > 1e-12 * st.bb:
+            reason = "interpolates"
+        else:
+            x = x_ls - np.sqrt(beta2 / (1.0 - nu2)) * z
+    return (x, reason) if why else x
+
+
+def _signs(st: State, S, w):
+    """Linear penalty ``λ_S ⊙ sign(w_S)`` (0 on unpenalized coordinates)."""
+    return st.lam[S] * np.sign(w[S])
+
+
+def _truncate(wS, x, pen):
+    """Step from ``wS`` towards ``x`` stopped at the first sign change of a penalized coordinate.
+
+    Returns ``(y, crossed)``: the point and whether the step was cut (the crossing
+    coordinates are then exactly 0). The objective is convex and decreasing along the
+    segment up to there (its minimum on the sign pattern's span is at ``x``).
+    """
+    bad = pen & (x * np.sign(wS) <= 0) & (wS != 0)
+    if not np.any(bad):
+        return x, False
+    steps = wS[bad] / (wS[bad] - x[bad])
+    t = float(np.min(steps))
+    y = wS + t * (x - wS)
+    y[np.flatnonzero(bad)[steps <= t * (1 + 1e-12)]] = 0.0
+    y[pen & (y * np.sign(wS) < 0)] = 0.0
+    return y, True
+
+
+def gram_finish(st: State, steps: int = 2):
+    r"""The support finish from the Gram only (square-root kinds), or None.
+
+    The closed form on the support and signs of ``st.w``, then up to ``steps`` Newton
+    steps on :math:`\sqrt{bb - 2x^\top A_S^\top b + x^\top G_{SS}x} + c^\top x`
+    (Sherman–Morrison on the Cholesky factor), kept while the Gram objective decreases.
+    None when a sign would flip, the support system is singular or the optimum (nearly)
+    interpolates — there the Gram's cancellation is too coarse and :func:`support_finish`
+    refines on ``A``. Never trusted: the caller certifies it on ``A``.
+    """
+    w = st.w
+    S = np.flatnonzero(w)
+    if S.size == 0 or not st.sqrt or np.any(st.free[S]) or np.any(st.free):
+        return None
+    GS = st.block(S, S)
+    R = _factor(GS)
+    if R is None:
+        return None
+    sgn = np.sign(w[S])
+    c = st.lam[S] * sgn
+    x = _restricted(st, R, S, c)
+    if x is None or np.any(x * sgn <= 0):
+        return None
+    AtbS = st.Atb[S]
+
+    def F(xx):
+        zeta = AtbS - GS @ xx
+        eta = max(st.bb - float(xx @ (AtbS + zeta)), 0.0)
+        return np.sqrt(eta) + float(c @ xx), zeta, eta
+
+    f0, zeta, eta = F(x)
+    for _ in range(steps):
+        rho = np.sqrt(eta)
+        if not rho > 1e-6 * np.sqrt(st.bb):
+            return None
+        q = zeta / rho
+        sol = sla.cho_solve((R, False), np.column_stack([c - q, q]), check_finite=False)
+        Gi_g, Gi_q = sol[:, 0], sol[:, 1]
+        den = 1.0 - float(q @ Gi_q)
+        if not den > 1e-14:
+            break
+        x_new = x - rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
+        if np.any(x_new * sgn <= 0):
+            break
+        f1, z1, e1 = F(x_new)
+        if not f1 < f0:
+            break
+        x, f0, zeta, eta = x_new, f1, z1, e1
+    cand = np.zeros(w.size)
+    cand[S] = x
+    return cand
+
+
+def _newton_polish(st: State, R, AS, x, c, steps=2):
+    """Newton steps on the support with residuals from ``A`` (accuracy beyond the Gram).
+
+    Gradient ``−A_Sᵀr/‖r‖ + c``, Hessian ``(G_SS − ζζᵀ/‖r‖²)/‖r‖`` inverted by
+    Sherman–Morrison on the Cholesky factor of ``G_SS``; a step is kept only if the exact
+    objective decreases.
+    """
+    b = st.problem.b
+
+    def F(xx):
+        r = b - AS @ xx
+        return float(np.linalg.norm(r)) + float(c @ xx), r
+
+    f0, r = F(x)
+    for _ in range(steps):
+        rho = float(np.linalg.norm(r))
+        if rho <= 0:
+            break
+        q = AS.T @ r / rho
+        sol = sla.cho_solve((R, False), np.column_stack([c - q, q]), check_finite=False)
+        Gi_g, Gi_q = sol[:, 0], sol[:, 1]
+        den = 1.0 - float(q @ Gi_q)
+        if not den > 1e-14:
+            break
+        x_new = x - rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
+        f1, r1 = F(x_new)
+        if not f1 < f0:
+            break
+        x, f0, r = x_new, f1, r1
+    return x
+
+
+def support_finish(st: State, u_mu=None):
+    """Exact minimizer on the support and signs of ``st.w``, refined on ``A``.
+
+    Returns ``(candidate, duals, truncated)`` or None (singular support system, or
+    unbounded on its span). ``truncated``: a sign would flip, so the candidate is the
+    point where the segment from ``st.w`` first crosses zero. At a (near) zero residual
+    the dual points that survive ``r → 0`` are offered (the interpolation dual
+    :math:`A_S G_{SS}^{-1}(\\lambda_S\\odot s)`, plus the part of the smoothed residual
+    ``u_mu`` orthogonal to range(A_S)).
+    """
+    w = st.w
+    S = np.flatnonzero(w)
+    if S.size == 0:
+        return None
+    b = st.problem.b
+    c = _signs(st, S, w)
+    pen = ~st.free[S]
+    R = _factor(st.block(S, S))
+    if R is None:
+        return None
+    AS = st.columns(S)
+
+    def solve2(M):
+        return sla.cho_solve((R, False), M, check_finite=False)
+
+    duals: list = [None]
+    if st.sqrt:
+        x_ls = solve2(st.Atb[S])
+        # iterative refinement on A itself: β = ‖b − A_S x_LS‖ must not come from the
+        # Gram's cancellation
+        r0 = b - AS @ x_ls
+        x_ls += solve2(AS.T @ r0)
+        r0 = b - AS @ x_ls
+        beta = float(np.linalg.norm(r0))
+        z = solve2(c)
+        nu2 = float(c @ z)
+        if not nu2 < 1.0:
+            return None
+        x = x_ls - (beta / np.sqrt(1.0 - nu2)) * z
+        if beta > 1e-6 * np.sqrt(st.bb):
+            x = _newton_polish(st, R, AS, x, c)
+        else:
+            v = AS @ z
+            duals.append(v)
+            if beta > 0:
+                duals.append(v + np.sqrt(1.0 - nu2) * r0 / beta)
+            if u_mu is not None:
+                duals.append(v + (u_mu - AS @ solve2(AS.T @ u_mu)))
+    else:
+        x = solve2(st.Atb[S] - 0.5 * c)
+        for _ in range(2):  # iterative refinement with residuals from A
+            x += solve2(AS.T @ (b - AS @ x) - 0.5 * c)
+    y, truncated = _truncate(w[S], x, pen)
+    cand = np.zeros(w.size)
+    cand[S] = y
+    return cand, duals, truncated
+
+
+def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
+    """Support finish from ``st.w``; certify it; keep it as the iterate if it is no worse."""
+    if st.sqrt and st.mu == 0.0:
+        cand = gram_finish(st)
+        if cand is not None and st.consider(cand, None, stage):
+            st.w = cand
+            return True
+    fin = support_finish(st, u_mu)
+    if fin is None:
+        return False
+    cand, duals, truncated = fin
+    if st.consider(cand, duals if not truncated else [None], stage):
+        st.w = cand
+        return True
+    if st.problem.objective(cand) <= st.problem.objective(st.w):
+        st.w = cand
+    return False
+
+
+# -- stage: active set -------------------------------------------------------------------
+def active_set(st: State, budget: int) -> bool:
+    r"""Primal active-set (feature-sign) iterations on the Gram, from ``st.w``.
+
+    Repeat: minimize the smooth objective on the support ``S`` with its signs fixed (the
+    closed form of :func:`_restricted` from the Cholesky factor of :math:`G_{SS}`, updated
+    by one triangular solve when a column joins); if a sign would flip, stop at the first
+    zero crossing and drop the zeroed coordinates; otherwise add the worst KKT violator
+    :math:`|\zeta_i| > \rho\lambda_i` (ρ = ‖r‖, or 1/2 for the LASSO) with the sign of
+    :math:`\zeta_i`. Each untruncated step is the exact minimum on a distinct (support,
+    sign) pair with a lower objective, so the iteration is finite (Lee, Battle, Raina, Ng,
+    "Efficient sparse coding algorithms", NIPS 2006). A column that is (numerically)
+    dependent on the support, or that cannot enter with its sign, is set aside. When no
+    violator is left, the support finish refines on ``A`` and certifies. One step = one
+    unit of budget. Returns True when certified optimal.
+    """
+    lam, diag = st.lam, st.diag
+    p = st.p
+    w = st.w.copy()
+    S = np.union1d(np.flatnonzero(w), np.flatnonzero(st.free)).astype(np.intp)
+    R = _factor(st.block(S, S)) if S.size else np.zeros((0, 0), order="F")
+    if R is None:
+        return False
+    banned = np.zeros(p, dtype=bool)
+    banned[st.zero_col] = True
+    sgn = np.where(st.free[S], 0.0, np.sign(w[S]))
+    at_min = S.size == 0
+    k_add = 1
+    n_new = 0  # coordinates appended by the last addition (at the end of S)
+    spent = 0
+    while spent < budget:
+        spent += 1
+        st.steps += 1
+        if not at_min:
+            c = lam[S] * sgn
+            x, why = _restricted(st, R, S, c, why=True) if S.size else (np.zeros(0), "ok")
+            if x is None:
+                if why == "interpolates" or n_new == 0:
+                    st.interpolates = st.interpolates or why == "interpolates"
+                    break  # a zero-residual optimum: another stage
+                # unbounded with the new coordinates: keep only the first (or set it aside)
+                if n_new == 1:
+                    banned[S[-1]] = True
+                    m, n_new, at_min = S.size - 1, 0, True  # w is the minimum of the old face
+                else:
+                    m, n_new = S.size - n_new + 1, 1
+                S, sgn, R, k_add = S[:m], sgn[:m], R[:m, :m], 1
+                continue
+            n_new = 0
+            pen = sgn != 0
+            wS = w[S]
+            new = pen & (wS == 0)
+            if np.any(new & (x * sgn <= 0)):
+                # a joining coordinate would leave its orthant: set it aside, keep the rest
+                drop = new & (x * sgn <= 0)
+                banned[S[drop]] = True
+                keep = ~drop
+                R = _delete(R, drop)
+                S, sgn = S[keep], sgn[keep]
+                k_add = 1
+                # without joining coordinates left, w is still the minimum of its own face
+                at_min = not np.any(w[S][sgn != 0] == 0)
+                continue
+            y, crossed = _truncate(wS, x, pen)
+            w[S] = y
+            if crossed:
+                keep = (y != 0) | ~pen
+                R = _delete(R, ~keep)
+                S, sgn = S[keep], sgn[keep]
+                k_add = 1
+                continue
+            at_min = True
+            banned[:] = st.zero_col  # a new face: set-aside columns may enter again
+            k_add = min(2 * k_add, 64)
+            continue
+        # at the minimum on (S, sgn): KKT on the other coordinates
+        zeta, eta = st.zeta_eta(w)
+        rho = np.sqrt(eta) if st.sqrt else 0.5
+        viol = (np.abs(zeta) - rho * lam * (1.0 + 1e-9)) / np.sqrt(np.maximum(diag, 1e-300))
+        viol[S] = -np.inf
+        viol[banned] = -np.inf
+        k = min(k_add, p)
+        top = np.argpartition(-viol, k - 1)[:k] if k < p else np.arange(p)
+        top = top[viol[top] > 0]
+        if top.size == 0:
+            st.w = w
+            return _finish_and_consider(st, "active-set")
+        top = top[np.argsort(-viol[top])]
+        added = False
+        n_new = 0
+        for j in top:
+            if S.size:
+                g = st.block(S, [j])[:, 0]
+                r = sla.solve_triangular(R, g, trans="T", check_finite=False)
+                d2 = diag[j] - float(r @ r)
+            else:
+                r, d2 = np.zeros(0), diag[j]
+            if not d2 > 1e-10 * diag[j]:
+                banned[j] = True  # (numerically) in the span of the support
+                continue
+            R = _insert(R, r, d2)
+            S = np.append(S, j)
+            sgn = np.append(sgn, np.sign(zeta[j]))
+            added = True
+            n_new += 1
+        if added:
+            at_min = False
+    st.w = w
+    return False
+
+
+# -- stage: working-set coordinate descent -------------------------------------------------
+def _cd_level(st: State, rel: float, budget: int, mu: float = 0.0, use_ws: bool = True, stall_rel: float = 1e-13):
+    """CD until the Gram duality gap is ≤ ``rel · F`` (or ``budget`` sweeps, or a stall).
+
+    Epochs of the compiled kernel on a working set — the support plus the worst
+    scale-free KKT violators ``(|ζᵢ| − ρλᵢ)/√βᵢ``, of size ``max(2·nnz, 10)`` — each run
+    until the working set's own gap is below 0.3× the full one; ``ζ`` and ``η`` are
+    recomputed from the Gram between epochs. Without ``use_ws`` every epoch is one full
+    sweep (the corrected Algorithm 1 with gap stopping). A stall (the objective decreased
+    by less than ``stall_rel``·F over 3 gap checks while the gap is above tolerance — what
+    happens at a zero residual) ends the level. Returns ``(code, eta)``.
+    """
+    from . import _cd_kernels as K  # compiled on first use only
+
+    p = st.p
+    idx = np.arange(p, dtype=np.int64)
+    mu2 = mu * mu
+    w = st.w
+    start = st.steps
+    n_stall, F_prev = 0, np.inf
+    score = np.empty(p)
+    while True:
+        zeta, eta = st.zeta_eta(w)
+        gap, F = K.gram_gap(eta, zeta, w, st.lam, mu2, st.sqrt, idx, p)
+        rec = dict(stage="cd", mu=mu, gram_gap=float(gap), objective=float(F), sweeps=st.steps - start)
+        if gap <= rel * F:
+            st.history.append(rec)
+            return CONVERGED, eta
+        if st.steps - start >= budget:
+            st.history.append(rec)
+            return MAX_SWEEPS, eta
+        if F > F_prev - stall_rel * abs(F):
+            n_stall += 1
+            if n_stall >= 3:
+                st.history.append(rec)
+                return STALLED, eta
+        else:
+            n_stall = 0
+        F_prev = min(F, F_prev)
+        if use_ws:
+            rho = np.sqrt(eta + mu2) if st.sqrt else 0.5
+            nz = w != 0
+            np.divide(np.abs(zeta) - rho * st.lam, np.sqrt(np.maximum(st.diag, 1e-300)), out=score)
+            score[nz] = np.inf
+            score[st.zero_col] = -np.inf
+            m = max(2 * int(nz.sum()), 10)
+            if m >= p:
+                ws, m = idx, p
+            else:
+                ws = np.sort(np.argpartition(-score, m - 1)[:m]).astype(np.int64)
+            target = max(0.3 * gap, rel * F)
+            inner = min(200, budget - (st.steps - start))
+        else:
+            ws, m, target, inner = idx, p, 0.0, 1
+        sw, _ = K.cd_epoch(st.G, st.Atb, st.bb, st.diag, st.lam, w, zeta, eta, mu2, st.sqrt, ws, m, inner, target)
+        st.steps += int(sw)
+
+
+def kernel_cd(st: State, budget: int, rel0: float = 1e-3) -> bool:
+    """Working-set CD to relative gaps ``rel0, rel0·1e-2, … , tol``, the support finish after
+    each level (certified on ``A``). Returns True when certified optimal; ``st.stalled``
+    tells the driver whether CD stalled (a zero-residual optimum)."""
+    stop = st.steps + budget
+    rel = max(rel0, st.tol)
+    while st.steps < stop:
+        code, _ = _cd_level(st, max(rel, st.tol), stop - st.steps)
+        if code == CONVERGED and rel <= st.tol and st.consider(st.w, None, "cd"):
+            return True
+        if _finish_and_consider(st, "support"):
+            return True
+        if code == STALLED:
+            st.stalled = True
+            break
+        if code == MAX_SWEEPS or rel <= st.tol:
+            break
+        rel *= 1e-2
+    return st.consider(st.w, None, "cd")
+
+
+def plain_cd(st: State, budget: int) -> bool:
+    """The corrected Algorithm 1 alone: full cyclic sweeps stopped on the duality gap."""
+    _cd_level(st, st.tol, budget, use_ws=False, stall_rel=1e-16)
+    return st.consider(st.w, None, "cd")
+
+
+# -- stages: the zero-residual regime of the square-root kinds -------------------------------
+def basis_pursuit(st: State, budget: int) -> bool:
+    r"""Weighted basis pursuit :math:`\min_w \sum_i\lambda_i|w_i|` s.t. :math:`Aw = b` on HiGHS.
+
+    When the square-root LASSO's optimum interpolates (``r = 0``), it is this LP's
+    solution, and the LP's equality marginals ``y`` (:math:`|a_i^\top y| \le \lambda_i`)
+    are a dual point of the square-root LASSO as soon as ``‖y‖ ≤ 1`` — the certificate is
+    then the LP's own duality gap. One LP solve = one unit of budget. Returns True when
+    certified optimal (otherwise the optimum does not interpolate, or the LP failed).
+    """
+    if budget < 1 or not st.sqrt or "basis-pursuit" in st.tried or not (st.interpolates or st.stalled):
+        return False
+    st.tried.add("basis-pursuit")
+    from scipy.optimize import linprog
+
+    pr = st.problem
+    A, b, lam = pr.A, pr.b, st.lam
+    st.steps += 1
+    keep = ~st.zero_col
+    Ak = A[:, keep]
+    ck = lam[keep]
+    # w = u − v, u, v ≥ 0
+    res = linprog(np.concatenate([ck, ck]), A_eq=np.hstack([Ak, -Ak]), b_eq=b, bounds=(0, None), method="highs")
+    st.history.append(dict(stage="basis-pursuit", status=int(res.status), message=str(res.message)))
+    if res.status != 0 or res.x is None:
+        return False
+    k = int(keep.sum())
+    w = np.zeros(st.p)
+    w[keep] = res.x[:k] - res.x[k:]
+    mag = np.abs(w) * np.sqrt(st.diag)
+    w[mag <= 1e-12 * float(mag.max(initial=0.0))] = 0.0  # the vertex's round-off entries
+    y = np.asarray(res.eqlin.marginals, dtype=np.float64)
+    if float(b @ y) < 0:  # the marginals' sign convention: the LP dual has bᵀy = Σλ|w| ≥ 0
+        y = -y
+    duals = [None, y, _shortest_dual(st, w, y)]
+    if st.consider(w, duals, "basis-pursuit"):  # a vertex: exact zeros already
+        st.w = w
+        return True
+    # the LP's dual is too long for the square-root LASSO's unit ball: leave the iterate to
+    # the stages that build a shorter one (smoothing); the vertex is kept as a candidate
+    st.bp_point = w
+    return False
+
+
+def _shortest_dual(st: State, w, y):
+    r"""A shorter LP dual: on the segment from ``y`` to the minimum-norm solution ``v`` of
+    :math:`A_S^\top v = \lambda_S\odot s`, the point closest to ``v`` that keeps
+    :math:`|a_j^\top u| \le \lambda_j` off the support.
+
+    Every point of the segment satisfies the support's equalities, so ``bᵀu = Σλ|w|`` and
+    the point certifies ``w`` for the square-root LASSO as soon as ``‖u‖ ≤ 1``; the LP's
+    own marginals ``y`` often have ``‖y‖ > 1`` (LP duals are not unique).
+    """
+    A, lam = st.problem.A, st.lam
+    S = np.flatnonzero(w)
+    if S.size == 0:
+        return None
+    v, *_ = np.linalg.lstsq(A[:, S].T, lam[S] * np.sign(w[S]), rcond=None)
+    alpha, beta = A.T @ v, A.T @ y
+    off = np.ones(st.p, dtype=bool)
+    off[S] = False
+    off &= lam > 0
+    t = 0.0
+    hi = off & (alpha > lam)
+    lo = off & (alpha < -lam)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if np.any(hi):
+            t = max(t, float(np.max((alpha[hi] - lam[hi]) / (alpha[hi] - beta[hi]))))
+        if np.any(lo):
+            t = max(t, float(np.max((-lam[lo] - alpha[lo]) / (beta[lo] - alpha[lo]))))
+    t = min(max(t, 0.0), 1.0)
+    return v + t * (y - v)
+
+
+def smoothing(st: State, budget: int, level_budget: int = 500) -> bool:
+    r"""Continuation on :math:`\sqrt{\|r\|^2+\mu^2}` from ``μ = 1e-2‖b‖`` down by 10× per level.
+
+    Each level runs working-set CD on the smoothed problem (warm-started), then the support
+    finish with the smoothed dual point :math:`u_\mu = r/\sqrt{\|r\|^2+\mu^2}` offered to the
+    certificate. Returns True when certified optimal.
+    """
+    if not st.sqrt:
+        return False
+    pr = st.problem
+    stop = st.steps + budget
+    mu = 1e-2 * np.sqrt(st.bb)
+    mu_min = 1e-9 * np.sqrt(st.bb)
+    try:
+        while mu >= mu_min and st.steps < stop:
+            st.mu = mu
+            code, eta = _cd_level(st, st.tol, min(level_budget, stop - st.steps), mu=mu)
+            u_mu = (pr.b - pr.A @ st.w) / np.sqrt(eta + mu * mu)
+            if code == MAX_SWEEPS and st.steps >= stop:
+                break
+            if _finish_and_consider(st, "smoothing", u_mu):
+                return True
+            mu *= 0.1
+    finally:
+        st.mu_last = st.mu
+        st.mu = 0.0
+    return False

@@ -1,0 +1,242 @@
+"""Invariants of the stages of ``"cd"`` (solvers/_cd_stages.py, solvers/_cd_kernels.py),
+the composite ``"cd+clarabel"``, and the cold start (``import solvers`` compiles nothing).
+
+Expected values come from independent routes: :func:`solvers.certificate` on ``A`` for the
+Gram gap, cvxpy + Clarabel at tight tolerance (called directly) for optima, and a fresh
+interpreter for the import test.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+import solvers
+from solvers import _cd_stages as stages
+from solvers.cd import PLAN
+
+
+def _problem(kind, n=60, p=20, seed=0, in_range=False, lam=0.05):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, p)) * np.logspace(-1, 1, p)
+    b = A @ rng.standard_normal(p) if in_range else rng.standard_normal(n)
+    if kind == "lasso":
+        return solvers.Lasso(A, b, lam=lam * float(np.max(np.abs(2 * A.T @ b))))
+    if kind == "sqrt-lasso":
+        return solvers.SqrtLasso(A, b, lam=lam * float(np.max(np.abs(A.T @ b))) / float(np.linalg.norm(b)))
+    return solvers.WeightedSqrtLasso(A, b)
+
+
+def _clarabel(problem) -> float:
+    prob, w = problem.to_cvxpy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=500)
+    return problem.objective(np.asarray(w.value))
+
+
+KINDS = ["lasso", "sqrt-lasso", "wsqrt-lasso"]
+
+
+# -- the one Gram gap ----------------------------------------------------------------------
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("compiled", [False, True])
+def test_gram_gap_equals_the_certificate_at_random_points(kind, compiled):
+    pr = _problem(kind, seed=1)
+    gap_fn = stages.gram_gap
+    if compiled:
+        from solvers import _cd_kernels
+
+        gap_fn = _cd_kernels.gram_gap
+    st = stages.State(pr, None, 1e-10, 100)
+    rng = np.random.default_rng(2)
+    idx = np.arange(pr.p)
+    for _ in range(5):
+        w = rng.standard_normal(pr.p) * (rng.random(pr.p) < 0.5)
+        zeta, eta = st.zeta_eta(w)
+        gap, F = gap_fn(eta, zeta, w, st.lam, 0.0, st.sqrt, idx, pr.p)
+        assert F == pytest.approx(pr.objective(w), rel=1e-10)
+        assert gap == pytest.approx(solvers.certificate(pr, w), rel=1e-8, abs=1e-10 * F)
+
+
+def test_gram_gap_is_zero_at_the_optimum_and_positive_elsewhere():
+    pr = _problem("wsqrt-lasso", seed=3)
+    sol = solvers.solve(pr, "cd")
+    st = stages.State(pr, None, 1e-10, 100)
+    zeta, eta = st.zeta_eta(sol.w)
+    gap, F = stages.gram_gap(eta, zeta, sol.w, st.lam, 0.0, True, np.arange(pr.p), pr.p)
+    assert gap <= 1e-9 * F
+    zeta, eta = st.zeta_eta(np.zeros(pr.p))
+    assert stages.gram_gap(eta, zeta, np.zeros(pr.p), st.lam, 0.0, True, np.arange(pr.p), pr.p)[0] > 1e-3
+
+
+# -- each stage on its own -------------------------------------------------------------------
+@pytest.mark.parametrize("kind", KINDS)
+def test_active_set_alone_is_exact_sparse_and_within_budget(kind):
+    pr = _problem(kind, n=80, p=30, seed=4)
+    st = stages.State(pr, None, 1e-10, 10_000)
+    assert stages.active_set(st, 500)
+    F, w, _, gap, stage = st.best
+    assert stage == "active-set" and gap <= 1e-10 * F
+    assert F == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert 0 < st.steps <= 500
+    # exact zeros off the support, and KKT holds there
+    r = pr.residual(w)
+    off = w == 0
+    rho = np.linalg.norm(r) if pr.sqrt_loss else 0.5
+    assert np.all(np.abs(pr.A[:, off].T @ r) <= rho * pr.weights[off] * (1 + 1e-7))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_kernel_cd_alone_decreases_and_is_exact(kind):
+    pr = _problem(kind, n=80, p=30, seed=5)
+    st = stages.State(pr, None, 1e-10, 10_000)
+    F0 = pr.objective(st.w)
+    assert stages.kernel_cd(st, 5000)
+    F, w, _, gap, stage = st.best
+    assert stage in ("cd", "support") and F < F0 and gap <= 1e-10 * F
+    assert F == pytest.approx(_clarabel(pr), rel=1e-8)
+
+
+def test_budgets_are_respected_and_reported():
+    pr = _problem("sqrt-lasso", n=100, p=40, seed=6)
+    for budget in (1, 3, 7):
+        st = stages.State(pr, None, 1e-10, 10_000)
+        stages.active_set(st, budget)
+        assert st.steps <= budget
+        st = stages.State(pr, None, 1e-10, 10_000)
+        stages.kernel_cd(st, budget)
+        assert st.steps <= budget + 200  # one kernel epoch may finish its inner sweeps
+
+
+@pytest.mark.parametrize("kind", ["sqrt-lasso", "wsqrt-lasso"])
+def test_basis_pursuit_finds_the_zero_residual_optimum(kind):
+    pr = _problem(kind, n=20, p=50, seed=7, in_range=True, lam=0.01)
+    if kind == "wsqrt-lasso":  # b = A·(sparse w): the SPICE optimum interpolates
+        rng = np.random.default_rng(7)
+        A = rng.standard_normal((30, 50))
+        pr = solvers.WeightedSqrtLasso(A, A @ (rng.standard_normal(50) * (rng.random(50) < 0.2)))
+    st = stages.State(pr, None, 1e-10, 100)
+    st.interpolates = True
+    certified = stages.basis_pursuit(st, 1)
+    w = st.w if certified else st.bp_point
+    assert st.steps == 1 and st.history[0]["stage"] == "basis-pursuit"
+    assert np.linalg.norm(pr.residual(w)) <= 1e-9 * np.linalg.norm(pr.b)
+    assert pr.objective(w) == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert np.count_nonzero(w) <= pr.n  # a vertex: exact zeros
+    if certified:  # the LP's marginals (or the shorter dual on the support) have norm <= 1
+        assert st.best[3] <= 1e-10 * st.best[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = solvers.solve(pr, "cd")
+    assert sol.objective == pytest.approx(pr.objective(w), rel=1e-9)
+    if kind == "sqrt-lasso":
+        assert sol.status == "optimal"
+    else:  # at this interpolating SPICE optimum no dual point found (Clarabel's included) reaches 1e-10
+        assert sol.status == "optimal" or sol.gap > 1e-10 * sol.objective
+
+
+def test_basis_pursuit_only_runs_when_it_applies():
+    pr = _problem("lasso", n=20, p=50, seed=8, in_range=True)
+    st = stages.State(pr, None, 1e-10, 100)
+    st.interpolates = True
+    assert not stages.basis_pursuit(st, 1) and st.steps == 0  # squared loss: never interpolates
+    pr = _problem("sqrt-lasso", n=20, p=50, seed=8, in_range=True)
+    st = stages.State(pr, None, 1e-10, 100)
+    assert not stages.basis_pursuit(st, 1) and st.steps == 0  # no sign of a zero residual yet
+
+
+def test_smoothing_alone_certifies_an_interpolating_optimum():
+    pr = _problem("wsqrt-lasso", n=25, p=60, seed=9, in_range=True)
+    st = stages.State(pr, None, 1e-10, 10_000)
+    ok = stages.smoothing(st, 5000)
+    F, w, _, gap, stage = st.best
+    assert ok and stage == "smoothing"
+    assert F == pytest.approx(_clarabel(pr), rel=1e-7)
+
+
+# -- the driver ------------------------------------------------------------------------------
+def test_plan_is_declared_and_info_reports_the_stage():
+    names = [name for name, _, _ in PLAN]
+    assert names[0] == "active-set" and "cd" in names and "basis-pursuit" in names and "smoothing" in names
+    for kind in KINDS:
+        sol = solvers.solve(_problem(kind, seed=10), "cd")
+        assert sol.status == "optimal"
+        assert sol.info["stage"] in set(names) | {"support", "start"}
+        assert sum(sol.info["steps"].values()) == sol.iterations
+        assert sol.info["tol"] == 1e-10
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_max_iter_one_is_honest(kind):
+    pr = _problem(kind, n=35, p=5, seed=11)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = solvers.solve(pr, "cd", max_iter=1)
+    assert sol.iterations <= 1
+    assert np.all(np.isfinite(sol.w)) and np.isfinite(sol.objective)
+    assert sol.status in ("optimal", "max_iter")
+    if sol.status == "optimal":
+        assert sol.gap <= 1e-10 * sol.objective
+
+
+def test_cd_never_imports_its_reference_or_a_conic_solver():
+    code = (
+        "import sys, numpy as np, solvers\n"
+        "rng = np.random.default_rng(0)\n"
+        "for n, p, r in ((60, 20, False), (20, 60, True)):\n"
+        "    A = rng.standard_normal((n, p)); b = A @ rng.standard_normal(p) if r else rng.standard_normal(n)\n"
+        "    for pr in (solvers.WeightedSqrtLasso(A, b), solvers.Lasso(A, b, lam=0.5), solvers.SqrtLasso(A, b, lam=0.05)):\n"
+        "        assert solvers.solve(pr, 'cd').status == 'optimal'\n"
+        "bad = [m for m in ('solvers.reference', 'cvxpy', 'clarabel') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_import_solvers_imports_no_numba_and_compiles_nothing():
+    code = (
+        "import sys, solvers, solvers.cd, solvers.path\n"
+        "solvers.get_solver('cd')\n"
+        "bad = [m for m in ('numba', 'solvers._cd_kernels', 'cvxpy', 'osqp') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# -- the composite solver ----------------------------------------------------------------------
+def test_composite_reports_cd_when_cd_certifies():
+    pr = _problem("wsqrt-lasso", seed=12)
+    sol = solvers.solve(pr, "cd+clarabel")
+    assert sol.status == "optimal" and sol.solver == "cd+clarabel"
+    assert sol.info["composite"] == ["cd"] and sol.info["stage"] in {n for n, _, _ in PLAN} | {"support"}
+
+
+def test_composite_hands_over_to_clarabel_when_cd_cannot_certify():
+    pr = _problem("sqrt-lasso", n=120, p=40, seed=13)
+    sol = solvers.solve(pr, "cd+clarabel", max_iter=1)
+    assert sol.info["composite"] == ["cd", "clarabel", "cd"]
+    assert sol.info["stage"] == "clarabel+cd"
+    assert sol.status == "optimal"
+    assert sol.objective == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert np.count_nonzero(sol.w) < pr.p  # exact zeros after the interior point
+
+
+def test_interior_point_free_exact_zeros_in_every_regime():
+    rng = np.random.default_rng(14)
+    for n, p, in_range in ((30, 50, False), (30, 50, True), (80, 20, False)):
+        A = rng.standard_normal((n, p))
+        b = A @ (rng.standard_normal(p) * (rng.random(p) < 0.2)) if in_range else rng.standard_normal(n)
+        sol = solvers.solve(solvers.WeightedSqrtLasso(A, b), "cd")
+        assert sol.status == "optimal"
+        small = (sol.w != 0) & (np.abs(sol.w) < 1e-9 * np.abs(sol.w).max())
+        assert not np.any(small), sol.w[small]
+
+
+def test_cvxpy_reference_is_available():  # the tests above call cvxpy directly
+    assert "CLARABEL" in cp.installed_solvers()
