@@ -22,6 +22,7 @@ Examples
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from dataclasses import dataclass
 from numbers import Real
@@ -34,6 +35,9 @@ from ._registry import get_solver, solve
 from ._solution import Solution
 
 __all__ = ["SolutionPath", "lam_max", "lam_grid", "solve_path"]
+
+#: caches of a problem that depend on ``(A, b)`` only, shared along a path
+_SHARED_CACHES = frozenset({"gram", "_solvers_compressed", "_solvers_colstats"})
 
 #: kinds whose penalty level is the scalar attribute ``lam``
 _SCALAR_LAM_KINDS = ("ridge", "lasso", "sqrt-lasso")
@@ -177,6 +181,11 @@ def _at_level(problem: Problem, lam: float, base: Problem | None = None) -> Prob
     Weighted kinds scale the weights of ``base`` (default ``problem``).
     """
     new = copy.copy(problem)
+    # keep the fields and the caches that depend on (A, b) only; drop the rest (e.g. the
+    # cached penalty object), which the new level rebuilds from its own λ
+    keep = {f.name for f in dataclasses.fields(problem)} | _SHARED_CACHES
+    for key in [k for k in new.__dict__ if k not in keep]:
+        del new.__dict__[key]
     if problem.kind == "wsqrt-lasso":
         wts = np.asarray((base if base is not None else problem).weights, dtype=np.float64) * lam
         wts.flags.writeable = False
