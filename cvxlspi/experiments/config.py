@@ -128,12 +128,11 @@ class LQRConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
         the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
-    cd_sweeps : int or None, default 500
-        Budget of coordinate-descent sweeps per evaluation step (solver "cd"), without the
-        Clarabel fallback: policy iteration needs approximate evaluations only, and the few
-        evaluation problems on which CD stalls (square LSTD systems, docs/errata.md item 14) otherwise cost
-        100× the rest. Steps that hit the budget keep status ``max_iter`` and are counted in
-        the tables (``inexact``). ``None``: the solver's defaults (exact, with fallback).
+    cd_sweeps : int or None, default None
+        Optional budget of work units per evaluation step (solver "cd", its ``max_iter``).
+        ``None`` (the default): the solver's own budget, so that every evaluation step is
+        solved to its certificate (a step that stops short keeps status ``max_iter`` and is
+        counted in the tables as ``inexact``).
     """
 
     evaluation: str = "lstdq"
@@ -151,7 +150,7 @@ class LQRConfig(_ConfigIdentity):
     rbf_low: tuple = (-8.0, -4.0)
     rbf_high: tuple = (8.0, 4.0)
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = 500
+    cd_sweeps: int | None = None
 
     env = "lqr"
 
@@ -210,7 +209,7 @@ class CartPoleConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
-    cd_sweeps : int or None, default 500
+    cd_sweeps : int or None, default None
         As in :class:`LQRConfig`.
     """
 
@@ -227,7 +226,7 @@ class CartPoleConfig(_ConfigIdentity):
     n_test: int = 10
     test_steps: int = 500
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = 500
+    cd_sweeps: int | None = None
 
     env = "cartpole"
 
