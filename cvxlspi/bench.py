@@ -224,7 +224,8 @@ def _scale_with_n(base, sizes, chunk_size: int = 10_000, max_iter: int = 3):
     rows = []
     for n in sizes:
         data = _tiled_batch(base, n)
-        for chunk in ([None, chunk_size] if n == sizes[0] else [chunk_size]):
+        # the in-memory reference holds several N x p matrices: only at the smallest N, and N <= 1e5
+        for chunk in ([None, chunk_size] if n == sizes[0] and n <= 10**5 else [chunk_size]):
             model = LSPI(ActionBlocks(Laplace(M=20), 2), gamma=0.95, regularizer="ridge", lam=0.1,
                          max_iter=max_iter, chunk_size=chunk)
             tracemalloc.start()

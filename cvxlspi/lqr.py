@@ -201,14 +201,14 @@ class PolicyIterationResult:
         return iter(self.gains)
 
 
-def _as_cov(value, n: int, name: str, default: np.ndarray, what: str) -> np.ndarray:
+def as_cov(value, n: int, name: str, default: np.ndarray, what: str) -> np.ndarray:
     """A symmetric PSD ``(n, n)`` covariance, or ``default`` when ``value`` is None.
 
     ``what`` names what fixes ``n`` in the shape error (e.g. ``"A.shape = (3, 3)"``).
     """
     if value is None:
         return default
-    S = _as_matrix(value, name)
+    S = as_matrix(value, name)
     if S.shape != (n, n):
         raise ValueError(f"{name} must have shape {(n, n)} to match {what}, got {name}.shape = {S.shape}")
     return _check_sym(S, name, definite=False)
@@ -250,7 +250,7 @@ def _as_rows(x, dim: int, name: str) -> np.ndarray:
     return X
 
 
-def _as_matrix(x, name: str, shape: tuple[int, int] | None = None) -> np.ndarray:
+def as_matrix(x, name: str, shape: tuple[int, int] | None = None) -> np.ndarray:
     """Convert to a finite float64 2-D array; scalars and vectors are promoted."""
     if isinstance(x, (str, bytes)) or x is None:
         raise TypeError(f"{name} must be an array of real numbers, got {type(x).__name__}")
@@ -386,7 +386,7 @@ class LQR:
     """
 
     def __init__(self, A, B, Q, R, gamma=0.99, noise_cov=None):
-        A = _as_matrix(A, "A")
+        A = as_matrix(A, "A")
         n = A.shape[0]
         if A.shape != (n, n):
             raise ValueError(f"A must be square, got shape {A.shape}")
@@ -397,20 +397,20 @@ class LQR:
             B_shape = (n, 1)
         else:
             B_shape = None
-        B = _as_matrix(B, "B", B_shape)
+        B = as_matrix(B, "B", B_shape)
         if B.shape[0] != n:
             raise ValueError(
                 f"B must have as many rows as A, got A.shape = {A.shape} and "
                 f"B.shape = {B.shape}"
             )
         m = B.shape[1]
-        Q = _as_matrix(Q, "Q")
+        Q = as_matrix(Q, "Q")
         if Q.shape != (n, n):
             raise ValueError(
                 f"Q must have shape {(n, n)} to match A.shape = {A.shape}, got "
                 f"Q.shape = {Q.shape}"
             )
-        R = _as_matrix(R, "R")
+        R = as_matrix(R, "R")
         if R.shape != (m, m):
             raise ValueError(
                 f"R must have shape {(m, m)} to match B.shape = {B.shape}, got "
@@ -418,7 +418,7 @@ class LQR:
             )
         Q = _check_sym(Q, "Q", definite=False)
         R = _check_sym(R, "R", definite=True)
-        S = _as_cov(noise_cov, n, "noise_cov", np.zeros((n, n)), f"A.shape = {A.shape}")
+        S = as_cov(noise_cov, n, "noise_cov", np.zeros((n, n)), f"A.shape = {A.shape}")
         self._gamma = _check_gamma(gamma)
         self._A, self._B, self._Q, self._R, self._S = map(_frozen, (A, B, Q, R, S))
         self._noise_factor = _frozen(_psd_factor(S))
@@ -486,7 +486,7 @@ class LQR:
         shape = (m, n)
         if isinstance(arr, np.ndarray) and arr.ndim == 0 and (m, n) != (1, 1):
             raise ValueError(f"{name} must have shape {shape}, got a scalar")
-        return _as_matrix(K, name, shape)
+        return as_matrix(K, name, shape)
 
     # ---------------------------------------------------------- spectral tests
     def spectral_radius(self, K, discounted: bool = False) -> float:
@@ -779,7 +779,7 @@ class LQR:
         against that restricted optimum (:meth:`optimal_value` warns).
         """
         n = self.state_dim
-        S0 = _as_cov(s0_cov, n, "s0_cov", np.eye(n), f"A.shape = {self._A.shape}")
+        S0 = as_cov(s0_cov, n, "s0_cov", np.eye(n), f"A.shape = {self._A.shape}")
         vK = self.policy_value(K)
         vs = self.optimal_value()
         tK, ts = float(np.trace(S0 @ vK.P)), float(np.trace(S0 @ vs.P))
@@ -817,3 +817,8 @@ class LQR:
         rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         W = rng.standard_normal(S.shape) @ self._noise_factor.T
         return S @ self._A.T + U @ self._B.T + W
+
+
+# the names cvxlspi.envs imported before they were public
+_as_cov = as_cov
+_as_matrix = as_matrix

@@ -33,6 +33,7 @@ __all__ = [
     "CallablePolicy",
     "RolloutResult",
     "as_policy",
+    "run_episodes",
 ]
 
 
@@ -140,34 +141,12 @@ class Policy:
             env = gymnasium.make(env)
         elif not hasattr(env, "reset") or not hasattr(env, "step"):
             raise TypeError(f"env must be a gymnasium.Env or an env id (str), got {type(env).__name__}")
-        g = 1.0 if gamma is None else float(gamma)
-        rets, drets, lens, terms = [], [], [], []
         try:
-            for k in range(n_episodes):
-                obs, _ = env.reset(seed=None if seed is None else seed + k)
-                total, dtotal, disc, t, term = 0.0, 0.0, 1.0, 0, False
-                while True:
-                    obs, r, terminated, truncated, _ = env.step(self.act(obs))
-                    total += float(r)
-                    dtotal += disc * float(r)
-                    disc *= g
-                    t += 1
-                    if terminated or truncated or (max_steps is not None and t >= max_steps):
-                        term = bool(terminated)
-                        break
-                rets.append(total)
-                drets.append(dtotal)
-                lens.append(t)
-                terms.append(term)
+            return run_episodes(self, [env], n_episodes, seed, gamma=gamma, max_steps=max_steps,
+                                discrete=self.discrete)
         finally:
             if made:
                 env.close()
-        return RolloutResult(
-            returns=np.asarray(rets),
-            discounted_returns=np.asarray(drets),
-            lengths=np.asarray(lens, dtype=np.int64),
-            terminated=np.asarray(terms, dtype=bool),
-        )
 
     # gymnasium-style alias
     rollout = evaluate
@@ -351,3 +330,66 @@ def as_policy(policy, *, discrete: bool = False) -> Policy:
     if callable(policy):
         return CallablePolicy(policy, discrete=discrete)
     raise TypeError(f"policy must be a Policy or a callable states -> actions, got {type(policy).__name__}")
+
+
+def run_episodes(predict, envs, n_episodes: int, seed: int | None = None, *, gamma: float | None = None,
+                 max_steps: int | None = None, discrete: bool | None = None) -> RolloutResult:
+    """The one rollout loop: ``n_episodes`` seeded episodes on a pool of environments, in lockstep.
+
+    Episode ``k`` is reset with ``seed + k`` on the next free environment; all live
+    environments advance together, so ``predict`` is called once per time step on the batch
+    of their observations (with one environment the episodes run one after the other).
+
+    Parameters
+    ----------
+    predict : callable
+        ``(m, state_dim) -> (m,)`` integer or ``(m, action_dim)`` float actions.
+    envs : sequence of gymnasium.Env
+    n_episodes : int >= 1
+    seed : int or None
+    gamma : float in [0, 1], optional
+        Discount of :attr:`RolloutResult.discounted_returns`.
+    max_steps : int, optional
+        Extra cap on the steps of one episode.
+    discrete : bool, optional
+        Step with Python ints (discrete) or float arrays; None: integer dtype means discrete.
+
+    Returns
+    -------
+    RolloutResult
+        Episodes in the order of their index ``k``, whatever environment ran them.
+    """
+    g = 1.0 if gamma is None else float(gamma)
+    rets, drets = np.zeros(n_episodes), np.zeros(n_episodes)
+    lens, terms = np.zeros(n_episodes, dtype=np.int64), np.zeros(n_episodes, dtype=bool)
+    live = {}  # env slot -> [episode, observation, discount]
+    next_episode = 0
+
+    def start(slot):
+        nonlocal next_episode
+        k = next_episode
+        next_episode += 1
+        obs, _ = envs[slot].reset(seed=None if seed is None else seed + k)
+        live[slot] = [k, obs, 1.0]
+
+    for slot in range(min(len(envs), n_episodes)):
+        start(slot)
+    while live:
+        slots = list(live)
+        obs = np.stack([np.asarray(live[j][1], dtype=np.float64).reshape(-1) for j in slots])
+        acts = np.asarray(predict(obs))
+        integer = np.issubdtype(acts.dtype, np.integer) if discrete is None else discrete
+        for j, a in zip(slots, acts if acts.ndim else acts.reshape(1)):
+            k, _, disc = live[j]
+            o, r, terminated, truncated, _ = envs[j].step(int(a) if integer else np.asarray(a, dtype=np.float64)
+                                                          .reshape(-1))
+            rets[k] += float(r)
+            drets[k] += disc * float(r)
+            lens[k] += 1
+            live[j][1], live[j][2] = o, disc * g
+            if terminated or truncated or (max_steps is not None and lens[k] >= max_steps):
+                terms[k] = bool(terminated)
+                del live[j]
+                if next_episode < n_episodes:
+                    start(j)
+    return RolloutResult(returns=rets, discounted_returns=drets, lengths=lens, terminated=terms)

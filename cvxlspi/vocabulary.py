@@ -26,10 +26,13 @@ __all__ = [
 
 #: policy-evaluation rules: LSTD-Q fixed point, Bellman residual, double-sampled Bellman residual
 EVALUATIONS = ("lstdq", "brm", "brm-double")
-#: penalties of the evaluation problem
-REGULARIZERS = ("none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso")
+_Kind = solvers.Kind
+#: solver-side problem kind of each regularizer (the kinds are the solvers' vocabulary)
+_KIND_OF = {"none": _Kind.LEAST_SQUARES, **{str(k): k for k in _Kind if k is not _Kind.LEAST_SQUARES}}
+#: penalties of the evaluation problem: "none", then the penalised kinds of :data:`solvers.KINDS`
+REGULARIZERS = tuple(_KIND_OF)
 #: the regularizers with a scalar hyper-parameter ``lam``
-NEEDS_LAM = ("ridge", "lasso", "sqrt-lasso")
+NEEDS_LAM = tuple(str(k) for k in (_Kind.RIDGE, _Kind.LASSO, _Kind.SQRT_LASSO))
 #: handling of terminated transitions
 TERMINALS = ("zero", "bootstrap")
 #: per-sample means or the thesis' sums
@@ -43,16 +46,10 @@ ON_CYCLE = ("stop", "continue")
 #: why policy iteration stopped
 STOP_REASONS = ("policy-stable", "weights-stable", "cycle", "max_iter", "solver-failure")
 
-_PROBLEM_CLASS = {
-    "none": solvers.LeastSquares,
-    "ridge": solvers.Ridge,
-    "lasso": solvers.Lasso,
-    "sqrt-lasso": solvers.SqrtLasso,
-    "wsqrt-lasso": solvers.WeightedSqrtLasso,
-}
-# the solvers with a closed form or a certified coordinate descent for each kind
-_DEFAULT_SOLVER = {"none": "closed-form", "ridge": "closed-form", "lasso": "cd", "sqrt-lasso": "cd",
-                   "wsqrt-lasso": "cd"}
+_PROBLEM_CLASS = {r: next(c for c in (solvers.LeastSquares, solvers.Ridge, solvers.Lasso, solvers.SqrtLasso,
+                                       solvers.WeightedSqrtLasso) if c.kind == k) for r, k in _KIND_OF.items()}
+# the solvers with a closed form (squared loss, smooth penalty) or a certified coordinate descent (L1)
+_DEFAULT_SOLVER = {r: "closed-form" if k in (_Kind.LEAST_SQUARES, _Kind.RIDGE) else "cd" for r, k in _KIND_OF.items()}
 
 
 def problem_class(regularizer: str) -> type:
@@ -62,7 +59,7 @@ def problem_class(regularizer: str) -> type:
 
 def problem_kind(regularizer: str) -> str:
     """The solver-side problem kind of ``regularizer`` (e.g. ``"none"`` → ``"least-squares"``)."""
-    return _PROBLEM_CLASS[regularizer].kind
+    return str(_KIND_OF[regularizer])
 
 
 def default_solver(regularizer: str) -> str:

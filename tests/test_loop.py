@@ -337,3 +337,26 @@ def test_dask_statistics_on_a_local_cluster_equal_in_memory():
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         chk = Evaluator(EvaluationData(t, basis, 0.95, chunk_size=70), "lstdq", scheduler=client).system(acts)
     assert _rel(chk.A, mem.A) <= 1e-10 and _rel(chk.b, mem.b) <= 1e-10
+
+
+def test_one_rollout_loop_lockstep_pool_equals_one_env_in_turn():
+    from cvxlspi.envs.cartpole import CartPoleBalance
+    from cvxlspi.experiments.cartpole import rollouts
+    from cvxlspi.policies import CallablePolicy, run_episodes
+
+    def push(S):  # a deterministic feedback policy on [theta, theta_dot]
+        return (S[:, 0] + 0.3 * S[:, 1] > 0).astype(np.int64)
+
+    pool = run_episodes(push, [CartPoleBalance(max_episode_steps=60) for _ in range(3)], 7, seed=5, gamma=0.9)
+    alone = CallablePolicy(push, discrete=True).evaluate(CartPoleBalance(max_episode_steps=60), 7, seed=5, gamma=0.9)
+    for f in ("returns", "discounted_returns", "lengths", "terminated"):
+        np.testing.assert_array_equal(getattr(pool, f), getattr(alone, f))
+    np.testing.assert_array_equal(rollouts(push, 7, 60, 5), alone.lengths)
+    # by hand, episode 0 with one env: the independent route
+    env = CartPoleBalance(max_episode_steps=60)
+    obs, _ = env.reset(seed=5)
+    steps, done = 0, False
+    while not done:
+        obs, _, term, trunc, _ = env.step(int(push(np.asarray(obs)[None])[0]))
+        steps, done = steps + 1, term or trunc
+    assert alone.lengths[0] == steps

@@ -120,25 +120,14 @@ def make_basis(cfg: CartPoleConfig, states: np.ndarray, seed: int | None):
 def rollouts(predict, n_episodes: int, max_steps: int, seed: int) -> np.ndarray:
     """Steps balanced by the greedy policy in ``n_episodes`` seeded episodes, run in lockstep.
 
-    All live episodes advance together, so ``predict`` is called once per time step on a batch
-    of states (not once per episode and step). Episode k is reset with ``seed + k``.
+    All live episodes advance together (:func:`cvxlspi.policies.run_episodes`), so ``predict``
+    is called once per time step on a batch of states. Episode k is reset with ``seed + k``.
     """
     from cvxlspi.envs.cartpole import CartPoleBalance
+    from cvxlspi.policies import run_episodes
 
     envs = [CartPoleBalance(max_episode_steps=max_steps) for _ in range(n_episodes)]
-    obs = np.array([env.reset(seed=seed + k)[0] for k, env in enumerate(envs)])
-    steps = np.zeros(n_episodes, dtype=np.int64)
-    alive = np.ones(n_episodes, dtype=bool)
-    while alive.any():
-        idx = np.flatnonzero(alive)
-        acts = np.asarray(predict(obs[idx])).reshape(-1)
-        for j, a in zip(idx, acts):
-            o, _r, terminated, truncated, _ = envs[j].step(int(a))
-            obs[j] = o
-            steps[j] += 1
-            if terminated or truncated:
-                alive[j] = False
-    return steps
+    return run_episodes(predict, envs, n_episodes, seed, discrete=True).lengths
 
 
 def cartpole_task(cfg: CartPoleConfig, index: int, seeds: TaskSeeds) -> dict:
@@ -412,9 +401,9 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
             by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
             fit_time += r.value["time"]["fit"]
             test_time += r.value["time"]["test"]
-    from cvxlspi.experiments.lqr import _time_split
+    from cvxlspi.experiments.lqr import time_split
 
-    split = _time_split(allres)
+    split = time_split(allres)
     out.stage("cartpole", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(allres), time_split_s=split,
               seeds=("data set i: collect(seed=derive_seed(base_seed, 'data:cartpole', i)); test episode k of "
                      "data set i: reset(seed=derive_seed(base_seed, 'test:cartpole', i) + k); RBF centers: "

@@ -494,7 +494,7 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
 
 
 # ---------------------------------------------------------------------------- driver
-def _time_split(results) -> dict:
+def time_split(results) -> dict:
     """Seconds summed over the runs: data collection, fit (features / solve / greedy), test episodes."""
     split: dict[str, float] = {}
     for r in results:
@@ -526,7 +526,7 @@ def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str
     for r, t in zip(res, tasks):  # CPU seconds per basis: what dominates, robust to a busy machine
         lab = t.config.basis_label + " " + t.config.method
         by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
-    split = _time_split(res)
+    split = time_split(res)
     out.stage("lqr", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(tasks), time_split_s=split,
               seeds=("data set i: collect(seed=derive_seed(base_seed, 'data:lqr', i)); RBF centers: "
                      "derive_seed(base_seed, 'rbf-centers:<n>', i); see cvxlspi.experiments.sweep"),

@@ -210,7 +210,7 @@ def _execute(task: Task, position: int, blas_threads: int | None = 1) -> tuple[i
     return position, res
 
 
-def _import_dask():
+def import_dask():
     try:
         import distributed  # noqa: F401
         import joblib._dask  # noqa: F401  (registers the "dask" joblib backend)
@@ -232,7 +232,7 @@ def _backend_context(backend: str, n_jobs: int, scheduler):
         with joblib.parallel_config(backend="loky", n_jobs=n_jobs):
             yield
         return
-    distributed = _import_dask()
+    distributed = import_dask()
     with contextlib.ExitStack() as stack:
         if isinstance(scheduler, distributed.Client):
             client = scheduler
@@ -338,3 +338,6 @@ def run_sweep(
     finally:
         bar.close()
     return results  # type: ignore[return-value]
+
+
+_import_dask = import_dask  # the name reproduce imported before it was public
