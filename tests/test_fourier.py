@@ -128,4 +128,4 @@ def test_lspi_with_fourier_blocks_balances_the_thesis_cartpole():
         warnings.simplefilter("ignore")  # PI may chatter between near-equal policies: not the point here
         model.fit(batch)
     result = model.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=10, seed=1)
-    assert result.mean_length == 200 and result.terminated == 0  # random actions last ~23 steps
+    assert np.all(result.lengths == 200) and not result.terminated.any()  # random actions last ~23 steps
