@@ -1347,6 +1347,7 @@ class ActionBlocks(Basis):
 # ---------------------------------------------------------------------------
 # Fourier (cosine) basis of Konidaris, Osentoski & Thomas (2011)
 # ---------------------------------------------------------------------------
+@register_basis
 class Fourier(Basis):
     r"""Fourier cosine basis on a box (Konidaris, Osentoski & Thomas 2011).
 
@@ -1404,15 +1405,14 @@ class Fourier(Basis):
 
     def to_dict(self) -> dict:
         """A JSON-able description, fitted box included (inverse: :meth:`from_dict`)."""
-        box, dims = self._box(), self._dims()
+        box = self._box()
         return {"type": "Fourier", "order": self.order, "bounds": None if box is None else np.asarray(box).tolist(),
-                "max_nonzero": self.max_nonzero, "constant": self.constant,
-                "state_dim": None if dims is None else dims[0], "action_dim": None if dims is None else dims[1]}
+                "max_nonzero": self.max_nonzero, "constant": self.constant, **self._saved_dims()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Fourier":
         """Rebuild a basis from :meth:`to_dict`."""
-        bounds = None if d["bounds"] is None else np.asarray(d["bounds"], dtype=np.float64)
+        bounds = None if d["bounds"] is None else _json_array(d["bounds"], "bounds")
         return cls(d["order"], bounds, d["max_nonzero"], d["constant"], state_dim=d["state_dim"],
                    action_dim=d["action_dim"])
 
@@ -1478,7 +1478,10 @@ class Fourier(Basis):
         return grid[keep]
 
     def _count(self, d):
-        return int(self._frequencies(d).shape[0])
+        # counted, not enumerated: a huge order must be refusable before any array exists
+        kmax = d if self.max_nonzero is None else min(self.max_nonzero, d)
+        total = sum(math.comb(d, j) * self.order**j for j in range(kmax + 1))
+        return int(total - (0 if self.constant else 1))
 
     @property
     def frequencies(self) -> np.ndarray:

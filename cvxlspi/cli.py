@@ -5,6 +5,8 @@
     cvxlspi reproduce [lqr|cartpole|all] [--quick] [--out DIR] [--n-jobs N]
                       [--backend loky|dask] [--scheduler ADDRESS] [--seed S]
     cvxlspi run --env lqr --evaluation lstdq --basis quadratic --regularizer none --solver closed-form
+    cvxlspi fit --data batch.npz|minari:DATASET_ID --basis fourier:3 --regularizer ridge --lam 1e-3 --out model.json
+    cvxlspi evaluate model.json --env CartPole-v1 --episodes 20 --seed 0
     cvxlspi bench solvers|pi [--quick] [--out FILE]
     cvxlspi --version
 """
@@ -35,6 +37,19 @@ def _seed(text: str) -> int:
     return value
 
 
+def _lam(text: str):
+    """argparse type of ``--lam``: a non-negative float or ``cv``."""
+    if text.strip().lower() == "cv":
+        return "cv"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0 or 'cv', got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0 or 'cv', got {text!r}")
+    return value
+
+
 #: ``cvxlspi bench WHAT``: the module whose ``main(argv)`` runs each benchmark (one line per benchmark)
 BENCHMARKS = {
     "solvers": "solvers.bench",          # cd vs Clarabel/OSQP/Gram floor
@@ -48,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Regularized least-squares policy iteration: reproduce the thesis, run one configuration, benchmark.",
     )
     parser.add_argument("--version", action="version", version=f"cvxlspi {_version()}")
-    sub = parser.add_subparsers(dest="command", metavar="{reproduce,run,bench}")
+    sub = parser.add_subparsers(dest="command", metavar="{reproduce,run,fit,evaluate,bench}")
 
     rep = sub.add_parser("reproduce", help="regenerate the figures and tables of thesis chapter 6")
     rep.add_argument("which", nargs="?", default="all", choices=["lqr", "cartpole", "all"])
@@ -76,6 +91,31 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--max-iter", type=int, default=20, help="policy-iteration cap (default: 20)")
     run.add_argument("--seed", type=_seed, default=0, help="seed of data collection and evaluation, >= 0 (default: 0)")
     run.add_argument("--save", default=None, help="write the fitted model and history as JSON to this path")
+
+    fit = sub.add_parser("fit", help="fit LSPI/BRPI on your own batch (.npz or a Minari dataset)")
+    fit.add_argument("--data", required=True, help="batch.npz (Transitions.save) or minari:DATASET_ID")
+    fit.add_argument("--basis", default="fourier:3",
+                     help="laplace:M | rbf:N | fourier:ORDER[:K] | quadratic (default: fourier:3)")
+    fit.add_argument("--evaluation", default="lstdq", help="lstdq | brm | brm-double (default: lstdq)")
+    fit.add_argument("--regularizer", default="ridge",
+                     help="none | ridge | lasso | sqrt-lasso | wsqrt-lasso (default: ridge)")
+    fit.add_argument("--lam", default=None, type=_lam,
+                     help="regularization weight, or 'cv' to choose it by cross-validation (default: 1e-3 for ridge)")
+    fit.add_argument("--gamma", type=float, default=0.99, help="discount (default: 0.99)")
+    fit.add_argument("--solver", default=None, help="solver name (default: closed form for none/ridge, cd otherwise)")
+    fit.add_argument("--terminal", default="zero", help="zero | bootstrap: next-state features at termination")
+    fit.add_argument("--max-iter", type=int, default=20, help="policy-iteration cap (default: 20)")
+    fit.add_argument("--seed", type=_seed, default=0, help="seed of the RBF centers (default: 0)")
+    fit.add_argument("--out", default="model.json", help="model JSON; the history plot goes next to it (.png)")
+    fit.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    ev = sub.add_parser("evaluate", help="roll a saved policy out in a gymnasium environment")
+    ev.add_argument("model", help="model JSON written by `cvxlspi fit` (or LSPI.save)")
+    ev.add_argument("--env", required=True, help="gymnasium id, e.g. CartPole-v1 or cvxlspi/CartPoleBalance-v0")
+    ev.add_argument("--episodes", type=int, default=10, help="test episodes (default: 10)")
+    ev.add_argument("--seed", type=_seed, default=0, help="seed of the first episode (default: 0)")
+    ev.add_argument("--max-steps", type=int, default=None, help="cap per episode (needed for envs without a limit)")
+    ev.add_argument("--json", default=None, help="also write the result to this JSON file")
 
     bench = sub.add_parser("bench", help="benchmarks (JSON output, ratios measured side by side)")
     bench.add_argument("what", choices=sorted(BENCHMARKS), help="which benchmark: " + ", ".join(sorted(BENCHMARKS)))
@@ -125,6 +165,80 @@ def _run(args, parser) -> int:
     return 0
 
 
+def _fit(args, parser) -> int:
+    from .experiments.reproduce import check_save_path
+    from .fitting import fit_batch, plot_history, save_model
+    from .io import load_batch
+
+    lam = args.lam
+    if lam is None and args.regularizer == "ridge":
+        lam = 1e-3
+    try:
+        out = check_save_path(args.out, "out")
+        if args.max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {args.max_iter}")
+        batch = load_batch(args.data)
+        if lam == "cv":
+            _check_lam_cv(args)
+    except (TypeError, ValueError, ImportError, OSError) as exc:
+        parser.error(_cli_names(str(exc)))
+    try:
+        model, summary = fit_batch(batch, args.basis, evaluation=args.evaluation, regularizer=args.regularizer,
+                                   lam=lam, gamma=args.gamma, solver=args.solver, max_iter=args.max_iter,
+                                   terminal=args.terminal, seed=args.seed, progress=not args.no_progress)
+    except (TypeError, ValueError) as exc:  # bad options, or a basis that does not match the data
+        parser.error(_cli_names(str(exc)))
+    summary["data"] = args.data
+    save_model(model, out, summary)
+    png = plot_history(model, out.with_suffix(".png"))
+    t = summary["time_s"]
+    state = "converged" if summary["converged"] else ("policy cycle" if summary["cycle"] else summary["stop_reason"])
+    print(f"cvxlspi fit: {summary['n_transitions']} transitions, {summary['n_features']} features "
+          f"({args.basis}), {args.evaluation} + {args.regularizer}: {summary['iterations']} iterations, {state}; "
+          f"time {t['total']:.2f} s (features {t['features']:.2f}, solve {t['solve']:.2f}, "
+          f"greedy {t['greedy']:.2f})")
+    print(f"  model: {out}\n  history plot: {png}")
+    return 0
+
+
+def _check_lam_cv(args) -> None:
+    """``--lam cv`` goes to LSPI as ``lam="cv"``; say so plainly if this LSPI cannot take it yet."""
+    from .bases import Laplace
+    from .policy_iteration import LSPI
+
+    try:
+        LSPI(Laplace(2), regularizer=args.regularizer, lam="cv")._validate()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--lam cv: this version of LSPI does not choose lam by cross-validation yet ({exc}); "
+                         "pass a number, e.g. --lam 1e-3") from None
+
+
+def _evaluate(args, parser) -> int:
+    from .fitting import evaluate_model, load_model
+
+    try:
+        model = load_model(args.model)
+        result = evaluate_model(model, args.env, episodes=args.episodes, seed=args.seed, max_steps=args.max_steps)
+        if args.json is not None:
+            from .experiments.reproduce import check_save_path
+
+            check_save_path(args.json, "json")
+    except (TypeError, ValueError) as exc:
+        parser.error(_cli_names(str(exc)))
+    if args.json is not None:
+        pathlib.Path(args.json).write_text(json.dumps(result, indent=1), encoding="utf-8")
+    short = {k: v for k, v in result.items() if k not in ("lengths", "returns")}
+    print(json.dumps(short))
+    print(f"{'':12}{'mean':>10}{'median':>10}{'min':>10}{'max':>10}")
+    L = result["lengths"]
+    print(f"{'steps':12}{result['mean_steps']:10.1f}{result['median_steps']:10.1f}{min(L):10d}{max(L):10d}")
+    R = result["returns"]
+    print(f"{'return':12}{result['mean_return']:10.4g}{result['median_return']:10.4g}{min(R):10.4g}{max(R):10.4g}")
+    print(f"{result['episodes']} episodes of {result['env']} (seed {result['seed']}), "
+          f"{result['terminated']} terminated")
+    return 0
+
+
 def _bench(args, parser) -> int:
     import importlib
 
@@ -135,7 +249,8 @@ def _bench(args, parser) -> int:
 
 def _cli_names(message: str) -> str:
     """Name the options as the user typed them (``n_jobs`` -> ``--n-jobs``)."""
-    for name in ("n_jobs", "scheduler", "backend", "seed", "out", "save", "basis", "max_iter"):
+    for name in ("n_jobs", "scheduler", "backend", "seed", "out", "save", "basis", "max_iter", "data", "env",
+                 "episodes", "max_steps", "model", "json"):
         if message.startswith(name + " "):
             return "--" + name.replace("_", "-") + message[len(name):]
     return message
@@ -145,6 +260,8 @@ def _cli_names(message: str) -> str:
 COMMANDS = {
     "reproduce": _reproduce,
     "run": _run,
+    "fit": _fit,
+    "evaluate": _evaluate,
     "bench": _bench,
 }
 

@@ -172,3 +172,82 @@ def test_interrupted_rerun_leaves_the_finished_run_untouched(tmp_path, monkeypat
     assert json.loads((out / "manifest.json").read_text())["run"]["seed"] == 2
     assert (out / "part1.md").read_text().startswith("seed 2")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]
+
+
+# ----------------------------------------------------------------------- fit and evaluate
+@pytest.fixture(scope="module")
+def cartpole_batch(tmp_path_factory):
+    from cvxlspi import collect
+
+    path = tmp_path_factory.mktemp("data") / "batch.npz"
+    return collect("cvxlspi/CartPoleBalance-v0", n_episodes=200, seed=0).save(path)
+
+
+def test_fit_then_evaluate_balances_the_pole(cartpole_batch, tmp_path, capsys):
+    out = tmp_path / "model.json"
+    assert cli.main(["fit", "--data", cartpole_batch, "--basis", "fourier:3", "--regularizer", "ridge",
+                     "--lam", "1e-3", "--gamma", "0.95", "--max-iter", "10", "--out", str(out),
+                     "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "cvxlspi fit: " in text and "iterations" in text and "solve" in text
+    saved = json.loads(out.read_text())
+    assert saved["fit_summary"]["n_features"] == 2 * 4**2 and saved["fit_summary"]["iterations"] >= 1
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    result_path = tmp_path / "eval.json"
+    assert cli.main(["evaluate", str(out), "--env", "cvxlspi/CartPoleBalance-v0", "--episodes", "5",
+                     "--seed", "1", "--json", str(result_path)]) == 0
+    first, *table = capsys.readouterr().out.splitlines()
+    result = json.loads(first)
+    assert result["mean_steps"] == 200 and result["median_steps"] == 200 and result["terminated"] == 0
+    assert any(line.startswith("steps") for line in table)
+    assert json.loads(result_path.read_text())["lengths"] == [200] * 5
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["fit", "--data", "nowhere.npz"], "--data must be an existing .npz batch file or 'minari:DATASET_ID'"),
+        (["fit", "--data", "{batch}", "--basis", "quadratic"], "basis 'quadratic' is for continuous actions"),
+        (["fit", "--data", "{batch}", "--basis", "tiles:4"], "basis must be one of laplace:M, rbf:N"),
+        (["fit", "--data", "{batch}", "--basis", "laplace:100000"], "choose a smaller basis"),
+        (["fit", "--data", "{batch}", "--out", "missing/m.json"], "--out must be in an existing directory"),
+        (["fit", "--data", "{batch}", "--lam", "-1"], "--lam: must be a finite number >= 0 or 'cv'"),
+        (["fit", "--data", "{batch}", "--gamma", "1.5"], "gamma"),
+        (["fit", "--data", "{notbatch}"], "notbatch"),
+        (["evaluate", "{model}", "--env", "NoSuchEnv-v9"], "--env must be a registered gymnasium id"),
+        (["evaluate", "{model}", "--env", "CartPole-v1"], "the model's basis takes states of dimension 2"),
+        (["evaluate", "{model}", "--env", "Acrobot-v1"], "the model's basis takes states of dimension 2"),
+        (["evaluate", "{notbatch}", "--env", "CartPole-v1"], "is not valid JSON"),
+        (["evaluate", "nowhere.json", "--env", "CartPole-v1"], "--model must be an existing JSON file"),
+    ],
+)
+def test_fit_and_evaluate_usage_errors(argv, message, cartpole_batch, tmp_path, capsys):
+    from cvxlspi import LSPI
+    from cvxlspi.bases import ActionBlocks, Fourier
+    from cvxlspi.transitions import Transitions
+
+    model = tmp_path / "m.json"
+    if "{model}" in argv:
+        LSPI(ActionBlocks(Fourier(1), 2), gamma=0.95, regularizer="ridge", lam=1e-3, solver="closed-form",
+             max_iter=1).fit(Transitions.load(cartpole_batch)).save(model)
+    notbatch = tmp_path / "notbatch"
+    notbatch.write_text("not a batch")
+    argv = [a.format(batch=cartpole_batch, model=model, notbatch=notbatch) for a in argv]
+    err = _usage_error(argv, capsys)
+    assert message in err, err
+
+
+def test_fit_lam_cv_is_passed_through_or_refused_by_name(cartpole_batch, tmp_path, capsys):
+    from cvxlspi.bases import Laplace
+    from cvxlspi.policy_iteration import LSPI
+
+    argv = ["fit", "--data", cartpole_batch, "--basis", "fourier:2", "--lam", "cv", "--max-iter", "2",
+            "--out", str(tmp_path / "m.json"), "--no-progress"]
+    try:
+        LSPI(Laplace(2), regularizer="ridge", lam="cv")._validate()
+    except (TypeError, ValueError):
+        assert "--lam cv: this version of LSPI does not choose lam by cross-validation yet" in _usage_error(
+            argv, capsys)
+    else:  # pragma: no cover - once LSPI chooses lam itself
+        assert cli.main(argv) == 0

@@ -129,3 +129,19 @@ def test_lspi_with_fourier_blocks_balances_the_thesis_cartpole():
         model.fit(batch)
     result = model.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=10, seed=1)
     assert np.all(result.lengths == 200) and not result.terminated.any()  # random actions last ~23 steps
+
+
+def test_lspi_with_fourier_saves_and_loads(tmp_path):
+    import warnings
+
+    from cvxlspi import LSPI, collect
+
+    batch = collect("cvxlspi/CartPoleBalance-v0", n_episodes=30, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = LSPI(ActionBlocks(Fourier(2, max_nonzero=1), 2), gamma=0.95, regularizer="ridge", lam=1e-3,
+                     solver="closed-form", max_iter=3).fit(batch)
+    model.save(tmp_path / "m.json")
+    again = LSPI.load(tmp_path / "m.json")
+    np.testing.assert_array_equal(again.predict(batch.states), model.predict(batch.states))
+    assert isinstance(again.basis_.state_basis, Fourier) and again.basis_.state_basis.max_nonzero == 1
