@@ -665,11 +665,148 @@ print("all checks passed")
 """),
 ]
 
+NB05 = [
+    ("md", r"""
+# 5 — Your own data: from a Minari dataset to a fitted policy
+
+[Minari](https://minari.farama.org) is the Farama Foundation's format for offline RL datasets.
+`cvxlspi.io.from_minari` turns a dataset into a `Transitions` batch, keeping Minari's
+`terminations` (no bootstrapping) and `truncations` (time limits, bootstrapped) apart;
+`cvxlspi.io.to_minari` writes a batch back. Then `cvxlspi.fitting.fit_batch` (what `cvxlspi fit`
+runs) learns a policy and `evaluate_model` (what `cvxlspi evaluate` runs) rolls it out.
+
+1. Record a dataset of random episodes with `minari.DataCollector`, read it back, fit, evaluate.
+2. Gymnasium's own `CartPole-v1` (4-D observation, +1 per step, 500 steps): an exploratory batch
+   written as a Minari dataset, read back, LSPI with a Fourier basis, balanced for 500 steps.
+
+Datasets go to a temporary `MINARI_DATASETS_PATH`; nothing is downloaded.
+"""),
+    ("code", r"""
+import os
+import tempfile
+import warnings
+
+os.environ["MINARI_DATASETS_PATH"] = tempfile.mkdtemp(prefix="minari-")
+
+import gymnasium as gym
+import matplotlib.pyplot as plt
+import minari
+import numpy as np
+
+import cvxlspi  # noqa: F401  (registers the cvxlspi/ environments)
+from cvxlspi.bench_tasks import TASKS, explore
+from cvxlspi.fitting import evaluate_model, fit_batch
+from cvxlspi.io import from_minari, to_minari
+
+warnings.filterwarnings("ignore", module="minari")
+"""),
+    ("md", r"""
+## 1. A dataset recorded with `minari.DataCollector`
+
+200 episodes of uniformly random actions on the thesis' Cart-Pole (`cvxlspi/CartPoleBalance-v0`:
+observation $(\theta, \dot\theta)$, reward $-\theta^2$, 200 steps).
+"""),
+    ("code", r"""
+env = minari.DataCollector(gym.make("cvxlspi/CartPoleBalance-v0"))
+env.reset(seed=0)
+env.action_space.seed(0)
+for _ in range(200):
+    env.reset()
+    while not any(env.step(env.action_space.sample())[2:4]):
+        pass
+dataset = env.create_dataset("cartpole-balance/random-v0", algorithm_name="uniformly random actions")
+batch = from_minari(dataset)
+print(batch, f"{dataset.total_episodes} episodes;", int(batch.terminated.sum()), "terminated,",
+      int(batch.truncated.sum()), "truncated")
+ep = next(iter(dataset.iterate_episodes([0])))
+assert np.array_equal(batch.terminated[: len(ep.rewards)], ep.terminations)   # exactly Minari's flags
+
+# to_minari writes a batch back; reading the copy gives the same batch
+copy = from_minari(to_minari(batch, "cartpole-balance/copy-v0", algorithm_name="copy"))
+assert all(np.array_equal(getattr(copy, f), getattr(batch, f)) for f in ("states", "actions", "terminated", "truncated"))
+
+model, summary = fit_batch(batch, "fourier:3", evaluation="lstdq", regularizer="ridge", lam=1e-3, gamma=0.95,
+                           max_iter=10)
+balance = evaluate_model(model, "cvxlspi/CartPoleBalance-v0", episodes=10, seed=1)
+print({k: summary[k] for k in ("n_features", "iterations", "stop_reason", "time_s")})
+print("test episodes:", balance["lengths"])
+"""),
+    ("md", r"""
+## 2. Gymnasium's `CartPole-v1`, as it ships
+
+Random episodes from CartPole's start state fall within ~20 steps and never show the cart far
+from the centre, but a 500-step episode needs the cart position under control too. The batch is
+therefore *exploratory*: one random action from each of 30 000 states drawn uniformly over the
+track and the angles (`cvxlspi.bench_tasks.explore`, the protocol of `cvxlspi bench tasks`).
+(As a Minari dataset these would be 30 000 one-step episodes, which HDF5 writes slowly; the
+batch goes to `fit_batch` directly.)
+"""),
+    ("code", r"""
+protocol = TASKS["CartPole-v1"]
+print(protocol)
+batch = explore(protocol, seed=0)
+print(batch, int(batch.terminated.sum()), "terminated")
+
+model, summary = fit_batch(batch, f"fourier:{protocol.order}", evaluation="lstdq", regularizer="none",
+                           gamma=protocol.gamma, max_iter=protocol.max_iter)
+result = evaluate_model(model, "CartPole-v1", episodes=10, seed=1000)
+print(f"{summary['n_features']} features, {summary['iterations']} iterations ({summary['stop_reason']})")
+print("CartPole-v1 test episodes:", result["lengths"], " mean return", result["mean_return"])
+"""),
+    ("code", r"""
+# the per-iteration history, the test episodes, and one episode's pole angle and cart position
+policy = model.policy()
+env = gym.make("CartPole-v1")
+obs, _ = env.reset(seed=1000)
+trace = [obs]
+while True:
+    obs, r, term, trunc, _ = env.step(int(policy(obs[None])[0]))
+    trace.append(obs)
+    if term or trunc:
+        break
+trace = np.array(trace)
+
+rng = np.random.default_rng(0)
+rand_env = gym.make("CartPole-v1")
+random_lengths = []
+for k in range(10):
+    rand_env.reset(seed=1000 + k)
+    n = 0
+    while True:
+        n += 1
+        if any(rand_env.step(int(rng.integers(2)))[2:4]):
+            break
+    random_lengths.append(n)
+
+fig, ax = plt.subplots(1, 3, figsize=(13, 3.4))
+hist = model.history_
+ax[0].plot([h.iteration for h in hist], [100 * h.changed for h in hist], "o-")
+ax[0].set(title="greedy actions changed per iteration", xlabel="iteration", ylabel="%")
+ax[1].bar(np.arange(10) - 0.2, result["lengths"], 0.4, label="LSPI + Fourier")
+ax[1].bar(np.arange(10) + 0.2, random_lengths, 0.4, label="random actions")
+ax[1].set(title="CartPole-v1 test episodes", xlabel="episode", ylabel="steps")
+ax[1].legend()
+ax[2].plot(trace[:, 2], label="pole angle θ (rad)")
+ax[2].plot(trace[:, 0] / 10, label="cart position x / 10")
+ax[2].set(title="one test episode", xlabel="step")
+ax[2].legend()
+fig.tight_layout()
+plt.show()
+"""),
+    ("code", r"""
+assert np.median(balance["lengths"]) == 200          # thesis Cart-Pole: random actions last ~23 steps
+assert np.mean(np.array(result["lengths"]) == 500) >= 0.8   # CartPole-v1 balanced 500 steps in most episodes
+assert max(random_lengths) < 100
+print("all checks passed")
+"""),
+]
+
 NOTEBOOKS = {
     "01_lqr_exact_basis.ipynb": NB01,
     "02_regularization.ipynb": NB02,
     "03_cartpole.ipynb": NB03,
     "04_solvers.ipynb": NB04,
+    "05_your_data.ipynb": NB05,
 }
 
 

@@ -23,7 +23,8 @@ pytest.importorskip("ipykernel")
 
 NB_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(p.name for p in NB_DIR.glob("*.ipynb"))
-EXPECTED = ["01_lqr_exact_basis.ipynb", "02_regularization.ipynb", "03_cartpole.ipynb", "04_solvers.ipynb"]
+EXPECTED = ["01_lqr_exact_basis.ipynb", "02_regularization.ipynb", "03_cartpole.ipynb", "04_solvers.ipynb",
+            "05_your_data.ipynb"]
 KERNEL = "cvxlspi-test-python"
 
 # Single-threaded BLAS in the kernel: on a loaded 2-core machine multi-threaded OpenBLAS makes

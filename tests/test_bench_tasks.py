@@ -1,0 +1,62 @@
+"""cvxlspi bench tasks: exploratory batches on gymnasium's classic control tasks, LSPI, roll-outs."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from cvxlspi.bench_tasks import TASKS, explore, main, run_task
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_explore_batches_follow_the_protocol(name):
+    protocol = dataclasses.replace(TASKS[name], n_samples=300)
+    batch = explore(protocol, seed=0)
+    assert len(batch) == 300 and batch.discrete
+    # a segment ends by the task's termination or by the horizon (truncated, bootstrapped)
+    ends = batch.terminated | batch.truncated
+    assert not (batch.terminated & batch.truncated).any()
+    if protocol.horizon == 1:
+        assert ends.all()
+    else:
+        assert ends.sum() >= 300 // protocol.horizon
+    assert ends[-1]
+    again = explore(protocol, seed=0)
+    np.testing.assert_array_equal(again.states, batch.states)
+
+
+def test_cartpole_exploration_covers_the_track():
+    batch = explore(dataclasses.replace(TASKS["CartPole-v1"], n_samples=2000), seed=1)
+    lo, hi = TASKS["CartPole-v1"].explore_box()
+    assert np.all(batch.states >= lo) and np.all(batch.states <= hi)
+    assert batch.states[:, 0].min() < -2.0 and batch.states[:, 0].max() > 2.0
+    assert np.all(batch.rewards == 1.0)  # CartPole-v1's own reward
+
+
+def test_mountaincar_is_learned_and_beats_random():
+    res = run_task(TASKS["MountainCar-v0"], quick=True)
+    ours, rand, mush = res["results"]
+    assert ours["success_rate"] >= 0.8 and rand["success_rate"] == 0.0
+    assert ours["mean_return"] > rand["mean_return"] + 50
+    assert res["protocol"]["gamma"] == 0.99 and "Fourier(order=7" in res["protocol"]["features"]
+    assert mush["method"] == "MushroomRL LSPI"
+
+
+def test_main_prints_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["--quick", "--tasks", "MountainCar-v0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "MountainCar-v0" in text and "uniformly random actions" in text
+    data = json.loads(out.read_text())
+    assert data["tasks"][0]["task"] == "MountainCar-v0" and data["tasks"][0]["n_transitions"] == 30000
+    with pytest.raises(SystemExit):
+        main(["--tasks", "Pong-v5"])
+
+
+@pytest.mark.slow
+def test_every_standard_task_reaches_its_target():
+    for name, protocol in TASKS.items():
+        ours, rand, _ = run_task(protocol)["results"]
+        assert ours["success_rate"] >= 0.8, (name, ours)
+        assert ours["mean_return"] > rand["mean_return"], (name, ours, rand)
