@@ -198,6 +198,26 @@ class State:
         self._cols = (key, AS)
         return AS
 
+    def certify_on_gram(self, w, stage: str) -> bool:
+        """Certify ``w`` by its Gram gap alone, when that is reliable; True if certified.
+
+        Reliable means: the gap is ≤ 0.1·tol·F and the residual is not small against ``b``
+        (η ≥ 1e-4·bᵀb), so that the Gram's cancellation in η (about eps·bᵀb) moves the gap by
+        far less than tol·F; otherwise the caller certifies on ``A``. This saves the two
+        products with ``A`` of :meth:`consider`; :func:`solvers.solve` recomputes the
+        certificate on ``A`` in any case.
+        """
+        zeta, eta = self.zeta_eta(w)
+        if self._G is not None and not eta >= 1e-4 * self.bb:
+            return False
+        gap, F = gram_gap(eta, zeta, w, self.lam, 0.0, self.sqrt, np.arange(self.p), self.p)
+        if np.any(self.free) or not gap <= 0.1 * self.tol * F:
+            return False
+        self.history.append(dict(stage=stage, objective=F, gram_gap=gap))
+        self.log(f"{stage}: objective {F:.14g}, Gram gap {gap:.3e} (need <= {0.1 * self.tol * F:.3e})")
+        self.best = (F, w.copy(), None, gap, stage)
+        return True
+
     def consider(self, w, duals, stage: str) -> bool:
         """Certify ``w`` on ``A`` (the certificate of :func:`solvers.certificate`, with each
         offered dual point); remember the best point. True if certified optimal."""
@@ -439,7 +459,7 @@ def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
     """Support finish from ``st.w``; certify it; keep it as the iterate if it is no worse."""
     if st.sqrt and st.mu == 0.0:
         cand = gram_finish(st)
-        if cand is not None and st.consider(cand, None, stage):
+        if cand is not None and (st.certify_on_gram(cand, stage) or st.consider(cand, None, stage)):
             st.w = cand
             return True
     fin = support_finish(st, u_mu)
@@ -540,7 +560,7 @@ def active_set(st: State, budget: int) -> bool:
         top = top[viol[top] > 0]
         if top.size == 0:
             st.w = w
-            return _finish_and_consider(st, "active-set")
+            return st.certify_on_gram(w, "active-set") or _finish_and_consider(st, "active-set")
         top = top[np.argsort(-viol[top])]
         added = False
         n_new = 0
