@@ -1,7 +1,7 @@
 """Solver benchmark: Gram floor, ``cd``, Clarabel (stated / compressed), OSQP, closed form, skglm.
 
 Run ``python -m solvers.bench [--quick] [--out FILE.json]``. Everything is measured side
-by side in one run on Laplace-basis designs like the thesis' (ERRATA items 16–17):
+by side in one run on Laplace-basis designs like the thesis' (docs/errata.md, items 16–17):
 
 * ``lqr-2000x401``: 1-D LQR samples, z = [s, a], 20² Laplace sines + constant (401),
   A = Φ(s, a) − γΦ(s', π(s')), b = −(s² + a²) (BRPI form), γ = 0.99;
@@ -9,6 +9,18 @@ by side in one run on Laplace-basis designs like the thesis' (ERRATA items 16–
   if gymnasium is missing), inputs [θ, θ̇], 2 actions × (20² + 1) = 802 features,
   A = Φ − γΦ'(non-terminal), b = rewards, γ = 0.95;
 * a scaling series p ≈ 100 … 1600 with n = 5p (CartPole-type design, M = 7 … 28).
+
+Then the tables of the targets (printed next to the figure reached, in the JSON under
+``figures`` and ``targets``):
+
+* ``in_loop``: policy-iteration sequences (BRPI, weighted sqrt-LASSO; Cart-Pole and LQR
+  Laplace designs, each step warm-started from the previous one as the loop does, and
+  cold), per step cd/Gram, with any ``--sequence FILE.npz`` captured from a real run first;
+* ``zero_residual``: square and wide systems with ``b ∈ range(A)``, cd vs compressed Clarabel;
+* ``paths``: a 20-point Lasso path against one solve, and the p ≫ n path, both against
+  skglm when it is installed;
+* ``cold_start``: seconds to the first solve in a new interpreter, with an empty and with
+  a filled numba cache.
 
 Times are wall-clock seconds of the whole :func:`solvers.solve` call on a *fresh* problem
 (so the Gram matrix — formed once and cached by the problem — is included in ``cd``'s
@@ -38,7 +50,7 @@ __all__ = ["run", "main", "laplace_features", "cartpole_design", "lqr_design"]
 
 # -- designs ------------------------------------------------------------------------------
 def laplace_features(X: np.ndarray, M: int, bounds: np.ndarray, constant: bool = True) -> np.ndarray:
-    """Laplace eigenfunctions on a box (Solin & Särkkä; ERRATA item 16), product over all dims.
+    """Laplace eigenfunctions on a box (Solin & Särkkä; docs/errata.md, item 16), product over all dims.
 
     φ_k(x) = Π_j L_j^(−1/2) sin(π k_j (x_j + L_j)/(2 L_j)), k_j = 1..M, plus a constant.
     """
@@ -307,6 +319,10 @@ def cold_start() -> dict:
         "print(time.perf_counter() - t0)\n"
     )
     out = {}
+    # the same interpreter importing numpy and scipy.linalg only: the floor on this machine now
+    base = "import time; t0 = time.perf_counter()\nimport numpy, scipy.linalg\nprint(time.perf_counter() - t0)\n"
+    res = subprocess.run([sys.executable, "-c", base], capture_output=True, text=True, check=True)
+    out["baseline_numpy_scipy_import_s"] = float(res.stdout.strip().splitlines()[-1])
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         for strategy in ("auto", "plain"):
@@ -317,7 +333,8 @@ def cold_start() -> dict:
     print(f"\ncold start (seconds to the first solve in a new process): active set {out['auto_fresh_s']:.2f} fresh / "
           f"{out['auto_cached_s']:.2f} cached; compiled kernel {out['plain_fresh_s']:.2f} fresh (target <= "
           f"{TARGETS['cold_first_solve_s']}) / {out['plain_cached_s']:.2f} cached (target <= "
-          f"{TARGETS['warm_process_first_solve_s']})", flush=True)
+          f"{TARGETS['warm_process_first_solve_s']}); import numpy + scipy.linalg alone: "
+          f"{out['baseline_numpy_scipy_import_s']:.2f}", flush=True)
     return out
 
 
