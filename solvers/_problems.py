@@ -14,6 +14,7 @@ from numbers import Real
 
 import numpy as np
 
+from ._validation import as_real_array
 from ._model import KINDS, Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
 
 __all__ = [
@@ -29,12 +30,7 @@ __all__ = [
 
 
 def _as_matrix(A, name: str = "A") -> np.ndarray:
-    if isinstance(A, (str, bytes)) or A is None:
-        raise TypeError(f"{name} must be a 2-D array of real numbers, got {type(A).__name__}")
-    try:
-        arr = np.array(A, dtype=np.float64, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a 2-D array of real numbers, got {type(A).__name__}") from exc
+    arr = as_real_array(A, name, "a 2-D array")
     if arr.ndim != 2:
         raise ValueError(f"{name} must be 2-D of shape (n, p), got an array with shape {arr.shape}")
     if arr.shape[0] == 0 or arr.shape[1] == 0:
@@ -47,12 +43,7 @@ def _as_matrix(A, name: str = "A") -> np.ndarray:
 
 
 def _as_vector(b, length: int, name: str, what: str) -> np.ndarray:
-    if isinstance(b, (str, bytes)) or b is None:
-        raise TypeError(f"{name} must be a 1-D array of real numbers, got {type(b).__name__}")
-    try:
-        arr = np.array(b, dtype=np.float64, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a 1-D array of real numbers, got {type(b).__name__}") from exc
+    arr = as_real_array(b, name, "a 1-D array")
     if arr.ndim != 1:
         raise ValueError(f"{name} must be 1-D of length {length} ({what}), got an array with shape {arr.shape}")
     if arr.shape[0] != length:
@@ -197,10 +188,8 @@ class Problem:
         return self.b - self.A @ self._check_w(w)
 
     def _check_w(self, w, name: str = "w") -> np.ndarray:
-        try:
-            w = np.asarray(w, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise TypeError(f"{name} must be a 1-D array of length {self.p}, got {type(w).__name__}") from exc
+        if not (isinstance(w, np.ndarray) and w.dtype == np.float64):
+            w = as_real_array(w, name, f"a 1-D array of length {self.p}")
         if w.shape != (self.p,):
             raise ValueError(f"{name} must have shape ({self.p},) (the number of columns of A), got shape {w.shape}")
         if not np.all(np.isfinite(w)):

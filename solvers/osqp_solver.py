@@ -28,6 +28,7 @@ from ._exceptions import ConvergenceWarning, SolverError
 from ._model import Kind
 from ._problems import Problem
 from ._solution import Solution, Status
+from ._validation import check_options
 
 __all__ = ["OSQPSolver"]
 
@@ -37,6 +38,11 @@ _STATUS = {
     "maximum iterations reached": Status.MAX_ITER,
     "run time limit reached": Status.MAX_ITER,
 }
+
+
+def _raw(exc: Exception) -> str:
+    """The backend's raw status of an exception: its code/args as text."""
+    return f"{type(exc).__name__}: {exc}"
 
 
 class OSQPSolver(BaseSolver):
@@ -82,8 +88,30 @@ class OSQPSolver(BaseSolver):
         "verbose": False,
     }
 
+    #: Bounds of the numeric and boolean settings (checked by name before OSQP sees them).
+    SPEC: dict[str, tuple] = {
+        "eps_abs": ("float", (">=", 0.0), None),
+        "eps_rel": ("float", (">=", 0.0), None),
+        "eps_prim_inf": ("float", (">", 0.0), None),
+        "eps_dual_inf": ("float", (">", 0.0), None),
+        "rho": ("float", (">", 0.0), None),
+        "sigma": ("float", (">", 0.0), None),
+        "alpha": ("float", (">", 0.0), ("<", 2.0)),
+        "delta": ("float", (">", 0.0), None),
+        "time_limit": ("float", (">=", 0.0), ("<=", float("inf"))),
+        "max_iter": ("int", (">=", 1), None),
+        "polish_refine_iter": ("int", (">=", 0), None),
+        "scaling": ("int", (">=", 0), None),
+        "check_termination": ("int", (">=", 0), None),
+        "polishing": ("bool", None, None),
+        "verbose": ("bool", None, None),
+        "warm_starting": ("bool", None, None),
+        "scaled_termination": ("bool", None, None),
+    }
+
     def __init__(self, **settings: Any):
         self.settings = {**self.DEFAULTS, **settings}
+        check_options(self.name, self.settings, self.SPEC)
 
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
         import osqp
@@ -91,6 +119,7 @@ class OSQPSolver(BaseSolver):
         if not self.supports(problem):
             raise ValueError(f"osqp supports {sorted(self.kinds)}, got a {problem.kind!r} problem")
         settings = {**self.settings, **options}
+        check_options(self.name, settings, self.SPEC)
         t0 = time.perf_counter()
         g = problem.gram
         p = problem.p
@@ -120,10 +149,15 @@ class OSQPSolver(BaseSolver):
             solver.setup(P, q, Acon, lo, hi, **settings)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"OSQP rejected the settings {sorted(settings)}: {exc}") from exc
-        if warm_start is not None:
-            v0 = np.asarray(warm_start, dtype=np.float64) / d
-            solver.warm_start(x=np.concatenate([v0, np.abs(v0)]) if l1 else v0)
-        res = solver.solve(raise_error=False)
+        except Exception as exc:  # osqp.OSQPException carries OSQP's integer error code
+            raise SolverError(f"OSQP setup failed: {exc!r}", solver=self.name, raw_status=_raw(exc)) from exc
+        try:
+            if warm_start is not None:
+                v0 = np.asarray(warm_start, dtype=np.float64) / d
+                solver.warm_start(x=np.concatenate([v0, np.abs(v0)]) if l1 else v0)
+            res = solver.solve(raise_error=False)
+        except Exception as exc:
+            raise SolverError(f"OSQP failed: {exc!r}", solver=self.name, raw_status=_raw(exc)) from exc
         elapsed = time.perf_counter() - t0
         raw = str(res.info.status)
         status = _STATUS.get(raw)

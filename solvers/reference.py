@@ -30,6 +30,7 @@ at a duality gap ε and is then only :math:`O(\sqrt\varepsilon)` accurate in ``w
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from typing import Any
@@ -44,6 +45,7 @@ from ._polish import polish as _polish
 from ._model import KINDS
 from ._problems import Problem, _ModelProblem
 from ._solution import Solution, Status
+from ._validation import check_options
 
 __all__ = ["CvxpySolver", "ClarabelSolver", "CLARABEL_TIGHT", "CVXPY_TOL"]
 
@@ -298,6 +300,18 @@ class ClarabelSolver(BaseSolver):
         bad = sorted(k for k in settings if not hasattr(known, k))
         if bad:
             raise ValueError(f"unknown Clarabel settings {bad}; valid names are the attributes of clarabel.DefaultSettings()")
+        spec = {}
+        for key in settings:
+            default = getattr(known, key)
+            if isinstance(default, bool):
+                spec[key] = ("bool", None, None)
+            elif isinstance(default, int):
+                spec[key] = ("int", (">=", 1 if key == "max_iter" else 0), ("<=", 2**32 - 1))
+            elif isinstance(default, float):
+                hi = ("<=", math.inf) if key == "time_limit" else None
+                lo = (">", 0.0) if key.startswith(("tol_", "reduced_tol_")) or key == "time_limit" else (">=", 0.0)
+                spec[key] = ("float", lo, hi)
+        check_options("clarabel", settings, spec)
 
     # -- public -------------------------------------------------------------------------
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
@@ -447,7 +461,10 @@ class ClarabelSolver(BaseSolver):
         cs = clarabel.DefaultSettings()
         cs.verbose = False
         for key, val in settings.items():
-            setattr(cs, key, val)
+            try:
+                setattr(cs, key, val)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise ValueError(f"[clarabel] option {key} was rejected by Clarabel: {exc}; got {val!r}") from exc
         try:
             res = clarabel.DefaultSolver(sp.triu(P, format="csc"), q, Acon, bcon, cones, cs).solve()
         except Exception as exc:  # Clarabel raises plain exceptions on bad data

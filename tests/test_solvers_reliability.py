@@ -280,3 +280,73 @@ def test_issue_magnitude_cases_are_never_optimal_and_wrong(problem):
         assert sol.objective == pytest.approx(f_expected, rel=1e-6), name
         if sol.status is solvers.Status.OPTIMAL:
             assert sol.gap <= sol.info["tol"] * sol.info["certificate_scale"]
+
+
+# -- inputs and options -----------------------------------------------------------------------
+
+_BAD_ARRAYS = {
+    "complex": lambda x: x + 1j,
+    "numeric strings": lambda x: x.astype(str),
+    "datetime64": lambda x: np.zeros(x.shape, dtype="datetime64[s]"),
+    "object": lambda x: x.astype(object),
+}
+
+
+@pytest.mark.parametrize("how", list(_BAD_ARRAYS))
+def test_non_real_arrays_are_refused_by_name(how):
+    bad = _BAD_ARRAYS[how]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no ComplexWarning passes through: a TypeError comes first
+        with pytest.raises(TypeError, match=r"^A must be a 2-D array of real numbers, got an array of dtype"):
+            solvers.Lasso(bad(A), B, lam=1.0)
+        with pytest.raises(TypeError, match=r"^b must be a 1-D array of real numbers, got an array of dtype"):
+            solvers.Lasso(A, bad(B), lam=1.0)
+        with pytest.raises(TypeError, match=r"^weights must be a 1-D array of real numbers"):
+            solvers.WeightedSqrtLasso(A, B, weights=bad(np.ones(6)))
+        with pytest.raises(TypeError, match=r"^warm_start must be a 1-D array of length 6 of real numbers"):
+            solvers.solve(PROBLEMS[2], "clarabel", warm_start=bad(np.ones(6)))
+        with pytest.raises(TypeError, match=r"^w must be a 1-D array of length 6 of real numbers"):
+            PROBLEMS[2].objective(bad(np.ones(6)))
+
+
+def test_real_array_likes_are_still_accepted():
+    p = solvers.Lasso(A.tolist(), list(B), lam=1.0)
+    assert p.A.dtype == np.float64
+    assert solvers.LeastSquares(A.astype(np.float32), B.astype(int)).b.dtype == np.float64
+
+
+@pytest.mark.parametrize(
+    "name,opts,pattern",
+    [
+        ("clarabel", {"max_iter": -5}, r"\[clarabel\] option max_iter must be an int >= 1 and <= 4294967295, got -5"),
+        ("clarabel", {"tol_gap_abs": -1}, r"\[clarabel\] option tol_gap_abs must be a finite float > 0, got -1"),
+        ("clarabel", {"tol_feas": float("nan")}, r"\[clarabel\] option tol_feas must be a finite float > 0, got nan"),
+        ("osqp", {"eps_abs": -1.0}, r"\[osqp\] option eps_abs must be a finite float >= 0, got -1.0"),
+        ("osqp", {"eps_rel": float("nan")}, r"\[osqp\] option eps_rel must be a finite float >= 0, got nan"),
+        ("osqp", {"alpha": 2.5}, r"\[osqp\] option alpha must be a finite float > 0 and < 2, got 2.5"),
+    ],
+)
+def test_solver_options_are_validated_by_name(name, opts, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        solvers.solve(PROBLEMS[2], name, **opts)
+
+
+def test_option_types_are_validated():
+    with pytest.raises(TypeError, match=r"\[clarabel\] option verbose must be a bool, got int 1"):
+        solvers.solve(PROBLEMS[2], "clarabel", verbose=1)
+    with pytest.raises(TypeError, match=r"\[osqp\] option max_iter must be an int >= 1, got float 10.5"):
+        solvers.solve(PROBLEMS[2], "osqp", max_iter=10.5)
+    with pytest.raises(ValueError, match=r"\[osqp\] option eps_abs"):
+        solvers.osqp_solver.OSQPSolver(eps_abs=-1)
+
+
+def test_backend_exceptions_become_solver_errors(monkeypatch):
+    import osqp
+
+    def boom(self, *args, **kwargs):
+        raise osqp.OSQPException(4)
+
+    monkeypatch.setattr(osqp.OSQP, "setup", boom)
+    with pytest.raises(solvers.SolverError, match=r"\[osqp\] OSQP setup failed.*backend status: 'OSQPException: 4'") as info:
+        solvers.solve(PROBLEMS[2], "osqp")
+    assert info.value.solver == "osqp" and info.value.raw_status == "OSQPException: 4"
