@@ -32,16 +32,15 @@ def certificate_scale(problem: Problem, objective: float) -> float:
 
     * duality gaps: ``S = max(objective(w), 1e-300)``, so ``tol`` is a *relative*
       duality gap and ``optimal`` implies :math:`f(w) - f^\star \le \mathrm{tol}\cdot f(w)`;
-    * KKT residuals (least squares, all weights zero): the largest value the gradient
-      of the loss can take at the scale of the data, ``2·maxᵢ‖aᵢ‖·‖b‖`` for the squared
-      loss and ``maxᵢ‖aᵢ‖`` for the norm (whose gradient ``Aᵀr/‖r‖`` has unit-free ``r``).
+    * KKT residuals (least squares, all weights zero), column-normalized: ``2‖b‖`` for
+      the squared loss (``maxᵢ 2|aᵢᵀr|/‖aᵢ‖ ≤ tol·2‖b‖``: the residual is orthogonal to
+      every column to relative accuracy ``tol``) and 1 for the norm.
     """
     if has_duality_gap(problem):
         return max(float(objective), _TINY)
-    amax = float(np.max(np.linalg.norm(problem.A, axis=0)))
     if problem.loss.degree == 1:
-        return max(amax, _TINY)
-    return max(2.0 * amax * float(np.linalg.norm(problem.b)), _TINY)
+        return 1.0
+    return max(2.0 * float(np.linalg.norm(problem.b)), _TINY)
 
 
 def _project_out(A_Z: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -117,9 +116,10 @@ def certificate(problem: Problem, w, dual=None, *, refine: bool = False) -> floa
         All the duality gaps are the one gap :math:`P(w) - D(u)` of :mod:`solvers._model`
         (:math:`D(u) = b^\top u - L^*(u) - R^*(A^\top u)`) at the best of the candidates.
 
-        * ``least-squares`` (and every kind with all weights 0): the KKT residual
-          :math:`\|\nabla_w \mathrm{loss}\|_\infty` — ``‖2Aᵀr‖∞`` for squared losses,
-          ``‖Aᵀr‖∞/‖r‖`` for the unsquared norm.
+        * ``least-squares`` (and every kind with all weights 0): the column-normalized
+          KKT residual :math:`\max_i |\partial_i \mathrm{loss}| / \|a_i\|` —
+          ``maxᵢ 2|aᵢᵀr|/‖aᵢ‖`` for squared losses, ``maxᵢ |aᵢᵀr|/(‖aᵢ‖‖r‖)`` for the
+          unsquared norm (zero columns skipped): invariant to column scaling.
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a solvers.Problem, got {type(problem).__name__}")
@@ -182,7 +182,7 @@ def evaluate(problem: Problem, w, dual=None, *, refine: bool = False) -> tuple[f
     r = b - A @ w
     primal = loss.value(r) + pen.value(w)
     if not pen.has_gap:
-        return primal, loss.kkt(A.T @ r, r)
+        return primal, loss.kkt(A.T @ r, r, np.linalg.norm(A, axis=0))
     candidates = [loss.dual_from_residual(r)]
     if dual is not None:
         cand = np.asarray(dual, dtype=np.float64)

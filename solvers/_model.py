@@ -98,8 +98,12 @@ class Loss:
         """Dual point ``v + (part along e)``; ``v`` in range(A_S), ``e = (I − P_S) b`` (see the certificate)."""
         raise NotImplementedError
 
-    def kkt(self, Atr: np.ndarray, r: np.ndarray) -> float:
-        """``‖∇_w L‖∞`` from ``Aᵀr`` and ``r`` (the certificate when there is no duality gap)."""
+    def kkt(self, Atr: np.ndarray, r: np.ndarray, norms: np.ndarray) -> float:
+        """``maxᵢ |∂L/∂wᵢ| / ‖aᵢ‖`` from ``Aᵀr``, ``r`` and the column norms (zero columns skipped).
+
+        The certificate when there is no duality gap; dividing by ``‖aᵢ‖`` makes it
+        invariant to column scaling (a column scaled by 1e-8 weighs as much as any other).
+        """
         raise NotImplementedError
 
     def cvxpy(self, r, epigraph: bool = False):
@@ -144,8 +148,9 @@ class SquaredLoss(Loss):
     def complete_dual(self, v, e):
         return v + 2.0 * e
 
-    def kkt(self, Atr, r):
-        return float(2.0 * np.max(np.abs(Atr))) if Atr.size else 0.0
+    def kkt(self, Atr, r, norms):
+        pos = norms > 0
+        return float(2.0 * np.max(np.abs(Atr[pos]) / norms[pos])) if np.any(pos) else 0.0
 
     def cvxpy(self, r, epigraph=False):
         import cvxpy as cp
@@ -185,9 +190,10 @@ class NormLoss(Loss):
         ne = float(np.linalg.norm(e))
         return v + (math.sqrt(max(1.0 - float(v @ v), 0.0)) / ne) * e if ne > 0 else v
 
-    def kkt(self, Atr, r):
+    def kkt(self, Atr, r, norms):
         nr = float(np.linalg.norm(r))
-        return float(np.max(np.abs(Atr)) / nr) if nr > 0 and Atr.size else 0.0
+        pos = norms > 0
+        return float(np.max(np.abs(Atr[pos]) / norms[pos]) / nr) if nr > 0 and np.any(pos) else 0.0
 
     def cvxpy(self, r, epigraph=False):
         import cvxpy as cp

@@ -169,8 +169,8 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
     info = {**sol.info, "rescaled": {"A": rs.alpha, "b": rs.beta}}
     if "dual" in info:
         info["dual"] = rs.beta ** (rs.degree - 1) * np.asarray(info["dual"])
-    # a duality gap scales like the objective (β^k), a KKT residual ‖∇_w L‖ like α·β^(k−1)
-    g = rs.f if problem.penalty.has_gap else rs.alpha * rs.beta ** (rs.degree - 1)
+    # a duality gap scales like the objective (β^k), the column-normalized KKT residual like β^(k−1)
+    g = rs.f if problem.penalty.has_gap else rs.beta ** (rs.degree - 1)
     if "certificate_scale" in info:
         info["certificate_scale"] = g * info["certificate_scale"]
     return dataclasses.replace(sol, w=rs.c * sol.w, objective=rs.f * sol.objective, gap=g * sol.gap, info=info)

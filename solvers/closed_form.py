@@ -3,7 +3,9 @@ r"""Closed-form solutions of least squares and ridge regression (registry name `
 Least squares
     :math:`\hat w = A^+ b`, computed by ``scipy.linalg.lstsq`` (LAPACK ``gelsd``, SVD
     based). When ``A`` is rank deficient the minimizers form an affine set and this is
-    its **minimum-norm** element; ``info["rank"]`` reports the numerical rank
+    its **minimum-norm** element (unless that leaves a residual not orthogonal to a
+    column, as when column norms span many orders: the columns are then equilibrated
+    first and the element of minimum norm of ``diag(‖aᵢ‖)·w`` is returned); ``info["rank"]`` reports the numerical rank
     (singular values below ``max(n, p)·eps·σ_max`` count as zero). Square systems
     (LSTD-Q's ``A = Φᵀ(Φ − γΦ')``) are solved by LU instead when LAPACK's reciprocal
     condition estimate exceeds ``√eps`` (then the solution is unique and equal).
@@ -32,6 +34,14 @@ from ._problems import Problem
 from ._solution import Solution, Status
 
 __all__ = ["ClosedFormSolver"]
+
+
+def _gelsd(A: np.ndarray, b: np.ndarray):
+    try:
+        w, _, rank, _ = scipy.linalg.lstsq(A, b, lapack_driver="gelsd", check_finite=False)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise SolverError(f"lstsq failed: {exc}", solver="closed-form", raw_status="lstsq-failed") from exc
+    return np.asarray(w, dtype=np.float64), int(rank)
 
 
 class ClosedFormSolver(BaseSolver):
@@ -104,11 +114,21 @@ class ClosedFormSolver(BaseSolver):
 
     @staticmethod
     def _lstsq(problem: Problem):
-        try:
-            w, _, rank, _ = scipy.linalg.lstsq(problem.A, problem.b, lapack_driver="gelsd", check_finite=False)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise SolverError(f"lstsq failed: {exc}", solver="closed-form", raw_status="lstsq-failed") from exc
-        return np.asarray(w, dtype=np.float64), int(rank)
+        A, b = problem.A, problem.b
+        w, rank = _gelsd(A, b)
+        norms = np.linalg.norm(A, axis=0)
+        r = b - A @ w
+        pos = norms > 0
+        kkt = float(np.max(np.abs(A.T @ r)[pos] / norms[pos])) if np.any(pos) else 0.0
+        if kkt > 1e-12 * float(np.linalg.norm(b)):
+            # gelsd's rank cut-off is relative to σ_max: with columns over many orders of
+            # magnitude it discards small columns that are not round-off. Columns
+            # equilibrated (w = D v, D powers of two: exact) put each on its own scale;
+            # that solution has the minimum norm of D⁻¹w instead of w.
+            d = np.where(pos, 2.0 ** -np.round(np.log2(np.where(pos, norms, 1.0))), 1.0)
+            v, rank = _gelsd(A * d, b)
+            w = d * v
+        return w, rank
 
     @staticmethod
     def _ridge(problem: Problem, lam: float):

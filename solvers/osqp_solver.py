@@ -2,7 +2,9 @@ r"""OSQP for the QP kinds (registry name ``"osqp"``): least squares, ridge, lass
 
 The QP is stated on the Gram matrix (``G = AᵀA``, ``Atb = Aᵀb`` from
 :attr:`Problem.gram`), after an exact diagonal column scaling ``w = D v`` with
-``D = diag(1/‖aᵢ‖)`` (zero columns keep ``dᵢ = 1``) so that ``DGD`` has a unit diagonal:
+``D = diag(1/‖aᵢ‖)`` (zero columns keep ``dᵢ = 1``) so that ``DGD`` has a unit diagonal,
+and ``b`` scaled to unit norm by a power of two ``β`` (``w = β D v``; the weights become
+``λᵢdᵢ/β``), without which OSQP's own scaling fails when ``‖b‖`` is many orders from 1:
 
 .. math::
 
@@ -125,12 +127,16 @@ class OSQPSolver(BaseSolver):
         p = problem.p
         norms = np.sqrt(np.maximum(np.diag(g.G), 0.0))
         d = np.where(norms > 0, 1.0 / np.where(norms > 0, norms, 1.0), 1.0)
+        # b scaled to unit norm too (a power of two: exact), w = β·D·v: OSQP's own scaling
+        # fails ("problem non convex") when q = −2DAᵀb is many orders above P
+        nb = float(np.sqrt(g.bb))
+        beta = float(2.0 ** round(np.log2(nb))) if nb > 0 else 1.0
         pen = problem.penalty
-        lam = pen.l1 * d
+        lam = pen.l1 * d / beta
         l1 = bool(np.any(lam > 0))
         H = 2.0 * (d[:, None] * g.G * d[None, :])
         H[np.diag_indices(p)] += 2.0 * pen.ridge * d**2
-        q_v = -2.0 * d * g.Atb
+        q_v = -2.0 * d * g.Atb / beta
         if l1:
             P = sp.block_diag([sp.triu(sp.csc_matrix(H)), sp.csc_matrix((p, p))], format="csc")
             q = np.concatenate([q_v, lam])
@@ -153,7 +159,7 @@ class OSQPSolver(BaseSolver):
             raise SolverError(f"OSQP setup failed: {exc!r}", solver=self.name, raw_status=_raw(exc)) from exc
         try:
             if warm_start is not None:
-                v0 = np.asarray(warm_start, dtype=np.float64) / d
+                v0 = np.asarray(warm_start, dtype=np.float64) / (beta * d)
                 solver.warm_start(x=np.concatenate([v0, np.abs(v0)]) if l1 else v0)
             res = solver.solve(raise_error=False)
         except Exception as exc:
@@ -171,7 +177,7 @@ class OSQPSolver(BaseSolver):
                 ConvergenceWarning,
                 stacklevel=3,
             )
-        w = d * x[:p]
+        w = beta * d * x[:p]
         return Solution(
             w=w,
             objective=problem.objective(w),

@@ -33,7 +33,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._certificate import certificate
+from ._certificate import certificate, certificate_scale
 from ._exceptions import ConvergenceWarning, SolverError
 from ._model import KINDS  # re-exported: the one vocabulary of problem kinds
 from ._problems import Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
@@ -292,11 +292,10 @@ def unique_optimum(problem: Problem, ref: Solution | None = None) -> bool:
 
 
 def _gap_scale(problem: Problem) -> float:
-    """Scale of the certificate: ``f(0)`` for duality gaps, ``‖∇loss(0)‖∞`` for KKT residuals."""
+    """Scale of the certificate: ``f(0)`` for duality gaps, :func:`solvers.certificate_scale` for KKT residuals."""
     if problem.penalty.has_gap:
         return max(_f0(problem), 1e-300)
-    corr = float(np.max(np.abs(problem.A.T @ problem.b)))
-    return max(corr / float(np.linalg.norm(problem.b)) if problem.sqrt_loss else 2.0 * corr, 1e-300)
+    return certificate_scale(problem, 0.0)
 
 
 # --------------------------------------------------------------------------------------

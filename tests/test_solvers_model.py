@@ -74,8 +74,9 @@ def test_one_gap_equals_the_closed_forms():
     th = 2 * r
     gap = r @ r + lam * w @ w - (B @ th - th @ th / 4 - (A.T @ th) @ (A.T @ th) / (4 * lam))
     assert solvers.certificate(solvers.Ridge(A, B, lam=lam), w) == pytest.approx(gap, rel=1e-12)
-    # least squares: KKT residual
-    assert solvers.certificate(solvers.LeastSquares(A, B), w) == pytest.approx(np.max(np.abs(2 * A.T @ r)), rel=1e-14)
+    # least squares: the column-normalized KKT residual
+    kkt = np.max(np.abs(2 * A.T @ r) / np.linalg.norm(A, axis=0))
+    assert solvers.certificate(solvers.LeastSquares(A, B), w) == pytest.approx(kkt, rel=1e-14)
 
 
 @pytest.mark.parametrize("make", [
