@@ -107,7 +107,7 @@ def certificate(problem: Problem, w, dual=None, *, refine: bool = False) -> floa
     float
         * ``sqrt-lasso``, ``wsqrt-lasso`` (some weight > 0): the duality gap
           :math:`\|r\| + \sum_i\lambda_i|w_i| - b^\top u` with ``u`` from
-          :func:`dual_point` (ERRATA item 15). It is an upper bound on the
+          :func:`dual_point` (docs/errata.md item 15). It is an upper bound on the
           suboptimality of ``w``; when ``r = 0`` the scaled point is ``u = 0`` and the
           bound is the whole penalty (honest, but loose).
         * ``lasso`` (some weight > 0): the duality gap :math:`P(w) - (b^\top\theta - \|\theta\|^2/4)`.

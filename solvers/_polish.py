@@ -2,8 +2,8 @@
 
 Interior-point methods stop at a duality gap ε; where the optimum is smooth in the
 active coordinates the objective grows quadratically away from it, so the iterate is
-only :math:`O(\\sqrt{\\varepsilon})` accurate in ``w`` (measured on the ERRATA fixed
-instance: gap 1e-10 ⇒ ``w`` off by 1.5e-5). Polishing guesses the active set and the
+only :math:`O(\\sqrt{\\varepsilon})` accurate in ``w`` (measured on the fixed instance
+of docs/errata.md: gap 1e-10 ⇒ ``w`` off by 1.5e-5). Polishing guesses the active set and the
 signs from the iterate, solves the reduced *smooth* problem by (a few steps of) Newton's
 method, and keeps the result only if it is verifiably better: sign-consistent, an
 objective no higher, and a strictly smaller :func:`~solvers.certificate` (or a strictly

@@ -81,7 +81,7 @@ def spice_weights(A) -> np.ndarray:
 
     Notes
     -----
-    n is the number of **rows** (ERRATA item 8, Algorithm 1 line 2). The weighted
+    n is the number of **rows** (docs/errata.md item 8, Algorithm 1 line 2). The weighted
     problem is then invariant to column scaling: ``A → A·diag(s)`` gives ``w → w/s``.
     """
     A = np.asarray(A, dtype=np.float64)
@@ -267,7 +267,7 @@ class _UniformL1(_ScalarPenalty):
 
 @dataclass(frozen=True, eq=False, repr=False)
 class Ridge(_ScalarPenalty):
-    r"""Ridge regression (thesis eq. 4.4–4.5, with the sign of ERRATA item 6).
+    r"""Ridge regression (thesis eq. 4.4–4.5, with the sign of docs/errata.md item 6).
 
     .. math:: \min_w \; \|b - A w\|_2^2 + \lambda \|w\|_2^2,
               \qquad \hat w = (A^\top A + \lambda I)^{-1} A^\top b
@@ -291,7 +291,7 @@ class Lasso(_UniformL1):
 
 @dataclass(frozen=True, eq=False, repr=False)
 class SqrtLasso(_UniformL1):
-    r"""Square-root LASSO (thesis eq. 4.7, ERRATA item 7).
+    r"""Square-root LASSO (thesis eq. 4.7, docs/errata.md item 7).
 
     .. math:: \min_w \; \|b - A w\|_2 + \lambda \|w\|_1
     """
@@ -302,7 +302,7 @@ class SqrtLasso(_UniformL1):
 
 @dataclass(frozen=True, eq=False, repr=False)
 class WeightedSqrtLasso(Problem):
-    r"""Weighted square-root LASSO with SPICE weights (thesis eq. 4.8, ERRATA item 8).
+    r"""Weighted square-root LASSO with SPICE weights (thesis eq. 4.8, docs/errata.md item 8).
 
     .. math:: \min_w \; \|b - A w\|_2 + \sum_i \lambda_i |w_i|,
               \qquad \lambda_i = \|a_i\|_2 / \sqrt{n}

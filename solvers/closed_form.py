@@ -9,7 +9,7 @@ Least squares
     (singular values below ``max(n, p)·eps·σ_max`` count as zero). Square systems
     (LSTD-Q's ``A = Φᵀ(Φ − γΦ')``) are solved by LU instead when LAPACK's reciprocal
     condition estimate exceeds ``√eps`` (then the solution is unique and equal).
-Ridge, λ > 0 (thesis eq. 4.5 with the sign of ERRATA item 6)
+Ridge, λ > 0 (thesis eq. 4.5 with the sign of docs/errata.md item 6)
     :math:`\hat w = (A^\top A + \lambda I)^{-1} A^\top b` by a Cholesky factorization
     of the cached Gram matrix when ``n ≥ p``, and by the equivalent
     :math:`\hat w = A^\top (A A^\top + \lambda I)^{-1} b` when ``n < p`` (an ``n × n``

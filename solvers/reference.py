@@ -21,7 +21,7 @@ cross-validated against. Two exact formulations are offered:
     (``tests/test_solvers_reference.py``) prove both forms give the same optimum.
     It also returns Clarabel's dual point of the loss cone, which certifies optima with a
     zero residual (``b`` in the range of ``A``) where the residual-based dual point of
-    :func:`solvers.certificate` is ``u = 0`` (ERRATA item 15).
+    :func:`solvers.certificate` is ``u = 0`` (docs/errata.md item 15).
 
 Both are followed (``polish=True``, default) by an active-set Newton polish that is kept
 only if it lowers the certificate (see :mod:`solvers._polish`): the interior point stops
@@ -62,7 +62,7 @@ def _check_tol(tol) -> float:
 ALL_KINDS = frozenset(KINDS)
 
 #: Clarabel settings of the reference. 1e-10 is the tightest value at which Clarabel
-#: still reports ``Solved`` on the ERRATA instance (1e-12 ends ``AlmostSolved``).
+#: still reports ``Solved`` on the fixed instance of docs/errata.md (1e-12 ends ``AlmostSolved``).
 CLARABEL_TIGHT: dict[str, Any] = {
     "tol_gap_abs": 1e-10,
     "tol_gap_rel": 1e-10,

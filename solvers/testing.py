@@ -11,7 +11,7 @@ True
 ``tall`` (n > p), ``square`` (n = p, an LSPI-like ``Φᵀ(Φ − γΦ')``), ``wide`` (n < p),
 ``rank-deficient`` (duplicate and dependent columns), ``zero-column``, ``scaled``
 (column norms over 6 orders of magnitude) and ``in-range`` (``b = A w₀``: the
-square-root kinds then have optima with a zero residual, ERRATA item 14)
+square-root kinds then have optima with a zero residual, docs/errata.md item 14)
 
 × a few λ given as fractions of ``λ_max`` (the smallest λ with ``w* = 0``). The
 conditioning of the unscaled designs is bounded (singular values of the

@@ -139,19 +139,19 @@ def test_objective_equals_to_cvxpy_value(make):
 
 
 def test_spice_weights_use_rows():
-    # columns (3, 4, 0) and (0, 0, 2): norms 5 and 2; n = 3 rows (ERRATA item 8)
+    # columns (3, 4, 0) and (0, 0, 2): norms 5 and 2; n = 3 rows (docs/errata.md item 8)
     M = np.array([[3.0, 0.0], [4.0, 0.0], [0.0, 2.0]])
     np.testing.assert_allclose(solvers.spice_weights(M), [5 / np.sqrt(3), 2 / np.sqrt(3)], rtol=1e-15)
     p = solvers.WeightedSqrtLasso(M, np.ones(3))
     np.testing.assert_allclose(p.weights, [5 / np.sqrt(3), 2 / np.sqrt(3)], rtol=1e-15)
     assert p.spice
-    # the ERRATA fixed instance: Λ = [1.0801234497, 1.5811388301, 1.1547005384]
+    # the fixed instance of docs/errata.md: Λ = [1.0801234497, 1.5811388301, 1.1547005384]
     E = np.array([[1, 2, 0], [0, 1, 1], [2, 0, 1], [1, 1, 1], [0, 3, 1], [1, 0, 2]], float)
     np.testing.assert_allclose(solvers.spice_weights(E), [1.0801234497, 1.5811388301, 1.1547005384], atol=1e-10)
 
 
 def test_weighted_sqrt_lasso_column_scaling_invariance():
-    """ERRATA item 8: A → A·diag(s) gives w → w/s and the same optimal value (SPICE weights)."""
+    """docs/errata.md item 8: A → A·diag(s) gives w → w/s and the same optimal value (SPICE weights)."""
     rng = np.random.default_rng(5)
     M = rng.standard_normal((30, 6))
     b = M @ np.array([1.0, 0, 0, -2.0, 0, 0.5]) + 0.3 * rng.standard_normal(30)

@@ -1,6 +1,6 @@
 """The Clarabel reference, closed forms, statuses, the registry and the certificate.
 
-Expected values come from independent routes: the ERRATA "Reference values" (CD and
+Expected values come from independent routes: the "Reference values" of docs/errata.md (CD and
 Clarabel, and re-derived here with mpmath Newton on the KKT system to 1e-15), closed
 forms, and the normal equations.
 """
@@ -15,7 +15,7 @@ from solvers.closed_form import ClosedFormSolver
 from solvers.osqp_solver import OSQPSolver
 from solvers.reference import ClarabelSolver, CvxpySolver
 
-# ERRATA "Reference values": weighted square-root LASSO, fixed instance
+# "Reference values" of docs/errata.md: weighted square-root LASSO, fixed instance
 EA = np.array([[1, 2, 0], [0, 1, 1], [2, 0, 1], [1, 1, 1], [0, 3, 1], [1, 0, 2]], float)
 EB = np.array([3, 1, 4, 1, 5, 9], float)
 W_STAR = np.array([0.2176240605, 0.0025142322, 2.669143944])
@@ -28,7 +28,7 @@ def _quiet_solve(problem, solver, **kw):
         return solvers.solve(problem, solver, **kw)
 
 
-# -- the ERRATA instance --------------------------------------------------------------
+# -- the fixed instance of docs/errata.md --------------------------------------------------------------
 
 
 @pytest.mark.parametrize("formulation", ["compressed", "stated"])
@@ -58,7 +58,7 @@ def test_errata_dual_point_from_clarabel():
     u = sol.info["dual"]
     assert np.linalg.norm(u) <= 1 + 1e-8
     assert np.all(np.abs(EA.T @ u) <= p.weights * (1 + 1e-6))
-    assert EB @ u == pytest.approx(V_STAR, abs=1e-8)  # strong duality (ERRATA item 15)
+    assert EB @ u == pytest.approx(V_STAR, abs=1e-8)  # strong duality (docs/errata.md item 15)
 
 
 @pytest.mark.parametrize(
@@ -142,7 +142,7 @@ def test_clarabel_options_validated():
 
 
 def test_ridge_closed_form_corrected_sign():
-    """ERRATA item 6: ŵ = (AᵀA + λI)⁻¹Aᵀb has zero gradient; the printed (AᵀA − λI)⁻¹Aᵀb does not."""
+    """docs/errata.md item 6: ŵ = (AᵀA + λI)⁻¹Aᵀb has zero gradient; the printed (AᵀA − λI)⁻¹Aᵀb does not."""
     rng = np.random.default_rng(6)
     A, b, lam = rng.standard_normal((40, 6)), rng.standard_normal(40), 3.0
     p = solvers.Ridge(A, b, lam=lam)
@@ -396,7 +396,7 @@ def test_dual_point_is_feasible(p):
 
 
 def test_certificate_zero_residual_needs_the_dual():
-    """b in range(A): the residual-based dual is u = 0 (loose); Clarabel's dual certifies (ERRATA 15)."""
+    """b in range(A): the residual-based dual is u = 0 (loose); Clarabel's dual certifies (docs/errata.md item 15)."""
     rng = np.random.default_rng(2)
     A = rng.standard_normal((30, 8))
     w0 = np.array([1.0, -2.0, 0, 0, 0.5, 0, 0, 3.0])
