@@ -12,6 +12,9 @@ import numbers
 import numpy as np
 
 __all__ = [
+    "as_array",
+    "check_rows",
+    "check_flags",
     "check_choice",
     "check_gamma",
     "check_real",
@@ -167,3 +170,52 @@ def check_matrix(
     if finite:
         check_finite(arr, name)
     return arr
+
+
+def as_array(x, name: str) -> np.ndarray:
+    """``np.asarray`` with a named error for ragged nested sequences and the like."""
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"{name} must be an array, got {type(x).__name__}")
+    try:
+        return np.asarray(x)
+    except (ValueError, TypeError) as exc:  # "setting an array element with a sequence"
+        raise TypeError(
+            f"{name} must be a rectangular array (all rows of the same length), got a ragged "
+            f"{type(x).__name__}"
+        ) from exc
+
+
+def check_rows(x, name: str, n: int | None = None, dim: int | None = None) -> np.ndarray:
+    """``(n, dim)`` finite float64 rows of a batch (1-D means one column); real dtypes only."""
+    arr = as_array(x, name)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise TypeError(f"{name} must be a real-valued array, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must have shape (n, dim) or (n,), got shape {np.shape(x)}")
+    if n is not None and arr.shape[0] != n:
+        raise ValueError(f"{name} must have {n} rows (len(states)), got shape {arr.shape}")
+    if dim is not None and arr.shape[1] != dim:
+        raise ValueError(f"{name} must have shape ({arr.shape[0]}, {dim}), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise ValueError(f"{name} must be finite, got a non-finite value in row {bad}")
+    return arr
+
+
+def check_flags(x, name: str, n: int) -> np.ndarray:
+    """A boolean ``(n,)`` flag array (bools, or integers 0/1); anything else is a ``TypeError``."""
+    arr = as_array(x, name)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got shape {np.shape(x)}")
+    if arr.dtype == np.bool_:
+        return arr.copy()
+    if np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1)):
+        return arr.astype(bool)
+    raise TypeError(f"{name} must be a boolean array, got dtype {arr.dtype}")

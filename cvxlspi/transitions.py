@@ -11,6 +11,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from cvxlspi._validation import as_array, check_flags, check_rows
+
 __all__ = ["Transitions", "collect", "FORMAT_VERSION"]
 
 #: Version of the ``.npz`` layout written by :meth:`Transitions.save`.
@@ -29,53 +31,6 @@ def _readonly(x: np.ndarray) -> np.ndarray:
     x = np.array(x, copy=True)
     x.setflags(write=False)
     return x
-
-
-def _asarray(x, name: str) -> np.ndarray:
-    """``np.asarray`` with a named error for ragged nested sequences and the like."""
-    if isinstance(x, (str, bytes)) or x is None:
-        raise TypeError(f"{name} must be an array, got {type(x).__name__}")
-    try:
-        return np.asarray(x)
-    except (ValueError, TypeError) as exc:  # "setting an array element with a sequence"
-        raise TypeError(
-            f"{name} must be a rectangular array (all rows of the same length), got a ragged "
-            f"{type(x).__name__}"
-        ) from exc
-
-
-def _float_rows(x, name: str, n: int | None = None, dim: int | None = None) -> np.ndarray:
-    arr = _asarray(x, name)
-    if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
-    ):
-        raise TypeError(f"{name} must be a real-valued array, got dtype {arr.dtype}")
-    arr = arr.astype(np.float64)
-    if arr.ndim == 1:
-        arr = arr.reshape(-1, 1)
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must have shape (n, dim) or (n,), got shape {np.shape(x)}")
-    if n is not None and arr.shape[0] != n:
-        raise ValueError(f"{name} must have {n} rows (len(states)), got shape {arr.shape}")
-    if dim is not None and arr.shape[1] != dim:
-        raise ValueError(f"{name} must have shape ({arr.shape[0]}, {dim}), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
-        raise ValueError(f"{name} must be finite, got a non-finite value in row {bad}")
-    return arr
-
-
-def _flags(x, name: str, n: int) -> np.ndarray:
-    arr = _asarray(x, name)
-    if arr.ndim == 2 and arr.shape[1] == 1:
-        arr = arr[:, 0]
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got shape {np.shape(x)}")
-    if arr.dtype == np.bool_:
-        return arr.copy()
-    if np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1)):
-        return arr.astype(bool)
-    raise TypeError(f"{name} must be a boolean array, got dtype {arr.dtype}")
 
 
 class _hybridmethod:
@@ -148,11 +103,11 @@ class Transitions:
     terminated2: np.ndarray | None = None
 
     def __post_init__(self):
-        S = _float_rows(self.states, "states")
+        S = check_rows(self.states, "states")
         n, ds = S.shape
         if n == 0:
             raise ValueError("states must hold at least one transition, got an empty batch")
-        acts = _asarray(self.actions, "actions")
+        acts = as_array(self.actions, "actions")
         if np.issubdtype(acts.dtype, np.integer) or acts.dtype == np.bool_:
             if acts.ndim == 2 and acts.shape[1] == 1:
                 acts = acts[:, 0]
@@ -164,31 +119,31 @@ class Transitions:
             if np.any(acts < 0):
                 raise ValueError(f"discrete actions must be >= 0, got minimum {acts.min()}")
         else:
-            acts = _float_rows(acts, "actions", n=n)
-        R = _asarray(self.rewards, "rewards")
+            acts = check_rows(acts, "actions", n=n)
+        R = as_array(self.rewards, "rewards")
         if R.ndim == 2 and R.shape[1] == 1:
             R = R[:, 0]
         if R.ndim != 1:
             raise ValueError(f"rewards must have shape ({n},), got shape {np.shape(self.rewards)}")
-        R = _float_rows(R, "rewards", n=n)[:, 0]
-        Sn = _float_rows(self.next_states, "next_states", n=n, dim=ds)
-        term = _flags(self.terminated, "terminated", n)
-        trunc = _flags(self.truncated, "truncated", n)
+        R = check_rows(R, "rewards", n=n)[:, 0]
+        Sn = check_rows(self.next_states, "next_states", n=n, dim=ds)
+        term = check_flags(self.terminated, "terminated", n)
+        trunc = check_flags(self.truncated, "truncated", n)
         Sn2 = R2 = T2 = None
         if self.next_states2 is not None:
-            Sn2 = _readonly(_float_rows(self.next_states2, "next_states2", n=n, dim=ds))
+            Sn2 = _readonly(check_rows(self.next_states2, "next_states2", n=n, dim=ds))
         for name in _SECOND_FIELDS:
             if getattr(self, name) is not None and Sn2 is None:
                 raise ValueError(f"{name} needs next_states2 (it describes the second sample), got next_states2=None")
         if self.rewards2 is not None:
-            R2 = _asarray(self.rewards2, "rewards2")
+            R2 = as_array(self.rewards2, "rewards2")
             if R2.ndim == 2 and R2.shape[1] == 1:
                 R2 = R2[:, 0]
             if R2.ndim != 1:
                 raise ValueError(f"rewards2 must have shape ({n},), got shape {np.shape(self.rewards2)}")
-            R2 = _readonly(_float_rows(R2, "rewards2", n=n)[:, 0])
+            R2 = _readonly(check_rows(R2, "rewards2", n=n)[:, 0])
         if self.terminated2 is not None:
-            T2 = _readonly(_flags(self.terminated2, "terminated2", n))
+            T2 = _readonly(check_flags(self.terminated2, "terminated2", n))
         for name, value in zip(_FIELDS, (S, acts, R, Sn, term, trunc)):
             object.__setattr__(self, name, _readonly(value))
         object.__setattr__(self, "next_states2", Sn2)
