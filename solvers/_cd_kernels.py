@@ -107,41 +107,16 @@ def _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m):
 
 
 @njit(**_JIT)
-def _objective_ws(G, Atb, bb, lam, x, ws, m, mu2, sqrt_loss, zbuf):
-    """Objective at ``x`` (zero outside ``ws[:m]``) and ``ζ`` on the working set in ``zbuf``."""
-    for k in range(m):
-        zbuf[k] = Atb[ws[k]]
-    pen = 0.0
-    for kk in range(m):
-        j = ws[kk]
-        xj = x[j]
-        if xj != 0.0:
-            pen += lam[j] * abs(xj)
-            Gj = G[j]
-            for k in range(m):
-                zbuf[k] -= Gj[ws[k]] * xj
-    eta = bb
-    for k in range(m):
-        xj = x[ws[k]]
-        if xj != 0.0:
-            eta -= xj * (Atb[ws[k]] + zbuf[k])
-    if eta < 0.0:
-        eta = 0.0
-    return (math.sqrt(eta + mu2) if sqrt_loss else eta) + pen, eta
-
-
-@njit(**_JIT)
-def _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf):
+def _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf, M, c):
     """Anderson extrapolation of the K+1 iterates in ``hist``; kept only if it lowers F."""
     K = hist.shape[0] - 1
-    M = np.empty((K, K))
     for a in range(K):
-        for c in range(a + 1):
+        for e in range(a + 1):
             s = 0.0
             for j in range(m):
-                s += (hist[a + 1, j] - hist[a, j]) * (hist[c + 1, j] - hist[c, j])
-            M[a, c] = s
-            M[c, a] = s
+                s += (hist[a + 1, j] - hist[a, j]) * (hist[e + 1, j] - hist[e, j])
+            M[a, e] = s
+            M[e, a] = s
     tr = 0.0
     for a in range(K):
         tr += M[a, a]
@@ -149,51 +124,67 @@ def _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbu
         return eta
     for a in range(K):
         M[a, a] += 1e-10 * tr
-    # Cholesky solve of M c = 1 (K × K, K = ANDERSON_K)
-    L = np.zeros((K, K))
+    # in-place Cholesky of M (lower triangle), then M c = 1
     for j in range(K):
         s = M[j, j]
         for k in range(j):
-            s -= L[j, k] * L[j, k]
+            s -= M[j, k] * M[j, k]
         if not s > 0.0:
             return eta
-        L[j, j] = math.sqrt(s)
+        M[j, j] = math.sqrt(s)
         for i in range(j + 1, K):
             t = M[i, j]
             for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / L[j, j]
-    c = np.ones(K)
+                t -= M[i, k] * M[j, k]
+            M[i, j] = t / M[j, j]
     for i in range(K):
-        t = c[i]
+        t = 1.0
         for k in range(i):
-            t -= L[i, k] * c[k]
-        c[i] = t / L[i, i]
+            t -= M[i, k] * c[k]
+        c[i] = t / M[i, i]
     for i in range(K - 1, -1, -1):
         t = c[i]
         for k in range(i + 1, K):
-            t -= L[k, i] * c[k]
-        c[i] = t / L[i, i]
+            t -= M[k, i] * c[k]
+        c[i] = t / M[i, i]
     sc = 0.0
     for a in range(K):
         sc += c[a]
     if sc == 0.0 or not math.isfinite(sc):
         return eta
     pen = 0.0
+    pen_x = 0.0
     for j in range(m):
         v = 0.0
         for a in range(K):
             v += c[a] * hist[a + 1, j]
-        x[ws[j]] = v / sc
-        pen += lam[ws[j]] * abs(w[ws[j]])
+        i = ws[j]
+        x[i] = v / sc
+        pen += lam[i] * abs(w[i])
+        pen_x += lam[i] * abs(x[i])
+        zbuf[j] = Atb[i]
     F_cur = (math.sqrt(eta + mu2) if sqrt_loss else eta) + pen
-    F_acc, eta_acc = _objective_ws(G, Atb, bb, lam, x, ws, m, mu2, sqrt_loss, zbuf)
-    if not F_acc < F_cur:
+    # objective at x (zero outside the working set) and ζ on the working set
+    for kk in range(m):
+        xj = x[ws[kk]]
+        if xj != 0.0:
+            Gj = G[ws[kk]]
+            for k in range(m):
+                zbuf[k] -= Gj[ws[k]] * xj
+    eta_x = bb
+    for k in range(m):
+        xj = x[ws[k]]
+        if xj != 0.0:
+            eta_x -= xj * (Atb[ws[k]] + zbuf[k])
+    if eta_x < 0.0:
+        eta_x = 0.0
+    F_x = (math.sqrt(eta_x + mu2) if sqrt_loss else eta_x) + pen_x
+    if not F_x < F_cur:
         return eta
     for k in range(m):
         w[ws[k]] = x[ws[k]]
         zeta[ws[k]] = zbuf[k]
-    return eta_acc
+    return eta_x
 
 
 @njit(**_JIT)
@@ -212,6 +203,8 @@ def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_swe
     hist = np.empty((ANDERSON_K + 1, m))
     x = w.copy()
     zbuf = np.empty(m)
+    M = np.empty((ANDERSON_K, ANDERSON_K))
+    c = np.empty(ANDERSON_K)
     sweeps = 0
     while sweeps < max_sweeps:
         eta = _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m)
@@ -220,7 +213,7 @@ def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_swe
         for k in range(m):
             hist[slot, k] = w[ws[k]]
         if slot == ANDERSON_K:
-            eta = _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf)
+            eta = _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf, M, c)
         if sweeps % 5 == 0:
             gap, _ = gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, ws, m)
             if gap <= target:
