@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._cd_stages import gram_gap as _gram_gap_py
+from ._cd_stages import gram_gap_loop as _gram_gap_py
 
 __all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "ANDERSON_K"]
 
@@ -71,7 +71,7 @@ def cmin_sqrt_array(alpha, beta, g, lam, out):
         out[k] = _cmin_sqrt(alpha[k] * beta[k] - g[k] * g[k], beta[k], g[k], lam[k])
 
 
-#: the Gram duality gap of :func:`solvers._cd_stages.gram_gap`, compiled (one definition)
+#: the Gram duality gap of :func:`solvers._cd_stages.gram_gap_loop`, compiled
 gram_gap = njit(**_JIT)(_gram_gap_py)
 
 

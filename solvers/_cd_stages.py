@@ -46,7 +46,7 @@ from ._certificate import evaluate
 from ._problems import Problem
 
 __all__ = [
-    "State", "gram_gap", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
+    "State", "gram_gap", "gram_gap_loop", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
     "gram_finish",
 ]
 
@@ -56,7 +56,7 @@ _COLSTATS = "_solvers_colstats"  # (Aᵀb, bᵀb, column norms²) cached on a pr
 CONVERGED, MAX_SWEEPS, STALLED = 0, 1, 2
 
 
-def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
+def gram_gap_loop(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
     """Duality gap from the Gram statistics on the coordinates ``idx[:m]`` (all: the problem's gap).
 
     Returns ``(gap, primal)`` of the smoothed problem (``μ² = mu2``; 0 is the problem itself)
@@ -65,8 +65,8 @@ def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
     ``θ = 2r·min(1, minᵢ λᵢ/|2ζᵢ|)``. The dual points of :func:`solvers.certificate` (which
     evaluates them on ``A``); coordinates with ``λᵢ = 0`` are left out of the scaling.
 
-    The one definition of the Gram gap: called as it is (numpy) by the stages and compiled by
-    numba for the kernel of :mod:`solvers._cd_kernels`.
+    Written as a loop for numba, which compiles it for the kernel of
+    :mod:`solvers._cd_kernels`; :func:`gram_gap` is the same formula in numpy.
     """
     pen = 0.0
     btr = eta
@@ -81,6 +81,21 @@ def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
             q = abs(zeta[i]) / lam[i]
             if q > ratio:
                 ratio = q
+    if sqrt_loss:  # (the tail of _gap_from, inline: numba compiles this function alone)
+        loss = math.sqrt(eta + mu2)
+        s = loss if loss > ratio else ratio
+        primal = loss + pen
+        dual = (btr + mu2) / s if s > 0.0 else 0.0
+    else:
+        primal = eta + pen
+        sc = 1.0 / (2.0 * ratio) if 2.0 * ratio > 1.0 else 1.0
+        dual = 2.0 * sc * btr - sc * sc * eta
+    gap = primal - dual
+    return (gap if gap > 0.0 else 0.0), primal
+
+
+def _gap_from(eta, pen, btr, ratio, mu2, sqrt_loss):
+    """The gap from its four aggregates (the tail of :func:`gram_gap_loop`)."""
     if sqrt_loss:
         loss = math.sqrt(eta + mu2)
         s = loss if loss > ratio else ratio
@@ -92,6 +107,18 @@ def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
         dual = 2.0 * sc * btr - sc * sc * eta
     gap = primal - dual
     return (gap if gap > 0.0 else 0.0), primal
+
+
+def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx=None, m=None):
+    """:func:`gram_gap_loop` in numpy (for the stages; ``idx=None``: every coordinate)."""
+    if idx is not None:
+        sel = idx[: (len(idx) if m is None else m)]
+        w, zeta, lam = w[sel], zeta[sel], lam[sel]
+    pen = float(lam @ np.abs(w))
+    btr = eta + float(w @ zeta)
+    pos = lam > 0.0
+    ratio = float(np.max(np.abs(zeta[pos]) / lam[pos])) if np.any(pos) else 0.0
+    return _gap_from(eta, pen, btr, ratio, mu2, sqrt_loss)
 
 
 class State:

@@ -68,6 +68,12 @@ def rescale(problem: Problem) -> Rescaled | None:
     """The exactly rescaled problem, or None when the magnitudes are moderate (or the type is not a built-in)."""
     if type(problem) not in (LeastSquares, Ridge, Lasso, SqrtLasso, WeightedSqrtLasso):
         return None
+    # cheap screen without a copy of A: max column norm ∈ [max|A|, √n·max|A|], ‖b‖ ∈ [max|b|, √n·max|b|]
+    rn = math.sqrt(problem.A.shape[0])
+    ma = max(float(problem.A.max()), -float(problem.A.min()))
+    mb = max(float(problem.b.max()), -float(problem.b.min()))
+    if (ma == 0 or (_LO <= ma and rn * ma <= _HI)) and (mb == 0 or (_LO <= mb and rn * mb <= _HI)):
+        return None
     a = float(np.max(column_norms(problem.A)))
     nb = vector_norm(problem.b)
     if (a == 0 or _LO <= a <= _HI) and (nb == 0 or _LO <= nb <= _HI):

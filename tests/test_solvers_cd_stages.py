@@ -45,10 +45,12 @@ KINDS = ["lasso", "sqrt-lasso", "wsqrt-lasso"]
 
 # -- the one Gram gap ----------------------------------------------------------------------
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("compiled", [False, None, True])  # numpy, the loop in Python, numba
 def test_gram_gap_equals_the_certificate_at_random_points(kind, compiled):
     pr = _problem(kind, seed=1)
     gap_fn = stages.gram_gap
+    if compiled is None:
+        gap_fn = stages.gram_gap_loop
     if compiled:
         from solvers import _cd_kernels
 
