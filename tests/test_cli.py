@@ -251,3 +251,20 @@ def test_fit_lam_cv_is_passed_through_or_refused_by_name(cartpole_batch, tmp_pat
             argv, capsys)
     else:  # pragma: no cover - once LSPI chooses lam itself
         assert cli.main(argv) == 0
+
+
+def test_fit_and_evaluate_a_continuous_action_batch(tmp_path, capsys):
+    """The LQR: exact basis, a gain near K*, and an env without a time limit needs --max-steps."""
+    from cvxlspi import LSPI, collect
+
+    data = collect("cvxlspi/LQR-v0", n_steps=2000, seed=0).save(tmp_path / "lqr.npz")
+    out = tmp_path / "lqr.json"
+    assert cli.main(["fit", "--data", data, "--basis", "quadratic", "--regularizer", "none", "--out", str(out),
+                     "--no-progress"]) == 0
+    capsys.readouterr()
+    model = LSPI.load(out)
+    k_star = float(LQR.thesis_1d().optimal_gain()[0, 0])
+    assert abs(float(model.gain_[0, 0]) - k_star) < 0.015
+    assert "has no time limit" in _usage_error(["evaluate", str(out), "--env", "cvxlspi/LQR-v0"], capsys)
+    assert cli.main(["evaluate", str(out), "--env", "cvxlspi/LQR-v0", "--episodes", "3", "--max-steps", "50"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[0])["mean_steps"] == 50
