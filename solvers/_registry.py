@@ -167,8 +167,8 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
     if rs is None:
         return sol
     info = {**sol.info, "rescaled": {"A": rs.alpha, "b": rs.beta}}
-    if "dual" in info:
-        info["dual"] = rs.beta ** (rs.degree - 1) * np.asarray(info["dual"])
+    if info.get("dual") is not None:
+        info["dual"] = rs.beta ** (rs.degree - 1) * np.asarray(info["dual"], dtype=np.float64)
     # a duality gap scales like the objective (β^k), the column-normalized KKT residual like β^(k−1)
     g = rs.f if problem.penalty.has_gap else rs.beta ** (rs.degree - 1)
     if "certificate_scale" in info:

@@ -66,7 +66,10 @@ class ClosedFormSolver(BaseSolver):
         lam = problem.ridge
         info: dict[str, Any] = {"warm_start": "ignored" if warm_start is not None else None}
         if lam > 0:
-            w, method = self._ridge(problem, lam)
+            try:
+                w, method = self._ridge(problem, lam)
+            except (np.linalg.LinAlgError, ValueError) as exc:  # LAPACK failed on both routes
+                raise SolverError(f"ridge factorization failed: {exc}", solver=self.name, raw_status="LinAlgError") from exc
         else:
             w = self._square_solve(problem) if problem.n == problem.p else None
             if w is not None:

@@ -158,6 +158,11 @@ def test_property_statuses_are_honest(case):
     check_case(case)
 
 
+def test_property_regressions():
+    """Cases the 10⁴-example run found (a solver's info["dual"] = None under rescaling)."""
+    check_case(("lasso", 2, 6, 4_174_695_472, True, 0.1, "spread", -85, -1))
+
+
 @pytest.mark.slow
 @settings(max_examples=10_000, **_SETTINGS)
 @given(cases())

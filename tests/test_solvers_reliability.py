@@ -350,3 +350,16 @@ def test_backend_exceptions_become_solver_errors(monkeypatch):
     with pytest.raises(solvers.SolverError, match=r"\[osqp\] OSQP setup failed.*backend status: 'OSQPException: 4'") as info:
         solvers.solve(PROBLEMS[2], "osqp")
     assert info.value.solver == "osqp" and info.value.raw_status == "OSQPException: 4"
+
+
+def test_closed_form_linalg_failure_becomes_solver_error(monkeypatch):
+    import scipy.linalg
+
+    def boom(*args, **kwargs):
+        raise np.linalg.LinAlgError("injected")
+
+    monkeypatch.setattr(scipy.linalg, "cho_factor", boom)
+    monkeypatch.setattr(scipy.linalg, "lstsq", boom)
+    with pytest.raises(solvers.SolverError, match=r"\[closed-form\] ridge factorization failed: injected") as info:
+        solvers.solve(PROBLEMS[1], "closed-form")
+    assert info.value.raw_status == "LinAlgError"
