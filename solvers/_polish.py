@@ -195,7 +195,8 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
             tries.append((work, wdual))
     tries.append((problem, d))  # the original problem: only if a compressed candidate fails the check
     for work, wdual in tries:
-        cand, S = _search(work, w, wdual)
+        with np.errstate(over="ignore", invalid="ignore"):  # a wild Newton step is rejected, not reported
+            cand, S = _search(work, w, wdual)
         if cand is w:
             break  # nothing better on the guessed supports
         if work is not problem and S.size:
