@@ -242,15 +242,23 @@ def load_sequence(path) -> list:
 
 def in_loop(seq, name: str, make=None, repeat: int = 2) -> dict:
     """Per step: Gram time, ``cd`` warm-started (as in the loop) and cold, both on a fresh
-    problem (Gram included), the ratios to the Gram, the status and the finishing stage."""
+    problem (Gram included), the ratios to the Gram (median over interleaved rounds), the
+    status and the finishing stage."""
     make = make or (lambda A, b: P.WeightedSqrtLasso(A, b))
     rows = []
     for k, (A, b, w0) in enumerate(seq):
-        t_gram, _ = _timed(lambda: A.T @ A, repeat=3)
-        t_w, s_w = _timed(lambda: _quiet(solve, make(A, b), solver="cd", warm_start=w0), repeat)
-        t_c, s_c = _timed(lambda: _quiet(solve, make(A, b), solver="cd"), repeat)
+        # Gram and solves interleaved, ratio per round, median over the rounds: on a shared
+        # machine a best-of over separate batches compares different loads
+        rw, rc, tg, tw, tc = [], [], [], [], []
+        for _ in range(max(repeat, 3)):
+            t_gram, _ = _timed(lambda: A.T @ A, repeat=2)
+            t_w, s_w = _timed(lambda: _quiet(solve, make(A, b), solver="cd", warm_start=w0), 1)
+            t_c, s_c = _timed(lambda: _quiet(solve, make(A, b), solver="cd"), 1)
+            rw.append(t_w / t_gram), rc.append(t_c / t_gram), tg.append(t_gram), tw.append(t_w), tc.append(t_c)
+        t_gram, t_w, t_c = float(np.median(tg)), float(np.median(tw)), float(np.median(tc))
         rows.append(dict(step=k, n=A.shape[0], p=A.shape[1], gram_s=t_gram, warm_s=t_w, cold_s=t_c,
-                         warm_over_gram=t_w / t_gram, cold_over_gram=t_c / t_gram, warm_status=str(s_w.status),
+                         warm_over_gram=float(np.median(rw)), cold_over_gram=float(np.median(rc)),
+                         warm_status=str(s_w.status),
                          cold_status=str(s_c.status), warm_stage=s_w.info.get("stage"), cold_stage=s_c.info.get("stage"),
                          warm_steps=s_w.iterations, nnz=int(np.count_nonzero(s_w.w)), warm_started=w0 is not None))
     warm = [r["warm_over_gram"] for r in rows if r["warm_started"]] or [r["warm_over_gram"] for r in rows]
