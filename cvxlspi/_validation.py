@@ -219,3 +219,16 @@ def check_flags(x, name: str, n: int) -> np.ndarray:
     if np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1)):
         return arr.astype(bool)
     raise TypeError(f"{name} must be a boolean array, got dtype {arr.dtype}")
+
+
+def check_max_steps(max_episode_steps) -> int | None:
+    """``max_episode_steps`` of an environment: an int >= 1, or None for no limit."""
+    if max_episode_steps is None:
+        return None
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, numbers.Integral):
+        raise TypeError(
+            f"max_episode_steps must be an int or None, got {type(max_episode_steps).__name__}"
+        )
+    if max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
+    return int(max_episode_steps)

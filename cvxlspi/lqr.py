@@ -818,7 +818,3 @@ class LQR:
         W = rng.standard_normal(S.shape) @ self._noise_factor.T
         return S @ self._A.T + U @ self._B.T + W
 
-
-# the names cvxlspi.envs imported before they were public
-_as_cov = as_cov
-_as_matrix = as_matrix

@@ -33,7 +33,7 @@ def test_run_lqr_exact_basis_reaches_the_oracle_gain(tmp_path, capsys):
                      "--seed", "3", "--save", str(path)]) == 0
     summary = json.loads(capsys.readouterr().out)
     k_star = float(LQR.thesis_1d().optimal_gain()[0, 0])
-    # 2000 samples: the sd of the learned gain is ~0.0022 (ERRATA item 24)
+    # 2000 samples: the sd of the learned gain is ~0.0022 (docs/errata.md item 24)
     assert abs(summary["gain"] - k_star) < 0.015
     saved = json.loads(path.read_text())
     assert saved["summary"]["gain"] == summary["gain"]
@@ -100,7 +100,7 @@ def test_scheduler_needs_dask(monkeypatch, capsys):
     def no_dask():
         raise ImportError("backend='dask' needs dask.distributed; install the optional extra: pip install 'cvxlspi[dask]'")
 
-    monkeypatch.setattr(sweep, "_import_dask", no_dask)
+    monkeypatch.setattr(sweep, "import_dask", no_dask)
     err = _usage_error(["reproduce", "--backend", "dask", "--scheduler", "tcp://127.0.0.1:1"], capsys)
     assert "cvxlspi[dask]" in err
 

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-from cvxlspi.envs.lqr_env import _check_max_steps
+from cvxlspi._validation import check_max_steps
 
 __all__ = ["CartPoleBalance"]
 
@@ -43,12 +43,12 @@ class CartPoleBalance(gym.Env):
         None = no limit.
     theta_threshold_deg : float, default 12.0
         Pole angle at which the episode terminates.  Gymnasium uses 12°; the
-        thesis text says 15° but its sample counts match 12° (ERRATA item 25).
+        thesis text says 15° but its sample counts match 12° (docs/errata.md item 25).
         The cart-position limit :math:`|x| > 2.4` is gymnasium's.
     reward_timing : {"next", "current"}, default "next"
         Whether the reward uses the angle of the state reached by the step
         (:math:`-\\theta_{t+1}^2`) or of the state it started from
-        (:math:`-\\theta_t^2`).  The thesis does not say (ERRATA item 26).
+        (:math:`-\\theta_t^2`).  The thesis does not say (docs/errata.md item 26).
     dtype : numpy float dtype, default float64
         dtype of the observations.
     render_mode : None or "rgb_array" or "human"
@@ -108,7 +108,7 @@ class CartPoleBalance(gym.Env):
             )
         if render_mode is not None:
             _require_pygame()
-        self.max_episode_steps = _check_max_steps(max_episode_steps)
+        self.max_episode_steps = check_max_steps(max_episode_steps)
         self.reward_timing = reward_timing
         self.render_mode = render_mode
         self._cp = CartPoleEnv(render_mode=render_mode)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import numbers
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cvxlspi.lqr import LQR, _as_cov, _as_matrix
+from cvxlspi._validation import check_max_steps
+from cvxlspi.lqr import LQR, as_cov, as_matrix
 
 __all__ = ["LQREnv"]
 
@@ -16,21 +15,9 @@ _THESIS_GAMMA = 0.99
 _THESIS_NOISE_VAR = 0.01
 
 
-def _check_max_steps(max_episode_steps):
-    if max_episode_steps is None:
-        return None
-    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, numbers.Integral):
-        raise TypeError(
-            f"max_episode_steps must be an int or None, got {type(max_episode_steps).__name__}"
-        )
-    if max_episode_steps < 1:
-        raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
-    return int(max_episode_steps)
-
-
 def _leading_dim(x, name: str) -> int:
     """Number of rows of a matrix argument (1 for scalars and 1-D inputs of length 1)."""
-    arr = _as_matrix(x, name) if np.ndim(x) != 1 else _as_matrix(x, name, (np.shape(x)[0], 1))
+    arr = as_matrix(x, name) if np.ndim(x) != 1 else as_matrix(x, name, (np.shape(x)[0], 1))
     return arr.shape[0]
 
 
@@ -106,7 +93,7 @@ class LQREnv(gym.Env):
     Spaces are unbounded float64 ``Box`` es of shapes (n,) and (m,); the noise
     is drawn from ``self.np_random`` so ``reset(seed=...)`` fixes the whole
     trajectory.  :meth:`sample_next` draws further independent next states from
-    the same (s, a) for double sampling (ERRATA item 5).
+    the same (s, a) for double sampling (docs/errata.md item 5).
     """
 
     metadata = {"render_modes": []}
@@ -143,11 +130,11 @@ class LQREnv(gym.Env):
         self.model = model
         self.gamma = model.gamma
         n, m = model.state_dim, model.action_dim
-        S0 = _as_cov(init_cov, n, "init_cov", np.eye(n), "the state dimension")
+        S0 = as_cov(init_cov, n, "init_cov", np.eye(n), "the state dimension")
         lam, U = np.linalg.eigh(S0)
         self._init_factor = U * np.sqrt(np.clip(lam, 0.0, None))
         self.init_cov = S0
-        self.max_episode_steps = _check_max_steps(max_episode_steps)
+        self.max_episode_steps = check_max_steps(max_episode_steps)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self.action_space = spaces.Box(-np.inf, np.inf, shape=(m,), dtype=np.float64)
         self._state: np.ndarray | None = None

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import logger, spaces
 
-from cvxlspi.envs.lqr_env import _check_max_steps
+from cvxlspi._validation import check_max_steps
 
 __all__ = ["InvertedPendulum"]
 
@@ -90,7 +90,7 @@ class InvertedPendulum(gym.Env):
         n_substeps: int = 10,
         render_mode: str | None = None,
     ):
-        self.max_episode_steps = _check_max_steps(max_episode_steps)
+        self.max_episode_steps = check_max_steps(max_episode_steps)
         self.init_scale = _real(init_scale, "init_scale", 0.0)
         self.noise = _real(noise, "noise", 0.0)
         self.dt = _real(dt, "dt", 0.0, strict=True)

@@ -90,9 +90,9 @@ def check_reproduce_options(which="all", quick=False, out="results", n_jobs=1, b
     _check_int(seed, "seed", 0)
     check_out_dir(out)
     if backend == "dask":
-        from cvxlspi.experiments.sweep import _import_dask
+        from cvxlspi.experiments.sweep import import_dask
 
-        _import_dask()
+        import_dask()
 
 
 @contextlib.contextmanager
@@ -129,9 +129,9 @@ def _scheduler(backend: str, scheduler, n_jobs: int):
     if backend != "dask":
         yield None
         return
-    from cvxlspi.experiments.sweep import _import_dask
+    from cvxlspi.experiments.sweep import import_dask
 
-    distributed = _import_dask()
+    distributed = import_dask()
     if isinstance(scheduler, distributed.Client):
         yield scheduler
         return
@@ -241,16 +241,16 @@ def _lqr_comparison(s: dict) -> str:
     sp = s.get("sparsity", {})
     rows = [
         {"quantity": "optimal gain L* (a = −L s)", "thesis": "0.535", "ours": f"{s['K_star']:.10f} (oracle, DARE)",
-         "agreement / why not": "agrees (ERRATA 23)"},
+         "agreement / why not": "agrees (docs/errata.md item 23)"},
         {"quantity": "LSPI, exact basis: gain after iterations 1, 2, 3 (mean)", "thesis": "converges in two iterations (Fig 6.1)",
          "ours": ", ".join(f"{g:.4f}" for g in per[:3]) + f"; final {_fmt(lspi.get('final_mean'))} ± {_fmt(lspi.get('final_sd'), 2)} "
                  f"over {lspi.get('n')} data sets",
          "agreement / why not": "roughly: after 2 iterations L is still ~3% high, within 1e-3 after "
                                 f"{_fmt(lspi.get('iters_to_1e-3'), 3)} on average (Newton-type PI from L0 = 0: 0.750, "
-                                "0.551, 0.535; ERRATA 24)"},
+                                "0.551, 0.535; docs/errata.md item 24)"},
         {"quantity": "BRPI, exact basis: final gain", "thesis": "(not stated; Fig 6.1 shows the same convergence)",
          "ours": f"{_fmt(brpi.get('final_mean'))} ± {_fmt(brpi.get('final_sd'), 2)}",
-         "agreement / why not": "BRPI is biased under noise: population limit 0.5471, +2.2% (ERRATA 5, 24); the "
+         "agreement / why not": "BRPI is biased under noise: population limit 0.5471, +2.2% (docs/errata.md items 5, 24); the "
                                 f"double-sampled BRM gives {_fmt(ds.get('final_mean'))}"},
         {"quantity": "state / action range of one data set", "thesis": "about [−6, 6] / [−3, 3] (Fig 6.2)",
          "ours": "[{:.2f}, {:.2f}] / [{:.2f}, {:.2f}]".format(*s["ranges"]["state"], *s["ranges"]["action"]),
@@ -270,7 +270,7 @@ def _lqr_comparison(s: dict) -> str:
          "ours": f"{_fmt(sp.get('zeros_mean'))} of {sp.get('n_features')} (range {sp.get('zeros_min')}–{sp.get('zeros_max')}, "
                  f"{sp.get('n_datasets')} data sets)",
          "agreement / why not": "same order; the count depends on the data set, the zero threshold and on "
-                                "whether PI converged (M = 30 is outside the thesis' M ∈ {5, 10, 20}, ERRATA 17)"},
+                                "whether PI converged (M = 30 is outside the thesis' M ∈ {5, 10, 20}, docs/errata.md item 17)"},
     ]
     return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"])
 
@@ -280,10 +280,10 @@ def _cartpole_comparison(s: dict) -> str:
     rows = [
         {"quantity": "samples from 200 random episodes", "thesis": "about 4100",
          "ours": _fmt(s.get("samples_mean")), "agreement / why not": "12° termination gives ≈4430 (15° ≈4920): the "
-         "thesis' 15° is probably a typo (ERRATA 25)"},
+         "thesis' 15° is probably a typo (docs/errata.md item 25)"},
         {"quantity": "Table 6.1 marks", "thesis": "see table6_1.md", "ours": f"{t.get('agree')}/{t.get('compared')} cells "
          "agree", "agreement / why not": "γ, terminal handling, test protocol and the λ scale are not given "
-         "(ERRATA 26); PI often chatters (cycles/non-convergence are reported per run)"},
+         "(docs/errata.md item 26); PI often chatters (cycles/non-convergence are reported per run)"},
     ]
     fig = {r["setting"]: r for r in s.get("fig66", {}).get("settings", [])}
     for name, claim in THESIS["fig66"].items():
@@ -304,7 +304,7 @@ def _cartpole_comparison(s: dict) -> str:
 def write_comparison(od: OutputDir, summaries: dict) -> Path:
     """Write ``comparison.md``: the thesis' published numbers next to ours, with the reasons they differ."""
     parts = ["# Thesis chapter 6 vs this reproduction\n",
-             "Our runs use the corrected math (ERRATA.md). Where a number differs, the last column says why "
+             "Our runs use the corrected math (docs/errata.md). Where a number differs, the last column says why "
              "(or which unstated choice it depends on).\n"]
     for name, title, fn in (("lqr", "§6.1 discounted LQR (1-D)", _lqr_comparison),
                             ("cartpole", "§6.2 Cart-Pole", _cartpole_comparison)):

@@ -339,5 +339,3 @@ def run_sweep(
         bar.close()
     return results  # type: ignore[return-value]
 
-
-_import_dask = import_dask  # the name reproduce imported before it was public
