@@ -26,7 +26,7 @@ NB01 = [
     ("md", r"""
 # 1 — The 1-D discounted LQR with the exact quadratic basis
 
-The example of thesis §6.1 (ERRATA 23): $s' = 0.9\,s + a + w$, $\operatorname{Var} w = 0.01$,
+The example of thesis §6.1 (docs/errata.md item 23): $s' = 0.9\,s + a + w$, $\operatorname{Var} w = 0.01$,
 reward $r = -(s^2 + a^2)$, discount $\gamma = 0.99$, linear policies $a = -Ks$.
 
 1. The exact oracle `cvxlspi.lqr.LQR`: value $V_K(s) = -(P s^2 + c)$, Q-function (thesis 5.24),
@@ -34,7 +34,7 @@ reward $r = -(s^2 + a^2)$, discount $\gamma = 0.99$, linear policies $a = -Ks$.
 2. LSPI (LSTD-Q evaluation) with the exact basis $(1, s^2, a^2, sa)$ on 2000 random transitions
    converges to $K^*$, like exact (Hewer) policy iteration.
 3. BRPI (Bellman-residual evaluation) is **biased** under stochastic transitions: it converges to
-   $\approx 0.5471$, not $K^* = 0.5352$ (ERRATA 5, 24). Drawing a second, independent next state
+   $\approx 0.5471$, not $K^* = 0.5352$ (docs/errata.md items 5, 24). Drawing a second, independent next state
    per $(s, a)$ (*double sampling*, `evaluation="brm-double"`) removes the bias.
 """),
     ("code", r"""
@@ -70,7 +70,7 @@ print("Q-weights on (1, s², a², sa):", q_star.to_quadratic_weights())
 **Independent check with python-control.** The discounted problem is the standard DARE for the
 scaled pair $(\sqrt\gamma A, \sqrt\gamma B)$; `control.dare` returns $(X, \text{eigenvalues}, G)$
 with $G = K^*$. The value of a fixed gain solves a Lyapunov equation (`control.dlyap`, note the
-transpose, ERRATA 18).
+transpose, docs/errata.md item 18).
 """),
     ("code", r"""
 sg = np.sqrt(m.gamma)
@@ -90,7 +90,7 @@ print("exact policy iteration from K0 = 0:", np.round(exact_pi, 8))
 Ten data sets, each one trajectory of 2000 steps with random actions $a \sim \mathcal N(0, 1)$
 (the thesis' protocol). `double_sample=True` also records a second independent next state
 (`next_states2`), needed only by `"brm-double"`. The exact basis makes the greedy step a closed
-form, $K = w_{sa} / (2 w_{a^2})$ (ERRATA 24), and `LSPI.history_` records the gain per iteration.
+form, $K = w_{sa} / (2 w_{a^2})$ (docs/errata.md item 24), and `LSPI.history_` records the gain per iteration.
 """),
     ("code", r"""
 N_SETS, MAX_ITER = 10, 8
@@ -136,7 +136,7 @@ fig.tight_layout()
 ## BRPI's bias is not a small-sample effect
 
 With many samples the sample Bellman residual converges to the model residual **plus**
-$\gamma^2 E[\operatorname{Var}(\phi(s', \pi(s')) \mid s, a)]$ (ERRATA 5), so BRPI's fixed point
+$\gamma^2 E[\operatorname{Var}(\phi(s', \pi(s')) \mid s, a)]$ (docs/errata.md item 5), so BRPI's fixed point
 stays at $\approx 0.5471$ however much data we have, while double sampling converges to $K^*$.
 Here: 200 000 transitions with $s$ drawn from the stationary distribution of the data-collecting
 trajectory, $s \sim \mathcal N(0, 1.01/0.19)$.
@@ -160,7 +160,7 @@ for ev in ("brm", "brm-double"):
 k = K_star[0, 0]
 # LSPI with the exact basis reaches K* on every data set
 assert np.all(np.abs(final["lstdq"] - k) < 5e-3), final["lstdq"]
-# BRPI is biased upwards by a clear margin (population limit 0.5471, ERRATA 24)
+# BRPI is biased upwards by a clear margin (population limit 0.5471, docs/errata.md item 24)
 assert final["brm"].mean() - k > 0.008, final["brm"].mean()
 assert abs(big_gain["brm"] - 0.5471032) < 2e-3 and big_gain["brm"] - k > 0.008
 # double sampling removes the bias
@@ -186,7 +186,7 @@ Each policy-evaluation step is a convex regression on $(A, b)$ (`cvxlspi.evaluat
 | `"none"` | $\lVert b - Aw\rVert^2$ | — |
 | `"ridge"` | $\lVert b - Aw\rVert^2 + \lambda\lVert w\rVert^2$ | λ |
 | `"sqrt-lasso"` | $\lVert b - Aw\rVert + \lambda\lVert w\rVert_1$ | λ |
-| `"wsqrt-lasso"` | $\lVert b - Aw\rVert + \sum_i \lambda_i \lvert w_i\rvert$, $\lambda_i = \lVert a_i\rVert/\sqrt n$ | none (SPICE weights, ERRATA 8) |
+| `"wsqrt-lasso"` | $\lVert b - Aw\rVert + \sum_i \lambda_i \lvert w_i\rvert$, $\lambda_i = \lVert a_i\rVert/\sqrt n$ | none (SPICE weights, docs/errata.md item 8) |
 
 The learned greedy policy is compared with the optimal $a = -K^* s$ on $s \in [-4, 4]$.
 """),
@@ -346,11 +346,11 @@ NB03 = [
 
 **Cart-Pole** (`cvxlspi/CartPoleBalance-v0`, thesis §6.2): gymnasium's CartPole dynamics, observation
 $[\theta, \dot\theta]$, reward $-\theta^2$, actions {0: push left, 1: push right}, failure at
-$|\theta| > 12°$ or $|x| > 2.4$, success = 200 steps (ERRATA 25). We collect 200 episodes of a random
+$|\theta| > 12°$ or $|x| > 2.4$, success = 200 steps (docs/errata.md item 25). We collect 200 episodes of a random
 policy, fit LSPI and BRPI with the basis `ActionBlocks(Laplace(M=10), 2)` (2 × 101 = 202 features:
 one block of Laplace functions of the state per action), and roll out the greedy policy.
 
-Choices the thesis leaves open (ERRATA 26), made explicit here:
+Choices the thesis leaves open (docs/errata.md item 26), made explicit here:
 
 * **γ = 0.95** (the LSPI paper's value).
 * **Terminal handling.** `terminal="zero"` (default, gymnasium's convention): a *terminated*
@@ -463,7 +463,7 @@ fig.tight_layout()
 What these seeds show: on Cart-Pole, LSPI with `terminal="zero"` and BRPI with
 `terminal="bootstrap"` balance all 20 episodes for the full 200 steps; the other two combinations
 balance for a while and then fail (BRPI with `"zero"` fails in every episode, the incentive of
-ERRATA 26). On the pendulum LSPI balances every episode up to the cap while BRPI, on this basis and
+docs/errata.md item 26). On the pendulum LSPI balances every episode up to the cap while BRPI, on this basis and
 data, does no better than random.
 
 ## Headline checks
@@ -539,7 +539,7 @@ print(f"cvxpy + Clarabel optimum: {prob.value:.10f}")
 ## Several solvers on one problem
 
 `solvers.solve` recomputes the objective and an optimality certificate (a duality gap for the L1
-kinds, ERRATA 15) from the returned `w` the same way for every solver, so the numbers below are
+kinds, docs/errata.md item 15) from the returned `w` the same way for every solver, so the numbers below are
 comparable. Times are wall-clock of one solve on this machine, first-call overheads included
 (cvxpy's problem compilation, loading numba's compiled kernels); they are for orientation, not a
 benchmark (`python -m solvers.bench`).
@@ -643,7 +643,7 @@ print(f"K* = {m.optimal_gain()[0, 0]:.10f}")
 """),
     ("md", r"""
 The 4 × 4 LSTD-Q systems are badly scaled (the constant's column is $1-\gamma = 0.01$ times the
-others, ERRATA 24), so plain coordinate descent can need many sweeps; `"cd"` then falls back to
+others, docs/errata.md item 24), so plain coordinate descent can need many sweeps; `"cd"` then falls back to
 Clarabel and reports an honest status (`max_iter` when its own relative tolerance was not
 certified), which `LSPI` turns into a `ConvergenceWarning` (silenced above). The preconditioned
 FISTA does not mind the scaling.

@@ -114,7 +114,7 @@ def test_lqr_env_step_matches_model():
     ],
 )
 def test_lqr_env_each_argument_defaults_to_thesis_value(kwargs, changed):
-    # the thesis' 1-D example (ERRATA item 23), written out independently of LQR.thesis_1d
+    # the thesis' 1-D example (docs/errata.md item 23), written out independently of LQR.thesis_1d
     expected = {"A": 0.9, "B": 1.0, "Q": 1.0, "R": 1.0, "noise_cov": 0.01, "gamma": 0.99, **changed}
     m = LQREnv(**kwargs).model
     got = {k: (m.gamma if k == "gamma" else float(getattr(m, k)[0, 0])) for k in expected}
@@ -270,7 +270,7 @@ def test_cartpole_time_limit_and_info_copy():
 def test_cartpole_sample_counts():
     from cvxlspi.transitions import collect
 
-    # ERRATA item 25: 200 random episodes give 4430 +- 108 transitions at 12 deg, 4918 +- 223 at 15 deg
+    # docs/errata.md item 25: 200 random episodes give 4430 +- 108 transitions at 12 deg, 4918 +- 223 at 15 deg
     t12 = collect(CartPoleBalance(), n_episodes=200, seed=0)
     t15 = collect(CartPoleBalance(theta_threshold_deg=15), n_episodes=200, seed=0)
     assert 3900 <= len(t12) <= 4950
