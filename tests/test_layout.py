@@ -42,3 +42,33 @@ def test_no_tests_package_shadowing():
 def test_required_layout():
     for rel in ["pyproject.toml", "README.md", ".ci/run", "cvxlspi/__init__.py", "solvers/__init__.py", "notebooks"]:
         assert (ROOT / rel).exists(), rel
+
+
+def _tracked_text_files() -> list[pathlib.Path]:
+    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    suffixes = {".py", ".md", ".ipynb", ".toml", ".txt", ".cfg"}
+    return [ROOT / f for f in out.split() if pathlib.Path(f).suffix in suffixes and (ROOT / f).exists()]
+
+
+def test_the_repository_is_self_contained():
+    # a user who clones the project has docs/errata.md, not the spec folder it was written from
+    needles = ("../shared", "shared/spec", "ERRATA item", "ERRATA.md")
+    offenders = [
+        f"{p.relative_to(ROOT)}: {needle}"
+        for p in _tracked_text_files()
+        if p.name != "test_layout.py"
+        for needle in needles
+        if needle in p.read_text(encoding="utf-8", errors="replace")
+    ]
+    assert offenders == []
+
+
+def test_errata_references_point_at_existing_items():
+    import re
+
+    items = set(re.findall(r"^(\d+)\. ", (ROOT / "docs" / "errata.md").read_text(encoding="utf-8"), flags=re.M))
+    cited = set()
+    for p in _tracked_text_files():
+        for m in re.finditer(r"docs/errata\.md items? (\d+(?:\s*[,–-]\s*\d+)*)", p.read_text(encoding="utf-8")):
+            cited.update(re.findall(r"\d+", m.group(1)))
+    assert cited and cited <= items, sorted(cited - items, key=int)
