@@ -55,6 +55,7 @@ BENCHMARKS = {
     "solvers": "solvers.bench",          # cd vs Clarabel/OSQP/Gram floor
     "pi": "cvxlspi.bench",               # LSPI/BRPI fit times, separable greedy step
     "tasks": "cvxlspi.bench_tasks",      # CartPole-v1, MountainCar-v0, Acrobot-v1 (vs MushroomRL if installed)
+    "control": "cvxlspi.bench_control",  # Cart-Pole protocol: datasets/episodes balanced 500 steps
 }
 
 

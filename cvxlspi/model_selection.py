@@ -21,8 +21,13 @@ Criteria (``criterion``)
         hardly excite cost nothing, so it rewards large, badly-determined weights and
         picks the smallest λ of the path.
     ``"projected-bellman"`` — the held-out mean squared projected Bellman error
-        :math:`(\Phi_h^\top\delta_h/n_h)^\top G^{+}(\Phi_h^\top\delta_h/n_h)`
-        with the training fold's Gram :math:`G = \Phi_t^\top\Phi_t / n_t`.
+        :math:`\|\Pi_h\delta_h\|_2^2 / n_h`, with :math:`\Pi_h` the orthogonal projection
+        onto the span of the held-out features :math:`\Phi_h` (the MSPBE of the held-out
+        fold, whose minimiser is its own LSTD fixed point). A projection has norm 1, so
+        poorly excited feature directions are not amplified, and the noise of the
+        next state enters only through its projection (≈ p / n_h of it) rather than in
+        full, which is what biases ``"bellman"`` towards flat Q-functions under
+        stochastic transitions.
 
 λ scale
     The folds are solved in the per-sample (``scale="mean"``) form, where λ means the
@@ -56,6 +61,8 @@ __all__ = [
 ]
 
 CRITERIA = ("bellman", "fixed-point", "projected-bellman")
+#: the held-out criterion of each evaluation rule (see the module notes for the measurements)
+DEFAULT_CRITERION = {"lstdq": "projected-bellman", "brm": "bellman"}
 SPLITS = ("episode", "transition")
 _CV_KINDS = ("ridge", "lasso", "sqrt-lasso")
 _CV_EVALUATIONS = ("lstdq", "brm")
@@ -268,13 +275,15 @@ def _held_out(W, Phi, C, r, tr, te, criterion):
         R = r[te][None, :] - W @ C[te].T
         return np.mean(R * R, axis=1)
     P = Phi[te]
-    D = W @ (P.T @ C[te]).T / n_te - (P.T @ r[te]) / n_te  # (L, p): Φ_hᵀδ_h / n_h per λ
+    R = r[te][None, :] - W @ C[te].T  # (L, n_h) held-out TD errors per λ
     if criterion == "fixed-point":
+        D = R @ P / n_te  # Φ_hᵀδ_h / n_h
         return np.sum(D * D, axis=1)
-    Pt = Phi[tr]
-    G = Pt.T @ Pt / int(tr.sum())
-    Gi = np.linalg.pinv(G, rcond=1e-10, hermitian=True)
-    return np.einsum("lp,pq,lq->l", D, Gi, D)
+    # projected: onto the span of the held-out features (an orthogonal projection, norm 1)
+    U, sv, _ = np.linalg.svd(P, full_matrices=False)
+    U = U[:, sv > sv[0] * max(P.shape) * np.finfo(float).eps] if sv.size else U
+    D = R @ U
+    return np.sum(D * D, axis=1) / n_te
 
 
 def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regularizer: str = "ridge",
@@ -342,3 +351,128 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
     lams_out = lams_mean * factor
     return CVResult(lam=float(lams_out[k]), lams=lams_out, errors=err, fold_errors=fold_err,
                     criterion=criterion, split=split, n_folds=K)
+
+
+# ----------------------------------------------------------------------------- LSPI glue
+def wants_cv(regularizer: str, lam) -> bool:
+    """True when λ is to be cross-validated: ``lam="cv"``, an explicit path, or None for a kind with a λ."""
+    if lam is None:
+        return regularizer in _CV_KINDS
+    return isinstance(lam, str) or (not isinstance(lam, (numbers.Real, np.floating, np.integer))
+                                    and np.ndim(lam) == 1)
+
+
+def check_cv(regularizer: str, lam, evaluation: str, n_folds, chunk_size=None) -> np.ndarray | None:
+    """Validate a cross-validated λ for :class:`~cvxlspi.LSPI`; return the explicit path or None."""
+    lams = None if lam is None else check_lams(lam)
+    if regularizer not in _CV_KINDS:
+        why = "it has no hyper-parameter" if regularizer == "wsqrt-lasso" else "it is unregularized"
+        raise ValueError(f"lam={lam!r} needs a regularizer with a λ, one of {list(_CV_KINDS)}; got "
+                         f"regularizer={regularizer!r} ({why})")
+    shown = "None (cross-validated)" if lam is None else repr(lam)
+    if evaluation not in _CV_EVALUATIONS:
+        raise ValueError(f"lam={shown} supports evaluation in {list(_CV_EVALUATIONS)}, got {evaluation!r}; "
+                         "give lam a number")
+    if chunk_size is not None:
+        raise ValueError(f"lam={shown} needs the in-memory features, got chunk_size={chunk_size}; give lam a number")
+    _check_n_folds(n_folds)
+    return lams
+
+
+class LambdaCV:
+    """Cross-validation of λ at every evaluation step of one :meth:`LSPI.fit`.
+
+    The folds are drawn once per fit (by episode, :func:`fold_ids`), so every step uses the
+    same split and the result is deterministic under ``seed``.
+    """
+
+    def __init__(self, data, *, evaluation, regularizer, lams, n_folds, seed, solver, solver_options,
+                 criterion=None):
+        batch = data.batch
+        self.data = data
+        self.folds, self.split = fold_ids(batch.terminated, batch.truncated, n_folds, seed)
+        self.evaluation, self.regularizer, self.lams = evaluation, regularizer, lams
+        self.solver, self.solver_options = solver, solver_options
+        self.criterion = DEFAULT_CRITERION[evaluation] if criterion is None else criterion
+        self.results: list[CVResult] = []
+        if self.split == "transition":
+            warnings.warn(f"lam='cv': the batch has no episode boundaries; the {n_folds} folds split transitions, "
+                          "not episodes (the held-out error is optimistic for correlated transitions)",
+                          UserWarning, stacklevel=3)
+
+    def __call__(self, next_actions) -> CVResult:
+        """Cross-validate λ for the policy whose actions at the next states are ``next_actions``."""
+        data = self.data
+        C = data.Phi - data.gamma * data.next_features(next_actions)
+        res = cross_validate(data.Phi, C, data.rewards, self.folds, evaluation=self.evaluation,
+                             regularizer=self.regularizer, lams=self.lams, criterion=self.criterion,
+                             scale=data.scale, split=self.split, solver=self.solver,
+                             solver_options=self.solver_options)
+        self.results.append(res)
+        return res
+
+
+# ----------------------------------------------------------------------------- iterate selection
+SELECT = ("last", "average", "best-residual")
+
+
+class BellmanOptimalityResidual:
+    r"""In-sample projected Bellman *optimality* residual of an iterate, in reward units.
+
+    .. math::
+
+        \rho(w) = \sqrt{(\Phi^\top d / N)^\top G^{+} (\Phi^\top d / N)}, \qquad
+        d = r - (\Phi - \gamma \Phi'_{g(w)})\, w, \qquad G = \Phi^\top \Phi / N,
+
+    where :math:`\Phi'_{g(w)}` holds the features of the *greedy* actions of ``w`` itself at
+    the next states. For the iterate :math:`w_k` (the Q of :math:`\pi_{k-1}`) ρ is not zero:
+    it measures how far :math:`w_k` is from a projected fixed point of the Bellman
+    optimality operator, i.e. how much :math:`w_k` would change if it evaluated its own
+    greedy policy. It needs no interaction with the environment, is invariant to an
+    invertible re-parametrisation of the features (a common scale for all iterates), and
+    does not reward large, badly determined weights the way the raw LSTD residual does.
+    """
+
+    def __init__(self, data):
+        self.data = data
+        G = data.Phi.T @ data.Phi / data.n_samples
+        self.Gi = np.linalg.pinv(G, rcond=1e-12, hermitian=True)
+
+    def __call__(self, w, greedy_next_actions) -> float:
+        data = self.data
+        d = data.rewards - (data.Phi - data.gamma * data.next_features(greedy_next_actions)) @ w
+        g = data.Phi.T @ d / data.n_samples
+        return float(np.sqrt(max(float(g @ self.Gi @ g), 0.0)))
+
+
+def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, cycle: int | None):
+    """The iterate LSPI returns under ``select=rule``: ``(weights, iteration or None, note)``.
+
+    Only when policy iteration did not converge (``stop_reason`` ``"cycle"`` or
+    ``"max_iter"``) does a rule other than ``"last"`` apply; a converged run returns its
+    last iterate under every rule.
+
+    ``"last"``
+        The last iterate.
+    ``"average"``
+        The mean of the weights of the iterates of the detected cycle (its ``cycle``
+        last iterates), or of the last half of the iterates when ``max_iter`` stopped the
+        run without a cycle: under chattering the last iterate is whichever side of the
+        cycle the budget ends on; the mean Q is the same whatever the budget.
+    ``"best-residual"``
+        The iterate with the lowest :class:`BellmanOptimalityResidual` (ties: the latest).
+    """
+    n = len(weights)
+    if rule == "last" or stop_reason not in ("cycle", "max_iter") or n == 1:
+        return np.asarray(weights[-1]), n, "last"
+    if rule == "average":
+        m = int(cycle) if cycle else max(n // 2, 1)
+        m = min(m, n)
+        return np.mean(np.asarray(weights[-m:]), axis=0), None, f"average of iterations {n - m + 1}..{n}"
+    if rule == "best-residual":
+        res = np.asarray(residuals, dtype=float)  # one per improved iterate (a failed last solve has none)
+        if res.size == 0 or not np.isfinite(res).any():
+            return np.asarray(weights[-1]), n, "last"
+        best = int(np.flatnonzero(res == np.nanmin(res))[-1])
+        return np.asarray(weights[best]), best + 1, f"lowest Bellman optimality residual (iteration {best + 1})"
+    raise ValueError(f"select must be one of {list(SELECT)}, got {rule!r}")

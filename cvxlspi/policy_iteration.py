@@ -36,6 +36,7 @@ import numpy as np
 
 import solvers
 
+from cvxlspi import model_selection as _ms
 from cvxlspi._validation import check_choice, check_gamma, check_int, check_real
 from cvxlspi.bases import Basis, basis_from_dict, basis_to_dict
 from cvxlspi.evaluation import (
@@ -410,10 +411,13 @@ class LSPI:
     evaluation : {"lstdq", "brm", "brm-double"}, default "lstdq"
         LSTD-Q fixed point (LSPI), Bellman residual (BRPI), or the unbiased double-sampled
         Bellman residual (needs ``transitions.next_states2``).
-    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "wsqrt-lasso"
-    lam : float, optional
-        Needed by ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso".
-        Its scale follows ``scale`` (default: per-sample means, see :mod:`cvxlspi.evaluation`).
+    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "ridge"
+    lam : float, "cv", array_like or None, default None
+        λ of ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso". None or
+        ``"cv"``: chosen at every evaluation step by ``cv``-fold cross-validation by episode
+        over a 20-point path (:mod:`cvxlspi.model_selection`); an array: cross-validated
+        over those values. The chosen λ is in :attr:`IterationRecord.lam`. Its scale follows
+        ``scale`` (default: per-sample means, see :mod:`cvxlspi.evaluation`).
     solver : str or solvers.Solver, default "auto"
         Any registered solver supporting the problem kind; ``"auto"`` picks ``"closed-form"``
         for none/ridge and ``"cd"`` for the L1 kinds, so naming a regularizer is enough.
@@ -465,6 +469,16 @@ class LSPI:
         transitions × 802 features fit in < 2 GiB). ``"brm"`` is then solved through its
         p × p Gram matrix, which squares the condition number of C (see
         :class:`~cvxlspi.evaluation.Evaluator`). None (default): in memory.
+    cv : int >= 2, default 5
+        Folds of the cross-validated λ (by episode; by transition only when the batch has
+        no episode boundaries, with a ``UserWarning``). Shuffled with ``seed`` when given,
+        round robin over the episodes otherwise: deterministic either way.
+    select : {"last", "average", "best-residual"}, default "last"
+        The iterate returned when policy iteration cycles or stops at ``max_iter``
+        (:func:`cvxlspi.model_selection.select_iterate`): the last one, the mean weights of
+        the cycle (or of the last half of the iterates), or the iterate with the lowest
+        Bellman optimality residual on the batch (no interaction with the environment).
+        A converged run returns its last iterate. :attr:`selected_iteration_` says which.
 
     Notes
     -----
@@ -476,13 +490,14 @@ class LSPI:
     ``"weights-stable"`` *and* a last solve with status ``"optimal"`` or
     ``"optimal_inaccurate"``.
 
-    **The default configuration** (``evaluation="lstdq"``, ``regularizer="wsqrt-lasso"``,
-    ``solver="auto"``, i.e. ``"cd"``) is the thesis' WL1 method, but on the exact :class:`Quadratic` basis it
-    usually fails: the SPICE weights of the square p × p LSTD-Q system shrink the a² weight
-    to 0, so the closed-form greedy step is undefined and :meth:`fit` raises
-    :class:`~cvxlspi.greedy.GreedyStepUndefined`. With that basis use
-    ``regularizer="none"``, ``evaluation="brm"`` (the thesis pairs WL1 with BRPI) or a
-    small-λ ridge. The default works for general bases (e.g. Laplace) with a grid step.
+    **The default configuration** (``evaluation="lstdq"``, ``regularizer="ridge"`` with λ
+    cross-validated by episode at every step, ``solver="auto"``, i.e. the closed form) was
+    chosen by measurement (README, *Good policies without hand-tuning*): it reaches K* on
+    the 1-D LQR with the exact :class:`Quadratic` basis and balances Cart-Pole with a Laplace
+    basis. The former default, the thesis' weighted square-root LASSO on the square LSTD-Q
+    system, zeroes the a² weight of the exact LQR basis (the SPICE weights penalise the
+    columns of A = ΦᵀC/N, not of the data) and raises
+    :class:`~cvxlspi.greedy.GreedyStepUndefined`.
 
     Attributes
     ----------
@@ -498,6 +513,9 @@ class LSPI:
         ``"solver-failure"``.
     cycle_detected_ : bool
     history_ : list of IterationRecord
+    selected_iteration_ : int or None
+        1-based iteration whose weights are :attr:`weights_` (None for ``select="average"``
+        of several iterates).
     solutions_ : list of solvers.Solution
     gain_ : ndarray or None
         K of :math:`a = -Ks` when the greedy step is the closed form (Quadratic basis).
@@ -517,10 +535,10 @@ class LSPI:
     True
     """
 
-    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="wsqrt-lasso", lam=None, solver="auto",
+    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="ridge", lam=None, solver="auto",
                  actions=None, max_iter=20, tol=1e-6, policy0=None, seed=None, terminal="zero",
                  solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop",
-                 weight_tol=None, chunk_size=None):
+                 weight_tol=None, chunk_size=None, cv=5, select="last"):
         self.basis = basis
         self.gamma = gamma
         self.evaluation = evaluation
@@ -541,6 +559,8 @@ class LSPI:
         self.on_cycle = on_cycle
         self.weight_tol = weight_tol
         self.chunk_size = chunk_size
+        self.cv = cv
+        self.select = select
 
     # ------------------------------------------------------------------ sklearn protocol
     @classmethod
@@ -579,7 +599,16 @@ class LSPI:
             raise TypeError(f"basis must be a cvxlspi.bases.Basis, got {type(self.basis).__name__}")
         gamma = check_gamma(self.gamma)
         check_choice(self.evaluation, "evaluation", EVALUATIONS)
-        regularizer, lam = check_regularizer(self.regularizer, self.lam)
+        self._cv_lams = None
+        if _ms.wants_cv(self.regularizer, self.lam):  # λ from the data (named errors inside)
+            self._cv_lams = _ms.check_cv(self.regularizer, self.lam, self.evaluation, self.cv, self.chunk_size)
+            regularizer, lam = self.regularizer, None
+        else:
+            regularizer, lam = check_regularizer(self.regularizer, self.lam)
+        check_choice(self.select, "select", _ms.SELECT)
+        if self.select == "best-residual" and self.chunk_size is not None:
+            raise ValueError("select='best-residual' needs the in-memory features, got chunk_size="
+                             f"{self.chunk_size}; use select='last' or 'average'")
         check_choice(self.terminal, "terminal", TERMINALS)
         check_choice(self.scale, "scale", SCALES)
         check_choice(self.psd, "psd", PSD_MODES)
@@ -621,13 +650,9 @@ class LSPI:
         return gamma, regularizer, lam, impl, opts
 
     # ------------------------------------------------------------------ hooks of the loop
-    def _lam_at(self, k: int, system, lam):
-        """The λ of evaluation step ``k`` (a fixed ``lam`` by default; a selection rule can override)."""
-        return lam
-
-    def _select(self, history) -> int:
-        """Index into ``history`` of the iterate :meth:`fit` returns (the last by default)."""
-        return len(history) - 1
+    def _lam_at(self, k: int, system, lam, next_actions=None):
+        """The λ of evaluation step ``k``: ``lam``, or cross-validated for the evaluated policy."""
+        return lam if self._cv is None else self._cv(next_actions).lam
 
     # ------------------------------------------------------------------ fitting
     def _initial_policy(self, batch: BatchArrays):
@@ -644,7 +669,7 @@ class LSPI:
         return lambda S: np.asarray(p0(S))
 
     _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
-               "gain_", "_step_")
+               "gain_", "_step_", "selected_iteration_")
 
     def _clear_fitted(self):
         for name in self._FITTED:
@@ -726,6 +751,11 @@ class LSPI:
         closed = step.method == "closed-form"
         wtol = self.weight_tol if self.weight_tol is not None else (self.tol if closed else None)
         stop = StopRule(self.tol, wtol, self.on_cycle, data.batch.discrete)
+        self._cv = None if not _ms.wants_cv(regularizer, self.lam) else _ms.LambdaCV(
+            data, evaluation=self.evaluation, regularizer=regularizer, lams=self._cv_lams, n_folds=self.cv,
+            seed=self.seed, solver=impl, solver_options=opts)
+        rho = _ms.BellmanOptimalityResidual(data) if self.select == "best-residual" else None
+        residuals = []
         pi0 = self._initial_policy(data.batch)  # one instance: independent random actions at s'1 and s'2
         policy = BatchPolicy([data.check_next_actions(pi0, j) for j in range(1, n_sets + 1)])
 
@@ -734,7 +764,7 @@ class LSPI:
             # 1. evaluate π_{k-1}: build or update the linear system, then solve the regression
             t0 = time.perf_counter()
             system = evaluator.system(policy.actions)
-            lam_k = self._lam_at(k, system, lam)
+            lam_k = self._lam_at(k, system, lam, policy.actions[0])
             problem = make_problem(system, regularizer, lam_k, check_input=False)
             t1 = time.perf_counter()
             sol = solvers.solve(problem, solver=impl, warm_start=w_prev, **opts)
@@ -757,6 +787,8 @@ class LSPI:
             # 2. improve: the greedy policy π_k on the next-state sets
             try:
                 new = improve(w)
+                if rho is not None:
+                    residuals.append(rho(w, new.actions[0]))
             except GreedyStepUndefined as exc:
                 self._clear_fitted()
                 err = GreedyStepUndefined(self._undefined_message(k, exc))
@@ -785,8 +817,9 @@ class LSPI:
         self.history_, self.solutions_ = history, solutions
         self.cycle_detected_ = stop.cycle_detected
         self.stop_reason_ = reason
-        best = self._select(history)
-        self._finish(history[best].weights, len(history), reason in ("policy-stable", "weights-stable") and last_ok)
+        w_sel, self.selected_iteration_, _ = _ms.select_iterate(
+            self.select, [r.weights for r in history], residuals, reason, history[-1].cycle)
+        self._finish(w_sel, len(history), reason in ("policy-stable", "weights-stable") and last_ok)
         return self
 
     def _print(self, rec) -> None:
@@ -877,7 +910,7 @@ class LSPI:
         for k, v in self.get_params().items():
             if k == "basis":
                 params[k] = basis_to_dict(v)
-            elif k == "actions":
+            elif k == "actions" or (k == "lam" and np.ndim(v) == 1):  # a λ path as a list
                 params[k] = None if v is None else np.asarray(v).tolist()
             elif k == "policy0":
                 params[k] = v if (v is None or isinstance(v, str)) else {"repr": repr(v)}

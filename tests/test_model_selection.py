@@ -147,3 +147,104 @@ def test_named_errors():
         ms.check_lams([0.1])
     with pytest.raises(ValueError, match="'cv'"):
         ms.check_lams("auto")
+
+
+# ----------------------------------------------------------------------------- through LSPI
+import warnings  # noqa: E402
+
+from cvxlspi import LSPI, collect  # noqa: E402
+from cvxlspi.bases import ActionBlocks, Laplace, Quadratic  # noqa: E402
+from cvxlspi.lqr import LQR  # noqa: E402
+from cvxlspi.envs.cartpole import CartPoleBalance  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    return collect(CartPoleBalance(), n_episodes=40, seed=31337)
+
+
+@pytest.mark.parametrize("seed", [4, 11])
+def test_defaults_reach_the_optimal_gain_on_the_lqr(seed):
+    """LSPI(basis, gamma) with nothing else: ridge with λ cross-validated, closed-form solver.
+
+    The LQR batch is one trajectory (no episode boundaries): the folds split transitions and
+    say so. Seed 4 is where the Bellman-residual criterion over-regularizes (|ΔK| = 0.015).
+    """
+    t = collect("cvxlspi/LQR-v0", n_steps=2000, seed=seed)
+    with pytest.warns(UserWarning, match="no episode boundaries"):
+        m = LSPI(Quadratic(1, 1), gamma=0.99).fit(t)
+    K_star = LQR.thesis_1d().optimal_gain()
+    assert abs(m.gain_[0, 0] - K_star[0, 0]) < 5e-3
+    assert m.converged_ and m.solutions_[0].solver == "closed-form"
+    assert all(r.lam is not None and r.lam > 0 for r in m.history_)
+
+
+def test_cv_in_lspi_is_by_episode_recorded_and_deterministic(cartpole):
+    kw = dict(gamma=0.95, max_iter=4, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        a = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), **kw).fit(cartpole)
+        b = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), **kw).fit(cartpole)
+        c = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), lam="cv", **kw).fit(cartpole)
+    assert a._cv.split == "episode"
+    lams = [r.lam for r in a.history_]
+    assert lams == [r.lam for r in b.history_] == [r.lam for r in c.history_]
+    np.testing.assert_array_equal(a.weights_, b.weights_)
+    for r, res in zip(a.history_, a._cv.results):
+        assert r.lam == res.lam == res.lams[res.index]
+
+
+def test_explicit_lambda_path_in_lspi(cartpole):
+    path = [1e-2, 1e-4, 1e-6]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        m = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, lam=path, max_iter=3, cv=3).fit(cartpole)
+    assert all(r.lam in path for r in m.history_)
+    assert LSPI.from_dict(m.to_dict()).get_params()["lam"] == path
+
+
+def test_more_folds_than_episodes_in_lspi(cartpole):
+    few = cartpole[: int(np.flatnonzero(cartpole.terminated | cartpole.truncated)[2]) + 1]  # 3 episodes
+    with pytest.raises(ValueError, match=r"cv=5 folds need at least 5 episodes, got 3"):
+        LSPI(ActionBlocks(Laplace(3, action_dim=0), 2), gamma=0.95).fit(few)
+
+
+# ----------------------------------------------------------------------------- iterate selection
+def test_select_rules_on_a_cycle():
+    W = [np.full(2, float(k)) for k in range(1, 7)]
+    res = [5.0, 4.0, 1.0, 3.0, 2.0, 6.0]
+    w, it, _ = ms.select_iterate("last", W, res, "cycle", 2)
+    assert it == 6 and np.array_equal(w, W[-1])
+    w, it, note = ms.select_iterate("average", W, res, "cycle", 2)
+    assert it is None and np.allclose(w, 5.5) and "5..6" in note
+    w, it, _ = ms.select_iterate("average", W, res, "max_iter", None)  # last half
+    assert np.allclose(w, 5.0)
+    w, it, _ = ms.select_iterate("best-residual", W, res, "max_iter", None)
+    assert it == 3 and np.array_equal(w, W[2])
+    w, it, _ = ms.select_iterate("best-residual", W, res, "policy-stable", None)  # converged: the last
+    assert it == 6
+
+
+def test_bellman_optimality_residual_is_zero_at_a_fixed_point(cartpole):
+    """At an unregularized LSTD-Q fixed point whose greedy policy is the evaluated one, ρ = 0."""
+    from cvxlspi.evaluation import EvaluationData
+
+    basis = ActionBlocks(Laplace(3, action_dim=0), 2).fit(cartpole.states, cartpole.actions)
+    data = EvaluationData(cartpole, basis, 0.95)
+    rho = ms.BellmanOptimalityResidual(data)
+    acts = np.zeros(len(cartpole), dtype=np.int64)
+    A = data.Phi.T @ (data.Phi - 0.95 * data.next_features(acts)) / len(cartpole)
+    w = np.linalg.solve(A, data.Phi.T @ data.rewards / len(cartpole))
+    assert rho(w, acts) < 1e-10 * np.linalg.norm(data.rewards)
+    assert rho(w, 1 - acts) > 1e-6  # another policy's residual is not
+
+
+def test_select_best_residual_through_lspi(cartpole):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        m = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, lam=1e-6, max_iter=3,
+                 select="best-residual").fit(cartpole)
+        last = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, lam=1e-6, max_iter=3).fit(cartpole)
+    assert m.stop_reason_ == "max_iter" and 1 <= m.selected_iteration_ <= 3
+    np.testing.assert_array_equal(m.weights_, m.history_[m.selected_iteration_ - 1].weights)
+    assert last.selected_iteration_ == 3

@@ -369,9 +369,13 @@ def test_save_load_discrete(tmp_path):
         (dict(regularizer="l1"), ValueError, r"regularizer must be one of .* got 'l1'"),
         (dict(solver="nope"), ValueError, r"solver.*'nope'"),
         (dict(evaluation="td"), ValueError, r"evaluation must be one of .* got 'td'"),
-        (dict(regularizer="ridge", solver="closed-form"), ValueError, r"lam is required for regularizer='ridge'"),
-        (dict(regularizer="lasso"), ValueError, r"lam is required for regularizer='lasso'"),
-        (dict(regularizer="sqrt-lasso"), ValueError, r"lam is required for regularizer='sqrt-lasso'"),
+        # λ omitted for ridge/lasso/sqrt-lasso is cross-validated (tests/test_model_selection.py); "cv" needs a λ
+        (dict(regularizer="wsqrt-lasso", lam="cv"), ValueError, r"lam='cv' needs a regularizer with a λ"),
+        (dict(regularizer="none", lam="cv"), ValueError, r"got regularizer='none' \(it is unregularized\)"),
+        (dict(evaluation="brm-double"), ValueError, r"lam=None \(cross-validated\) supports evaluation in"),
+        (dict(cv=1), ValueError, r"cv must be an int >= 2"),
+        (dict(lam=[0.1]), ValueError, r"at least 2 values"),
+        (dict(select="best"), ValueError, r"select must be one of"),
         (dict(regularizer="wsqrt-lasso", lam=0.1), ValueError, r"lam must be None for regularizer='wsqrt-lasso'"),
         (dict(regularizer="none", lam=0.1, solver="closed-form"), ValueError, r"lam must be None for regularizer='none'"),
         (dict(gamma=1.0), ValueError, r"gamma must be in \[0, 1\), got 1.0"),
@@ -403,7 +407,7 @@ def test_basis_transitions_mismatch(lqr_batches, cartpole_batch):
 
 def test_brm_double_needs_second_next_state(cartpole_batch):
     with pytest.raises(ValueError, match="brm-double' needs transitions.next_states2"):
-        LSPI(ActionBlocks(Laplace(M=3), 2), evaluation="brm-double").fit(cartpole_batch)
+        LSPI(ActionBlocks(Laplace(M=3), 2), evaluation="brm-double", regularizer="wsqrt-lasso").fit(cartpole_batch)
 
 
 def test_transitions_type_error():
@@ -413,10 +417,10 @@ def test_transitions_type_error():
 
 # ----------------------------------------------------------------------------- review fixes
 def test_default_configuration_works_with_brm_double(lqr_batches):
-    """The issue's defaults (wsqrt-lasso + cd) with the unbiased evaluation reach K* (oracle)."""
+    """The former defaults (wsqrt-lasso + cd) with the unbiased evaluation reach K* (oracle)."""
     gains = []
     for t in lqr_batches[:3]:
-        m = LSPI(Quadratic(1, 1), evaluation="brm-double").fit(t)
+        m = LSPI(Quadratic(1, 1), evaluation="brm-double", regularizer="wsqrt-lasso").fit(t)
         assert m.converged_ and m.stop_reason_ == "policy-stable"
         gains.append(m.gain_[0, 0])
     # measured: 0.5349, 0.5346, 0.5379 (WL1 shrinkage is small with SPICE weights)
@@ -424,7 +428,7 @@ def test_default_configuration_works_with_brm_double(lqr_batches):
 
 
 def test_default_lstdq_wsqrt_lasso_error_is_actionable(lqr_batches):
-    m = LSPI(Quadratic(1, 1))
+    m = LSPI(Quadratic(1, 1), regularizer="wsqrt-lasso")  # the former default
     with pytest.raises(GreedyStepUndefined, match=r"weighted square-root LASSO.*LSTD-Q.*regularizer='none'.*"
                                                   r"evaluation='brm'.*ridge") as info:
         m.fit(lqr_batches[0])

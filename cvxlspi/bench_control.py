@@ -1,0 +1,219 @@
+r"""``cvxlspi bench control``: do the learned policies balance Cart-Pole, with no hand-tuning?
+
+The protocol, read top to bottom:
+
+1. **Data.** ``n_datasets`` batches of 200 episodes of the uniformly random policy on
+   ``cvxlspi/CartPoleBalance-v0`` (time limit 200), collected with seeds
+   ``data_seed + i`` (default 90001, …: seeds no test uses), cached per process.
+2. **Features.** ``ActionBlocks(Laplace(M=10), n_actions=2)`` (202 features), γ = 0.95,
+   ``max_iter = 20``.
+3. **Settings.** Each is a set of :class:`~cvxlspi.LSPI` keyword arguments
+   (:data:`SETTINGS`): the defaults, ridge with ``lam="cv"``, the hyper-parameter-free
+   LSTD-Q method, and the thesis' settings.
+4. **Test.** Each learned policy runs ``n_test = 10`` greedy episodes on
+   ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=500)``, reset with
+   seeds ``test_seed + k`` (the same for every setting and dataset).
+5. **Figures.** Per setting: the share of datasets whose *median* test episode reaches
+   500 steps, and the share of all test episodes that reach 500.
+
+MushroomRL's LSPI (``mushroom_rl.algorithms.value.LSPI``) runs on the same data and
+features when the optional extra ``cvxlspi[mushroom]`` is installed; otherwise the
+JSON and the printout say that it was skipped and why.
+
+Run ``cvxlspi bench control [--quick] [--out FILE.json] [--n-datasets N] [--settings a,b]``.
+``--quick`` is a smoke run (2 datasets, 3 test episodes of up to 100 steps, 5 iterations).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import time
+import warnings
+
+import numpy as np
+
+__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "test_episodes", "run_setting", "run", "main"]
+
+ENV_ID = "cvxlspi/CartPoleBalance-v0"
+
+#: name -> (LSPI keyword arguments beyond basis and gamma, description)
+SETTINGS: dict[str, tuple[dict, str]] = {
+    "defaults": ({}, "LSPI(basis, gamma): nothing else given"),
+    "ridge-cv": ({"regularizer": "ridge", "lam": "cv"}, "LSTD-Q, ridge, λ by 5-fold CV by episode at every step"),
+    "ridge-1e-6": ({"regularizer": "ridge", "lam": 1e-6}, "LSTD-Q, ridge λ = 1e-6 (hand-tuned reference)"),
+    "thesis-lspi-l2": ({"regularizer": "ridge", "lam": 0.01, "scale": "sum"},
+                       "thesis: LSPI L2-0.01 on the unnormalised A (scale='sum')"),
+    "thesis-brpi-wl1": ({"evaluation": "brm", "regularizer": "wsqrt-lasso"},
+                        "thesis: BRPI with the weighted square-root LASSO (SPICE weights)"),
+}
+
+
+class ControlProtocol:
+    """Budgets of the benchmark (full protocol or ``--quick`` smoke run)."""
+
+    def __init__(self, *, n_datasets=10, n_episodes=200, M=10, gamma=0.95, max_iter=20, n_test=10,
+                 test_steps=500, data_seed=90001, test_seed=12345):
+        self.n_datasets = n_datasets
+        self.n_episodes = n_episodes
+        self.M = M
+        self.gamma = gamma
+        self.max_iter = max_iter
+        self.n_test = n_test
+        self.test_steps = test_steps
+        self.data_seed = data_seed
+        self.test_seed = test_seed
+
+    @classmethod
+    def quick(cls) -> "ControlProtocol":
+        return cls(n_datasets=2, n_episodes=50, max_iter=5, n_test=3, test_steps=100)
+
+    def to_dict(self) -> dict:
+        return dict(vars(self), env=ENV_ID, basis=f"ActionBlocks(Laplace(M={self.M}), n_actions=2)")
+
+
+@functools.lru_cache(maxsize=32)
+def control_dataset(n_episodes: int, seed: int):
+    """``n_episodes`` random-policy episodes of ``cvxlspi/CartPoleBalance-v0`` (cached per process)."""
+    import gymnasium as gym
+
+    from cvxlspi.transitions import collect
+
+    return collect(gym.make(ENV_ID), n_episodes=n_episodes, seed=seed)
+
+
+def make_basis(M: int = 10):
+    from cvxlspi import bases
+
+    return bases.ActionBlocks(bases.Laplace(M, action_dim=0), n_actions=2)
+
+
+def test_episodes(predict, n_test: int, max_steps: int, seed: int) -> np.ndarray:
+    """Steps of ``n_test`` greedy episodes (reset seeds ``seed + k``), run in lockstep.
+
+    ``predict`` maps a batch of observations ``(m, 2)`` to actions; it is called once per
+    time step for all live episodes.
+    """
+    import gymnasium as gym
+
+    envs = [gym.make(ENV_ID, max_episode_steps=max_steps) for _ in range(n_test)]
+    obs = np.array([env.reset(seed=seed + k)[0] for k, env in enumerate(envs)], dtype=np.float64)
+    steps = np.zeros(n_test, dtype=np.int64)
+    alive = np.ones(n_test, dtype=bool)
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        acts = np.asarray(predict(obs[idx])).reshape(-1)
+        for j, a in zip(idx, acts):
+            o, _r, terminated, truncated, _ = envs[j].step(int(a))
+            obs[j] = o
+            steps[j] += 1
+            alive[j] = not (terminated or truncated)
+    for env in envs:
+        env.close()
+    return steps
+
+
+def _summary(name, description, per_dataset, protocol) -> dict:
+    steps = np.array([d["steps"] for d in per_dataset])
+    medians = np.median(steps, axis=1)
+    return {
+        "setting": name,
+        "description": description,
+        "datasets_at_limit": int(np.sum(medians >= protocol.test_steps)),
+        "n_datasets": len(per_dataset),
+        "share_datasets_at_limit": float(np.mean(medians >= protocol.test_steps)),
+        "share_episodes_at_limit": float(np.mean(steps >= protocol.test_steps)),
+        "medians": medians.tolist(),
+        "runs": per_dataset,
+    }
+
+
+def run_setting(name: str, kwargs: dict, protocol: ControlProtocol, description: str = "") -> dict:
+    """Fit and test one setting on every dataset of the protocol."""
+    from cvxlspi import LSPI
+
+    per = []
+    for i in range(protocol.n_datasets):
+        data = control_dataset(protocol.n_episodes, protocol.data_seed + i)
+        model = LSPI(make_basis(protocol.M), gamma=protocol.gamma, max_iter=protocol.max_iter, **kwargs)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # non-convergence is recorded in the run, not printed
+            model.fit(data)
+        t_fit = time.perf_counter() - t0
+        steps = test_episodes(model.predict, protocol.n_test, protocol.test_steps, protocol.test_seed)
+        lams = [getattr(r, "lam", None) for r in model.history_]
+        per.append({"data_seed": protocol.data_seed + i, "n_samples": len(data), "steps": steps.tolist(),
+                    "median": float(np.median(steps)), "n_iter": model.n_iter_, "converged": model.converged_,
+                    "stop_reason": model.stop_reason_, "selected_iteration": getattr(model, "selected_iteration_", None),
+                    "lam": lams if any(v is not None for v in lams) else None, "fit_time": round(t_fit, 3)})
+    return _summary(name, description, per, protocol)
+
+
+def run_mushroom(protocol: ControlProtocol) -> dict:
+    """MushroomRL's LSPI on the same datasets and features, or a ``skipped`` record."""
+    try:
+        from cvxlspi._mushroom import mushroom_lspi  # optional extra
+    except ImportError as exc:
+        return {"setting": "mushroomrl-lspi", "skipped": f"MushroomRL is not installed ({exc}); "
+                "pip install 'cvxlspi[mushroom]' to include it"}
+    per = []
+    for i in range(protocol.n_datasets):
+        data = control_dataset(protocol.n_episodes, protocol.data_seed + i)
+        predict = mushroom_lspi(data, make_basis(protocol.M), protocol.gamma, protocol.max_iter)
+        steps = test_episodes(predict, protocol.n_test, protocol.test_steps, protocol.test_seed)
+        per.append({"data_seed": protocol.data_seed + i, "steps": steps.tolist(), "median": float(np.median(steps))})
+    return _summary("mushroomrl-lspi", "MushroomRL LSPI, same data and features", per, protocol)
+
+
+def run(protocol: ControlProtocol, settings=None, mushroom: bool = True, progress=print) -> dict:
+    names = list(SETTINGS) if settings is None else list(settings)
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown:
+        raise ValueError(f"unknown setting(s) {unknown}; known: {list(SETTINGS)}")
+    out = {"benchmark": "control", "protocol": protocol.to_dict(), "settings": []}
+    for name in names:
+        kwargs, desc = SETTINGS[name]
+        t0 = time.perf_counter()
+        res = run_setting(name, kwargs, protocol, desc)
+        res["time"] = round(time.perf_counter() - t0, 2)
+        out["settings"].append(res)
+        if progress:
+            progress(f"{name:18s} datasets at {protocol.test_steps}: {res['datasets_at_limit']}/{res['n_datasets']}"
+                     f"  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}  "
+                     f"medians {[int(m) for m in res['medians']]}  ({res['time']:.0f} s)")
+    if mushroom:
+        res = run_mushroom(protocol)
+        out["settings"].append(res)
+        if progress:
+            if "skipped" in res:
+                progress(f"mushroomrl-lspi    skipped: {res['skipped']}")
+            else:
+                progress(f"mushroomrl-lspi    datasets at {protocol.test_steps}: {res['datasets_at_limit']}/"
+                         f"{res['n_datasets']}  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}")
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="cvxlspi bench control", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="smoke run: 2 datasets, short episodes")
+    parser.add_argument("--out", default="bench_control.json", help="JSON output (default: bench_control.json)")
+    parser.add_argument("--n-datasets", type=int, default=None, help="number of datasets (default 10; quick 2)")
+    parser.add_argument("--settings", default=None, help=f"comma-separated subset of {','.join(SETTINGS)}")
+    parser.add_argument("--no-mushroom", action="store_true", help="do not run MushroomRL even when installed")
+    args = parser.parse_args(argv)
+    protocol = ControlProtocol.quick() if args.quick else ControlProtocol()
+    if args.n_datasets is not None:
+        if args.n_datasets < 1:
+            parser.error(f"--n-datasets must be >= 1, got {args.n_datasets}")
+        protocol.n_datasets = args.n_datasets
+    names = None if args.settings is None else [s.strip() for s in args.settings.split(",") if s.strip()]
+    try:
+        out = run(protocol, names, mushroom=not args.no_mushroom)
+    except ValueError as exc:
+        parser.error(str(exc))
+    with open(args.out, "w", encoding="utf-8") as fh:
+        json.dump(out, fh, indent=1)
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,35 @@
+"""`cvxlspi bench control`: the protocol's smoke run writes the two figures per setting as JSON."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cvxlspi import bench_control as bc
+
+
+def test_quick_run_writes_json(tmp_path):
+    out = tmp_path / "control.json"
+    assert bc.main(["--quick", "--n-datasets", "1", "--settings", "ridge-1e-6,ridge-cv", "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["benchmark"] == "control" and d["protocol"]["n_datasets"] == 1
+    names = [s["setting"] for s in d["settings"]]
+    assert names[:2] == ["ridge-1e-6", "ridge-cv"] and names[2] == "mushroomrl-lspi"
+    for s in d["settings"][:2]:
+        steps = np.array(s["runs"][0]["steps"])
+        assert steps.shape == (3,) and 1 <= steps.min() and steps.max() <= 100
+        assert s["share_episodes_at_limit"] == pytest.approx(np.mean(steps >= 100))
+        assert s["datasets_at_limit"] == int(np.median(steps) >= 100)
+    lams = d["settings"][1]["runs"][0]["lam"]
+    assert lams is not None and all(v > 0 for v in lams)  # the chosen λ of every iteration
+
+
+def test_unknown_setting_is_a_usage_error(tmp_path):
+    with pytest.raises(SystemExit):
+        bc.main(["--quick", "--settings", "nope", "--out", str(tmp_path / "x.json")])
+
+
+def test_test_episodes_are_seeded():
+    a = bc.test_episodes(lambda s: (s[:, 1] > 0).astype(int), 3, 50, seed=5)
+    b = bc.test_episodes(lambda s: (s[:, 1] > 0).astype(int), 3, 50, seed=5)
+    assert np.array_equal(a, b) and a.max() <= 50
