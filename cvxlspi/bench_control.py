@@ -16,9 +16,8 @@ The protocol, read top to bottom:
 5. **Figures.** Per setting: the share of datasets whose *median* test episode reaches
    500 steps, and the share of all test episodes that reach 500.
 
-MushroomRL's LSPI (``mushroom_rl.algorithms.value.LSPI``) runs on the same data and
-features when the optional extra ``cvxlspi[mushroom]`` is installed; otherwise the
-JSON and the printout say that it was skipped and why.
+MushroomRL's LSPI is reported as skipped, with the reason (:func:`run_mushroom`): the
+package cannot be installed next to numpy 2; its algorithm is the ``"none"`` setting.
 
 Run ``cvxlspi bench control [--quick] [--out FILE.json] [--n-datasets N] [--settings a,b]``.
 ``--quick`` is a smoke run (2 datasets, 3 test episodes of up to 100 steps, 5 iterations).
@@ -40,13 +39,19 @@ ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
 #: name -> (LSPI keyword arguments beyond basis and gamma, description)
 SETTINGS: dict[str, tuple[dict, str]] = {
-    "defaults": ({}, "LSPI(basis, gamma): nothing else given"),
-    "ridge-cv": ({"regularizer": "ridge", "lam": "cv"}, "LSTD-Q, ridge, λ by 5-fold CV by episode at every step"),
-    "ridge-1e-6": ({"regularizer": "ridge", "lam": 1e-6}, "LSTD-Q, ridge λ = 1e-6 (hand-tuned reference)"),
+    "defaults": ({}, "LSPI(basis, gamma): ridge, λ by 5-fold CV by episode at every step (projected Bellman error)"),
+    "ridge-cv": ({"regularizer": "ridge", "lam": "cv"}, "ridge, lam='cv' (the same as the defaults, named)"),
+    "defaults-average": ({"select": "average"}, "defaults, select='average' (mean weights of the cycle)"),
+    "defaults-best-residual": ({"select": "best-residual"},
+                               "defaults, select='best-residual' (lowest Bellman optimality residual)"),
+    "ridge-1e-6": ({"regularizer": "ridge", "lam": 1e-6}, "ridge λ = 1e-6 (hand-tuned on this protocol)"),
+    "none": ({"regularizer": "none"}, "unregularized LSTD-Q (what MushroomRL's LSPI computes)"),
+    "lstdq-wsqrt-lasso": ({"regularizer": "wsqrt-lasso"},
+                          "hyper-parameter-free: SPICE-weighted sqrt-LASSO on the LSTD-Q system (former default)"),
     "thesis-lspi-l2": ({"regularizer": "ridge", "lam": 0.01, "scale": "sum"},
                        "thesis: LSPI L2-0.01 on the unnormalised A (scale='sum')"),
     "thesis-brpi-wl1": ({"evaluation": "brm", "regularizer": "wsqrt-lasso"},
-                        "thesis: BRPI with the weighted square-root LASSO (SPICE weights)"),
+                        "thesis: BRPI with the weighted square-root LASSO (SPICE weights, hyper-parameter-free)"),
 }
 
 
@@ -152,19 +157,23 @@ def run_setting(name: str, kwargs: dict, protocol: ControlProtocol, description:
 
 
 def run_mushroom(protocol: ControlProtocol) -> dict:
-    """MushroomRL's LSPI on the same datasets and features, or a ``skipped`` record."""
+    """MushroomRL's LSPI on the same data and features — or a ``skipped`` record saying why.
+
+    mushroom-rl 1.10 pins ``numpy==1.24.4`` and ``torch==2.5.1``, which cannot be installed
+    next to this project's numpy 2, so the row is skipped when the package is absent. Its
+    ``LSPI.fit`` (``mushroom_rl/algorithms/value/batch_td/lspi.py``) solves the unregularized
+    LSTD-Q system ``A = ΦᵀC`` (``np.linalg.solve``, ``pinv`` when singular) with the next
+    Q zeroed at absorbing states and stops when ``‖w − w_old‖ ≤ 0.01``: the ``"none"``
+    setting computes the same fixed points.
+    """
     try:
-        from cvxlspi._mushroom import mushroom_lspi  # optional extra
-    except ImportError as exc:
-        return {"setting": "mushroomrl-lspi", "skipped": f"MushroomRL is not installed ({exc}); "
-                "pip install 'cvxlspi[mushroom]' to include it"}
-    per = []
-    for i in range(protocol.n_datasets):
-        data = control_dataset(protocol.n_episodes, protocol.data_seed + i)
-        predict = mushroom_lspi(data, make_basis(protocol.M), protocol.gamma, protocol.max_iter)
-        steps = test_episodes(predict, protocol.n_test, protocol.test_steps, protocol.test_seed)
-        per.append({"data_seed": protocol.data_seed + i, "steps": steps.tolist(), "median": float(np.median(steps))})
-    return _summary("mushroomrl-lspi", "MushroomRL LSPI, same data and features", per, protocol)
+        import mushroom_rl  # noqa: F401  (optional)
+    except ImportError:
+        return {"setting": "mushroomrl-lspi", "skipped": (
+            "mushroom-rl is not installed (1.10 pins numpy==1.24.4 and torch==2.5.1, incompatible with numpy 2); "
+            "its LSPI is unregularized LSTD-Q, as in the 'none' setting")}
+    return {"setting": "mushroomrl-lspi", "skipped": "mushroom-rl is installed but no adapter to its "
+            "Dataset/Features API is shipped for this version; compare with the 'none' setting"}
 
 
 def run(protocol: ControlProtocol, settings=None, mushroom: bool = True, progress=print) -> dict:

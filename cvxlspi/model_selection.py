@@ -12,32 +12,44 @@ Criteria (``criterion``)
     transitions (:math:`c_i = \phi(s_i, a_i) - \gamma m_i \phi(s'_i, \pi(s'_i))`) and
     :math:`\Phi_h` their features:
 
-    ``"bellman"`` — mean squared held-out TD error :math:`\frac1{n_h}\sum_{i\in h}\delta_i^2`:
-        the held-out loss of ``"brm"``, in the units of the reward, and the default for
-        both evaluations (see *Measured* below for why it beats the LSTD residual).
-    ``"fixed-point"`` — the held-out LSTD residual
-        :math:`\|\Phi_h^\top \delta_h / n_h\|_2^2`, the step's own loss for ``"lstdq"``.
-        Its scale depends on the features: directions of w that the held-out features
-        hardly excite cost nothing, so it rewards large, badly-determined weights and
-        picks the smallest λ of the path.
-    ``"projected-bellman"`` — the held-out mean squared projected Bellman error
-        :math:`\|\Pi_h\delta_h\|_2^2 / n_h`, with :math:`\Pi_h` the orthogonal projection
-        onto the span of the held-out features :math:`\Phi_h` (the MSPBE of the held-out
-        fold, whose minimiser is its own LSTD fixed point). A projection has norm 1, so
-        poorly excited feature directions are not amplified, and the noise of the
-        next state enters only through its projection (≈ p / n_h of it) rather than in
-        full, which is what biases ``"bellman"`` towards flat Q-functions under
-        stochastic transitions.
+    ``"projected-bellman"`` (default for ``"lstdq"``) — the held-out mean squared
+        projected Bellman error :math:`\|\Pi_h\delta_h\|_2^2 / n_h`, with :math:`\Pi_h` the
+        orthogonal projection onto the span of the held-out features :math:`\Phi_h`: the
+        MSPBE of the held-out fold, whose minimiser is that fold's own LSTD fixed point, so
+        it scores the step by the criterion LSTD-Q itself minimises. A projection has
+        norm 1, so poorly excited feature directions are not amplified (the MSPBE with the
+        *training* Gram inverse, :math:`\|G_t^{-1/2}\Phi_h^\top\delta_h/n_h\|^2`, is: it
+        picked the largest λ of the path on Cart-Pole and balanced nothing), and the noise
+        of the next state enters only through its projection.
+    ``"bellman"`` (default for ``"brm"``, its own loss) — the mean squared held-out TD
+        error :math:`\frac1{n_h}\sum_{i\in h}\delta_i^2`. Under stochastic transitions it
+        estimates the Bellman error *plus* :math:`\gamma^2\,\mathrm{Var}[Q(s')\mid s, a]`,
+        which rewards flat Q-functions: on the LQR it over-regularizes.
+    ``"fixed-point"`` — the held-out LSTD residual :math:`\|\Phi_h^\top\delta_h/n_h\|_2^2`,
+        the raw square system's loss. Its scale follows the features (directions the
+        held-out features hardly excite cost nothing).
+
+Rule (``rule``)
+    ``"min"`` (default): the λ of the lowest mean held-out error; ``"1se"``: the largest λ
+    within one standard error of it (more shrinkage; measured worse on the LQR).
 
 λ scale
     The folds are solved in the per-sample (``scale="mean"``) form, where λ means the
     same for any number of transitions; with ``scale="sum"`` the path and the chosen λ are
     converted to the unnormalised form of the full batch (:func:`lam_factor`).
 
-Measured (Cart-Pole protocol of ``cvxlspi bench control``: 10 datasets of 200 random
-episodes, ``ActionBlocks(Laplace(M=10), 2)``, γ = 0.95, LSTD-Q, 20 iterations, datasets
-whose median test episode reaches 500 steps): see the README section *Choosing λ* and
-:mod:`cvxlspi.bench_control`.
+Measured
+    Cart-Pole protocol of ``cvxlspi bench control`` (10 datasets of 200 random episodes,
+    seeds 90001–90010; ``ActionBlocks(Laplace(M=10), 2)``, γ = 0.95, LSTD-Q, 20 iterations,
+    10 test episodes of up to 500 steps; datasets whose median test episode is 500):
+    ``"projected-bellman"`` 6/10, ``"bellman"`` 8/10, ``"fixed-point"`` 7/10, MSPBE with
+    the training Gram 0/1 (stopped). 1-D LQR, exact quadratic basis, 2000 steps, 20 seeds,
+    ``|K − K*| < 5e-3``: ``"projected-bellman"`` 20/20 (max 3.8e-3), ``"fixed-point"``
+    18/20 (max 0.012), ``"bellman"`` 8/20 (max 0.018), ``"projected-bellman"`` with
+    ``rule="1se"`` 15/20. Only ``"projected-bellman"`` meets the LQR target, hence the
+    default; on Cart-Pole the differences (6–8 of 10) are within the spread of
+    chattering policy iteration. Fixed ridge λ on the same Cart-Pole data (last iterate,
+    ``terminal="zero"``): none 3, 1e-8 6, 1e-7 8, 1e-6 8, 1e-5 7, 1e-4 2, 1e-3 1 of 10.
 """
 
 from __future__ import annotations
@@ -288,7 +300,7 @@ def _held_out(W, Phi, C, r, tr, te, criterion):
 
 def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regularizer: str = "ridge",
                    lams=None, criterion: str = "bellman", scale: str = "mean", split: str = "episode",
-                   solver="cd", solver_options=None) -> CVResult:
+                   solver="cd", solver_options=None, rule: str = "min") -> CVResult:
     r"""K-fold cross-validation of λ for one evaluation step.
 
     Parameters
@@ -348,6 +360,11 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
     err = fold_err.mean(axis=0)
     err = np.where(np.isfinite(err), err, np.inf)
     k = int(np.argmin(err))  # ties: the first, i.e. the largest λ (the simpler model)
+    if rule == "1se":  # the largest λ within one standard error of the minimum (Hastie et al.)
+        se = fold_err[:, k].std(ddof=1) / np.sqrt(K) if K > 1 else 0.0
+        k = int(np.flatnonzero(err <= err[k] + se)[0])
+    elif rule != "min":
+        raise ValueError(f"rule must be 'min' or '1se', got {rule!r}")
     lams_out = lams_mean * factor
     return CVResult(lam=float(lams_out[k]), lams=lams_out, errors=err, fold_errors=fold_err,
                     criterion=criterion, split=split, n_folds=K)
