@@ -263,8 +263,8 @@ def _l1_path(A, b, regularizer, lams, solver, options):
     cls = solvers.Lasso if regularizer == "lasso" else solvers.SqrtLasso
     path = getattr(solvers, "solve_path", None)
     if path is not None:
-        sols = path(cls(A, b, lam=float(lams[0])), lams, solver=solver, **options)
-        return np.array([np.asarray(s.w, dtype=np.float64) for s in sols])
+        res = path(cls(A, b, lam=float(lams[0])), lams, solver=solver, **options)  # shares the Gram
+        return np.array([np.asarray(s.w, dtype=np.float64) for s in res.solutions])
     out = np.empty((len(lams), A.shape[1]))
     w = None
     for k, lam in enumerate(lams):
