@@ -8,8 +8,9 @@ The protocol, read top to bottom:
 2. **Features.** ``ActionBlocks(Laplace(M=10), n_actions=2)`` (202 features), γ = 0.95,
    ``max_iter = 20``.
 3. **Settings.** Each is a set of :class:`~cvxlspi.LSPI` keyword arguments
-   (:data:`SETTINGS`): the defaults, ridge with ``lam="cv"``, the hyper-parameter-free
-   LSTD-Q method, and the thesis' settings.
+   (:data:`SETTINGS`): the defaults, ridge with ``lam="cv"``, each with the three
+   ``select`` rules, unregularized LSTD-Q, the hyper-parameter-free SPICE-weighted
+   square-root LASSO, and the thesis' settings.
 4. **Test.** Each learned policy runs ``n_test = 10`` greedy episodes on
    ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=500)``, reset with
    seeds ``test_seed + k`` (the same for every setting and dataset).
@@ -39,12 +40,13 @@ ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
 #: name -> (LSPI keyword arguments beyond basis and gamma, description)
 SETTINGS: dict[str, tuple[dict, str]] = {
-    "defaults": ({}, "LSPI(basis, gamma): ridge, λ by 5-fold CV by episode at every step (projected Bellman error)"),
-    "ridge-cv": ({"regularizer": "ridge", "lam": "cv"}, "ridge, lam='cv' (the same as the defaults, named)"),
+    "defaults": ({}, "LSPI(basis, gamma): LSTD-Q, ridge λ = 1e-6 per sample, closed form"),
     "defaults-average": ({"select": "average"}, "defaults, select='average' (mean weights of the cycle)"),
     "defaults-best-residual": ({"select": "best-residual"},
                                "defaults, select='best-residual' (lowest Bellman optimality residual)"),
-    "ridge-1e-6": ({"regularizer": "ridge", "lam": 1e-6}, "ridge λ = 1e-6 (hand-tuned on this protocol)"),
+    "ridge-cv": ({"lam": "cv"}, "ridge, lam='cv': 5-fold CV by episode at every step (projected Bellman error)"),
+    "ridge-cv-average": ({"lam": "cv", "select": "average"}, "ridge, lam='cv', select='average'"),
+    "ridge-cv-best-residual": ({"lam": "cv", "select": "best-residual"}, "ridge, lam='cv', select='best-residual'"),
     "none": ({"regularizer": "none"}, "unregularized LSTD-Q (what MushroomRL's LSPI computes)"),
     "lstdq-wsqrt-lasso": ({"regularizer": "wsqrt-lasso"},
                           "hyper-parameter-free: SPICE-weighted sqrt-LASSO on the LSTD-Q system (former default)"),

@@ -132,7 +132,7 @@ def episode_ids(terminated, truncated) -> np.ndarray | None:
     return np.concatenate([[0], np.cumsum(ends[:-1])]).astype(np.int64)
 
 
-def _check_n_folds(n_folds) -> int:
+def check_n_folds(n_folds) -> int:
     if isinstance(n_folds, bool) or not isinstance(n_folds, numbers.Integral):
         raise TypeError(f"cv must be an int >= 2 (the number of folds), got {type(n_folds).__name__} {n_folds!r}")
     if n_folds < 2:
@@ -166,7 +166,7 @@ def fold_ids(terminated, truncated, n_folds: int = 5, seed: int | None = None):
     ValueError
         ``n_folds`` larger than the number of episodes (or of transitions).
     """
-    n_folds = _check_n_folds(n_folds)
+    n_folds = check_n_folds(n_folds)
     ids = episode_ids(terminated, truncated)
     n = np.asarray(terminated).shape[0]
     if ids is None:
@@ -371,10 +371,16 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
 
 
 # ----------------------------------------------------------------------------- LSPI glue
+#: λ of ``LSPI(regularizer="ridge")`` when none is given, per sample (``scale="mean"``): the best
+#: fixed λ measured on the Cart-Pole protocol (9/10 datasets; 8/10 on fresh seeds) and K* within
+#: 5e-3 on the LQR (20/20); cross-validation tracks control quality less well (6/10).
+DEFAULT_RIDGE_LAM = 1e-6
+
+
 def wants_cv(regularizer: str, lam) -> bool:
-    """True when λ is to be cross-validated: ``lam="cv"``, an explicit path, or None for a kind with a λ."""
+    """True when λ is to be cross-validated: ``lam="cv"``, an explicit path, or None for lasso/sqrt-lasso."""
     if lam is None:
-        return regularizer in _CV_KINDS
+        return regularizer in ("lasso", "sqrt-lasso")
     return isinstance(lam, str) or (not isinstance(lam, (numbers.Real, np.floating, np.integer))
                                     and np.ndim(lam) == 1)
 
@@ -392,7 +398,7 @@ def check_cv(regularizer: str, lam, evaluation: str, n_folds, chunk_size=None) -
                          "give lam a number")
     if chunk_size is not None:
         raise ValueError(f"lam={shown} needs the in-memory features, got chunk_size={chunk_size}; give lam a number")
-    _check_n_folds(n_folds)
+    check_n_folds(n_folds)
     return lams
 
 

@@ -413,11 +413,13 @@ class LSPI:
         Bellman residual (needs ``transitions.next_states2``).
     regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "ridge"
     lam : float, "cv", array_like or None, default None
-        λ of ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso". None or
-        ``"cv"``: chosen at every evaluation step by ``cv``-fold cross-validation by episode
-        over a 20-point path (:mod:`cvxlspi.model_selection`); an array: cross-validated
-        over those values. The chosen λ is in :attr:`IterationRecord.lam`. Its scale follows
-        ``scale`` (default: per-sample means, see :mod:`cvxlspi.evaluation`).
+        λ of ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso". ``"cv"``:
+        chosen at every evaluation step by ``cv``-fold cross-validation by episode over a
+        20-point path (:mod:`cvxlspi.model_selection`); an array: cross-validated over those
+        values. None: 1e-6 per sample for ridge (``DEFAULT_RIDGE_LAM``, measured, see the
+        Notes), cross-validated for lasso/sqrt-lasso. The λ of every step is in
+        :attr:`IterationRecord.lam`. Its scale follows ``scale`` (default: per-sample means,
+        see :mod:`cvxlspi.evaluation`).
     solver : str or solvers.Solver, default "auto"
         Any registered solver supporting the problem kind; ``"auto"`` picks ``"closed-form"``
         for none/ridge and ``"cd"`` for the L1 kinds, so naming a regularizer is enough.
@@ -490,11 +492,15 @@ class LSPI:
     ``"weights-stable"`` *and* a last solve with status ``"optimal"`` or
     ``"optimal_inaccurate"``.
 
-    **The default configuration** (``evaluation="lstdq"``, ``regularizer="ridge"`` with λ
-    cross-validated by episode at every step, ``solver="auto"``, i.e. the closed form) was
-    chosen by measurement (README, *Good policies without hand-tuning*): it reaches K* on
-    the 1-D LQR with the exact :class:`Quadratic` basis and balances Cart-Pole with a Laplace
-    basis. The former default, the thesis' weighted square-root LASSO on the square LSTD-Q
+    **The default configuration** (``evaluation="lstdq"``, ``regularizer="ridge"``, λ = 1e-6
+    per sample, ``solver="auto"``, i.e. the closed form) was chosen by measurement (README,
+    *Good policies without hand-tuning*): it reaches K* within 5e-3 on the 1-D LQR with the
+    exact :class:`Quadratic` basis (20 of 20 data seeds) and balances Cart-Pole for 500 steps
+    (Laplace basis) on 9 of 10 datasets (8 of 10 on fresh seeds). ``lam="cv"`` chooses λ from
+    the data instead (LQR 20/20, Cart-Pole 6/10: the held-out error of one evaluation step
+    does not track the quality of the greedy policy). The λ is a default, not a law: it acts
+    on the per-sample normal equations, so features of a very different scale may need
+    ``lam="cv"`` or another value. The former default, the thesis' weighted square-root LASSO on the square LSTD-Q
     system, zeroes the a² weight of the exact LQR basis (the SPICE weights penalise the
     columns of A = ΦᵀC/N, not of the data) and raises
     :class:`~cvxlspi.greedy.GreedyStepUndefined`.
@@ -516,6 +522,10 @@ class LSPI:
     selected_iteration_ : int or None
         1-based iteration whose weights are :attr:`weights_` (None for ``select="average"``
         of several iterates).
+    cv_results_ : list of cvxlspi.model_selection.CVResult or None
+        The cross-validation of every evaluation step (None for a fixed λ).
+    cv_split_ : {"episode", "transition"} or None
+        The unit of the folds.
     solutions_ : list of solvers.Solution
     gain_ : ndarray or None
         K of :math:`a = -Ks` when the greedy step is the closed form (Quadratic basis).
@@ -604,7 +614,9 @@ class LSPI:
             self._cv_lams = _ms.check_cv(self.regularizer, self.lam, self.evaluation, self.cv, self.chunk_size)
             regularizer, lam = self.regularizer, None
         else:
-            regularizer, lam = check_regularizer(self.regularizer, self.lam)
+            regularizer, lam = check_regularizer(
+                self.regularizer, _ms.DEFAULT_RIDGE_LAM if self.lam is None and self.regularizer == "ridge" else self.lam)
+        _ms.check_n_folds(self.cv)
         check_choice(self.select, "select", _ms.SELECT)
         if self.select == "best-residual" and self.chunk_size is not None:
             raise ValueError("select='best-residual' needs the in-memory features, got chunk_size="
@@ -669,7 +681,7 @@ class LSPI:
         return lambda S: np.asarray(p0(S))
 
     _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
-               "gain_", "_step_", "selected_iteration_")
+               "gain_", "_step_", "selected_iteration_", "cv_results_", "cv_split_")
 
     def _clear_fitted(self):
         for name in self._FITTED:
@@ -751,6 +763,8 @@ class LSPI:
         closed = step.method == "closed-form"
         wtol = self.weight_tol if self.weight_tol is not None else (self.tol if closed else None)
         stop = StopRule(self.tol, wtol, self.on_cycle, data.batch.discrete)
+        if self.lam is None and regularizer == "ridge":  # the default λ is per sample: convert for scale="sum"
+            lam = lam * _ms.lam_factor(self.evaluation, regularizer, self.scale, data.n_samples)
         self._cv = None if not _ms.wants_cv(regularizer, self.lam) else _ms.LambdaCV(
             data, evaluation=self.evaluation, regularizer=regularizer, lams=self._cv_lams, n_folds=self.cv,
             seed=self.seed, solver=impl, solver_options=opts)
@@ -817,6 +831,9 @@ class LSPI:
         self.history_, self.solutions_ = history, solutions
         self.cycle_detected_ = stop.cycle_detected
         self.stop_reason_ = reason
+        self.cv_results_ = None if self._cv is None else self._cv.results
+        self.cv_split_ = None if self._cv is None else self._cv.split
+        self._cv = None  # it holds the batch's features: not kept on the fitted model
         w_sel, self.selected_iteration_, _ = _ms.select_iterate(
             self.select, [r.weights for r in history], residuals, reason, history[-1].cycle)
         self._finish(w_sel, len(history), reason in ("policy-stable", "weights-stable") and last_ok)

@@ -10,11 +10,11 @@ from cvxlspi import bench_control as bc
 
 def test_quick_run_writes_json(tmp_path):
     out = tmp_path / "control.json"
-    assert bc.main(["--quick", "--n-datasets", "1", "--settings", "ridge-1e-6,ridge-cv", "--out", str(out)]) == 0
+    assert bc.main(["--quick", "--n-datasets", "1", "--settings", "defaults,ridge-cv", "--out", str(out)]) == 0
     d = json.loads(out.read_text())
     assert d["benchmark"] == "control" and d["protocol"]["n_datasets"] == 1
     names = [s["setting"] for s in d["settings"]]
-    assert names[:2] == ["ridge-1e-6", "ridge-cv"] and names[2] == "mushroomrl-lspi"
+    assert names[:2] == ["defaults", "ridge-cv"] and names[2] == "mushroomrl-lspi"
     for s in d["settings"][:2]:
         steps = np.array(s["runs"][0]["steps"])
         assert steps.shape == (3,) and 1 <= steps.min() and steps.max() <= 100

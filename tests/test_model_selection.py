@@ -165,32 +165,41 @@ def cartpole():
 
 @pytest.mark.parametrize("seed", [4, 11])
 def test_defaults_reach_the_optimal_gain_on_the_lqr(seed):
-    """LSPI(basis, gamma) with nothing else: ridge with λ cross-validated, closed-form solver.
-
-    The LQR batch is one trajectory (no episode boundaries): the folds split transitions and
-    say so. Seed 4 is where the Bellman-residual criterion over-regularizes (|ΔK| = 0.015).
-    """
+    """LSPI(basis, gamma) with nothing else (ridge λ = 1e-6, closed form) reaches K* (python-control DARE)."""
     t = collect("cvxlspi/LQR-v0", n_steps=2000, seed=seed)
-    with pytest.warns(UserWarning, match="no episode boundaries"):
-        m = LSPI(Quadratic(1, 1), gamma=0.99).fit(t)
+    m = LSPI(Quadratic(1, 1), gamma=0.99).fit(t)
     K_star = LQR.thesis_1d().optimal_gain()
     assert abs(m.gain_[0, 0] - K_star[0, 0]) < 5e-3
     assert m.converged_ and m.solutions_[0].solver == "closed-form"
-    assert all(r.lam is not None and r.lam > 0 for r in m.history_)
+    assert all(r.lam == ms.DEFAULT_RIDGE_LAM for r in m.history_)
+
+
+@pytest.mark.parametrize("seed", [4, 11])
+def test_cv_reaches_the_optimal_gain_on_the_lqr(seed):
+    """lam="cv" on one trajectory (no episode boundaries): the folds split transitions and say so.
+
+    Seed 4 is where the held-out squared TD error over-regularizes (|ΔK| = 0.015); the
+    default criterion of LSTD-Q (projected Bellman error of the fold) does not.
+    """
+    t = collect("cvxlspi/LQR-v0", n_steps=2000, seed=seed)
+    with pytest.warns(UserWarning, match="no episode boundaries"):
+        m = LSPI(Quadratic(1, 1), gamma=0.99, lam="cv").fit(t)
+    assert m.cv_split_ == "transition"
+    assert abs(m.gain_[0, 0] - LQR.thesis_1d().optimal_gain()[0, 0]) < 5e-3
 
 
 def test_cv_in_lspi_is_by_episode_recorded_and_deterministic(cartpole):
-    kw = dict(gamma=0.95, max_iter=4, seed=3)
+    kw = dict(gamma=0.95, max_iter=4, seed=3, lam="cv")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", solvers.ConvergenceWarning)
         a = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), **kw).fit(cartpole)
         b = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), **kw).fit(cartpole)
-        c = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), lam="cv", **kw).fit(cartpole)
-    assert a._cv.split == "episode"
+        c = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), regularizer="ridge", **kw).fit(cartpole)
+    assert a.cv_split_ == "episode" and len(a.cv_results_) == len(a.history_)
     lams = [r.lam for r in a.history_]
     assert lams == [r.lam for r in b.history_] == [r.lam for r in c.history_]
     np.testing.assert_array_equal(a.weights_, b.weights_)
-    for r, res in zip(a.history_, a._cv.results):
+    for r, res in zip(a.history_, a.cv_results_):
         assert r.lam == res.lam == res.lams[res.index]
 
 
@@ -206,7 +215,7 @@ def test_explicit_lambda_path_in_lspi(cartpole):
 def test_more_folds_than_episodes_in_lspi(cartpole):
     few = cartpole[: int(np.flatnonzero(cartpole.terminated | cartpole.truncated)[2]) + 1]  # 3 episodes
     with pytest.raises(ValueError, match=r"cv=5 folds need at least 5 episodes, got 3"):
-        LSPI(ActionBlocks(Laplace(3, action_dim=0), 2), gamma=0.95).fit(few)
+        LSPI(ActionBlocks(Laplace(3, action_dim=0), 2), gamma=0.95, lam="cv").fit(few)
 
 
 # ----------------------------------------------------------------------------- iterate selection

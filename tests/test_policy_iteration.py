@@ -369,10 +369,10 @@ def test_save_load_discrete(tmp_path):
         (dict(regularizer="l1"), ValueError, r"regularizer must be one of .* got 'l1'"),
         (dict(solver="nope"), ValueError, r"solver.*'nope'"),
         (dict(evaluation="td"), ValueError, r"evaluation must be one of .* got 'td'"),
-        # λ omitted for ridge/lasso/sqrt-lasso is cross-validated (tests/test_model_selection.py); "cv" needs a λ
+        # λ omitted: 1e-6 for ridge, cross-validated for lasso/sqrt-lasso (tests/test_model_selection.py)
         (dict(regularizer="wsqrt-lasso", lam="cv"), ValueError, r"lam='cv' needs a regularizer with a λ"),
         (dict(regularizer="none", lam="cv"), ValueError, r"got regularizer='none' \(it is unregularized\)"),
-        (dict(evaluation="brm-double"), ValueError, r"lam=None \(cross-validated\) supports evaluation in"),
+        (dict(evaluation="brm-double", lam="cv"), ValueError, r"lam='cv' supports evaluation in"),
         (dict(cv=1), ValueError, r"cv must be an int >= 2"),
         (dict(lam=[0.1]), ValueError, r"at least 2 values"),
         (dict(select="best"), ValueError, r"select must be one of"),
