@@ -49,7 +49,10 @@ Measured
     ``rule="1se"`` 15/20. Only ``"projected-bellman"`` meets the LQR target, hence the
     default; on Cart-Pole the differences (6–8 of 10) are within the spread of
     chattering policy iteration. Fixed ridge λ on the same Cart-Pole data (last iterate,
-    ``terminal="zero"``): none 3, 1e-8 6, 1e-7 8, 1e-6 8, 1e-5 7, 1e-4 2, 1e-3 1 of 10.
+    ``terminal="zero"``): none 3, 1e-8 6, 1e-7 8, 1e-6 8, 1e-5 7, 1e-4 2, 1e-3 1 of 10
+    (1e-6 with LSPI's stop at a detected cycle: 9/10, 8/10 on fresh seeds). So the held-out
+    error of one evaluation step does not track the quality of the greedy policy, and
+    :class:`~cvxlspi.LSPI` defaults to the fixed :data:`DEFAULT_RIDGE_LAM` rather than to CV.
 """
 
 from __future__ import annotations
