@@ -34,7 +34,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "test_episodes", "run_setting", "run", "main"]
+__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "main", "run", "run_setting", "test_episodes"]
 
 ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
@@ -73,7 +73,7 @@ class ControlProtocol:
         self.test_seed = test_seed
 
     @classmethod
-    def quick(cls) -> "ControlProtocol":
+    def quick(cls) -> ControlProtocol:
         return cls(n_datasets=2, n_episodes=50, max_iter=5, n_test=3, test_steps=100)
 
     def to_dict(self) -> dict:

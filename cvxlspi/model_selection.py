@@ -68,11 +68,11 @@ import solvers
 __all__ = [
     "CRITERIA",
     "CVResult",
+    "cross_validate",
     "episode_ids",
     "fold_ids",
     "lam_factor",
     "lambda_path",
-    "cross_validate",
 ]
 
 CRITERIA = ("bellman", "fixed-point", "projected-bellman")

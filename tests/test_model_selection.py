@@ -1,10 +1,16 @@
 """Cross-validation of λ (cvxlspi.model_selection): folds by episode, the pick against brute force."""
 
+import warnings
+
 import numpy as np
 import pytest
 
 import solvers
+from cvxlspi import LSPI, collect
 from cvxlspi import model_selection as ms
+from cvxlspi.bases import ActionBlocks, Laplace, Quadratic
+from cvxlspi.envs.cartpole import CartPoleBalance
+from cvxlspi.lqr import LQR
 
 
 def _episodes(lengths):
@@ -150,12 +156,6 @@ def test_named_errors():
 
 
 # ----------------------------------------------------------------------------- through LSPI
-import warnings  # noqa: E402
-
-from cvxlspi import LSPI, collect  # noqa: E402
-from cvxlspi.bases import ActionBlocks, Laplace, Quadratic  # noqa: E402
-from cvxlspi.lqr import LQR  # noqa: E402
-from cvxlspi.envs.cartpole import CartPoleBalance  # noqa: E402
 
 
 @pytest.fixture(scope="module")
