@@ -197,7 +197,7 @@ class Basis:
         raise TypeError(f"{type(self).__name__} does not implement to_dict (register it with @register_basis)")
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Basis":
+    def from_dict(cls, d: dict) -> Basis:
         """Rebuild a basis from :meth:`to_dict` (on :class:`Basis`: any registered type)."""
         return basis_from_dict(d)
 
@@ -337,7 +337,7 @@ class Basis:
         return check_vector(w, "w", length=self.n_features)
 
     # ------------------------------------------------------------- public API
-    def fit(self, states, actions=None) -> "Basis":
+    def fit(self, states, actions=None) -> Basis:
         """Set the dimensions and data-dependent defaults from a batch; return ``self``.
 
         Parameters
@@ -454,7 +454,7 @@ class Basis:
             parts.append(f", action_dim={self._action_dim_arg}")
         return "".join(parts)
 
-    def _as_state_basis(self) -> "Basis":
+    def _as_state_basis(self) -> Basis:
         """A copy of this basis used as a function of the state alone (action_dim = 0)."""
         dims = self._dims()
         if dims is not None and dims[1] != 0:
@@ -549,7 +549,7 @@ class Polynomial(_MonomialBasis):
         return {"type": "Polynomial", "degree": self.degree, "constant": self.constant, **self._saved_dims()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Polynomial":
+    def from_dict(cls, d: dict) -> Polynomial:
         return cls(d["degree"], d["constant"], state_dim=d["state_dim"], action_dim=d["action_dim"])
 
     def __init__(self, degree: int, constant: bool = True, *, state_dim=None, action_dim=None):
@@ -660,7 +660,7 @@ class Quadratic(_MonomialBasis):
                 "constant": self.constant}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Quadratic":
+    def from_dict(cls, d: dict) -> Quadratic:
         return cls(d["state_dim"], d["action_dim"], constant=d["constant"])
 
     def __init__(self, state_dim: int, action_dim: int, constant: bool = True):
@@ -859,7 +859,7 @@ class GaussianRBF(Basis):
                 "constant": self.constant, **self._saved_dims()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "GaussianRBF":
+    def from_dict(cls, d: dict) -> GaussianRBF:
         return cls(_json_array(d["centers"], "centers"), _json_array(d["width"], "width"), d["constant"],
                    state_dim=d["state_dim"], action_dim=d["action_dim"])
 
@@ -888,7 +888,7 @@ class GaussianRBF(Basis):
         *,
         state_dim=None,
         action_dim=None,
-    ) -> "GaussianRBF":
+    ) -> GaussianRBF:
         """Centers drawn uniformly in the box ``[low, high]`` (thesis §6.1.2).
 
         The thesis' 1-D LQR uses states in [−8, 8] and actions in [−4, 4]:
@@ -914,7 +914,7 @@ class GaussianRBF(Basis):
         *,
         state_dim=None,
         action_dim=None,
-    ) -> "GaussianRBF":
+    ) -> GaussianRBF:
         """Centers on a regular grid over ``[low, high]`` (endpoints included), C order.
 
         ``n_per_dim`` is an int (same in every dimension) or one int per dimension.
@@ -1031,7 +1031,7 @@ class Laplace(Basis):
                 "constant": self.constant, **self._saved_dims()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Laplace":
+    def from_dict(cls, d: dict) -> Laplace:
         bounds = None if d["bounds"] is None else _json_array(d["bounds"], "bounds")
         return cls(d["M"], bounds, d["constant"], state_dim=d["state_dim"], action_dim=d["action_dim"])
 
@@ -1215,7 +1215,7 @@ class ActionBlocks(Basis):
         return {"type": "ActionBlocks", "n_actions": self.n_actions, "state_basis": basis_to_dict(self.state_basis)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ActionBlocks":
+    def from_dict(cls, d: dict) -> ActionBlocks:
         inner = d["state_basis"]
         if isinstance(inner, dict) and inner.get("type") == "ActionBlocks":
             raise ValueError("the state_basis of ActionBlocks cannot itself be ActionBlocks")
@@ -1281,7 +1281,7 @@ class ActionBlocks(Basis):
             raise ValueError(f"actions must be in [0, {self.n_actions}) (n_actions={self.n_actions}), got {int(bad)}")
         return idx
 
-    def fit(self, states, actions=None) -> "ActionBlocks":
+    def fit(self, states, actions=None) -> ActionBlocks:
         """Fit the state basis on ``states`` (actions, if given, are only validated); return self."""
         S = check_matrix(states, "states", allow_empty=False)
         if actions is not None:
@@ -1410,7 +1410,7 @@ class Fourier(Basis):
                 "max_nonzero": self.max_nonzero, "constant": self.constant, **self._saved_dims()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Fourier":
+    def from_dict(cls, d: dict) -> Fourier:
         """Rebuild a basis from :meth:`to_dict`."""
         bounds = None if d["bounds"] is None else _json_array(d["bounds"], "bounds")
         return cls(d["order"], bounds, d["max_nonzero"], d["constant"], state_dim=d["state_dim"],

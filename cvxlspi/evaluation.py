@@ -189,7 +189,7 @@ class BatchArrays:
         return [self.next_states] + ([] if self.next_states2 is None else [self.next_states2])
 
     @classmethod
-    def from_transitions(cls, transitions) -> "BatchArrays":
+    def from_transitions(cls, transitions) -> BatchArrays:
         """Read a ``cvxlspi.Transitions``, or any object with the same attributes.
 
         A duck-typed batch goes through the validation of :class:`~cvxlspi.transitions.Transitions`

@@ -449,7 +449,7 @@ class LQR:
         )
 
     @classmethod
-    def thesis_1d(cls) -> "LQR":
+    def thesis_1d(cls) -> LQR:
         """The 1-D example of thesis Sec. 6.1.
 
         :math:`s' = 0.9 s + a + w`, :math:`\\operatorname{Var} w = 0.01`,
@@ -458,7 +458,7 @@ class LQR:
         return cls(0.9, 1.0, 1.0, 1.0, gamma=0.99, noise_cov=0.01)
 
     @classmethod
-    def dean_3d(cls, noise_std: float = 1.0, gamma: float = 0.99) -> "LQR":
+    def dean_3d(cls, noise_std: float = 1.0, gamma: float = 0.99) -> LQR:
         """The 3-state graph-Laplacian system of Dean et al. (2019).
 
         ``A = [[1.01, 0.01, 0], [0.01, 1.01, 0.01], [0, 0.01, 1.01]]``, ``B = I``.

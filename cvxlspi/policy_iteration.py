@@ -148,7 +148,7 @@ class IterationRecord:
         return d
 
     @classmethod
-    def from_dict(cls, r: dict) -> "IterationRecord":
+    def from_dict(cls, r: dict) -> IterationRecord:
         """Inverse of :meth:`to_dict`; named ``ValueError`` for malformed records."""
         if not isinstance(r, dict):
             raise ValueError(f"history record must be a dict, got {type(r).__name__}")
@@ -582,7 +582,7 @@ class LSPI:
         """Constructor parameters (scikit-learn convention)."""
         return {k: getattr(self, k) for k in self._param_names()}
 
-    def set_params(self, **params) -> "LSPI":
+    def set_params(self, **params) -> LSPI:
         """Set constructor parameters; unknown names raise ``ValueError``. Returns self."""
         valid = self._param_names()
         for k, v in params.items():
@@ -725,7 +725,7 @@ class LSPI:
                               chunk_size=self.chunk_size)
         return data, GreedyStep(basis_, actions=self.actions, method=self.greedy)
 
-    def fit(self, transitions) -> "LSPI":
+    def fit(self, transitions) -> LSPI:
         """Run policy iteration on a batch of transitions; return ``self``.
 
         Parameters
@@ -956,7 +956,7 @@ class LSPI:
             fh.write(text)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "LSPI":
+    def from_dict(cls, d: dict) -> LSPI:
         """Rebuild a model from :meth:`to_dict`.
 
         Every parameter is validated here, as :meth:`fit` would (a model that loads can be
@@ -1035,7 +1035,7 @@ class LSPI:
         self._finish(w, n_iter, f["converged_"])
 
     @classmethod
-    def load(cls, path) -> "LSPI":
+    def load(cls, path) -> LSPI:
         """Read a model written by :meth:`save` (JSON; never pickle)."""
         with open(path, encoding="utf-8") as fh:
             try:

@@ -7,7 +7,7 @@ import os
 import zipfile
 import zlib
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -177,7 +177,7 @@ class Transitions:
         ends = self.terminated | self.truncated
         return int(ends.sum()) + int(not ends[-1])
 
-    def __getitem__(self, index) -> "Transitions":
+    def __getitem__(self, index) -> Transitions:
         """Sub-batch by slice, integer array or boolean mask; ``t[i]`` is a batch of one.
 
         Raises
@@ -204,7 +204,7 @@ class Transitions:
 
     # ------------------------------------------------------------ combining
     @_hybridmethod
-    def concatenate(cls, items: Iterable["Transitions"]) -> "Transitions":
+    def concatenate(cls, items: Iterable[Transitions]) -> Transitions:
         """Concatenate batches: ``Transitions.concatenate([a, b])`` or ``a.concatenate(b)``.
 
         All batches must agree on the state dimension, the action kind and
@@ -249,7 +249,7 @@ class Transitions:
         return path
 
     @classmethod
-    def load(cls, path) -> "Transitions":
+    def load(cls, path) -> Transitions:
         """Read a file written by :meth:`save` (``allow_pickle=False``).
 
         ``path`` may be the one given to :meth:`save`: as ``save`` appends

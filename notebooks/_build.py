@@ -419,7 +419,8 @@ dt = 0.02  # CartPole time step
 for label, pol in [("LSPI (greedy)", best), ("random", RandomPolicy(2, seed=1))]:
     th = rollout_theta(pol, CARTPOLE, seed=1000)
     ax1.plot(np.arange(len(th)) * dt, np.degrees(th), label=f"{label}: {len(th) - 1} steps")
-ax1.axhline(12, color="k", lw=0.6, ls=":"); ax1.axhline(-12, color="k", lw=0.6, ls=":")
+ax1.axhline(12, color="k", lw=0.6, ls=":")
+ax1.axhline(-12, color="k", lw=0.6, ls=":")
 ax1.set(xlabel="time (s)", ylabel="θ (degrees)", title="Cart-Pole: pole angle")
 ax1.legend(fontsize=8)
 names = ["random"] + [f"{'LSPI' if ev == 'lstdq' else 'BRPI'}\n{term}" for ev, term in results]
@@ -596,7 +597,7 @@ class FISTA(solvers.BaseSolver):
                 status = solvers.Status.OPTIMAL
                 break
         if status is not solvers.Status.OPTIMAL:
-            warnings.warn(f"fista: max_iter={max_iter} reached", solvers.ConvergenceWarning)
+            warnings.warn(f"fista: max_iter={max_iter} reached", solvers.ConvergenceWarning, stacklevel=2)
         w = v / d
         return solvers.Solution(w=w, objective=problem.objective(w), status=status, solver=self.name,
                                 iterations=k, gap=solvers.certificate(problem, w),
@@ -652,7 +653,7 @@ FISTA does not mind the scaling.
     ("code", r"""
 # each solver's objective agrees with Clarabel within its own tolerance
 TOL = {"clarabel": 1e-12, "cd": 1e-8, "osqp": 1e-6, "cvxpy:SCS": 1e-4}
-for kind, name, status, obj, rel, gap, sec in table:
+for kind, name, status, _obj, rel, _gap, _sec in table:
     assert status in ("optimal", "optimal_inaccurate"), (kind, name, status)
     assert abs(rel) <= TOL[name], (kind, name, rel)
 assert abs(prob.value - solvers.solve(problems["wsqrt-lasso"], solver="clarabel").objective) < 1e-7 * prob.value

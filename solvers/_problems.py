@@ -15,7 +15,7 @@ from numbers import Real
 import numpy as np
 
 from ._validation import as_real_array
-from ._model import KINDS, Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
+from ._model import Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
 
 __all__ = [
     "Problem",

@@ -26,7 +26,8 @@ import dataclasses
 import time
 from dataclasses import dataclass
 from numbers import Real
-from typing import Any, Iterator
+from typing import Any
+from collections.abc import Iterator
 
 import numpy as np
 

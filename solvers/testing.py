@@ -25,7 +25,6 @@ statuses (``optimal`` ⇒ small certificate), warm starts and the output types.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._certificate import certificate, certificate_scale
+from ._certificate import certificate_scale
 from ._exceptions import ConvergenceWarning, SolverError
 from ._model import KINDS  # re-exported: the one vocabulary of problem kinds
 from ._problems import Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights

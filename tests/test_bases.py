@@ -468,7 +468,7 @@ def test_unfitted_and_fit_errors():
     with pytest.raises(ValueError, match=r"is not fitted: state_dim/action_dim are unknown"):
         Laplace(3, bounds=[1.0, 2.0])(np.zeros(2), np.zeros(2))
     with pytest.raises(ValueError, match=r"n_features is unknown"):
-        Polynomial(2).n_features
+        _ = Polynomial(2).n_features
     with pytest.raises(ValueError, match=r"states must have at least one row, got shape \(0, 1\)"):
         Laplace(3).fit(np.zeros((0, 1)), np.zeros((0, 1)))
     with pytest.raises(ValueError, match=r"input column 1 of \[states, actions\] is identically 0"):

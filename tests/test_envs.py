@@ -222,7 +222,7 @@ def test_cartpole_matches_gymnasium_cartpole_v1():
     np.testing.assert_allclose(info["state"], ref_obs, rtol=1e-6, atol=1e-7)  # ref is float32
     np.testing.assert_array_equal(obs, info["state"][2:4])
     rng = np.random.default_rng(0)
-    for t in range(500):
+    for _ in range(500):
         a = int(rng.integers(2))
         obs, r, term, trunc, info = ours.step(a)
         ref_obs, _, ref_term, ref_trunc, _ = ref.step(a)

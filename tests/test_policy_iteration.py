@@ -458,7 +458,7 @@ def test_greedy_step_undefined_is_raised_by_the_basis():
     with pytest.raises(bases.GreedyStepUndefined, match="greedy step undefined"):
         b.greedy_gain([0.0, -1.0, 0.5, 1.0])
     with pytest.raises(GreedyStepUndefined):
-        GreedyPolicy(b, [0.0, -1.0, 0.5, 1.0]).gain
+        _ = GreedyPolicy(b, [0.0, -1.0, 0.5, 1.0]).gain
 
 
 def test_chattering_at_a_near_tie_is_not_convergence():

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import warnings
 
-import cvxpy as cp
 import numpy as np
 import pytest
 from hypothesis import given, settings

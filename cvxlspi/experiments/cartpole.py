@@ -84,11 +84,11 @@ class CartPoleBudget:
     max_fig66_settings: int = 12
 
     @classmethod
-    def full(cls) -> "CartPoleBudget":
+    def full(cls) -> CartPoleBudget:
         return cls()
 
     @classmethod
-    def quick(cls) -> "CartPoleBudget":
+    def quick(cls) -> CartPoleBudget:
         return cls(n_screen=1, n_fig66=2, max_fig66_settings=4, regs=(("none", None), ("wsqrt-lasso", None), ("ridge", 0.01)),
                    bases=(("rbf", 200), ("laplace", 202)), max_iter=6, n_test=3, test_steps=500,
                    ablation_bases=(("laplace", 202),), ablation_regs=(("wsqrt-lasso", None),), n_ablation=1)

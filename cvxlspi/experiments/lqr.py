@@ -84,11 +84,11 @@ class LQRBudget:
     n_samples: int = 2000
 
     @classmethod
-    def full(cls) -> "LQRBudget":
+    def full(cls) -> LQRBudget:
         return cls()
 
     @classmethod
-    def quick(cls) -> "LQRBudget":
+    def quick(cls) -> LQRBudget:
         return cls(n_datasets=2, rbf_sizes=(100,), lams=(0.01,), laplace_M=(5, 10), n_datasets_exact=3,
                    n_datasets_sparsity=1, max_iter=5, max_iter_exact=10)
 

@@ -22,7 +22,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
+from collections.abc import Sequence
 
 __all__ = [
     "THESIS",
@@ -165,7 +166,7 @@ class OutputDir:
         self.path = Path(self.path)
         self.path.mkdir(parents=True, exist_ok=True)
         self._t0 = time.perf_counter()
-        self.started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        self.started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         self.versions = package_versions()
         manifest = self.path / "manifest.json"
         if manifest.exists():  # keep the records of a previous partial run (e.g. `reproduce lqr` then `cartpole`)
@@ -181,7 +182,7 @@ class OutputDir:
         rec = {
             "description": description,
             "stage": stage,
-            "written": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "written": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "run": self.run_info,
             "stage_info": jsonable(self.stages.get(stage, {})),
         }
@@ -249,7 +250,7 @@ class OutputDir:
         manifest = {
             "run": self.run_info,
             "started": self.started,
-            "finished": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "finished": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "wall_time_s": round(time.perf_counter() - self._t0, 3),
             "versions": self.versions,
             "stages": self.stages,
