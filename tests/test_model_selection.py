@@ -257,3 +257,15 @@ def test_select_best_residual_through_lspi(cartpole):
     assert m.stop_reason_ == "max_iter" and 1 <= m.selected_iteration_ <= 3
     np.testing.assert_array_equal(m.weights_, m.history_[m.selected_iteration_ - 1].weights)
     assert last.selected_iteration_ == 3
+
+
+def test_default_ridge_lambda_is_per_sample_under_both_scales(cartpole):
+    """scale='sum' multiplies A, b by N (LSTD-Q): the default λ is converted so the solution is the same."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        mean = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, max_iter=2).fit(cartpole)
+        summ = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, max_iter=2, scale="sum").fit(cartpole)
+    n = len(cartpole)
+    assert mean.history_[0].lam == ms.DEFAULT_RIDGE_LAM
+    assert summ.history_[0].lam == pytest.approx(ms.DEFAULT_RIDGE_LAM * n * n)
+    np.testing.assert_allclose(summ.weights_, mean.weights_, rtol=1e-6, atol=1e-9)
