@@ -128,11 +128,13 @@ class LQRConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
         the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
-    cd_sweeps : int or None, default None
-        Optional budget of work units per evaluation step (solver "cd", its ``max_iter``).
-        ``None`` (the default): the solver's own budget, so that every evaluation step is
-        solved to its certificate (a step that stops short keeps status ``max_iter`` and is
-        counted in the tables as ``inexact``).
+    cd_sweeps : int or None, default 500
+        Budget of work units (sweeps) per evaluation step for solver "cd" (its ``max_iter``).
+        Most steps certify far below it; on the ill-conditioned RBF-800 BRPI + WL1 problems
+        cd can need its whole default budget (10 000) without certifying, 6 s a step, which
+        would make the full reproduction several times longer. Steps that hit the budget keep
+        status ``max_iter`` and are counted in the tables (``inexact``). ``None``: the
+        solver's own budget.
     """
 
     evaluation: str = "lstdq"
@@ -150,7 +152,7 @@ class LQRConfig(_ConfigIdentity):
     rbf_low: tuple = (-8.0, -4.0)
     rbf_high: tuple = (8.0, 4.0)
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = None
+    cd_sweeps: int | None = 500
 
     env = "lqr"
 
@@ -209,7 +211,7 @@ class CartPoleConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
-    cd_sweeps : int or None, default None
+    cd_sweeps : int or None, default 500
         As in :class:`LQRConfig`.
     """
 
@@ -226,7 +228,7 @@ class CartPoleConfig(_ConfigIdentity):
     n_test: int = 10
     test_steps: int = 500
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = None
+    cd_sweeps: int | None = 500
 
     env = "cartpole"
 
