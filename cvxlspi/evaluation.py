@@ -440,18 +440,36 @@ class EvaluationData:
             self._sf[which] = np.ascontiguousarray(self.basis.state_factor(self.next_states(which)))
         return self._sf[which]
 
-    def check_next_actions(self, next_actions, which: int = 1) -> np.ndarray:
-        """Validated actions at next-state set ``which`` (a callable is applied to its states)."""
+    def check_next_actions(self, next_actions, which: int = 1, name: str = "next actions") -> np.ndarray:
+        """Validated actions at next-state set ``which`` (a callable is applied to its states).
+
+        Discrete actions must be integer indices in ``[0, n_actions)``: the chunked route
+        would otherwise give an out-of-range action a zero Q-value silently. ``name`` is the
+        argument named in the errors (e.g. ``"policy0"``).
+        """
         if callable(next_actions):
             next_actions = next_actions(self.next_states(which))
         if self.batch.discrete:
-            a = np.asarray(next_actions)
+            try:
+                a = np.asarray(next_actions)
+            except Exception as exc:
+                raise TypeError(f"{name} must be an integer array, got {type(next_actions).__name__}: {exc}") from None
             if a.ndim == 2 and a.shape[1] == 1:
                 a = a[:, 0]
             if a.shape != (self.n_samples,):
-                raise ValueError(f"next actions must have shape ({self.n_samples},), got shape {a.shape}")
-            return a
-        return check_matrix(next_actions, "next actions", n_rows=self.n_samples, n_cols=self.batch.action_dim,
+                raise ValueError(f"{name} must have shape ({self.n_samples},), got shape {a.shape}")
+            if np.issubdtype(a.dtype, np.floating):
+                bad = ~np.isfinite(a) | (a != np.round(a))
+                if bad.any():
+                    raise ValueError(f"{name} must be integer action indices, got {float(a[bad][0])!r}")
+            elif not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
+                raise TypeError(f"{name} must be an integer array, got dtype {a.dtype}")
+            na = self.basis.n_actions
+            bad = (a < 0) | (a >= na)
+            if bad.any():
+                raise ValueError(f"{name} must be in [0, {na}) (n_actions={na}), got {a[bad][0].item()!r}")
+            return a.astype(np.int64, copy=False)
+        return check_matrix(next_actions, name, n_rows=self.n_samples, n_cols=self.batch.action_dim,
                             cols_label="action_dim")
 
     def next_features(self, next_actions, which: int = 1, rows=None) -> np.ndarray:

@@ -771,7 +771,7 @@ class LSPI:
         rho = _ms.BellmanOptimalityResidual(data) if self.select == "best-residual" else None
         residuals = []
         pi0 = self._initial_policy(data.batch)  # one instance: independent random actions at s'1 and s'2
-        policy = BatchPolicy([data.check_next_actions(pi0, j) for j in range(1, n_sets + 1)])
+        policy = BatchPolicy([data.check_next_actions(pi0, j, name="policy0") for j in range(1, n_sets + 1)])
 
         history, solutions, reason, w_prev = [], [], None, None
         for k in range(1, self.max_iter + 1):

@@ -301,3 +301,23 @@ def test_scale_invariance_of_unregularized_and_wsqrt_solutions(small, evaluation
         p = make_problem(build_linear_system(t, basis, pol, GAMMA, evaluation, scale=scale), regularizer)
         ws.append(solvers.solve(p, solver="clarabel").w)
     np.testing.assert_allclose(ws[0], ws[1], rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("chunk_size", [None, 10])
+@pytest.mark.parametrize("bad, match", [
+    (5, r"next actions must be in \[0, 2\) \(n_actions=2\), got 5"),
+    (-1, r"next actions must be in \[0, 2\) \(n_actions=2\), got -1"),
+    (0.5, r"next actions must be integer action indices, got 0.5"),
+])
+def test_discrete_next_actions_out_of_range_are_named_errors(chunk_size, bad, match):
+    """Both routes refuse invalid discrete next actions (the chunked one used to give them Q = 0)."""
+    rng = np.random.default_rng(0)
+    n = 30
+    s = rng.uniform(-1, 1, (n, 1))
+    t = Transitions(s, rng.integers(0, 2, n), -s[:, 0] ** 2, np.clip(s + 0.1, -1, 1), np.zeros(n, bool),
+                    np.zeros(n, bool))
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2).fit(s)
+    d = EvaluationData(t, basis, 0.9, chunk_size=chunk_size)
+    with pytest.raises(ValueError, match=match):
+        d.linear_system(np.full(n, bad), "lstdq")
+    assert d.check_next_actions(np.ones(n)).dtype == np.int64  # integral floats are accepted

@@ -587,3 +587,11 @@ def test_policy_evaluate_gamma_type_error():
         pol.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=1, gamma="0.9")
     with pytest.raises(ValueError, match="gamma must be a number in \\[0, 1\\], got 1.5"):
         pol.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=1, gamma=1.5)
+
+
+@pytest.mark.parametrize("chunk_size", [None, 10])
+def test_policy0_out_of_range_is_a_named_error(chunk_size):
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2)
+    with pytest.raises(ValueError, match=r"policy0 must be in \[0, 2\) \(n_actions=2\), got 7"):
+        LSPI(basis, regularizer="none", solver="closed-form", chunk_size=chunk_size,
+             policy0=lambda s: np.full(len(s), 7), max_iter=2).fit(_toy_discrete_batch())
