@@ -604,7 +604,14 @@ class LSPI:
         return f"LSPI({', '.join(parts)})"
 
     # ------------------------------------------------------------------ validation
-    def _validate(self):
+    def _validate(self, resolve_solver: bool = True):
+        """Check every parameter; return ``(gamma, regularizer, lam, impl, opts)``.
+
+        With ``resolve_solver=False`` (loading a saved model) the solver is only checked for
+        its form (a non-empty name or a Solver instance) and ``impl`` is None: a model fitted
+        with a custom solver loads and predicts in a process where that name is not
+        registered; :meth:`fit` resolves it.
+        """
         if not isinstance(self.basis, Basis) and not (callable(self.basis) and hasattr(self.basis, "fit")):
             raise TypeError(f"basis must be a cvxlspi.bases.Basis, got {type(self.basis).__name__}")
         gamma = check_gamma(self.gamma)
@@ -646,6 +653,14 @@ class LSPI:
             raise ValueError(f"policy0 must be None, 'random', a Policy or a callable states -> actions, got {p0!r}")
         # the one default-solver rule; support is asked by the kinds a solver declares
         solver = default_solver(regularizer) if isinstance(self.solver, str) and self.solver == "auto" else self.solver
+        if not resolve_solver:
+            if isinstance(solver, str):
+                if not solver.strip():
+                    raise ValueError(f"solver must be a non-empty solver name, got {solver!r}")
+            elif not (hasattr(solver, "solve") and hasattr(solver, "supports")):
+                raise TypeError(f"solver must be a registered name (str) or a Solver instance, "
+                                f"got {type(solver).__name__}")
+            return gamma, regularizer, lam, None, opts
         try:
             impl = solvers.get_solver(solver)
         except ValueError as exc:
@@ -959,8 +974,12 @@ class LSPI:
     def from_dict(cls, d: dict) -> LSPI:
         """Rebuild a model from :meth:`to_dict`.
 
-        Every parameter is validated here, as :meth:`fit` would (a model that loads can be
-        refitted), and so are the format version and the fitted state.
+        Every parameter is validated here, as :meth:`fit` would, and so are the format version
+        and the fitted state. The solver is the exception: it is saved by name and only the
+        name's form is checked, so that a model fitted with a custom Solver instance loads
+        (and predicts, which needs no solver) in a process where that name is not registered;
+        :meth:`fit` resolves the name (register the solver with
+        :func:`solvers.register_solver` first to refit).
 
         Raises
         ------
@@ -996,7 +1015,7 @@ class LSPI:
             params["actions"] = np.asarray(params["actions"])
         model = cls(**params)
         try:
-            model._validate()
+            model._validate(resolve_solver=False)
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"saved model: {exc}") from None
         f = d.get("fitted")

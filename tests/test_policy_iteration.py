@@ -595,3 +595,21 @@ def test_policy0_out_of_range_is_a_named_error(chunk_size):
     with pytest.raises(ValueError, match=r"policy0 must be in \[0, 2\) \(n_actions=2\), got 7"):
         LSPI(basis, regularizer="none", solver="closed-form", chunk_size=chunk_size,
              policy0=lambda s: np.full(len(s), 7), max_iter=2).fit(_toy_discrete_batch())
+
+
+def test_model_fitted_with_an_unregistered_solver_loads_and_predicts():
+    """The solver is saved by name: loading must not need it registered (prediction needs no solver)."""
+    basis = ActionBlocks(Laplace(M=2, bounds=[1.1]), 2)
+
+    class Fixed(_FlipSolver):
+        name = "fixed-unregistered-test"
+
+    w = [0, 0, 0, 1, 0, 0]
+    t = _toy_discrete_batch()
+    m = LSPI(basis, regularizer="none", solver=Fixed(w, w), max_iter=3).fit(t)
+    assert "fixed-unregistered-test" not in solvers.available_solvers()
+    loaded = LSPI.from_dict(json.loads(json.dumps(m.to_dict())))
+    assert loaded.get_params()["solver"] == "fixed-unregistered-test"
+    np.testing.assert_array_equal(loaded.predict(t.states), m.predict(t.states))
+    with pytest.raises(ValueError, match="solver: solver must be one of"):  # refitting resolves the name
+        loaded.fit(t)
