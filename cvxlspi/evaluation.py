@@ -109,7 +109,7 @@ import numpy as np
 
 import solvers
 
-from cvxlspi._validation import check_choice, check_gamma, check_int, check_matrix
+from cvxlspi._validation import check_choice, check_gamma, check_int, check_matrix, check_real
 from cvxlspi.vocabulary import EVALUATIONS, NEEDS_LAM, PSD_MODES, REGULARIZERS, SCALES, TERMINALS, problem_class
 
 __all__ = [
@@ -705,11 +705,15 @@ class Evaluator:
 
     def __init__(self, data: EvaluationData, evaluation: str, *, psd: str = "clip", incremental: bool = True,
                  rebuild_share: float = 0.5, scheduler=None):
+        if not isinstance(data, EvaluationData):
+            raise TypeError(f"data must be an EvaluationData, got {type(data).__name__}")
+        if not isinstance(incremental, (bool, np.bool_)):
+            raise TypeError(f"incremental must be a bool, got {type(incremental).__name__} {incremental!r}")
         self.data = data
-        self.evaluation = evaluation
-        self.psd = psd
+        self.evaluation = check_choice(evaluation, "evaluation", EVALUATIONS)
+        self.psd = check_choice(psd, "psd", PSD_MODES)
         self.incremental = bool(incremental)
-        self.rebuild_share = float(rebuild_share)
+        self.rebuild_share = check_real(rebuild_share, "rebuild_share", low=0.0, high=1.0)
         self.scheduler = scheduler
         self.chunked = data.chunk_size is not None
         self.n_sets = 2 if evaluation == "brm-double" else 1

@@ -361,3 +361,23 @@ def test_one_rollout_loop_lockstep_pool_equals_one_env_in_turn():
         obs, _, term, trunc, _ = env.step(int(push(np.asarray(obs)[None])[0]))
         steps, done = steps + 1, term or trunc
     assert alone.lengths[0] == steps
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    (dict(evaluation="LSTDQ"), ValueError, r"evaluation must be one of \['lstdq', 'brm', 'brm-double'\], got 'LSTDQ'"),
+    (dict(evaluation=None), TypeError, "evaluation must be a string"),
+    (dict(psd="bogus"), ValueError, r"psd must be one of \['clip', 'raise'\], got 'bogus'"),
+    (dict(rebuild_share=float("nan")), ValueError, r"rebuild_share must be a finite number in \[0.0, 1.0\]"),
+    (dict(rebuild_share=2.0), ValueError, r"rebuild_share must be a finite number in \[0.0, 1.0\]"),
+    (dict(rebuild_share="half"), TypeError, "rebuild_share must be a real number"),
+    (dict(incremental="yes"), TypeError, "incremental must be a bool"),
+])
+def test_evaluator_arguments_are_validated(kwargs, exc, match):
+    t = _blocks_batch()
+    basis = ActionBlocks(Laplace(4), 3).fit(np.concatenate([t.states, t.next_states]))
+    data = EvaluationData(t, basis, 0.95)
+    kwargs = {"evaluation": "lstdq", **kwargs}
+    with pytest.raises(exc, match=match):
+        Evaluator(data, kwargs.pop("evaluation"), **kwargs)
+    with pytest.raises(TypeError, match="data must be an EvaluationData"):
+        Evaluator(t, "lstdq")
