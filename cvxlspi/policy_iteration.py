@@ -208,43 +208,6 @@ def _floats_from_json(x, name):
     return out
 
 
-
-def _json_float(x):
-    """Finite floats as numbers; nan/inf/-inf as the strings 'nan'/'inf'/'-inf' (strict JSON)."""
-    x = float(x)
-    return x if np.isfinite(x) else repr(x)
-
-
-def _json_floats(a):
-    """A float array as nested lists with non-finite entries encoded by :func:`_json_float`."""
-    a = np.asarray(a, dtype=np.float64)
-    if a.ndim == 0:
-        return _json_float(a)
-    return [_json_floats(x) for x in a]
-
-
-def _float_from_json(x):
-    if isinstance(x, bool) or not isinstance(x, (numbers.Real, str)):
-        raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
-    if isinstance(x, str) and x not in ("nan", "inf", "-inf"):
-        raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
-    return float(x)
-
-
-def _floats_from_json(x, name):
-    def conv(v):
-        if isinstance(v, list):
-            return [conv(u) for u in v]
-        return _float_from_json(v)
-    if not isinstance(x, list):
-        raise ValueError(f"{name} must be a list of numbers, got {type(x).__name__}")
-    try:
-        out = np.asarray(conv(x), dtype=np.float64)
-    except ValueError as exc:
-        raise ValueError(f"{name}: {exc}") from None
-    return out
-
-
 def _check_depth(obj, limit: int = MAX_DEPTH) -> None:
     """Refuse containers nested deeper than ``limit`` (walked without recursion)."""
     stack = [(obj, 0)]
