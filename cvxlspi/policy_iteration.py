@@ -159,12 +159,34 @@ class IterationRecord:
         missing = [k for k in required if k not in r]
         if unknown or missing:
             raise ValueError(f"malformed history record (unknown keys {unknown}, missing keys {missing})")
-        if r.get("lam") is not None:
-            r = {**r, "lam": _float_from_json(r["lam"])}
         try:
-            return cls(**{**r, "weights": _floats_from_json(r["weights"], "history weights"),
-                          "gain": None if r.get("gain") is None else _floats_from_json(r["gain"], "history gain"),
-                          **{k: _float_from_json(r[k]) for k in _RECORD_FLOATS}})
+            out = dict(r)
+            out["iteration"] = _int_from_json(r["iteration"], "iteration", 1)
+            for k in ("status", "solver"):
+                if not isinstance(r[k], str):
+                    raise ValueError(f"{k} must be a string, got {r[k]!r}")
+            out["solver_iterations"] = _int_from_json(r["solver_iterations"], "solver_iterations", 0)
+            out["weights"] = _floats_from_json(r["weights"], "weights")
+            if out["weights"].ndim != 1:
+                raise ValueError(f"weights must be a flat list of numbers, got shape {out['weights'].shape}")
+            out["gain"] = None if r.get("gain") is None else _floats_from_json(r["gain"], "gain")
+            for k in (*_RECORD_FLOATS, "time_features", "time_solve", "time_greedy"):
+                out[k] = _named_float(r[k], k)
+            if r.get("lam") is not None:
+                out["lam"] = _named_float(r["lam"], "lam")
+            if r.get("cycle") is not None:
+                out["cycle"] = _int_from_json(r["cycle"], "cycle", 1)
+            if "n_clipped" in r:
+                out["n_clipped"] = _int_from_json(r["n_clipped"], "n_clipped", 0)
+            if "rows_updated" in r:
+                v = _named_float(r["rows_updated"], "rows_updated")
+                if not 0.0 <= v <= 1.0:
+                    raise ValueError(f"rows_updated must be a number in [0, 1], got {r['rows_updated']!r}")
+                out["rows_updated"] = v
+            reason = r.get("stop_reason")
+            if reason is not None and (not isinstance(reason, str) or reason not in STOP_REASONS):
+                raise ValueError(f"stop_reason must be None or one of {list(STOP_REASONS)}, got {reason!r}")
+            return cls(**out)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"malformed history record {r.get('iteration')!r}: {exc}") from None
 
@@ -192,6 +214,19 @@ def _float_from_json(x):
     if isinstance(x, str) and x not in ("nan", "inf", "-inf"):
         raise ValueError(f"expected a number or 'nan'/'inf'/'-inf', got {x!r}")
     return float(x)
+
+
+def _named_float(x, name):
+    try:
+        return _float_from_json(x)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
+
+
+def _int_from_json(x, name, minimum):
+    if isinstance(x, bool) or not isinstance(x, numbers.Integral) or x < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {x!r}")
+    return int(x)
 
 
 def _floats_from_json(x, name):
@@ -975,7 +1010,11 @@ class LSPI:
         if params.get("actions") is not None:
             if not isinstance(params["actions"], list):
                 raise ValueError(f"saved model: params.actions must be a list, got {type(params['actions']).__name__}")
-            params["actions"] = np.asarray(params["actions"])
+            try:
+                _floats_from_json(params["actions"], "params.actions")  # numbers, not ragged
+                params["actions"] = np.asarray(params["actions"])
+            except ValueError as exc:
+                raise ValueError(f"saved model: {exc}") from None
         model = cls(**params)
         try:
             model._validate(resolve_solver=False)
@@ -1004,7 +1043,15 @@ class LSPI:
         for key in ("converged_", "cycle_detected_"):
             if not isinstance(f[key], bool):
                 raise ValueError(f"saved model: fitted.{key} must be true or false, got {f[key]!r}")
-        self.history_ = [IterationRecord.from_dict(r) for r in f["history_"]]
+        history = [IterationRecord.from_dict(r) for r in f["history_"]]
+        for i, rec in enumerate(history, 1):
+            if rec.iteration != i:
+                raise ValueError(f"saved model: fitted.history_[{i - 1}].iteration must be {i} (records in order), "
+                                 f"got {rec.iteration}")
+            if rec.weights.shape != (self.n_features_,):
+                raise ValueError(f"saved model: fitted.history_[{i - 1}].weights must have length "
+                                 f"n_features={self.n_features_}, got shape {rec.weights.shape}")
+        self.history_ = history
         self.solutions_ = []
         self.cycle_detected_ = f["cycle_detected_"]
         reason = f.get("stop_reason_")
@@ -1014,6 +1061,17 @@ class LSPI:
         n_iter = f["n_iter_"]
         if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 0:
             raise ValueError(f"saved model: fitted.n_iter_ must be an int >= 0, got {n_iter!r}")
+        if n_iter != len(history):
+            raise ValueError(f"saved model: fitted.n_iter_ must equal the number of history records "
+                             f"({len(history)}), got {n_iter}")
+        if history and reason is not None and history[-1].stop_reason not in (None, reason):
+            raise ValueError(f"saved model: fitted.stop_reason_={reason!r} does not match the last history record's "
+                             f"stop_reason={history[-1].stop_reason!r}")
+        if f["converged_"] and reason not in (None, "policy-stable", "weights-stable"):
+            raise ValueError(f"saved model: fitted.converged_ is true but fitted.stop_reason_={reason!r} "
+                             "(converged needs 'policy-stable' or 'weights-stable')")
+        if reason == "cycle" and not f["cycle_detected_"]:
+            raise ValueError("saved model: fitted.stop_reason_='cycle' but fitted.cycle_detected_ is false")
         self._finish(w, n_iter, f["converged_"])
 
     @classmethod

@@ -571,6 +571,20 @@ def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
     (lambda d: d["fitted"]["history_"][0].pop("status"), r"malformed history record.*missing keys \['status'\]"),
     (lambda d: d["fitted"].update(stop_reason_="bored"), r"stop_reason_ must be one of"),
     (lambda d: d.update(params=[1]), r"'params' must be a dict"),
+    (lambda d: d["fitted"]["history_"][0].update(iteration="x"), r"record 'x'.*iteration must be an int >= 1"),
+    (lambda d: d["fitted"]["history_"][0].update(status=5), r"status must be a string, got 5"),
+    (lambda d: d["fitted"]["history_"][0].update(stop_reason="bogus"), r"stop_reason must be None or one of"),
+    (lambda d: d["fitted"]["history_"][0].update(cycle="two"), r"cycle must be an int >= 1, got 'two'"),
+    (lambda d: d["fitted"]["history_"][0].update(rows_updated="x"), r"rows_updated: expected a number"),
+    (lambda d: d["fitted"]["history_"][0].update(rows_updated=2.0), r"rows_updated must be a number in \[0, 1\]"),
+    (lambda d: d["fitted"]["history_"][0].update(gap=[1]), r"gap: expected a number"),
+    (lambda d: d["fitted"]["history_"][0].update(weights=[1.0]), r"history_\[0\].weights must have length n_features=4"),
+    (lambda d: d["fitted"]["history_"][0].update(iteration=7), r"history_\[0\].iteration must be 1"),
+    (lambda d: d["fitted"].update(n_iter_=d["fitted"]["n_iter_"] + 1), r"n_iter_ must equal the number of history"),
+    (lambda d: d["fitted"].update(stop_reason_="max_iter"), r"does not match the last history record"),
+    (lambda d: (d["fitted"].update(stop_reason_="max_iter", converged_=True),
+                d["fitted"]["history_"][-1].update(stop_reason="max_iter")), r"converged_ is true but"),
+    (lambda d: d["params"].update(actions=[[1.0, 2.0], [3.0]]), r"saved model: params.actions"),
 ])
 def test_malformed_saved_models_raise_named_errors(lqr_batches, edit, match):
     m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(lqr_batches[0])
