@@ -306,6 +306,11 @@ class GreedyPolicy(Policy):
         self.method = self._step.method
 
     def __call__(self, states) -> np.ndarray:
+        # one gymnasium observation of shape (state_dim,), state_dim > 1: one action (as act);
+        # with state_dim == 1 a flat array stays a batch of scalar states
+        ds = getattr(self.basis, "state_dim", None)
+        if ds is not None and ds > 1 and np.ndim(states) == 1 and np.shape(states)[0] == ds:
+            return self.act(states)
         return self._step(self.w, states)
 
     @property

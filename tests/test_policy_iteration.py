@@ -627,3 +627,17 @@ def test_model_fitted_with_an_unregistered_solver_loads_and_predicts():
     np.testing.assert_array_equal(loaded.predict(t.states), m.predict(t.states))
     with pytest.raises(ValueError, match="solver: solver must be one of"):  # refitting resolves the name
         loaded.fit(t)
+
+
+def test_policy_accepts_a_single_gymnasium_observation():
+    """policy()(obs) with obs of shape (state_dim,), state_dim > 1, gives one action (as env.step wants)."""
+    rng = np.random.default_rng(3)
+    n = 60
+    s = rng.uniform(-1, 1, (n, 2))
+    t = Transitions(s, rng.integers(0, 2, n), -s[:, 0] ** 2, np.clip(s + 0.1, -1, 1), np.zeros(n, bool),
+                    np.zeros(n, bool))
+    m = LSPI(ActionBlocks(Laplace(M=2), 2), regularizer="ridge", solver="closed-form", max_iter=3).fit(t)
+    pol = m.policy()
+    a = pol(s[0])
+    assert isinstance(a, int) and a == int(m.predict(s[:1])[0])
+    np.testing.assert_array_equal(pol(s), m.predict(s))  # a batch stays a batch
