@@ -344,11 +344,14 @@ class StopRule:
 
     def __init__(self, tol: float, weight_tol: float | None, on_cycle: str, discrete: bool):
         self.tol, self.weight_tol, self.on_cycle, self.discrete = tol, weight_tol, on_cycle, discrete
-        self.policies: list = []  # the improved policies, iteration k at index k − 1
+        # signatures of the improved policies (iteration k at index k − 1): a digest of the
+        # action indices or a copy of the gain, O(max_iter) memory, never the N-row action arrays
+        self.signatures: list = []
         self.cycle_detected = False
 
-    def _same(self, p: BatchPolicy, q: BatchPolicy) -> bool:
-        a, b = p.signature, q.signature
+    def _same(self, a, b) -> bool:
+        if a is None or b is None:
+            return False
         if isinstance(a, str) or isinstance(b, str):
             return a == b
         return float(np.linalg.norm(a - b)) <= self.tol * max(float(np.linalg.norm(a)), 1e-300)
@@ -374,12 +377,14 @@ class StopRule:
         action_change = num / den if den > 0 else (0.0 if num == 0 else float("inf"))
         # one cycle detector: the new policy equals a non-consecutive earlier one (chattering)
         cycle = None
+        sig = new.signature
+        sig = sig if sig is None or isinstance(sig, str) else np.array(sig, dtype=np.float64)
         if changed > 0:
-            for j in range(len(self.policies) - 2, -1, -1):
-                if self._same(new, self.policies[j]):
+            for j in range(len(self.signatures) - 2, -1, -1):
+                if self._same(sig, self.signatures[j]):
                     cycle = k - (j + 1)
                     break
-        self.policies.append(new)
+        self.signatures.append(sig)
         reason = None
         if cycle is not None:
             self.cycle_detected = True

@@ -641,3 +641,25 @@ def test_policy_accepts_a_single_gymnasium_observation():
     a = pol(s[0])
     assert isinstance(a, int) and a == int(m.predict(s[:1])[0])
     np.testing.assert_array_equal(pol(s), m.predict(s))  # a batch stays a batch
+
+
+def test_stop_rule_keeps_signatures_not_the_batch_policies():
+    """Cycle detection memory is O(max_iter), not O(max_iter · N): no BatchPolicy is retained."""
+    import gc
+    import weakref
+
+    from cvxlspi.policy_iteration import BatchPolicy, StopRule
+
+    n = 1000
+    stop = StopRule(1e-6, None, "stop", True)
+    a, b = np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)
+    refs, old = [], BatchPolicy([a], indices=[a])
+    for k, acts in enumerate([b, a, b], start=1):  # π1 = b, π2 = a, π3 = b: a 2-cycle at iteration 3
+        new = BatchPolicy([acts.copy()], indices=[acts.copy()])
+        change = stop(k, new, old, float("inf"))
+        refs.append(weakref.ref(new))
+        old = new
+    del new, old
+    gc.collect()
+    assert all(r() is None for r in refs)
+    assert change.cycle == 2 and change.reason == "cycle"
