@@ -71,7 +71,25 @@ def check_real(value, name: str, *, low=None, high=None, low_open: bool = False,
 
 
 def check_gamma(gamma) -> float:
-    """Return the discount ``gamma`` as a float in [0, 1); ``TypeError``/``ValueError`` otherwise."""
+    """Return the discount ``gamma`` as a float in [0, 1); ``TypeError``/``ValueError`` otherwise.
+
+    Parameters
+    ----------
+    gamma : float
+        The discount factor (a real number, not a bool).
+
+    Returns
+    -------
+    float
+        ``gamma``.
+
+    Raises
+    ------
+    TypeError
+        Not a real number.
+    ValueError
+        Outside ``[0, 1)`` (or NaN).
+    """
     if isinstance(gamma, (bool, np.bool_)) or not isinstance(gamma, numbers.Real):
         raise TypeError(f"gamma must be a real number in [0, 1), got {type(gamma).__name__} {gamma!r}")
     gamma = float(gamma)

@@ -98,7 +98,23 @@ def register_basis(cls):
 
 
 def basis_to_dict(basis) -> dict:
-    """A JSON-able description of a registered basis, fitted state included (``basis.to_dict()``)."""
+    """A JSON-able description of a registered basis, fitted state included (``basis.to_dict()``).
+
+    Parameters
+    ----------
+    basis : Basis
+        An instance of a type registered with :func:`register_basis`.
+
+    Returns
+    -------
+    dict
+        Plain JSON types; ``d["type"]`` names the class.
+
+    Raises
+    ------
+    TypeError
+        A basis whose type is not registered.
+    """
     if not isinstance(basis, Basis) or type(basis).__name__ not in BASIS_TYPES:
         raise TypeError(f"cannot serialise a basis of type {type(basis).__name__} (known: {sorted(BASIS_TYPES)}; "
                         "register a Basis subclass with @register_basis)")
@@ -106,7 +122,23 @@ def basis_to_dict(basis) -> dict:
 
 
 def basis_from_dict(d):
-    """Inverse of :func:`basis_to_dict`: a named ``ValueError`` for anything malformed."""
+    """Inverse of :func:`basis_to_dict`: a named ``ValueError`` for anything malformed.
+
+    Parameters
+    ----------
+    d : dict
+        A description from :func:`basis_to_dict` (e.g. read back from JSON).
+
+    Returns
+    -------
+    Basis
+        A new basis of the registered type ``d["type"]``, in the saved (fitted) state.
+
+    Raises
+    ------
+    ValueError
+        ``d`` is not a dict, names an unknown type, lacks a key or holds a bad value.
+    """
     if not isinstance(d, dict):
         raise ValueError(f"a basis description must be a dict, got {type(d).__name__}")
     kind = d.get("type")
@@ -546,6 +578,13 @@ class Polynomial(_MonomialBasis):
     """
 
     def to_dict(self) -> dict:
+        """A JSON-able description (degree, constant and dimensions); inverse: :meth:`from_dict`.
+
+        Returns
+        -------
+        dict
+            ``{"type": ..., ...}`` of plain JSON types, as :func:`basis_to_dict`.
+        """
         return {"type": "Polynomial", "degree": self.degree, "constant": self.constant, **self._saved_dims()}
 
     @classmethod
@@ -656,6 +695,13 @@ class Quadratic(_MonomialBasis):
     """
 
     def to_dict(self) -> dict:
+        """A JSON-able description (dimensions and constant); inverse: :meth:`from_dict`.
+
+        Returns
+        -------
+        dict
+            ``{"type": ..., ...}`` of plain JSON types, as :func:`basis_to_dict`.
+        """
         return {"type": "Quadratic", "state_dim": self._state_dim_arg, "action_dim": self._action_dim_arg,
                 "constant": self.constant}
 
@@ -855,6 +901,13 @@ class GaussianRBF(Basis):
     """
 
     def to_dict(self) -> dict:
+        """A JSON-able description (centers, widths, constant and dimensions); inverse: :meth:`from_dict`.
+
+        Returns
+        -------
+        dict
+            ``{"type": ..., ...}`` of plain JSON types, as :func:`basis_to_dict`.
+        """
         return {"type": "GaussianRBF", "centers": self.centers.tolist(), "width": self.width.tolist(),
                 "constant": self.constant, **self._saved_dims()}
 
@@ -1026,6 +1079,13 @@ class Laplace(Basis):
     OUTSIDE_RTOL = 0.01
 
     def to_dict(self) -> dict:
+        """A JSON-able description (M, the fitted bounds or None, constant and dimensions); inverse: :meth:`from_dict`.
+
+        Returns
+        -------
+        dict
+            ``{"type": ..., ...}`` of plain JSON types, as :func:`basis_to_dict`.
+        """
         L = self._L()
         return {"type": "Laplace", "M": self.M, "bounds": None if L is None else np.asarray(L).tolist(),
                 "constant": self.constant, **self._saved_dims()}
@@ -1212,6 +1272,13 @@ class ActionBlocks(Basis):
     discrete = True
 
     def to_dict(self) -> dict:
+        """A JSON-able description (n_actions and the state basis's own description); inverse: :meth:`from_dict`.
+
+        Returns
+        -------
+        dict
+            ``{"type": ..., ...}`` of plain JSON types, as :func:`basis_to_dict`.
+        """
         return {"type": "ActionBlocks", "n_actions": self.n_actions, "state_basis": basis_to_dict(self.state_basis)}
 
     @classmethod
@@ -1304,9 +1371,33 @@ class ActionBlocks(Basis):
         return out.reshape(n, self.n_actions * k)
 
     def state_factor(self, states) -> np.ndarray:
+        """State factor: ψ(s) tiled ``n_actions`` times.
+
+        Parameters
+        ----------
+        states : array_like, shape (n, state_dim)
+            The states.
+
+        Returns
+        -------
+        ndarray, shape (n, n_features)
+            ``[ψ(s), …, ψ(s)]`` per row, so that ``φ(s, a) = state_factor(s) * action_factor(a)``.
+        """
         return np.tile(self.state_features(states), (1, self.n_actions))
 
     def action_factor(self, actions) -> np.ndarray:
+        """Action factor: the one-hot block indicator of each action.
+
+        Parameters
+        ----------
+        actions : array_like of int, shape (m,) or (m, 1)
+            Actions in ``0, …, n_actions − 1``.
+
+        Returns
+        -------
+        ndarray, shape (m, n_features)
+            Ones on the block of action ``a``, zeros elsewhere.
+        """
         self._ready()
         a = self._check_actions(actions, 1, None)
         return np.repeat(np.eye(self.n_actions)[a], self.n_state_features, axis=1)

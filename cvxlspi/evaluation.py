@@ -133,6 +133,25 @@ def check_regularizer(regularizer, lam):
 
     ``"ridge"``, ``"lasso"`` and ``"sqrt-lasso"`` need ``lam >= 0``; ``"none"`` and
     ``"wsqrt-lasso"`` (SPICE weights, no hyper-parameter, docs/errata.md item 8) refuse one.
+
+    Parameters
+    ----------
+    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}
+        The regularizer.
+    lam : float or None
+        The penalty level.
+
+    Returns
+    -------
+    tuple of (str, float or None)
+        ``regularizer`` and ``lam`` as a float (None for ``"none"`` and ``"wsqrt-lasso"``).
+
+    Raises
+    ------
+    ValueError
+        An unknown ``regularizer``, a missing, superfluous, negative or non-finite ``lam``.
+    TypeError
+        A ``lam`` that is not a real number.
     """
     check_choice(regularizer, "regularizer", REGULARIZERS)
     if regularizer in NEEDS_LAM:
@@ -328,6 +347,22 @@ def make_problem(system: LinearSystem, regularizer: str = "none", lam=None, *,
     ``"wsqrt-lasso"`` → :class:`solvers.WeightedSqrtLasso` with ``system.spice_weights``.
     ``check_input=False`` skips the validation of ``(regularizer, lam)`` (for an inner loop
     that validated them once).
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The pair ``(A, b)`` (and its SPICE weights).
+    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "none"
+        The regularizer.
+    lam : float, optional
+        Required for ridge/lasso/sqrt-lasso; must be None otherwise.
+    check_input : bool, default True
+        Validate ``(regularizer, lam)`` with :func:`check_regularizer`.
+
+    Returns
+    -------
+    solvers.Problem
+        The problem on ``(system.A, system.b)``.
     """
     if check_input:
         regularizer, lam = check_regularizer(regularizer, lam)
@@ -898,7 +933,34 @@ def _prepare(transitions, basis, policy_or_next_actions, gamma, evaluation, term
 
 def build_linear_system(transitions, basis, policy_or_next_actions, gamma, evaluation: str = "lstdq", *,
                         terminal: str = "zero", scale: str = "mean", psd: str = "clip") -> LinearSystem:
-    """The raw pair (A, b) of one policy-evaluation step; see :func:`build_problem`."""
+    """The raw pair (A, b) of one policy-evaluation step; see :func:`build_problem`.
+
+    Parameters
+    ----------
+    transitions : Transitions
+        The batch.
+    basis : Basis
+        A fitted basis (``basis.fit(states, actions)``).
+    policy_or_next_actions : callable or array_like
+        The evaluated policy (``states -> actions``) or its actions at the next states.
+        For ``"brm-double"`` with arrays, pass a pair ``(actions_at_next_states,
+        actions_at_next_states2)``.
+    gamma : float in [0, 1)
+        The discount factor.
+    evaluation : {"lstdq", "brm", "brm-double"}, default "lstdq"
+        The evaluation rule (see the module notes for the formulas).
+    terminal : {"zero", "bootstrap"}, default "zero"
+        ``"zero"``: no bootstrap from the next state of a terminated transition.
+    scale : {"mean", "sum"}, default "mean"
+        Divide the sums by N (``lam`` then means the same for any batch size) or not.
+    psd : {"clip", "raise"}, default "clip"
+        ``"brm-double"``: clip an indefinite double-sampled Gram M to PSD, or raise ``ValueError``.
+
+    Returns
+    -------
+    LinearSystem
+        ``A``, ``b``, the SPICE weights and the clipping diagnostics.
+    """
     check_choice(evaluation, "evaluation", EVALUATIONS)
     data, p, a2 = _prepare(transitions, basis, policy_or_next_actions, gamma, evaluation, terminal, scale)
     return data.linear_system(p, evaluation, a2, psd)

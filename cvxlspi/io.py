@@ -202,8 +202,22 @@ def to_minari(transitions: Transitions, dataset_id: str, *, env=None, observatio
 def load_batch(spec) -> Transitions:
     """A batch from a ``.npz`` file written by :meth:`Transitions.save` or ``"minari:DATASET_ID"``.
 
+    Parameters
+    ----------
+    spec : str, os.PathLike or Transitions
+        A path to a ``.npz`` batch (``.npz`` may be omitted, as for :meth:`Transitions.load`),
+        ``"minari:DATASET_ID"`` for a local Minari dataset (read by :func:`from_minari`), or
+        a :class:`Transitions`, returned as is.
+
+    Returns
+    -------
+    Transitions
+        The batch.
+
     Raises
     ------
+    TypeError
+        If ``spec`` is neither a path nor a :class:`Transitions`.
     ValueError
         If the file does not exist, is not a batch file, or the Minari id is not a local dataset.
     """

@@ -339,6 +339,8 @@ def _psd_factor(S: np.ndarray) -> np.ndarray:
 class LQR:
     """Discounted linear-quadratic regulator with exact value functions.
 
+    Scalars are accepted for one-dimensional systems.
+
     Parameters
     ----------
     A : array_like, shape (n, n)
@@ -354,8 +356,6 @@ class LQR:
     noise_cov : array_like, shape (n, n), optional
         Covariance :math:`\\Sigma` of the process noise (symmetric PSD).  ``None``
         means no noise (:math:`\\Sigma = 0`).
-
-    Scalars are accepted for one-dimensional systems.
 
     Raises
     ------

@@ -217,6 +217,8 @@ class ConstantPolicy(Policy):
 class RandomPolicy(Policy):
     """Random actions, seeded.
 
+    Exactly one of ``n_actions`` and ``action_dim`` must be given.
+
     Parameters
     ----------
     n_actions : int, optional
@@ -224,10 +226,12 @@ class RandomPolicy(Policy):
     action_dim : int, optional
         Continuous actions of this dimension: Gaussian ``N(0, scale^2)`` by default (the
         thesis' LQR data policy, scale 1) or uniform on ``[low, high]`` when both are given.
-    scale, low, high : float
+    scale : float, default 1.0
+        Standard deviation of the Gaussian actions.
+    low, high : float, optional
+        Bounds of the uniform actions (both or neither; ``high > low``).
     seed : int or None
-
-    Exactly one of ``n_actions`` and ``action_dim`` must be given.
+        Seed of the policy's own :func:`numpy.random.default_rng`.
     """
 
     def __init__(self, n_actions=None, *, action_dim=None, scale=1.0, low=None, high=None, seed=None):
@@ -329,7 +333,25 @@ class GreedyPolicy(Policy):
 
 
 def as_policy(policy, *, discrete: bool = False) -> Policy:
-    """Return ``policy`` as a :class:`Policy` (wrap plain callables)."""
+    """Return ``policy`` as a :class:`Policy` (wrap plain callables).
+
+    Parameters
+    ----------
+    policy : Policy or callable
+        A :class:`Policy` (returned as is) or a function ``states (n, state_dim) -> actions``.
+    discrete : bool, default False
+        For a plain callable: whether it returns integer action indices.
+
+    Returns
+    -------
+    Policy
+        ``policy`` itself or a :class:`CallablePolicy` around it.
+
+    Raises
+    ------
+    TypeError
+        Neither a :class:`Policy` nor callable.
+    """
     if isinstance(policy, Policy):
         return policy
     if callable(policy):

@@ -57,9 +57,37 @@ class BaseSolver:
     tol: float = DEFAULT_TOL
 
     def supports(self, problem: Problem) -> bool:
+        """Whether ``problem.kind`` is one of this solver's ``kinds``.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem to solve.
+
+        Returns
+        -------
+        bool
+            True if this solver can solve ``problem``.
+        """
         return getattr(problem, "kind", None) in self.kinds
 
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:  # pragma: no cover
+        """Solve ``problem`` (implemented by subclasses).
+
+        Parameters
+        ----------
+        problem : Problem
+            A problem whose kind is in ``kinds``.
+        warm_start : ndarray of shape (p,), optional
+            An initial ``w`` (already validated by :func:`solvers.solve`), or None.
+        **options
+            Solver-specific options.
+
+        Returns
+        -------
+        Solution
+            The solution with the solver's own status and certificate.
+        """
         raise NotImplementedError
 
     def __repr__(self) -> str:

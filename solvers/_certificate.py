@@ -35,6 +35,18 @@ def certificate_scale(problem: Problem, objective: float) -> float:
     * KKT residuals (least squares, all weights zero), column-normalized: ``2‖b‖`` for
       the squared loss (``maxᵢ 2|aᵢᵀr|/‖aᵢ‖ ≤ tol·2‖b‖``: the residual is orthogonal to
       every column to relative accuracy ``tol``) and 1 for the norm.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem the certificate is for.
+    objective : float
+        The objective ``P(w)`` at the point being certified (used for duality gaps only).
+
+    Returns
+    -------
+    float
+        The scale ``S > 0``.
     """
     if has_duality_gap(problem):
         return max(float(objective), _TINY)
@@ -79,6 +91,18 @@ def dual_point(problem: Problem, w) -> np.ndarray:
     :math:`\max_u b^\top u` s.t. :math:`\|u\|_2 \le 1,\ |a_i^\top u| \le \lambda_i`;
     squared-loss L1 kind ``θ = 2r·min(1, minᵢ λᵢ/|2aᵢᵀr|)``, feasible for
     :math:`\max_\theta b^\top\theta - \|\theta\|^2/4` s.t. :math:`|a_i^\top\theta| \le \lambda_i`.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem whose dual the point is feasible for.
+    w : array_like of shape (p,)
+        The primal point (validated).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+        The dual-feasible point.
     """
     w = problem._check_w(w)
     return _feasible(problem, problem.loss.dual_from_residual(problem.b - problem.A @ w))

@@ -72,6 +72,18 @@ class Loss:
     name: str = "loss"
 
     def value(self, r: np.ndarray) -> float:
+        """The loss ``L(r)``.
+
+        Parameters
+        ----------
+        r : ndarray of shape (n,)
+            The residual ``b − Aw``.
+
+        Returns
+        -------
+        float
+            ``L(r)``.
+        """
         raise NotImplementedError
 
     def gradient(self, r: np.ndarray) -> np.ndarray:
@@ -127,32 +139,40 @@ class SquaredLoss(Loss):
     name = "squared"
 
     def value(self, r):
+        """``‖r‖²``."""
         return float(r @ r)
 
     def gradient(self, r):
+        """``∇L(r) = 2r``."""
         return 2.0 * r
 
     def hessian(self, A_S, G_S, r):
+        """``2·G_S`` (constant in ``r``)."""
         return 2.0 * G_S
 
     def dual_from_residual(self, r):
+        """The dual candidate ``2r``."""
         return 2.0 * r
 
     def conjugate(self, u):
+        """``L*(u) = ‖u‖²/4``."""
         return 0.25 * float(u @ u)
 
     def dual_scale(self, u, penalty_ratio):
-        # the dual objective is a concave quadratic: only shrink into the domain
+        """``max(1, penalty_ratio)``: the dual objective is a concave quadratic, so only shrink ``u``."""
         return max(1.0, penalty_ratio)
 
     def complete_dual(self, v, e):
+        """``v + 2e`` (the candidate ``2r`` completed along ``e``)."""
         return v + 2.0 * e
 
     def kkt(self, Atr, r, norms):
+        """``maxᵢ 2|aᵢᵀr| / ‖aᵢ‖`` over the nonzero columns (0 if none)."""
         pos = norms > 0
         return float(2.0 * np.max(np.abs(Atr[pos]) / norms[pos])) if np.any(pos) else 0.0
 
     def cvxpy(self, r, epigraph=False):
+        """``(cp.sum_squares(r), [])`` (``epigraph`` is not needed for a quadratic)."""
         import cvxpy as cp
 
         return cp.sum_squares(r), []
@@ -165,37 +185,45 @@ class NormLoss(Loss):
     name = "norm"
 
     def value(self, r):
+        """``‖r‖``."""
         return float(np.linalg.norm(r))
 
     def gradient(self, r):
+        """``∇L(r) = r/‖r‖`` (zero at ``r = 0``)."""
         nr = float(np.linalg.norm(r))
         return r / nr if nr > 0 else np.zeros_like(r)
 
     def hessian(self, A_S, G_S, r):
+        """``(G_S − A_Sᵀu uᵀA_S)/‖r‖`` with ``u = r/‖r‖`` (requires ``r ≠ 0``)."""
         nr = float(np.linalg.norm(r))
         Atu = A_S.T @ r / nr
         return (G_S - np.outer(Atu, Atu)) / nr
 
     def dual_from_residual(self, r):
+        """The dual candidate ``r`` itself."""
         return r
 
     def conjugate(self, u):
+        """``L*(u) = 0`` on its domain ``‖u‖ ≤ 1``."""
         return 0.0
 
     def dual_scale(self, u, penalty_ratio):
-        # the dual objective bᵀu is linear: scale onto the boundary of the domain
+        """``max(‖u‖, penalty_ratio)``: the dual objective ``bᵀu`` is linear, so scale onto the boundary."""
         return max(float(np.linalg.norm(u)), penalty_ratio)
 
     def complete_dual(self, v, e):
+        """``v + t·e`` with ``t = √(1 − ‖v‖²)/‖e‖``, a unit vector as ``v ⟂ e`` (``v`` if ``e = 0``)."""
         ne = float(np.linalg.norm(e))
         return v + (math.sqrt(max(1.0 - float(v @ v), 0.0)) / ne) * e if ne > 0 else v
 
     def kkt(self, Atr, r, norms):
+        """``maxᵢ |aᵢᵀr| / (‖aᵢ‖·‖r‖)`` over the nonzero columns (0 if none or ``r = 0``)."""
         nr = float(np.linalg.norm(r))
         pos = norms > 0
         return float(np.max(np.abs(Atr[pos]) / norms[pos]) / nr) if nr > 0 and np.any(pos) else 0.0
 
     def cvxpy(self, r, epigraph=False):
+        """``(cp.norm2(r), [])``, or ``(t, [SOC(t, r)])`` with a new variable ``t`` if ``epigraph``."""
         import cvxpy as cp
 
         if epigraph:
@@ -232,6 +260,18 @@ class Penalty:
 
     # -- value and smooth parts ---------------------------------------------------------
     def value(self, w: np.ndarray) -> float:
+        """The penalty ``R(w) = Σᵢ (λᵢ|wᵢ| + ρᵢwᵢ²)``.
+
+        Parameters
+        ----------
+        w : ndarray of shape (p,)
+            The coefficients (float64; :meth:`__call__` converts array-likes).
+
+        Returns
+        -------
+        float
+            ``R(w)``.
+        """
         return float(self.l1 @ np.abs(w) + self.ridge @ (w * w))
 
     def __call__(self, w) -> float:

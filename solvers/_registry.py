@@ -62,6 +62,24 @@ def get_solver(solver: str | Solver) -> Solver:
     """Return the solver registered as ``solver`` (or ``solver`` itself if it is an instance).
 
     ``"cvxpy:NAME"`` gives cvxpy with any installed backend ``NAME`` (e.g. ``"cvxpy:SCS"``).
+
+    Parameters
+    ----------
+    solver : str or Solver
+        A registered name (see :func:`available_solvers`), ``"cvxpy:NAME"``, or an object
+        implementing the :class:`Solver` protocol.
+
+    Returns
+    -------
+    Solver
+        The solver (built-in solvers are created on first use and then reused).
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    TypeError
+        Neither a string nor a :class:`Solver`.
     """
     if isinstance(solver, str):
         if solver in _INSTANCES:
@@ -82,7 +100,19 @@ def get_solver(solver: str | Solver) -> Solver:
 
 
 def available_solvers(problem: Problem | None = None) -> list[str]:
-    """Names of the registered solvers (that support ``problem``, if given)."""
+    """Names of the registered solvers (that support ``problem``, if given).
+
+    Parameters
+    ----------
+    problem : Problem, optional
+        If given, keep only the solvers whose ``supports(problem)`` is true (solvers whose
+        optional dependency is not installed are left out).
+
+    Returns
+    -------
+    list of str
+        The names, sorted.
+    """
     names = sorted(set(_BUILTIN) | set(_INSTANCES))
     if problem is None:
         return names

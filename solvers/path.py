@@ -147,7 +147,27 @@ def lam_max(problem: Problem) -> float:
 
 
 def lam_grid(problem: Problem, n_lams: int = 20, ratio: float = 1e-3) -> np.ndarray:
-    """A geometric grid of ``n_lams`` levels from :func:`lam_max` down to ``ratio · lam_max`` (decreasing)."""
+    """A geometric grid of ``n_lams`` levels from :func:`lam_max` down to ``ratio · lam_max`` (decreasing).
+
+    Parameters
+    ----------
+    problem : Lasso, SqrtLasso or WeightedSqrtLasso
+        Only ``A``, ``b`` (and the weights) are used, through :func:`lam_max`.
+    n_lams : int, default 20
+        Number of levels (``>= 1``).
+    ratio : float, default 1e-3
+        Smallest level over the largest, in ``(0, 1]``.
+
+    Returns
+    -------
+    ndarray of shape (n_lams,)
+        The decreasing levels (for ``wsqrt-lasso``: multipliers of the weights).
+
+    Raises
+    ------
+    ValueError
+        A bad ``n_lams`` or ``ratio``, or a ``lam_max`` that is zero or infinite.
+    """
     if isinstance(n_lams, bool) or not isinstance(n_lams, (int, np.integer)) or n_lams < 1:
         raise ValueError(f"n_lams must be an int >= 1, got {n_lams!r}")
     if isinstance(ratio, bool) or not isinstance(ratio, Real) or not (0 < float(ratio) <= 1):

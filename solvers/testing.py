@@ -186,6 +186,29 @@ def random_problem(kind: str, n: int, p: int, lam_fraction: float = 0.1, *, in_r
     ``lam_fraction`` is λ/λ_max (lasso, square-root LASSO), λ/‖A‖₂² (ridge) or the
     multiplier of the SPICE weights (weighted square-root LASSO); ignored for least
     squares. ``in_range=True`` makes ``b = A w₀`` with a sparse ``w₀``.
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`~solvers.KINDS`.
+    n, p : int
+        Number of rows and columns of ``A``.
+    lam_fraction : float, default 0.1
+        The penalty level, relative as above.
+    in_range : bool, default False
+        Make ``b`` exactly ``A w₀`` (no noise), a zero-residual problem.
+    seed : int, optional
+        Seed of :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    Problem
+        The problem of that kind.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind``.
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -220,7 +243,18 @@ def _reference_cached(key: int, problem: Problem) -> Solution:
 
 
 def reference_solution(problem: Problem) -> Solution:
-    """Reference optimum: cvxpy + Clarabel on :meth:`Problem.to_cvxpy` (tight, polished); cached."""
+    """Reference optimum: cvxpy + Clarabel on :meth:`Problem.to_cvxpy` (tight, polished); cached.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (cached by identity: the same object gives the same solution).
+
+    Returns
+    -------
+    Solution
+        The reference solution.
+    """
     return _reference_cached(id(problem), problem)
 
 
@@ -229,7 +263,22 @@ def _f0(problem: Problem) -> float:
 
 
 def objective_error(problem: Problem, f: float, f_ref: float) -> float:
-    """``|f − f_ref| / max(|f_ref|, 1e-4·f(0))`` — relative, with a floor for zero optima."""
+    """``|f − f_ref| / max(|f_ref|, 1e-4·f(0))`` — relative, with a floor for zero optima.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (gives ``f(0)``, the objective at ``w = 0``).
+    f : float
+        The objective value to check.
+    f_ref : float
+        The reference optimal value.
+
+    Returns
+    -------
+    float
+        The relative error.
+    """
     denom = max(abs(f_ref), 1e-4 * _f0(problem), 1e-300)
     return abs(f - f_ref) / denom
 
@@ -239,6 +288,20 @@ def w_error(problem: Problem, w, w_ref) -> float:
 
     Invariant under column scaling (a column scaled by ``s`` has its weight scaled by
     ``1/s``), so the regime with column norms over 6 orders is not dominated by one entry.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (gives the column norms ``‖aᵢ‖`` and ``‖b‖``).
+    w : array_like of shape (p,)
+        The point to check.
+    w_ref : array_like of shape (p,)
+        The reference optimum.
+
+    Returns
+    -------
+    float
+        The scaled error.
     """
     norms = np.linalg.norm(problem.A, axis=0)
     return float(np.max(np.abs(np.asarray(w) - np.asarray(w_ref)) * norms) / max(float(np.linalg.norm(problem.b)), 1.0))
@@ -253,6 +316,18 @@ def unique_optimum(problem: Problem, ref: Solution | None = None) -> bool:
     on ``E`` has a positive definite Hessian: ``A_E`` of full column rank, and for the
     square-root loss with ``r ≠ 0`` also ``u = r/‖r‖ ∉ range(A_E)`` (Tibshirani 2013,
     Lemma 2, extended to the square-root loss).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    ref : Solution, optional
+        Its reference solution (default: :func:`reference_solution`).
+
+    Returns
+    -------
+    bool
+        True if the minimizer is provably unique; False when the test is inconclusive.
     """
     if problem.kind == "ridge" and problem.ridge > 0:
         return True
@@ -331,6 +406,13 @@ class ConformanceReport:
         return tuple(r for r in self.results if not r.passed)
 
     def summary(self) -> str:
+        """A readable report: the count of passed fixtures, then one line per failure.
+
+        Returns
+        -------
+        str
+            The report (the message of :func:`check_solver`'s ``AssertionError``).
+        """
         lines = [f"check_solver({self.solver!r}): {len(self.results) - len(self.failures)}/{len(self.results)} fixtures passed"]
         for r in self.failures:
             lines.append(f"  FAIL {r.fixture}: " + "; ".join(r.failures))
@@ -346,7 +428,29 @@ def check_fixture(
     check_warm_start: bool = True,
     check_certificate: bool = True,
 ) -> CheckResult:
-    """Run one fixture through ``solver`` and compare with the reference (see :func:`check_solver`)."""
+    """Run one fixture through ``solver`` and compare with the reference (see :func:`check_solver`).
+
+    Parameters
+    ----------
+    solver : str or Solver
+        Registry name or instance.
+    fixture : Fixture
+        The test problem.
+    rtol : float, default 1e-8
+        Relative objective tolerance (:func:`objective_error`), also the relative
+        tolerance of the certificate of an ``optimal`` result.
+    wtol : float, default 1e-6
+        Tolerance of :func:`w_error` where :func:`unique_optimum` holds.
+    check_warm_start : bool, default True
+        Also solve warm-started at the reference optimum; it must not make things worse.
+    check_certificate : bool, default True
+        Require ``certificate ≤ rtol·scale`` for ``optimal`` results.
+
+    Returns
+    -------
+    CheckResult
+        ``passed`` and the reasons of any failure, with the measured errors.
+    """
     impl = get_solver(solver)
     problem = fixture.problem
     fails: list[str] = []
