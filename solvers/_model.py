@@ -87,27 +87,101 @@ class Loss:
         raise NotImplementedError
 
     def gradient(self, r: np.ndarray) -> np.ndarray:
-        """``∇L(r)`` (the gradient in ``w`` is ``−Aᵀ∇L(r)``)."""
+        """``∇L(r)`` (the gradient in ``w`` is ``−Aᵀ∇L(r)``).
+
+        Parameters
+        ----------
+        r : ndarray of shape (n,)
+            The residual ``b − Aw``.
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            The gradient in ``r``.
+        """
         raise NotImplementedError
 
     def hessian(self, A_S: np.ndarray, G_S: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """Hessian in ``w_S`` of ``L(b − A_S w_S)`` (``G_S = A_SᵀA_S``)."""
+        """Hessian in ``w_S`` of ``L(b − A_S w_S)`` (``G_S = A_SᵀA_S``).
+
+        Parameters
+        ----------
+        A_S : ndarray of shape (n, k)
+            The columns of ``A`` on the support ``S``.
+        G_S : ndarray of shape (k, k)
+            Their Gram matrix ``A_SᵀA_S``.
+        r : ndarray of shape (n,)
+            The residual at the current point.
+
+        Returns
+        -------
+        ndarray of shape (k, k)
+            The Hessian.
+        """
         raise NotImplementedError
 
     def dual_from_residual(self, r: np.ndarray) -> np.ndarray:
-        """The dual candidate ``∇L(r)``-like point built from the residual (before scaling)."""
+        """The dual candidate ``∇L(r)``-like point built from the residual (before scaling).
+
+        Parameters
+        ----------
+        r : ndarray of shape (n,)
+            The residual ``b − Aw``.
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            The unscaled dual candidate.
+        """
         raise NotImplementedError
 
     def conjugate(self, u: np.ndarray) -> float:
-        """``L*(u)`` on its domain."""
+        """``L*(u)`` on its domain.
+
+        Parameters
+        ----------
+        u : ndarray of shape (n,)
+            A point of the domain of ``L*``.
+
+        Returns
+        -------
+        float
+            The conjugate's value.
+        """
         raise NotImplementedError
 
     def dual_scale(self, u: np.ndarray, penalty_ratio: float) -> float:
-        """Divisor ``s`` that puts ``u/s`` in the dual domain (``penalty_ratio`` = the penalty's own need)."""
+        """Divisor ``s`` that puts ``u/s`` in the dual domain (``penalty_ratio`` = the penalty's own need).
+
+        Parameters
+        ----------
+        u : ndarray of shape (n,)
+            The dual candidate.
+        penalty_ratio : float
+            The divisor the penalty alone requires (:meth:`Penalty.dual_ratio` of ``Aᵀu``).
+
+        Returns
+        -------
+        float
+            ``s``, at least ``penalty_ratio``.
+        """
         raise NotImplementedError
 
     def complete_dual(self, v: np.ndarray, e: np.ndarray) -> np.ndarray:
-        """Dual point ``v + (part along e)``; ``v`` in range(A_S), ``e = (I − P_S) b`` (see the certificate)."""
+        """Dual point ``v + (part along e)``; ``v`` in range(A_S), ``e = (I − P_S) b`` (see the certificate).
+
+        Parameters
+        ----------
+        v : ndarray of shape (n,)
+            The part of the dual point in the range of ``A_S``.
+        e : ndarray of shape (n,)
+            The part of ``b`` orthogonal to that range.
+
+        Returns
+        -------
+        ndarray of shape (n,)
+            The completed dual point.
+        """
         raise NotImplementedError
 
     def kkt(self, Atr: np.ndarray, r: np.ndarray, norms: np.ndarray) -> float:
@@ -115,11 +189,40 @@ class Loss:
 
         The certificate when there is no duality gap; dividing by ``‖aᵢ‖`` makes it
         invariant to column scaling (a column scaled by 1e-8 weighs as much as any other).
+
+        Parameters
+        ----------
+        Atr : ndarray of shape (p,)
+            ``Aᵀr``.
+        r : ndarray of shape (n,)
+            The residual.
+        norms : ndarray of shape (p,)
+            The column norms ``‖aᵢ‖``.
+
+        Returns
+        -------
+        float
+            The column-normalized KKT residual (0 if every column is zero).
         """
         raise NotImplementedError
 
     def cvxpy(self, r, epigraph: bool = False):
-        """``(expression, constraints)`` of the loss in cvxpy."""
+        """``(expression, constraints)`` of the loss in cvxpy.
+
+        Parameters
+        ----------
+        r : cvxpy.Expression
+            The residual ``b − Aw`` as a cvxpy expression.
+        epigraph : bool, default False
+            For the norm loss, state ``‖r‖`` as a new variable ``t`` with the constraint
+            ``cvxpy.SOC(t, r)``, whose dual gives the loss's dual point (see
+            :meth:`Problem.to_cvxpy`); the squared loss ignores it.
+
+        Returns
+        -------
+        tuple of (cvxpy.Expression, list of cvxpy.Constraint)
+            The objective term and its constraints (often empty).
+        """
         raise NotImplementedError
 
     def __repr__(self) -> str:
