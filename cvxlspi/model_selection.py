@@ -127,6 +127,17 @@ def episode_ids(terminated, truncated) -> np.ndarray | None:
     A transition with ``terminated`` or ``truncated`` set ends its episode; the next one
     starts a new episode (the order of :func:`cvxlspi.collect`). An unfinished last
     episode counts as one.
+
+    Parameters
+    ----------
+    terminated, truncated : array_like of bool, shape (n,)
+        End flags of the batch (:class:`cvxlspi.Transitions`).
+
+    Returns
+    -------
+    ndarray of int64, shape (n,) or None
+        Episode ``0, 1, ...`` of every transition; None when at most the last transition
+        ends an episode (a single episode, or no boundaries known).
     """
     ends = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
     if ends.size == 0 or not ends[:-1].any():
@@ -188,10 +199,27 @@ def fold_ids(terminated, truncated, n_folds: int = 5, seed: int | None = None):
 
 # ----------------------------------------------------------------------------- λ path
 def lam_factor(evaluation: str, regularizer: str, scale: str, n: int) -> float:
-    r"""λ in the data's ``scale`` = factor × λ in the per-sample (``"mean"``) form.
+    r"""The factor from λ in the per-sample (``"mean"``) form to λ in the data's ``scale``.
 
     ``"lstdq"`` multiplies (A, b) by N under ``scale="sum"``, ``"brm"`` by √N; a squared
     loss (ridge, lasso) scales by the square of that, a square-root loss by it.
+
+    Parameters
+    ----------
+    evaluation : {"lstdq", "brm"}
+        The evaluation rule.
+    regularizer : {"ridge", "lasso", "sqrt-lasso"}
+        The regularizer.
+    scale : {"mean", "sum"}
+        The scale of the evaluation data.
+    n : int
+        N, the number of transitions.
+
+    Returns
+    -------
+    float
+        1 for ``"mean"``; for ``"sum"``, ``f`` for the square-root loss and ``f²`` for ridge
+        and lasso, with ``f = N`` (``"lstdq"``) or ``√N`` (``"brm"``).
     """
     if scale == "mean":
         return 1.0
@@ -207,6 +235,29 @@ def lambda_path(A, b, regularizer: str, n_lams: int = N_LAMS, ratio: float | Non
     1e-4 of it. ``"ridge"`` has no λ_max: from :math:`\sigma_{max}(A)^2`, where shrinkage
     starts to bite, down to 1e-12 of it (LSTD-Q systems are nearly singular, and the useful
     ridge is tiny).
+
+    Parameters
+    ----------
+    A : array_like, shape (rows, p)
+        The regression matrix.
+    b : array_like, shape (rows,)
+        The target.
+    regularizer : {"ridge", "lasso", "sqrt-lasso"}
+        The regularizer.
+    n_lams : int, default 20
+        Number of λ values.
+    ratio : float, optional
+        Smallest λ over the largest (default: 1e-12 for ridge, 1e-4 for the L1 kinds).
+
+    Returns
+    -------
+    ndarray, shape (n_lams,)
+        The decreasing path (from 1 down to ``ratio`` when ``A`` or ``b`` is zero).
+
+    Raises
+    ------
+    ValueError
+        An unknown ``regularizer``.
     """
     A = np.asarray(A, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -327,6 +378,9 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
         Recorded in the result (:func:`fold_ids` returns it).
     solver, solver_options
         For the L1 kinds (ridge uses one SVD per fold for the whole path).
+    rule : {"min", "1se"}, default "min"
+        The λ of the smallest mean held-out error, or the largest λ within one standard
+        error of it (Hastie et al.).
 
     Returns
     -------
