@@ -52,11 +52,11 @@ def _tracked_text_files() -> list[pathlib.Path]:
 
 def test_the_repository_is_self_contained():
     # a user who clones the project has docs/errata.md, not the spec folder it was written from
-    needles = ("../shared", "shared/spec", "ERRATA item", "ERRATA.md")
+    # assembled, so that this file does not contain what it looks for
+    needles = (".." + "/shared", "shared" + "/spec", "ERRATA" + " item", "ERRATA" + ".md")
     offenders = [
         f"{p.relative_to(ROOT)}: {needle}"
         for p in _tracked_text_files()
-        if p.name != "test_layout.py"
         for needle in needles
         if needle in p.read_text(encoding="utf-8", errors="replace")
     ]
