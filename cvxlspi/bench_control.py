@@ -27,6 +27,7 @@ Run ``cvxlspi bench control [--quick] [--out FILE.json] [--n-datasets N] [--sett
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import time
@@ -57,27 +58,28 @@ SETTINGS: dict[str, tuple[dict, str]] = {
 }
 
 
+@dataclasses.dataclass(frozen=True)
 class ControlProtocol:
     """Budgets of the benchmark (full protocol or ``--quick`` smoke run)."""
 
-    def __init__(self, *, n_datasets=10, n_episodes=200, M=10, gamma=0.95, max_iter=20, n_test=10,
-                 test_steps=500, data_seed=90001, test_seed=12345):
-        self.n_datasets = n_datasets
-        self.n_episodes = n_episodes
-        self.M = M
-        self.gamma = gamma
-        self.max_iter = max_iter
-        self.n_test = n_test
-        self.test_steps = test_steps
-        self.data_seed = data_seed
-        self.test_seed = test_seed
+    n_datasets: int = 10
+    n_episodes: int = 200
+    M: int = 10
+    gamma: float = 0.95
+    max_iter: int = 20
+    n_test: int = 10
+    test_steps: int = 500
+    data_seed: int = 90001
+    test_seed: int = 12345
 
     @classmethod
     def quick(cls) -> ControlProtocol:
+        """The smoke-run budgets of ``--quick``."""
         return cls(n_datasets=2, n_episodes=50, max_iter=5, n_test=3, test_steps=100)
 
     def to_dict(self) -> dict:
-        return dict(vars(self), env=ENV_ID, basis=f"ActionBlocks(Laplace(M={self.M}), n_actions=2)")
+        """The budgets as written to the JSON, with the environment and the basis."""
+        return dict(dataclasses.asdict(self), env=ENV_ID, basis=f"ActionBlocks(Laplace(M={self.M}), n_actions=2)")
 
 
 @functools.lru_cache(maxsize=32)
@@ -218,7 +220,7 @@ def main(argv=None) -> int:
     if args.n_datasets is not None:
         if args.n_datasets < 1:
             parser.error(f"--n-datasets must be >= 1, got {args.n_datasets}")
-        protocol.n_datasets = args.n_datasets
+        protocol = dataclasses.replace(protocol, n_datasets=args.n_datasets)
     names = None if args.settings is None else [s.strip() for s in args.settings.split(",") if s.strip()]
     try:
         out = run(protocol, names, mushroom=not args.no_mushroom)
