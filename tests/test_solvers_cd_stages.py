@@ -19,6 +19,7 @@ import pytest
 import solvers
 from solvers import _cd_stages as stages
 from solvers.cd import PLAN
+from solvers.testing import reference_solution
 
 
 def _problem(kind, n=60, p=20, seed=0, in_range=False, lam=0.05):
@@ -30,14 +31,6 @@ def _problem(kind, n=60, p=20, seed=0, in_range=False, lam=0.05):
     if kind == "sqrt-lasso":
         return solvers.SqrtLasso(A, b, lam=lam * float(np.max(np.abs(A.T @ b))) / float(np.linalg.norm(b)))
     return solvers.WeightedSqrtLasso(A, b)
-
-
-def _clarabel(problem) -> float:
-    prob, w = problem.to_cvxpy()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=500)
-    return problem.objective(np.asarray(w.value))
 
 
 KINDS = ["lasso", "sqrt-lasso", "wsqrt-lasso"]
@@ -85,7 +78,7 @@ def test_active_set_alone_is_exact_sparse_and_within_budget(kind):
     assert stages.active_set(st, 500)
     F, w, _, gap, stage = st.best
     assert stage == "active-set" and gap <= 1e-10 * F
-    assert F == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert F == pytest.approx(reference_solution(pr).objective, rel=1e-8)
     assert 0 < st.steps <= 500
     # exact zeros off the support, and KKT holds there
     r = pr.residual(w)
@@ -102,7 +95,7 @@ def test_kernel_cd_alone_decreases_and_is_exact(kind):
     assert stages.kernel_cd(st, 5000)
     F, w, _, gap, stage = st.best
     assert stage in ("cd", "support") and F < F0 and gap <= 1e-10 * F
-    assert F == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert F == pytest.approx(reference_solution(pr).objective, rel=1e-8)
 
 
 def test_budgets_are_respected_and_reported():
@@ -129,7 +122,7 @@ def test_basis_pursuit_finds_the_zero_residual_optimum(kind):
     w = st.w if certified else st.bp_point
     assert st.steps == 1 and st.history[0]["stage"] == "basis-pursuit"
     assert np.linalg.norm(pr.residual(w)) <= 1e-9 * np.linalg.norm(pr.b)
-    assert pr.objective(w) == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert pr.objective(w) == pytest.approx(reference_solution(pr).objective, rel=1e-8)
     assert np.count_nonzero(w) <= pr.n  # a vertex: exact zeros
     if certified:  # the LP's marginals (or the shorter dual on the support) have norm <= 1
         assert st.best[3] <= 1e-10 * st.best[0]
@@ -159,7 +152,7 @@ def test_smoothing_alone_certifies_an_interpolating_optimum():
     ok = stages.smoothing(st, 5000)
     F, w, _, gap, stage = st.best
     assert ok and stage == "smoothing"
-    assert F == pytest.approx(_clarabel(pr), rel=1e-7)
+    assert F == pytest.approx(reference_solution(pr).objective, rel=1e-7)
 
 
 # -- the driver ------------------------------------------------------------------------------
@@ -225,7 +218,7 @@ def test_composite_hands_over_to_clarabel_when_cd_cannot_certify():
     assert sol.info["composite"] == ["cd", "clarabel", "cd"]
     assert sol.info["stage"] == "clarabel+cd"
     assert sol.status == "optimal"
-    assert sol.objective == pytest.approx(_clarabel(pr), rel=1e-8)
+    assert sol.objective == pytest.approx(reference_solution(pr).objective, rel=1e-8)
     assert np.count_nonzero(sol.w) < pr.p  # exact zeros after the interior point
 
 
