@@ -1,221 +1,321 @@
-r"""Compiled (numba) kernels of the coordinate-descent solver :mod:`solvers.cd`.
+r"""The compiled coordinate-descent kernels of :mod:`solvers.cd`, loaded without numba.
 
-Three functions, compiled lazily on first use and cached on disk (``cache=True``):
+The kernels are written for numba in :mod:`solvers._cd_jit`: :func:`cd_epoch` (working-set
+coordinate descent with Anderson extrapolation on the Gram statistics), :func:`gram_gap`
+(the Gram duality gap) and :func:`cmin_sqrt_array` (the closed-form coordinate minimizer).
+Numba compiles them into C entry points once per installation (a few seconds); their machine
+code is then kept on disk, and every later process loads it with llvmlite's MCJIT and calls
+it through ctypes, in a few tens of milliseconds, *without importing numba*. Numba's own
+cache would need ``import numba`` and numba's typing and target contexts before it could load
+anything, ≈ 0.4 s on top of importing numpy and scipy (``solvers.bench.cold_start``).
 
-* :func:`cd_epoch` — cyclic coordinate descent on a working set of the Gram statistics
-  ``G = AᵀA``, ``Atb = Aᵀb``, ``bb = bᵀb``, with Anderson extrapolation, stopped on the
-  working set's duality gap;
-* :func:`gram_gap` — the duality gap from the Gram statistics (used inside
-  :func:`cd_epoch` and by the Python driver between epochs);
-* :func:`cmin_sqrt_array` — the closed-form coordinate minimizer, element-wise.
+The machine code is specific to this CPU, Python, numba and llvmlite, and to the source of
+the kernels: its file name is a hash of all of them, so any change compiles it afresh. It is
+kept where numba keeps its cache: ``$NUMBA_CACHE_DIR`` if set, else ``__pycache__`` next to
+this file if writable, else ``$XDG_CACHE_HOME/solvers`` (``~/.cache/solvers``). If it cannot
+be written or loaded, the code numba just compiled is called instead (the same entry points).
 
-The state of a run is the iterate ``w``, the correlations ``ζ = Aᵀ(b − Aw)`` and the
-squared residual ``η = ‖b − Aw‖²`` (thesis eqs. 4.21–4.28; docs/errata.md, items 12–13).
-The square-root kinds are minimized in their *smoothed* form
-
-.. math:: F_\mu(w) = \sqrt{\|b - Aw\|_2^2 + \mu^2} + \sum_i \lambda_i |w_i|,
-
-the square-root LASSO on the augmented data ``[A; 0]``, ``[b; μ]``; ``μ = 0`` is the
-problem itself.
-
-Nothing here calls numpy's linear algebra or sorting (whose compiled implementations
-dominate numba's compile time): the working set is chosen by the Python driver, and the
-Anderson step solves its K × K system by a hand-written Cholesky. ``fastmath`` stays off
-(the duality gap is a difference of nearly equal numbers).
+The compiled code is the code numba generates (no ``fastmath``; every function the entry
+points call is internalized, and the branches that could only report a numba exception,
+which nothing here raises, are folded away so that the object needs no numba runtime). Its
+results are bit-identical to running :mod:`solvers._cd_jit`'s Python source (tested).
 """
 
 from __future__ import annotations
 
-import math
+import ctypes
+import hashlib
+import json
+import os
+import sys
+import threading
+import time
+import weakref
 
 import numpy as np
-from numba import njit
 
-from ._cd_stages import gram_gap_loop as _gram_gap_py
-
-__all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "ANDERSON_K"]
+__all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "load", "ANDERSON_K", "C_SIGNATURES"]
 
 #: iterates combined by one Anderson extrapolation (as in skglm)
 ANDERSON_K = 5
 
-_JIT = dict(cache=True, fastmath=False, nogil=True)
+_P, _I, _D, _DP = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.POINTER(ctypes.c_double)
+#: ``{name: (restype, argtypes)}`` of the C entry points of :mod:`solvers._cd_jit` (a
+#: ``POINTER(c_double)`` is a scalar result, passed by reference)
+C_SIGNATURES = {
+    "cd_epoch": (_I, (_P,) * 12 + (_DP,) + (_I,) * 4 + (_D,) * 4),
+    "gram_gap": (_D, (_P,) * 4 + (_DP,) + (_I,) * 3 + (_D,) * 2),
+    "cmin_sqrt_array": (None, (_P,) * 5 + (_I,)),
+}
+# bumped when the way the object is built or stored changes
+_FORMAT = b"solvers-cd-kernels/1"
+# external symbols the object may use (resolved in the process: libm, libc); anything else
+# (numba's runtime or exception helpers) means the folding did not happen: numba's code is
+# called instead of a stored object
+_EXTERNALS = frozenset({"sqrt", "memset", "memcpy", "memmove"})
+
+_lock = threading.Lock()
+_functions: dict | None = None
+_keep: list = []  # the execution engine (or numba's CFuncs) owning the code
+#: how the kernels were obtained in this process: ``source`` ("disk": the stored object;
+#: "compiled": compiled by numba now, ``stored`` or not; "numba": numba's own code, when the
+#: object could not be built), ``path``, and the seconds spent: ``load_s`` in all, and when
+#: compiled ``numba_import_s``, ``compile_s``, ``emit_s`` (object code, stored, loaded)
+stats: dict = {}
 
 
-@njit(**_JIT)
-def _cmin_sqrt(D, beta, g, lam):
-    """argmin_x sqrt(α − 2gx + βx²) + λ|x| in terms of D = αβ − g² (docs/errata.md, item 11).
-
-    With u = βr − |g| the stationarity condition gives r̂ = (|g| − λ√(D/(β−λ²)))/β.
-    ``r̂ = 0`` iff ``αλ² ≥ g²`` ⇔ ``Dλ² ≥ g²(β − λ²)`` (item 10), which also covers
-    ``β ≤ λ²``. ``D`` is clipped at 0 (round-off) and so is ``r̂``; ``β = 0`` gives 0.
-    """
-    if beta <= 0.0:
-        return 0.0
-    den = beta - lam * lam
-    if den <= 0.0:
-        return 0.0
-    if D < 0.0:
-        D = 0.0
-    if D * lam * lam >= g * g * den:
-        return 0.0
-    r = (abs(g) - lam * math.sqrt(D / den)) / beta
-    if r <= 0.0:
-        return 0.0
-    return r if g > 0.0 else -r
+# -- the kernels, as the driver calls them ---------------------------------------------------
+_F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
+# the address of the array last passed in each argument slot, with a weak reference to it:
+# the driver passes the same G, Aᵀb, diag, λ, w (and index range) on every call of a solve,
+# and `a.ctypes.data` costs more than the rest of a call's checks. An array's buffer does
+# not move while the array lives (numpy reallocates only in `ndarray.resize`, which also
+# changes the size these checks compare).
+_slots: dict = {}
 
 
-@njit(**_JIT)
-def cmin_sqrt_array(alpha, beta, g, lam, out):
-    """Element-wise coordinate minimizer from (α, β, g, λ) (α = ‖b̃‖², β = ‖c‖², g = cᵀb̃)."""
-    for k in range(out.shape[0]):
-        out[k] = _cmin_sqrt(alpha[k] * beta[k] - g[k] * g[k], beta[k], g[k], lam[k])
+def _ptr(a, slot: str, size: int, dtype=_F8, out: bool = False) -> int:
+    """Address of ``a`` after checking what the C code assumes: ``dtype``, C order, ``size``
+    entries (and writable for an output). Nothing else stands between the arrays and the C
+    code, so these checks are the memory safety of the calls."""
+    if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.size == size and a.flags.c_contiguous):
+        raise TypeError(f"{slot} must be a C-contiguous {dtype} array of size {size}, got "
+                        f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
+    if out and not a.flags.writeable:
+        raise ValueError(f"{slot} must be writable (the kernel updates it in place)")
+    last = _slots.get(slot)
+    if last is not None and last[0]() is a:
+        return last[1]
+    addr = a.ctypes.data
+    _slots[slot] = (weakref.ref(a), addr)
+    return addr
 
 
-#: the Gram duality gap of :func:`solvers._cd_stages.gram_gap_loop`, compiled
-gram_gap = njit(**_JIT)(_gram_gap_py)
+_tls = threading.local()
 
 
-@njit(**_JIT)
-def _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m):
-    """One cyclic pass over ``ws[:m]`` (ζ updated on the working set only); returns η."""
-    for k in range(m):
-        i = ws[k]
-        beta = diag[i]
-        if beta <= 0.0:
-            continue
-        wi = w[i]
-        zi = zeta[i]
-        g = zi + beta * wi
-        if sqrt_loss:
-            new = _cmin_sqrt(beta * (eta + mu2) - zi * zi, beta, g, lam[i])
-        else:  # argmin βx² − 2gx + λ|x|: soft-thresholding at λ/2
-            t = abs(g) - 0.5 * lam[i]
-            new = 0.0
-            if t > 0.0:
-                new = t / beta if g > 0.0 else -t / beta
-        d = wi - new
-        if d != 0.0:
-            eta = eta + beta * d * d + 2.0 * d * zi
-            if eta < 0.0:
-                eta = 0.0
-            w[i] = new
-            Gi = G[i]
-            for kk in range(m):
-                j = ws[kk]
-                zeta[j] += Gi[j] * d
-    return eta
+def _work(n: int) -> int:
+    """Address of this thread's work array of at least ``n`` float64 (its content is scratch:
+    the kernel does not call back into Python, so a thread never uses it twice at once)."""
+    buf = getattr(_tls, "work", None)
+    if buf is None or buf.size < n:
+        buf = _tls.work = np.empty(max(n, 2 * (0 if buf is None else buf.size)))
+        _tls.addr = buf.ctypes.data
+    return _tls.addr
 
 
-@njit(**_JIT)
-def _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf, M, c):
-    """Anderson extrapolation of the K+1 iterates in ``hist``; kept only if it lowers F."""
-    K = hist.shape[0] - 1
-    for a in range(K):
-        for e in range(a + 1):
-            s = 0.0
-            for j in range(m):
-                s += (hist[a + 1, j] - hist[a, j]) * (hist[e + 1, j] - hist[e, j])
-            M[a, e] = s
-            M[e, a] = s
-    tr = 0.0
-    for a in range(K):
-        tr += M[a, a]
-    if not tr > 0.0:
-        return eta
-    for a in range(K):
-        M[a, a] += 1e-10 * tr
-    # in-place Cholesky of M (lower triangle), then M c = 1
-    for j in range(K):
-        s = M[j, j]
-        for k in range(j):
-            s -= M[j, k] * M[j, k]
-        if not s > 0.0:
-            return eta
-        M[j, j] = math.sqrt(s)
-        for i in range(j + 1, K):
-            t = M[i, j]
-            for k in range(j):
-                t -= M[i, k] * M[j, k]
-            M[i, j] = t / M[j, j]
-    for i in range(K):
-        t = 1.0
-        for k in range(i):
-            t -= M[i, k] * c[k]
-        c[i] = t / M[i, i]
-    for i in range(K - 1, -1, -1):
-        t = c[i]
-        for k in range(i + 1, K):
-            t -= M[k, i] * c[k]
-        c[i] = t / M[i, i]
-    sc = 0.0
-    for a in range(K):
-        sc += c[a]
-    if sc == 0.0 or not math.isfinite(sc):
-        return eta
-    pen = 0.0
-    pen_x = 0.0
-    for j in range(m):
-        v = 0.0
-        for a in range(K):
-            v += c[a] * hist[a + 1, j]
-        i = ws[j]
-        x[i] = v / sc
-        pen += lam[i] * abs(w[i])
-        pen_x += lam[i] * abs(x[i])
-        zbuf[j] = Atb[i]
-    F_cur = (math.sqrt(eta + mu2) if sqrt_loss else eta) + pen
-    # objective at x (zero outside the working set) and ζ on the working set
-    for kk in range(m):
-        xj = x[ws[kk]]
-        if xj != 0.0:
-            Gj = G[ws[kk]]
-            for k in range(m):
-                zbuf[k] -= Gj[ws[k]] * xj
-    eta_x = bb
-    for k in range(m):
-        xj = x[ws[k]]
-        if xj != 0.0:
-            eta_x -= xj * (Atb[ws[k]] + zbuf[k])
-    if eta_x < 0.0:
-        eta_x = 0.0
-    F_x = (math.sqrt(eta_x + mu2) if sqrt_loss else eta_x) + pen_x
-    if not F_x < F_cur:
-        return eta
-    for k in range(m):
-        w[ws[k]] = x[ws[k]]
-        zeta[ws[k]] = zbuf[k]
-    return eta_x
+def _index(ix, slot: str, m: int) -> int:
+    """Address of ``ix`` (int64, C order, at least ``m`` entries; the C code checks their range)."""
+    if not (isinstance(ix, np.ndarray) and ix.dtype == _I8 and ix.flags.c_contiguous):
+        raise TypeError(f"{slot} must be a C-contiguous int64 array, got {type(ix).__name__} {getattr(ix, 'dtype', '')}")
+    if not 0 <= m <= ix.size:
+        raise ValueError(f"{slot}[:{m}] needs {m} entries, got {ix.size}")
+    return _ptr(ix, slot, ix.size, _I8)
 
 
-@njit(**_JIT)
 def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_sweeps, target):
-    """Up to ``max_sweeps`` cyclic sweeps over the working set ``ws[:m]``.
+    """Up to ``max_sweeps`` cyclic CD sweeps over the working set ``ws[:m]``, in place.
 
-    ``ζ`` and ``η`` must be exact on entry (the driver recomputes them between epochs);
-    only ``ζ`` on the working set is kept up to date. Every ``ANDERSON_K + 1`` sweeps an
-    Anderson extrapolation of the iterates is tried and kept only if it lowers the
-    objective; every 5 sweeps the working set's own gap is compared with ``target``.
+    ``w`` and ``ζ = Aᵀ(b − Aw)`` are updated in place (``ζ`` on the working set only), ``η =
+    ‖b − Aw‖²`` is returned; see :func:`solvers._cd_jit.cd_epoch`.
 
     Returns
     -------
     sweeps, eta : int, float
     """
-    hist = np.empty((ANDERSON_K + 1, m))
-    x = w.copy()
-    zbuf = np.empty(m)
-    M = np.empty((ANDERSON_K, ANDERSON_K))
-    c = np.empty(ANDERSON_K)
-    sweeps = 0
-    while sweeps < max_sweeps:
-        eta = _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m)
-        slot = sweeps % (ANDERSON_K + 1)
-        sweeps += 1
-        for k in range(m):
-            hist[slot, k] = w[ws[k]]
-        if slot == ANDERSON_K:
-            eta = _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf, M, c)
-        if sweeps % 5 == 0:
-            gap, _ = gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, ws, m)
-            if gap <= target:
-                break
-    return sweeps, eta
+    fn = (_functions or load())["cd_epoch"]
+    p, m, K = w.shape[0], int(m), ANDERSON_K
+    if G.ndim != 2:
+        raise ValueError(f"G must be the p × p Gram matrix (p = {p}), got shape {G.shape}")
+    a0 = _work((K + 1) * m + p + m + K * K + K)  # history (K+1)·m, x p, ζ buffer m, M K², c K
+    a1 = a0 + 8 * (K + 1) * m
+    a2 = a1 + 8 * p
+    a3 = a2 + 8 * m
+    a4 = a3 + 8 * K * K
+    eta_out = ctypes.c_double()
+    sweeps = fn(_ptr(G, "G", p * p), _ptr(Atb, "Atb", p), _ptr(diag, "diag", p), _ptr(lam, "lam", p),
+                _ptr(w, "w", p, out=True), _ptr(zeta, "zeta", p, out=True), _index(ws, "ws", m), a0, a1, a2, a3, a4,
+                ctypes.byref(eta_out), p, m, int(max_sweeps), 1 if sqrt_loss else 0, float(bb), float(eta), float(mu2),
+                float(target))
+    if sweeps < 0:
+        raise ValueError(f"ws[:{m}] must index 0..{p - 1}")
+    return sweeps, eta_out.value
+
+
+def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
+    """The Gram duality gap on the coordinates ``idx[:m]``: ``(gap, primal)``; see
+    :func:`solvers._cd_stages.gram_gap_loop` (the same source, compiled)."""
+    fn = (_functions or load())["gram_gap"]
+    p, m = w.shape[0], int(m)
+    primal = ctypes.c_double()
+    gap = fn(_ptr(zeta, "zeta", p), _ptr(w, "w", p), _ptr(lam, "lam", p), _index(idx, "idx", m), ctypes.byref(primal),
+             p, m, 1 if sqrt_loss else 0, float(eta), float(mu2))
+    if gap < 0.0:
+        raise ValueError(f"idx[:{m}] must index 0..{p - 1}")
+    return gap, primal.value
+
+
+def cmin_sqrt_array(alpha, beta, g, lam, out):
+    """Element-wise closed-form coordinate minimizer into ``out`` (all float64, one size)."""
+    fn = (_functions or load())["cmin_sqrt_array"]
+    n = out.size
+    fn(_ptr(alpha, "alpha", n), _ptr(beta, "beta", n), _ptr(g, "g", n), _ptr(lam, "lam", n),
+       _ptr(out, "out", n, out=True), n)
+
+
+# -- loading ---------------------------------------------------------------------------------
+def cache_dir() -> str:
+    """Where the machine code is kept (numba's rule; see the module docstring)."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return env
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
+    if os.access(here if os.path.isdir(here) else os.path.dirname(here), os.W_OK):
+        return here
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "solvers")
+
+
+def _target_machine(llb):
+    """The target machine numba's JIT uses: this CPU (or ``NUMBA_CPU_NAME/FEATURES``), opt 3."""
+    arch = llb.Target.from_default_triple().name
+    reloc = "static" if arch.startswith("x86") else "pic" if arch.startswith("ppc") else "default"
+    cpu = os.environ.get("NUMBA_CPU_NAME") or llb.get_host_cpu_name()
+    features = os.environ.get("NUMBA_CPU_FEATURES") or llb.get_host_cpu_features().flatten()
+    return llb.Target.from_default_triple().create_target_machine(
+        cpu=cpu, features=features, opt=3, reloc=reloc, codemodel="jitdefault", jit=True)
+
+
+def _key(llb, tm) -> str:
+    """Hash of everything the machine code depends on (the file stamps of numba as numba's
+    own cache does for sources; the kernels' sources by content)."""
+    import importlib.util
+    import llvmlite
+
+    h = hashlib.sha256(_FORMAT)
+    here = os.path.dirname(os.path.abspath(__file__))
+    for name in ("_cd_jit.py", "_cd_stages.py", "_cd_kernels.py"):
+        with open(os.path.join(here, name), "rb") as fh:
+            h.update(fh.read())
+    spec = importlib.util.find_spec("numba")
+    origin = spec.origin if spec is not None and spec.origin else ""
+    st = os.stat(origin) if origin else None
+    parts = [origin, st and st.st_mtime_ns, st and st.st_size, llvmlite.__version__, sys.version, llb.get_process_triple(),
+             str(tm.target_data), llb.get_host_cpu_name(), llb.get_host_cpu_features().flatten(),
+             *(os.environ.get(v, "") for v in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_OPT"))]
+    h.update(repr(parts).encode())
+    return h.hexdigest()[:24]
+
+
+def _emit(llb, tm, cfuncs: dict) -> bytes:
+    """The stored form: a JSON header line (entry symbols, checksum) and the object code."""
+    mod = None
+    for cf in cfuncs.values():
+        m = llb.parse_assembly(cf.inspect_llvm())
+        if mod is None:
+            mod = m
+        else:
+            mod.link_in(m)
+    entries = {cf.native_name for cf in cfuncs.values()}
+    for f in mod.functions:
+        if not f.is_declaration and f.name not in entries:
+            f.linkage = "internal"
+    # interprocedural constant propagation finds that the callees always succeed and only
+    # see arrays without a numba owner: the error-reporting branches and the reference
+    # counting fold away, and with them every reference to numba's runtime
+    pb = llb.create_pass_builder(tm, llb.create_pipeline_tuning_options(0))
+    mpm = llb.create_new_module_pass_manager()
+    mpm.add_ipsccp_pass()
+    mpm.add_global_dead_code_eliminate_pass()
+    mpm.run(mod, pb)
+    fpm = llb.create_new_function_pass_manager()
+    fpm.add_sccp_pass()
+    fpm.add_simplify_cfg_pass()
+    fpm.add_aggressive_dce_pass()
+    fpm.add_simplify_cfg_pass()
+    for f in mod.functions:
+        if not f.is_declaration:
+            fpm.run(f, pb)
+    mpm = llb.create_new_module_pass_manager()
+    mpm.add_ipsccp_pass()
+    mpm.add_global_dead_code_eliminate_pass()
+    mpm.add_strip_dead_prototype_pass()
+    mpm.run(mod, pb)
+    mod.verify()
+    ext = sorted({f.name for f in mod.functions if f.is_declaration and not f.name.startswith("llvm.")} - _EXTERNALS)
+    if ext:
+        raise RuntimeError(f"the compiled kernels still need {ext}")
+    obj = tm.emit_object(mod)
+    header = dict(symbols={n: cf.native_name for n, cf in cfuncs.items()}, sha256=hashlib.sha256(obj).hexdigest())
+    return json.dumps(header).encode() + b"\n" + obj
+
+
+def _link(llb, tm, blob: bytes) -> dict:
+    """Load a stored object into a new MCJIT engine: ``{name: address}``."""
+    header, _, obj = blob.partition(b"\n")
+    header = json.loads(header)
+    symbols = header["symbols"]
+    if set(symbols) != set(C_SIGNATURES) or hashlib.sha256(obj).hexdigest() != header["sha256"]:
+        raise ValueError("not a complete stored kernel object")  # (never handed to LLVM)
+    engine = llb.create_mcjit_compiler(llb.parse_assembly(""), tm)
+    engine.add_object_file(llb.ObjectFileRef.from_data(obj))
+    engine.finalize_object()
+    addr = {n: engine.get_function_address(s) for n, s in symbols.items()}
+    if not all(addr.values()):
+        raise ValueError("a kernel symbol is missing from the stored object")
+    _keep.append(engine)
+    return addr
+
+
+def _write(path: str, blob: bytes) -> bool:
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "wb") as fh:
+            fh.write(blob)
+        os.replace(tmp, path)  # atomic: concurrent processes see the whole file or none
+        return True
+    except OSError:
+        return False
+
+
+def load() -> dict:
+    """The kernels as ctypes functions, ``{name: function}``: from the stored object, else
+    compiled by numba now (and stored). Thread-safe; done once per process."""
+    global _functions
+    with _lock:
+        if _functions is not None:
+            return _functions
+        t0 = time.perf_counter()
+        import llvmlite.binding as llb
+
+        llb.initialize_native_target()
+        llb.initialize_native_asmprinter()
+        tm = _target_machine(llb)
+        path = os.path.join(cache_dir(), f"cd_kernels-{_key(llb, tm)}.bin")
+        addr, source = None, "disk"
+        try:
+            with open(path, "rb") as fh:
+                addr = _link(llb, tm, fh.read())
+        except (OSError, ValueError, KeyError, TypeError, RuntimeError):
+            pass  # absent, unreadable or damaged: compile afresh
+        if addr is None:
+            t1 = time.perf_counter()
+            from . import _cd_jit
+
+            t2 = time.perf_counter()
+            cfuncs = _cd_jit.compile_entry_points()
+            t3 = time.perf_counter()
+            stats.update(numba_import_s=t2 - t1, compile_s=t3 - t2)
+            try:
+                blob = _emit(llb, tm, cfuncs)
+                addr = _link(llb, tm, blob)  # this process runs the very code later ones load
+                stats["stored"] = _write(path, blob)
+                source = "compiled"
+            except Exception:  # any failure to build or load the object: numba's code is the same kernels
+                addr, source = {n: cf.address for n, cf in cfuncs.items()}, "numba"
+                _keep.append(cfuncs)
+            stats["emit_s"] = time.perf_counter() - t3
+        _functions = {n: ctypes.CFUNCTYPE(res, *args)(addr[n]) for n, (res, args) in C_SIGNATURES.items()}
+        stats.update(source=source, path=path, load_s=time.perf_counter() - t0)
+        return _functions

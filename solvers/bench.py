@@ -20,7 +20,7 @@ Then the tables of the targets (printed next to the figure reached, in the JSON 
 * ``paths``: a 20-point Lasso path against one solve, and the p ≫ n path, both against
   skglm when it is installed;
 * ``cold_start``: seconds to the first solve in a new interpreter, with an empty and with
-  a filled numba cache.
+  a filled kernel store, split into imports, obtaining the kernels and the solve.
 
 Times are wall-clock seconds of the whole :func:`solvers.solve` call on a *fresh* problem
 (so the Gram matrix — formed once and cached by the problem — is included in ``cd``'s
@@ -309,40 +309,102 @@ def zero_residual(quick: bool, seed: int = 0) -> list:
     return rows
 
 
-def cold_start() -> dict:
-    """Seconds to the first solve in a fresh interpreter: with an empty numba cache (a fresh
-    install) and again with the cache filled (every later process), for a problem the active
-    set finishes and for one that needs the compiled kernel (``strategy="plain"``)."""
+_COLD_CHILD = """\
+import time; t0 = time.perf_counter()
+import numpy, scipy.linalg; t1 = time.perf_counter()
+import json, sys, warnings, solvers; t2 = time.perf_counter()
+rng = numpy.random.default_rng(0); A = rng.standard_normal((200, 40)); b = rng.standard_normal(200)
+with warnings.catch_warnings():
+    warnings.simplefilter('ignore')
+    solvers.solve(solvers.WeightedSqrtLasso(A, b), 'cd', strategy=STRATEGY)
+t3 = time.perf_counter()
+K = sys.modules.get('solvers._cd_kernels')
+print(json.dumps(dict(total_s=t3 - t0, numpy_scipy_import_s=t1 - t0, solvers_import_s=t2 - t1, first_solve_s=t3 - t2,
+                      kernel=dict(K.stats) if K is not None and K.stats else None, numba_imported='numba' in sys.modules)))
+"""
+
+# numba's own cache, for comparison: a cached one-line function loaded in a new process
+_NUMBA_PROBE = "from numba import njit\n\n\n@njit(cache=True)\ndef probe(x):\n    return x + 1.0\n"
+_NUMBA_CHILD = """\
+import time, numpy, scipy.linalg; t0 = time.perf_counter()
+import numba; t1 = time.perf_counter()
+from numba_probe import probe; probe(1.0); t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+"""
+
+
+def cold_start(repeat: int = 3) -> dict:
+    """Seconds to the first ``cd`` solve in a fresh interpreter, and what they are made of.
+
+    With an empty kernel store (a fresh install: numba compiles the kernels and their machine
+    code is stored) and again with it filled (every later process: the machine code is loaded
+    with llvmlite, numba is not imported), for a problem the active set finishes (``"auto"``)
+    and for one that needs the compiled kernel (``strategy="plain"``). Each run is split into
+    importing numpy + scipy.linalg, importing solvers, obtaining the kernels (importing numba,
+    compiling, emitting and storing the object code — or loading it) and the solve itself.
+    For comparison, the same interpreter importing numpy and scipy.linalg only (the floor),
+    and numba's own route to cached code: ``import numba`` and the first call of a cached
+    one-line function (numba's typing and target contexts are set up then).
+
+    A later process is started ``repeat`` times (the median run is kept). Returns the totals
+    under the keys of earlier versions (``baseline_numpy_scipy_import_s``,
+    ``{auto,plain}_{fresh,cached}_s``), the split under ``parts`` (with
+    ``above_numpy_scipy_s``: the total less that process' own numpy + scipy import, the
+    figure least disturbed by the machine's load), the ratios to the baseline under
+    ``over_baseline`` and numba's own route under ``numba_import_s``/``numba_cached_call_s``.
+    """
     import os
     import subprocess
     import tempfile
 
-    code = (
-        "import time; t0 = time.perf_counter()\n"
-        "import warnings, numpy as np, solvers\n"
-        "rng = np.random.default_rng(0); A = rng.standard_normal((200, 40)); b = rng.standard_normal(200)\n"
-        "with warnings.catch_warnings():\n"
-        "    warnings.simplefilter('ignore')\n"
-        "    solvers.solve(solvers.WeightedSqrtLasso(A, b), 'cd', strategy=STRATEGY)\n"
-        "print(time.perf_counter() - t0)\n"
-    )
-    out = {}
-    # the same interpreter importing numpy and scipy.linalg only: the floor on this machine now
+    def child(code, env=None):
+        res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        return res.stdout.strip().splitlines()[-1]
+
+    out, parts = {}, {}
     base = "import time; t0 = time.perf_counter()\nimport numpy, scipy.linalg\nprint(time.perf_counter() - t0)\n"
-    res = subprocess.run([sys.executable, "-c", base], capture_output=True, text=True, check=True)
-    out["baseline_numpy_scipy_import_s"] = float(res.stdout.strip().splitlines()[-1])
+    out["baseline_numpy_scipy_import_s"] = float(child(base))
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         for strategy in ("auto", "plain"):
             for when in ("fresh", "cached"):
-                res = subprocess.run([sys.executable, "-c", code.replace("STRATEGY", repr(strategy))], env=env,
-                                     capture_output=True, text=True, check=True)
-                out[f"{strategy}_{when}_s"] = float(res.stdout.strip().splitlines()[-1])
-    print(f"\ncold start (seconds to the first solve in a new process): active set {out['auto_fresh_s']:.2f} fresh / "
-          f"{out['auto_cached_s']:.2f} cached; compiled kernel {out['plain_fresh_s']:.2f} fresh (target <= "
-          f"{TARGETS['cold_first_solve_s']}) / {out['plain_cached_s']:.2f} cached (target <= "
-          f"{TARGETS['warm_process_first_solve_s']}); import numpy + scipy.linalg alone: "
-          f"{out['baseline_numpy_scipy_import_s']:.2f}", flush=True)
+                # a fresh install happens once; a later process is started `repeat` times (median)
+                runs = [json.loads(child(_COLD_CHILD.replace("STRATEGY", repr(strategy)), env))
+                        for _ in range(1 if when == "fresh" else repeat)]
+                r = sorted(runs, key=lambda r: r["total_s"])[len(runs) // 2]
+                k = r["kernel"] or {}
+                load = k.get("load_s", 0.0)
+                parts[f"{strategy}_{when}"] = dict(
+                    numpy_scipy_import_s=r["numpy_scipy_import_s"], solvers_import_s=r["solvers_import_s"],
+                    numba_import_s=k.get("numba_import_s", 0.0), compile_s=k.get("compile_s", 0.0), emit_s=k.get("emit_s", 0.0),
+                    kernel_load_s=load, solve_s=r["first_solve_s"] - load, kernel_source=k.get("source"),
+                    numba_imported=r["numba_imported"], above_numpy_scipy_s=r["total_s"] - r["numpy_scipy_import_s"])
+                out[f"{strategy}_{when}_s"] = r["total_s"]
+    with tempfile.TemporaryDirectory() as d:
+        with open(os.path.join(d, "numba_probe.py"), "w") as fh:
+            fh.write(_NUMBA_PROBE)
+        env = {**os.environ, "NUMBA_CACHE_DIR": os.path.join(d, "cache"),
+               "PYTHONPATH": os.pathsep.join([d, os.environ.get("PYTHONPATH", "")])}
+        child(_NUMBA_CHILD, env)  # compiles and caches the probe
+        imp, call = map(float, child(_NUMBA_CHILD, env).split())
+    out.update(parts=parts, numba_import_s=imp, numba_cached_call_s=call)
+    b = out["baseline_numpy_scipy_import_s"]
+    out["over_baseline"] = {k: out[f"{k}_s"] / b for k in parts}
+
+    print(f"\ncold start: seconds to the first cd solve in a new process (import numpy + scipy.linalg alone: {b:.2f} s)")
+    cols = dict(numpy_scipy_import_s="numpy+scipy", solvers_import_s="solvers", numba_import_s="numba",
+                compile_s="compile", emit_s="emit+store", kernel_load_s="kernels", solve_s="solve")
+    print(f"  {'':17s} {'total':>6s} {'×base':>6s} {'above np+sp':>11s} " + " ".join(f"{c:>11s}" for c in cols.values()))
+    for key, q in parts.items():
+        strategy, when = key.split("_")
+        target = TARGETS["cold_first_solve_s"] if when == "fresh" else TARGETS["warm_process_first_solve_s"]
+        name = f"{'active set' if strategy == 'auto' else 'kernel'} {when}"
+        cells = " ".join(f"{q[c]:11.3f}" if q[c] else f"{'-':>11s}" for c in cols)
+        print(f"  {name:17s} {out[key + '_s']:6.2f} {out['over_baseline'][key]:6.2f} {q['above_numpy_scipy_s']:11.3f} {cells}"
+              f"  (target <= {target} s; kernels: {q['kernel_source'] or 'not needed'}"
+              f"{'' if q['numba_imported'] else ', numba not imported'})")
+    print(f"  numba's own cache, for comparison: import numba {imp:.3f} s + first call of a cached function {call:.3f} s "
+          f"(= {(imp + call) / b:.2f}× the numpy + scipy import)", flush=True)
     return out
 
 
