@@ -292,13 +292,13 @@ def load() -> dict:
         llb.initialize_native_target()
         llb.initialize_native_asmprinter()
         tm = _target_machine(llb)
-        path = os.path.join(cache_dir(), f"cd_kernels-{_key(llb, tm)}.bin")
-        addr, source = None, "disk"
+        addr, source, path = None, "disk", None
         try:
+            path = os.path.join(cache_dir(), f"cd_kernels-{_key(llb, tm)}.bin")
             with open(path, "rb") as fh:
                 addr = _link(llb, tm, fh.read())
         except (OSError, ValueError, KeyError, TypeError, RuntimeError):
-            pass  # absent, unreadable or damaged: compile afresh
+            pass  # absent, unreadable or damaged (or sources not readable as files): compile afresh
         if addr is None:
             t1 = time.perf_counter()
             from . import _cd_jit
@@ -310,7 +310,7 @@ def load() -> dict:
             try:
                 blob = _emit(llb, tm, cfuncs)
                 addr = _link(llb, tm, blob)  # this process runs the very code later ones load
-                stats["stored"] = _write(path, blob)
+                stats["stored"] = path is not None and _write(path, blob)
                 source = "compiled"
             except Exception:  # any failure to build or load the object: numba's code is the same kernels
                 addr, source = {n: cf.address for n, cf in cfuncs.items()}, "numba"
