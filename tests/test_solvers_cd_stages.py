@@ -198,7 +198,7 @@ def test_import_solvers_imports_no_numba_and_compiles_nothing():
     code = (
         "import sys, solvers, solvers.cd, solvers.path\n"
         "solvers.get_solver('cd')\n"
-        "bad = [m for m in ('numba', 'solvers._cd_kernels', 'cvxpy', 'osqp') if m in sys.modules]\n"
+        "bad = [m for m in ('numba', 'llvmlite', 'solvers._cd_kernels', 'cvxpy', 'osqp') if m in sys.modules]\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
