@@ -14,6 +14,7 @@ the kernels: its file name is a hash of all of them, so any change compiles it a
 kept where numba keeps its cache: ``$NUMBA_CACHE_DIR`` if set, else ``__pycache__`` next to
 this file if writable, else ``$XDG_CACHE_HOME/solvers`` (``~/.cache/solvers``). If it cannot
 be written or loaded, the code numba just compiled is called instead (the same entry points).
+With ``NUMBA_DISABLE_JIT=1`` (numba's switch for debugging) the Python source runs instead.
 
 The compiled code is the code numba generates (no ``fastmath``; every function the entry
 points call is internalized, and the branches that could only report a numba exception,
@@ -59,8 +60,9 @@ _functions: dict | None = None
 _keep: list = []  # the execution engine (or numba's CFuncs) owning the code
 #: how the kernels were obtained in this process: ``source`` ("disk": the stored object;
 #: "compiled": compiled by numba now, ``stored`` or not; "numba": numba's own code, when the
-#: object could not be built), ``path``, and the seconds spent: ``load_s`` in all, and when
-#: compiled ``numba_import_s``, ``compile_s``, ``emit_s`` (object code, stored, loaded)
+#: object could not be built; "python": ``NUMBA_DISABLE_JIT`` is set, the source runs as
+#: is), ``path``, and the seconds spent: ``load_s`` in all, and when compiled
+#: ``numba_import_s``, ``compile_s``, ``emit_s`` (object code, stored, loaded)
 stats: dict = {}
 
 
@@ -125,6 +127,9 @@ def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_swe
     """
     fn = (_functions or load())["cd_epoch"]
     p, m, K = w.shape[0], int(m), ANDERSON_K
+    if fn is None:  # NUMBA_DISABLE_JIT: the Python source
+        work = (np.empty((K + 1, m)), np.empty(p), np.empty(m), np.empty((K, K)), np.empty(K))
+        return _python().cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, bool(sqrt_loss), ws, m, max_sweeps, target, *work)
     if G.ndim != 2:
         raise ValueError(f"G must be the p × p Gram matrix (p = {p}), got shape {G.shape}")
     a0 = _work((K + 1) * m + p + m + K * K + K)  # history (K+1)·m, x p, ζ buffer m, M K², c K
@@ -147,6 +152,8 @@ def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
     :func:`solvers._cd_stages.gram_gap_loop` (the same source, compiled)."""
     fn = (_functions or load())["gram_gap"]
     p, m = w.shape[0], int(m)
+    if fn is None:
+        return _python().gram_gap(eta, zeta, w, lam, mu2, bool(sqrt_loss), idx, m)
     primal = ctypes.c_double()
     gap = fn(_ptr(zeta, "zeta", p), _ptr(w, "w", p), _ptr(lam, "lam", p), _index(idx, "idx", m), ctypes.byref(primal),
              p, m, 1 if sqrt_loss else 0, float(eta), float(mu2))
@@ -159,11 +166,26 @@ def cmin_sqrt_array(alpha, beta, g, lam, out):
     """Element-wise closed-form coordinate minimizer into ``out`` (all float64, one size)."""
     fn = (_functions or load())["cmin_sqrt_array"]
     n = out.size
+    if fn is None:
+        return _python().cmin_sqrt_array(alpha, beta, g, lam, out)
     fn(_ptr(alpha, "alpha", n), _ptr(beta, "beta", n), _ptr(g, "g", n), _ptr(lam, "lam", n),
        _ptr(out, "out", n, out=True), n)
 
 
 # -- loading ---------------------------------------------------------------------------------
+def _python():
+    from . import _cd_jit  # with NUMBA_DISABLE_JIT set, numba leaves its functions as Python
+
+    return _cd_jit
+
+
+def _jit_disabled() -> bool:
+    try:
+        return int(os.environ.get("NUMBA_DISABLE_JIT", "0") or 0) != 0
+    except ValueError:
+        return False
+
+
 def cache_dir() -> str:
     """Where the machine code is kept (numba's rule; see the module docstring)."""
     env = os.environ.get("NUMBA_CACHE_DIR")
@@ -287,6 +309,10 @@ def load() -> dict:
         if _functions is not None:
             return _functions
         t0 = time.perf_counter()
+        if _jit_disabled():  # numba's switch for debugging and coverage: run the Python source
+            _functions = dict.fromkeys(C_SIGNATURES)
+            stats.update(source="python", path=None, load_s=time.perf_counter() - t0)
+            return _functions
         import llvmlite.binding as llb
 
         llb.initialize_native_target()

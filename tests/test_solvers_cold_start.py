@@ -4,7 +4,8 @@ The kernels are compiled by numba once and their machine code is stored; later p
 load it without numba. Checked here: that code gives bit for bit what the kernels' Python
 source gives when run by the interpreter (the independent route), the ctypes prototypes
 match numba's C signatures, bad arrays are refused before any pointer reaches the C code,
-and a second process loads the stored code without importing numba and solves identically.
+a second process loads the stored code without importing numba and solves identically, and
+so does the Python source under ``NUMBA_DISABLE_JIT=1``.
 (``import solvers`` importing no numba is tested in test_solvers_cd_stages.py.) No timing
 is asserted: the seconds are in ``solvers.bench.cold_start``.
 """
@@ -157,12 +158,18 @@ _CHILD = (
 )
 
 
+def _child(env):
+    res = subprocess.run([sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.splitlines()[-1])
+
+
 def test_a_later_process_loads_the_stored_kernels_without_numba(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    runs = [json.loads(subprocess.run([sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True,
-                                      check=True).stdout.splitlines()[-1]) for _ in range(2)]
-    first, later = runs
+    first, later = _child(env), _child(env)
     assert first["source"] == "compiled" and first["stored"] and first["numba"]
     assert later["source"] == "disk" and not later["numba"]
     assert later["w"] == first["w"] and later["objective"] == first["objective"]
     assert len(list(tmp_path.glob("cd_kernels-*.bin"))) == 1
+    # numba's debugging switch runs the kernels' Python source: the same solution, bit for bit
+    python = _child({**env, "NUMBA_DISABLE_JIT": "1"})
+    assert python["source"] == "python" and python["w"] == first["w"]
