@@ -31,6 +31,7 @@ import os
 import sys
 import threading
 import time
+import warnings
 import weakref
 
 import numpy as np
@@ -333,14 +334,22 @@ def load() -> dict:
             cfuncs = _cd_jit.compile_entry_points()
             t3 = time.perf_counter()
             stats.update(numba_import_s=t2 - t1, compile_s=t3 - t2)
+            why = None
             try:
                 blob = _emit(llb, tm, cfuncs)
                 addr = _link(llb, tm, blob)  # this process runs the very code later ones load
                 stats["stored"] = path is not None and _write(path, blob)
                 source = "compiled"
-            except Exception:  # any failure to build or load the object: numba's code is the same kernels
+                if not stats["stored"]:
+                    why = f"cannot write {path or 'a file named after the sources'}"
+            except Exception as exc:  # any failure to build or load the object: numba's code is the same kernels
                 addr, source = {n: cf.address for n, cf in cfuncs.items()}, "numba"
                 _keep.append(cfuncs)
+                why = f"{type(exc).__name__}: {exc}"
+            if why:
+                warnings.warn(f"the compiled cd kernels are not stored ({why}): every process will compile them "
+                              "again (a few seconds); set NUMBA_CACHE_DIR to a writable directory", RuntimeWarning,
+                              stacklevel=3)
             stats["emit_s"] = time.perf_counter() - t3
         _functions = {n: ctypes.CFUNCTYPE(res, *args)(addr[n]) for n, (res, args) in C_SIGNATURES.items()}
         stats.update(source=source, path=path, load_s=time.perf_counter() - t0)

@@ -173,3 +173,14 @@ def test_a_later_process_loads_the_stored_kernels_without_numba(tmp_path):
     # numba's debugging switch runs the kernels' Python source: the same solution, bit for bit
     python = _child({**env, "NUMBA_DISABLE_JIT": "1"})
     assert python["source"] == "python" and python["w"] == first["w"]
+
+
+def test_an_unwritable_store_warns_and_still_solves(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(blocker / "cache")}
+    res = subprocess.run([sys.executable, "-W", "always::RuntimeWarning", "-c", _CHILD.replace("'ignore'", "'default'")],
+                         env=env, capture_output=True, text=True, check=True)
+    out = json.loads(res.stdout.splitlines()[-1])
+    assert out["source"] == "compiled" and out["stored"] is False
+    assert "the compiled cd kernels are not stored" in res.stderr and "NUMBA_CACHE_DIR" in res.stderr
