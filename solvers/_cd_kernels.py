@@ -13,7 +13,8 @@ The machine code is specific to this CPU, Python, numba and llvmlite, and to the
 the kernels: its file name is a hash of all of them, so any change compiles it afresh. It is
 kept where numba keeps its cache: ``$NUMBA_CACHE_DIR`` if set, else ``__pycache__`` next to
 this file if writable, else ``$XDG_CACHE_HOME/solvers`` (``~/.cache/solvers``). If it cannot
-be written or loaded, the code numba just compiled is called instead (the same entry points).
+be stored, a ``RuntimeWarning`` says so (every process would compile the kernels again); if
+the object cannot be built, the code numba just compiled is called (the same entry points).
 With ``NUMBA_DISABLE_JIT=1`` (numba's switch for debugging) the Python source runs instead.
 
 The compiled code is the code numba generates (no ``fastmath``; every function the entry
@@ -225,7 +226,7 @@ def _key(llb, tm) -> str:
     st = os.stat(origin) if origin else None
     parts = [origin, st and st.st_mtime_ns, st and st.st_size, llvmlite.__version__, sys.version, llb.get_process_triple(),
              str(tm.target_data), llb.get_host_cpu_name(), llb.get_host_cpu_features().flatten(),
-             *(os.environ.get(v, "") for v in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_OPT"))]
+             *(os.environ.get(v, "") for v in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_OPT", "NUMBA_ENABLE_AVX"))]
     h.update(repr(parts).encode())
     return h.hexdigest()[:24]
 
