@@ -2,9 +2,10 @@
 
 ::
 
-    cvxlspi reproduce [lqr|cartpole|all] [--quick] [--out DIR] [--n-jobs N]
+    cvxlspi reproduce [lqr|cartpole|all] [--quick] [--out DIR] [--n-jobs N] [--scale both|mean|sum]
                       [--backend loky|dask] [--scheduler ADDRESS] [--seed S]
     cvxlspi run --env lqr --evaluation lstdq --basis quadratic --regularizer none --solver closed-form
+                [--scale mean|sum] [--select last|average|best-residual]
     cvxlspi fit --data batch.npz|minari:DATASET_ID --basis fourier:3 --regularizer ridge --lam 1e-3 --out model.json
     cvxlspi evaluate model.json --env CartPole-v1 --episodes 20 --seed 0
     cvxlspi bench solvers|pi [--quick] [--out FILE]
@@ -77,13 +78,22 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--scheduler", default=None, help="dask scheduler address, e.g. tcp://127.0.0.1:8786")
     rep.add_argument("--seed", type=_seed, default=0, help="base seed, >= 0 (default: 0)")
     rep.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    rep.add_argument("--scale", default=None, choices=["both", "mean", "sum"],
+                     help="λ scale of the Cart-Pole Table 6.1 / Fig 6.6 grids: mean (per-sample, ours), sum (the "
+                          "thesis' unnormalised A) or both (default; comparison.md says which agrees better). "
+                          "The LQR part runs at mean")
 
     run = sub.add_parser("run", help="fit one configuration and print a summary")
     run.add_argument("--env", default="lqr", help="lqr | cartpole (the thesis' experiments; default: lqr)")
     run.add_argument("--evaluation", default="lstdq", help="lstdq | brm | brm-double (default: lstdq)")
     run.add_argument("--basis", default="quadratic", help="e.g. quadratic, rbf:100, laplace:10 (default: quadratic)")
     run.add_argument("--regularizer", default="none", help="none | ridge | lasso | sqrt-lasso | wsqrt-lasso")
-    run.add_argument("--lam", type=float, default=None, help="regularization weight (ridge, lasso, sqrt-lasso)")
+    run.add_argument("--lam", type=_lam, default=None,
+                     help="regularization weight (ridge, lasso, sqrt-lasso), or 'cv' to cross-validate it")
+    run.add_argument("--scale", default=None,
+                     help="mean | sum: λ acts on per-sample means (default) or on the thesis' unnormalised sums")
+    run.add_argument("--select", default=None,
+                     help="last | average | best-residual: the iterate returned without convergence (default: last)")
     run.add_argument("--solver", default=None, help="solver name (default: the fastest exact one for the kind)")
     run.add_argument("--gamma", type=float, default=None, help="discount (default: 0.99 LQR, 0.95 CartPole)")
     run.add_argument(
@@ -140,7 +150,7 @@ def _reproduce(args, parser) -> int:
     from .experiments.reproduce import check_reproduce_options, reproduce
 
     options = dict(which=args.which, quick=args.quick, out=args.out, n_jobs=args.n_jobs, backend=args.backend,
-                   scheduler=args.scheduler, seed=args.seed)
+                   scheduler=args.scheduler, seed=args.seed, scale=args.scale)
     try:  # usage errors before anything runs: exit 2 with the named message
         check_reproduce_options(**options)
     except (TypeError, ValueError, ImportError) as exc:
@@ -252,7 +262,7 @@ def _bench(args, parser) -> int:
 def _cli_names(message: str) -> str:
     """Name the options as the user typed them (``n_jobs`` -> ``--n-jobs``)."""
     for name in ("n_jobs", "scheduler", "backend", "seed", "out", "save", "basis", "max_iter", "data", "env",
-                 "episodes", "max_steps", "model", "json"):
+                 "episodes", "max_steps", "model", "json", "scale", "select", "lam"):
         if message.startswith(name + " "):
             return "--" + name.replace("_", "-") + message[len(name):]
     return message

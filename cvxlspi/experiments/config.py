@@ -17,17 +17,22 @@ Thesis §6.1 (LQR), §6.2 (Cart-Pole), Table 6.1; docs/errata.md items 17, 23–
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from dataclasses import dataclass
 
 from cvxlspi._validation import check_choice, check_int, check_real
-from cvxlspi.vocabulary import EVALUATIONS, REGULARIZERS, default_solver
+from cvxlspi.model_selection import SELECT
+from cvxlspi.vocabulary import EVALUATIONS, NEEDS_LAM, REGULARIZERS, SCALES, default_solver
 
 __all__ = [
     "LQRConfig",
     "CartPoleConfig",
     "REGULARIZERS",
     "EVALUATIONS",
+    "SCALES",
+    "SCALE_FREE",
+    "SELECT",
     "regularizer_label",
     "default_solver",
     "config_to_dict",
@@ -38,10 +43,16 @@ _METHOD = {"lstdq": "LSPI", "brm": "BRPI", "brm-double": "BRPI-DS"}
 _REG_LABEL = {"none": "None", "wsqrt-lasso": "WL1", "sqrt-lasso": "L1", "ridge": "L2", "lasso": "Lasso"}
 
 
-def regularizer_label(regularizer: str, lam: float | None) -> str:
-    """Thesis-style label: ``None``, ``WL1``, ``L1-0.01``, ``L2-0.1``."""
-    base = _REG_LABEL[regularizer]
-    return base if lam is None else f"{base}-{lam:g}"
+#: regularizers whose solution does not depend on ``scale`` (no λ; SPICE weights scale with the data)
+SCALE_FREE = tuple(r for r in REGULARIZERS if r not in NEEDS_LAM)
+
+
+def regularizer_label(regularizer: str, lam: float | str | None) -> str:
+    """Thesis-style label: ``None``, ``WL1``, ``L1-0.01``, ``L2-0.1``, ``L2-cv``."""
+    base = _REG_LABEL.get(regularizer, regularizer)
+    if lam is None:
+        return base
+    return f"{base}-{lam}" if isinstance(lam, str) else f"{base}-{lam:g}"
 
 
 def _solver_options(cfg) -> dict | None:
@@ -51,22 +62,52 @@ def _solver_options(cfg) -> dict | None:
     return None
 
 
+def _check_options(options) -> None:
+    """``lspi_options``: a tuple of ``(name, value)`` pairs, names of LSPI parameters no field sets."""
+    from cvxlspi.policy_iteration import LSPI
+
+    if not isinstance(options, tuple):
+        raise TypeError(f"lspi_options must be a tuple of (name, value) pairs, got {type(options).__name__} "
+                        f"{options!r}")
+    allowed = sorted(set(inspect.signature(LSPI).parameters) - _LSPI_FIELDS)
+    for pair in options:
+        if not (isinstance(pair, tuple) and len(pair) == 2 and isinstance(pair[0], str)):
+            raise TypeError(f"lspi_options must be a tuple of (name, value) pairs, got the item {pair!r}")
+        if pair[0] not in allowed:
+            raise ValueError(f"lspi_options names must be LSPI parameters that no field of the configuration "
+                             f"sets, one of {allowed}, got {pair[0]!r}")
+    names = [k for k, _ in options]
+    if len(set(names)) != len(names):
+        raise ValueError(f"lspi_options must name each parameter once, got {names}")
+
+
 def _check_common(cfg) -> None:
     check_choice(cfg.evaluation, "evaluation", EVALUATIONS)
     check_choice(cfg.regularizer, "regularizer", REGULARIZERS)
-    if cfg.regularizer in ("none", "wsqrt-lasso"):
+    if cfg.regularizer not in NEEDS_LAM:
         if cfg.lam is not None:
             raise ValueError(f"lam must be None for regularizer={cfg.regularizer!r} (it has no parameter), got {cfg.lam!r}")
+    elif cfg.lam is None:
+        raise ValueError(f"lam is required for regularizer={cfg.regularizer!r} (a number > 0 or 'cv'), got None")
+    elif isinstance(cfg.lam, str):
+        if cfg.lam != "cv":
+            raise ValueError(f"lam must be a number > 0 or 'cv' (cross-validated at every step), got {cfg.lam!r}")
     else:
-        if cfg.lam is None:
-            raise ValueError(f"lam is required for regularizer={cfg.regularizer!r}, got None")
         check_real(cfg.lam, "lam", low=0.0, low_open=True)
+    check_choice(cfg.scale, "scale", SCALES)
+    check_choice(cfg.select, "select", SELECT)
+    _check_options(cfg.lspi_options)
     if not isinstance(cfg.solver, str):
         raise TypeError(f"solver must be a str, got {type(cfg.solver).__name__}")
     check_real(cfg.gamma, "gamma", low=0.0, high=1.0, high_open=True)
     check_int(cfg.max_iter, "max_iter", minimum=1)
     if cfg.cd_sweeps is not None:
         check_int(cfg.cd_sweeps, "cd_sweeps", minimum=1)
+
+
+#: LSPI parameters set by fields of the configurations (or by the task: basis, actions, seed)
+_LSPI_FIELDS = {"basis", "gamma", "evaluation", "regularizer", "lam", "solver", "max_iter", "terminal",
+                "solver_options", "scale", "select", "actions", "seed"}
 
 
 class _ConfigIdentity:
@@ -78,8 +119,20 @@ class _ConfigIdentity:
 
     @property
     def label(self) -> str:
-        """Thesis-style label, e.g. ``LSPI L2-0.01-RBF500`` or ``BRPI L1-0.01-Laplace802``."""
-        return f"{self.method} {regularizer_label(self.regularizer, self.lam)}-{self.basis_label}"
+        """Thesis-style label, e.g. ``LSPI L2-0.01-RBF500`` or ``BRPI L1-0.01-Laplace802``.
+
+        A ``select`` other than ``"last"`` and extra ``lspi_options`` are appended in brackets;
+        ``scale`` is not part of the label (tables say which scale they show).
+        """
+        extra = ([] if self.select == "last" else [self.select]) + [f"{k}={v}" for k, v in self.lspi_options]
+        tail = f" [{', '.join(extra)}]" if extra else ""
+        return f"{self.method} {regularizer_label(self.regularizer, self.lam)}-{self.basis_label}{tail}"
+
+    def lspi_kwargs(self) -> dict:
+        """The keyword arguments of :class:`cvxlspi.LSPI` this configuration sets (all but basis)."""
+        return dict(gamma=self.gamma, evaluation=self.evaluation, regularizer=self.regularizer, lam=self.lam,
+                    solver=self.resolved_solver, max_iter=self.max_iter, solver_options=self.solver_options(),
+                    scale=self.scale, select=self.select, **dict(self.lspi_options))
 
     @property
     def resolved_solver(self) -> str:
@@ -112,7 +165,8 @@ class LQRConfig(_ConfigIdentity):
         RBF: number of centers (thesis 100/200/500; no constant feature, so the count is the
         label); Laplace: M (M² + 1 features: 26/101/401/901); ignored for "quadratic".
     regularizer, lam :
-        ``"none"``/``"wsqrt-lasso"`` take ``lam=None``; ``"ridge"``/``"sqrt-lasso"``/``"lasso"`` a λ > 0.
+        ``"none"``/``"wsqrt-lasso"`` take ``lam=None``; ``"ridge"``/``"sqrt-lasso"``/``"lasso"`` a λ > 0
+        or ``"cv"`` (chosen at every evaluation step by cross-validation by episode).
     solver : str
         ``"auto"`` = :func:`default_solver` (closed form for none/ridge, coordinate descent for
         the square-root LASSO family); any name of :func:`solvers.available_solvers`.
@@ -135,13 +189,26 @@ class LQRConfig(_ConfigIdentity):
         would make the full reproduction several times longer. Steps that hit the budget keep
         status ``max_iter`` and are counted in the tables (``inexact``). ``None``: the
         solver's own budget.
+    scale : {"mean", "sum"}, default "mean"
+        What λ acts on: the per-sample means (A = ΦᵀC/N, our default) or the thesis' unnormalised
+        sums (A = ΦᵀC). A λ at ``"sum"`` is the same penalty as
+        :func:`cvxlspi.model_selection.lam_factor` ⁻¹ × λ at ``"mean"``: λ/N² (LSTD-Q) or λ/N (BRM)
+        for ridge/lasso, λ/N or λ/√N for the square-root LASSO, so the thesis' L2-0.01 is a far
+        weaker penalty than ours at ``"mean"``. ``"none"`` and ``"wsqrt-lasso"`` do
+        not depend on it (:data:`SCALE_FREE`).
+    select : {"last", "average", "best-residual"}, default "last"
+        The iterate returned when policy iteration cycles or stops at ``max_iter``
+        (:class:`cvxlspi.LSPI`'s ``select``).
+    lspi_options : tuple of (str, object) pairs, default ()
+        Further :class:`cvxlspi.LSPI` keyword arguments (names no field sets), so a new
+        estimator option is one configuration entry; part of the key and of the label.
     """
 
     evaluation: str = "lstdq"
     basis: str = "quadratic"
     size: int = 0
     regularizer: str = "none"
-    lam: float | None = None
+    lam: float | str | None = None
     solver: str = "auto"
     gamma: float = 0.99
     n_samples: int = 2000
@@ -153,6 +220,9 @@ class LQRConfig(_ConfigIdentity):
     rbf_high: tuple = (8.0, 4.0)
     rbf_width_factor: float = 1.0
     cd_sweeps: int | None = 500
+    scale: str = "mean"
+    select: str = "last"
+    lspi_options: tuple = ()
 
     env = "lqr"
 
@@ -213,13 +283,15 @@ class CartPoleConfig(_ConfigIdentity):
         per dimension = factor × box side / n_centers^{1/2}.
     cd_sweeps : int or None, default 500
         As in :class:`LQRConfig`.
+    scale, select, lspi_options :
+        As in :class:`LQRConfig`.
     """
 
     evaluation: str = "brm"
     basis: str = "laplace"
     size: int = 202
     regularizer: str = "none"
-    lam: float | None = None
+    lam: float | str | None = None
     solver: str = "auto"
     gamma: float = 0.95
     terminal: str = "bootstrap"
@@ -229,6 +301,9 @@ class CartPoleConfig(_ConfigIdentity):
     test_steps: int = 500
     rbf_width_factor: float = 1.0
     cd_sweeps: int | None = 500
+    scale: str = "mean"
+    select: str = "last"
+    lspi_options: tuple = ()
 
     env = "cartpole"
 
@@ -276,7 +351,7 @@ def config_to_dict(cfg) -> dict:
     d = {"env": cfg.env}
     for f in dataclasses.fields(cfg):
         v = getattr(cfg, f.name)
-        d[f.name] = list(v) if isinstance(v, tuple) else v
+        d[f.name] = [list(x) if isinstance(x, tuple) else x for x in v] if isinstance(v, tuple) else v
     return d
 
 
@@ -296,4 +371,6 @@ def config_from_dict(d: dict):
     for k in ("rbf_low", "rbf_high"):
         if k in d and isinstance(d[k], list):
             d[k] = tuple(d[k])
+    if isinstance(d.get("lspi_options"), list):
+        d["lspi_options"] = tuple(tuple(x) if isinstance(x, list) else x for x in d["lspi_options"])
     return cls(**d)

@@ -140,9 +140,9 @@ def fit_model(cfg, data, basis, seed: int | None = None):
     """Fit :class:`cvxlspi.LSPI` with the configuration's settings; returns (model, warnings)."""
     from cvxlspi import LSPI
 
-    kwargs = dict(gamma=cfg.gamma, evaluation=cfg.evaluation, regularizer=cfg.regularizer, lam=cfg.lam,
-                  solver=cfg.resolved_solver, max_iter=cfg.max_iter, seed=seed,
-                  solver_options=cfg.solver_options())
+    kwargs = dict(cfg.lspi_kwargs(), seed=seed)
+    if cfg.env == "cartpole":
+        kwargs["terminal"] = cfg.terminal
     if cfg.env == "lqr" and cfg.basis != "quadratic":
         kwargs["actions"] = action_grid(cfg)
     model = LSPI(basis, **kwargs)

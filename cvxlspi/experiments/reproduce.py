@@ -32,6 +32,13 @@ from cvxlspi.experiments.sweep import TaskSeeds, check_parallel_options
 __all__ = ["check_out_dir", "check_reproduce_options", "reproduce", "run_one", "write_comparison"]
 
 WHICH = ("all", "lqr", "cartpole")
+#: ``scale`` of :func:`reproduce`: one λ scale, or both (the thesis' "sum" next to our "mean")
+SCALE_CHOICES = ("mean", "sum", "both")
+
+
+def _scales(scale) -> tuple:
+    """The λ scales of the Cart-Pole grids: ``"both"`` (the default, None) runs "mean" then "sum"."""
+    return ("mean", "sum") if scale is None or scale == "both" else (scale,)
 
 
 def _check_int(value, name, minimum):
@@ -72,15 +79,24 @@ def check_out_dir(out, name: str = "out") -> Path:
 
 
 def check_reproduce_options(which="all", quick=False, out="results", n_jobs=1, backend="loky", scheduler=None,
-                            seed=0) -> None:
+                            seed=0, scale=None) -> None:
     """Validate the arguments of :func:`reproduce` before anything runs (the CLI's usage errors).
 
     ``n_jobs`` is bounded by the number of CPUs this process may use (unless the work goes to
     a dask ``scheduler`` elsewhere): more local workers than cores only oversubscribe the machine,
-    and very large values exhaust its semaphores.
+    and very large values exhaust its semaphores. ``scale`` applies to the Cart-Pole part, so
+    ``which="lqr"`` with ``scale="sum"`` or ``"both"`` is refused rather than ignored.
     """
     if not isinstance(which, str) or which not in WHICH:
         raise ValueError(f"which must be one of {WHICH}, got {which!r}")
+    if scale is not None:
+        if not isinstance(scale, str):
+            raise TypeError(f"scale must be a str, one of {list(SCALE_CHOICES)}, got {type(scale).__name__} {scale!r}")
+        if scale not in SCALE_CHOICES:
+            raise ValueError(f"scale must be one of {list(SCALE_CHOICES)}, got {scale!r}")
+        if which == "lqr" and scale != "mean":
+            raise ValueError(f"scale applies to the Cart-Pole part (Table 6.1, Fig 6.6) and the LQR part runs at "
+                             f"'mean': expected scale='mean' or no scale with which='lqr', got scale={scale!r}")
     if not isinstance(quick, (bool, np.bool_)):
         raise TypeError(f"quick must be a bool, got {type(quick).__name__}")
     check_parallel_options(n_jobs, backend, scheduler)
@@ -146,7 +162,7 @@ def _scheduler(backend: str, scheduler, n_jobs: int):
 
 
 def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: int = 1, backend: str = "loky",
-              scheduler=None, seed: int = 0, progress: bool = True) -> dict:
+              scheduler=None, seed: int = 0, progress: bool = True, scale: str | None = None) -> dict:
     """Regenerate the figures and tables of thesis chapter 6.
 
     Parameters
@@ -170,6 +186,13 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
         (:func:`cvxlspi.experiments.sweep.derive_seed`), independently of ``n_jobs``.
     progress : bool, default True
         tqdm progress bars.
+    scale : {"both", "mean", "sum"}, optional
+        λ scale of the Cart-Pole Table 6.1 and Fig 6.6 grids: ``"mean"`` (λ on per-sample means,
+        the toolkit's default), ``"sum"`` (λ on the unnormalised sums, the thesis') or ``"both"``
+        (None, the default): both tables and figures, with the verdict of which agrees better
+        in ``comparison.md``. Under ``"both"`` the regularizers without λ (None, WL1) run once
+        and the ablation and the rows beyond the thesis run at "mean", so "both" adds about 3/4
+        of the screen and the Fig 6.6 re-runs of the "sum" settings. The LQR part runs at "mean".
 
     Returns
     -------
@@ -182,22 +205,22 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
     TypeError, ValueError
         Bad arguments; ``ImportError`` naming ``cvxlspi[dask]`` if dask is requested but missing.
     """
-    check_reproduce_options(which, quick, out, n_jobs, backend, scheduler, seed)
+    check_reproduce_options(which, quick, out, n_jobs, backend, scheduler, seed, scale)
     seed = int(seed)
     final = Path(out)
     with _staged_dir(final) as staging:
-        info = _reproduce_into(staging, which, quick, n_jobs, backend, scheduler, seed, progress)
+        info = _reproduce_into(staging, which, quick, n_jobs, backend, scheduler, seed, progress, _scales(scale))
     info["out"] = str(final)
     return info
 
 
-def _reproduce_into(out: Path, which, quick, n_jobs, backend, scheduler, seed, progress) -> dict:
+def _reproduce_into(out: Path, which, quick, n_jobs, backend, scheduler, seed, progress, scales=("mean", "sum")) -> dict:
     from cvxlspi.experiments.cartpole import CartPoleBudget, run_cartpole
     from cvxlspi.experiments.lqr import LQRBudget, run_lqr
 
     t0 = time.perf_counter()
     run_info = {"which": which, "quick": bool(quick), "seed": seed, "n_jobs": int(n_jobs), "backend": backend,
-                "scheduler": None if scheduler is None else str(scheduler)}
+                "scheduler": None if scheduler is None else str(scheduler), "scales": list(scales)}
     od = OutputDir(out, run_info=run_info)
     summary_path = od.path / "summary.json"
     summaries = {}
@@ -212,7 +235,7 @@ def _reproduce_into(out: Path, which, quick, n_jobs, backend, scheduler, seed, p
             summaries["lqr"] = {"quick": bool(quick), "seed": seed, **run_lqr(od, budget, **kw)}
             walls["lqr"] = summaries["lqr"]["wall_time_s"]
         if which in ("all", "cartpole"):
-            budget = CartPoleBudget.quick() if quick else CartPoleBudget.full()
+            budget = CartPoleBudget.quick(scales) if quick else CartPoleBudget.full(scales)
             summaries["cartpole"] = {"quick": bool(quick), "seed": seed, **run_cartpole(od, budget, **kw)}
             walls["cartpole"] = summaries["cartpole"]["wall_time_s"]
     walls["total"] = round(time.perf_counter() - t0, 2)
@@ -275,30 +298,98 @@ def _lqr_comparison(s: dict) -> str:
     return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"])
 
 
-def _cartpole_comparison(s: dict) -> str:
-    t = s.get("table61", {})
-    rows = [
-        {"quantity": "samples from 200 random episodes", "thesis": "about 4100",
-         "ours": _fmt(s.get("samples_mean")), "agreement / why not": "12° termination gives ≈4430 (15° ≈4920): the "
-         "thesis' 15° is probably a typo (docs/errata.md item 25)"},
-        {"quantity": "Table 6.1 marks", "thesis": "see table6_1.md", "ours": f"{t.get('agree')}/{t.get('compared')} cells "
-         "agree", "agreement / why not": "γ, terminal handling, test protocol and the λ scale are not given "
-         "(docs/errata.md item 26); PI often chatters (cycles/non-convergence are reported per run)"},
-    ]
-    fig = {r["setting"]: r for r in s.get("fig66", {}).get("settings", [])}
+_CRIT = ("any", "first", "median")  # the completion criteria of cvxlspi.experiments.cartpole.CRITERIA
+
+
+def _fig66_deviation(by_scale_rows: list, crit: str) -> tuple[int, int]:
+    """Σ |ours − thesis| completions over the thesis' Fig 6.6 settings (not re-run = 0), and how many were re-run."""
+    fig = {r["setting"]: r for r in by_scale_rows}
+    dev = rerun = 0
     for name, claim in THESIS["fig66"].items():
         r = fig.get(name)
-        ours = ("not re-run: no 200-step test episode on the screen's data sets" if r is None else
-                f"{r['completed200']}/{r['datasets']} completed, median {r['median_of_medians']:.0f}")
+        rerun += r is not None
+        dev += abs((r[f"completed200_{crit}"] if r is not None else 0) - claim["completed"])
+    return dev, rerun
+
+
+def _scale_verdict(s: dict) -> str:
+    """Which λ scale agrees better with the thesis, per completion criterion (a table and a sentence)."""
+    t = s.get("table61", {}).get("by_scale", {})
+    f = s.get("fig66", {}).get("by_scale", {})
+    scales = [sc for sc in t if sc in f]
+    if len(scales) < 2:
+        return ""
+    rows, wins = [], {sc: 0 for sc in scales}
+    n_fig = len(THESIS["fig66"])
+    for crit in _CRIT:
+        row = {"criterion": crit}
+        cells = {sc: t[sc]["agree"][crit] for sc in scales}
+        devs = {sc: _fig66_deviation(f[sc], crit) for sc in scales}
+        for sc in scales:
+            row[f"Table 6.1 cells, {sc}"] = f"{cells[sc]}/{t[sc]['compared']}"
+            row[f"Fig 6.6 Σ|Δ|, {sc}"] = f"{devs[sc][0]} ({devs[sc][1]}/{n_fig} re-run)"
+        best_t = max(scales, key=lambda sc: cells[sc])
+        best_f = min(scales, key=lambda sc: devs[sc][0])
+        tie_t = len({cells[sc] for sc in scales}) == 1
+        tie_f = len({devs[sc][0] for sc in scales}) == 1
+        row["closer"] = f"Table 6.1: {'tie' if tie_t else best_t}; Fig 6.6: {'tie' if tie_f else best_f}"
+        wins[best_t] += not tie_t
+        wins[best_f] += not tie_f
+        rows.append(row)
+    lead = sorted(scales, key=lambda sc: -wins[sc])
+    verdict = ("neither scale agrees better" if wins[lead[0]] == wins[lead[1]] else
+               f"scale \"{lead[0]}\" agrees better ({wins[lead[0]]} of {2 * len(_CRIT)} comparisons against "
+               f"{wins[lead[1]]})")
+    return ("\n### Which λ scale agrees better with the thesis\n\n"
+            "Table 6.1: cells whose mark equals the thesis' mark. Fig 6.6: Σ over the thesis' "
+            f"{n_fig} settings of |our completions − the thesis'| out of 10 data sets (a setting not re-run, "
+            "i.e. failing our screen, counts 0 completions; smaller is closer). Per completion criterion:\n\n"
+            + markdown_table(rows) + f"\nVerdict: {verdict}.\n")
+
+
+def _cartpole_comparison(s: dict) -> str:
+    t = s.get("table61", {})
+    by_scale = t.get("by_scale") or {"mean": {"agree": dict.fromkeys(_CRIT, t.get("agree")),
+                                              "compared": t.get("compared")}}
+    smp = s.get("samples") or {}
+    ours_samples = (f"{_fmt(smp.get('mean'))} per data set (mean over {smp.get('n_datasets')} data sets, range "
+                    f"{smp.get('min')}–{smp.get('max')})" if smp else _fmt(s.get("samples_mean")))
+    rows = [
+        {"quantity": "samples from 200 random episodes", "thesis": "about 4100", "ours": ours_samples,
+         "agreement / why not": "12° termination gives ≈4430 (15° ≈4920): the thesis' 15° is probably a typo "
+         "(docs/errata.md item 25)"},
+    ]
+    for sc, v in by_scale.items():
+        who = "the thesis' scale, λ on the unnormalised sums" if sc == "sum" else "λ on per-sample means, ours"
+        rows.append({"quantity": f"Table 6.1 marks, scale \"{sc}\" ({who})", "thesis": "see table6_1.md",
+                     "ours": ", ".join(f"{c} {v['agree'][c]}/{v['compared']}" for c in _CRIT) + " cells agree",
+                     "agreement / why not": "criterion: any / first / median test episode ≥ 200 steps; γ, terminal "
+                     "handling and the test protocol are not given (docs/errata.md item 26); PI often chatters "
+                     "(cycles/non-convergence are reported per run)"})
+    figs = s.get("fig66", {}).get("by_scale") or {"mean": s.get("fig66", {}).get("settings", [])}
+    for name, claim in THESIS["fig66"].items():
+        parts = []
+        for sc, srows in figs.items():
+            r = next((x for x in srows if x["setting"] == name), None)
+            parts.append(f"{sc}: " + ("not re-run (failed the screen)" if r is None else
+                                      "/".join(str(r.get(f"completed200_{c}")) for c in _CRIT)
+                                      + f" of {r['datasets']}, median {r['median_of_medians']:.0f}"))
         rows.append({"quantity": f"Fig 6.6: {name}", "thesis": f"{claim['completed']}/10 completed"
-                     + (f", median {claim['median']}" if "median" in claim else ""), "ours": ours,
-                     "agreement / why not": "random data sets and test starts; completion = any of our test episodes "
-                     "balances 200 steps"})
+                     + (f", median {claim['median']}" if "median" in claim else ""), "ours": "; ".join(parts),
+                     "agreement / why not": "completed by any / first / median test episode ≥ 200 steps; random "
+                     "data sets and test starts"})
+    for r in s.get("beyond", {}).get("rows", []):
+        rows.append({"quantity": f"beyond the thesis: {r['row']}, {r['setting']}", "thesis": "—",
+                     "ours": ("/".join(str(r[f"completed200_{c}"]) for c in _CRIT) + f" of {r['datasets']} "
+                              f"completed; median episode 500 on {r['median500']}/{r['datasets']}; "
+                              f"{100 * r['episodes500_share']:.0f}% of episodes reach 500; median "
+                              f"{r['median_of_medians']:.0f}"),
+                     "agreement / why not": f"{r['what']} ({r['options']}); Fig 6.6 data sets, cartpole_beyond.md"})
     for a in s.get("ablation", {}).get("totals", []):
         rows.append({"quantity": f"open choice: γ = {a['gamma']}, terminal = {a['terminal']}", "thesis": "not given",
                      "ours": f"{a['success200']}/{a['runs']} runs succeed (200), {a['success500']} reach 500; "
                              f"median {a['median_steps']:.0f} steps", "agreement / why not": "cartpole_ablation.md"})
-    return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"])
+    return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"]) + _scale_verdict(s)
 
 
 def write_comparison(od: OutputDir, summaries: dict) -> Path:
