@@ -48,6 +48,13 @@ def test_run_lqr_exact_basis_reaches_the_oracle_gain(tmp_path, capsys):
         (["run", "--regularizer", "ridge"], "lam"),
         (["run", "--gamma", "1.5"], "gamma"),
         (["reproduce", "--n-jobs", "0"], "--n-jobs"),
+        (["reproduce", "--scale", "half"], "argument --scale: invalid choice: 'half' (choose from 'both', 'mean', 'sum')"),
+        (["reproduce", "lqr", "--scale", "sum"], "--scale applies to the Cart-Pole part (Table 6.1, Fig 6.6) and the "
+                                                 "LQR part runs at 'mean': expected scale='mean' or no scale with "
+                                                 "which='lqr', got scale='sum'"),
+        (["run", "--scale", "both"], "--scale must be one of ['mean', 'sum'], got 'both'"),
+        (["run", "--select", "best"], "--select must be one of ['last', 'average', 'best-residual'], got 'best'"),
+        (["run", "--regularizer", "ridge", "--lam", "soon"], "argument --lam: must be a number >= 0 or 'cv', got 'soon'"),
     ],
 )
 def test_bad_input_exits_with_a_named_error(argv, message, capsys):
@@ -55,6 +62,34 @@ def test_bad_input_exits_with_a_named_error(argv, message, capsys):
         cli.main(argv)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_reproduce_scale_reaches_the_run(monkeypatch, tmp_path, capsys):
+    import importlib
+
+    rep = importlib.import_module("cvxlspi.experiments.reproduce")
+    seen = []
+
+    def fake(**options):
+        seen.append(options["scale"])
+        return {"files": [], "out": str(tmp_path)}
+
+    monkeypatch.setattr(rep, "reproduce", fake)
+    for argv, expected in ((["reproduce"], None), (["reproduce", "--scale", "sum"], "sum"),
+                           (["reproduce", "cartpole", "--scale", "both"], "both"),
+                           (["reproduce", "lqr", "--scale", "mean"], "mean")):
+        assert cli.main(argv + ["--out", str(tmp_path / "r")]) == 0
+        assert seen[-1] == expected
+    assert rep._scales(None) == rep._scales("both") == ("mean", "sum") and rep._scales("sum") == ("sum",)
+
+
+def test_run_passes_scale_and_select_to_lspi(capsys):
+    argv = ["run", "--env", "lqr", "--basis", "quadratic", "--regularizer", "ridge", "--lam", "0.5", "--max-iter", "3"]
+    assert cli.main(argv + ["--scale", "sum", "--select", "best-residual"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["config"]["scale"], out["config"]["select"]) == ("sum", "best-residual")
+    assert cli.main(argv) == 0  # λ = 0.5 per sample is a far stronger penalty than 0.5 on the sums
+    assert abs(json.loads(capsys.readouterr().out)["gain"] - out["gain"]) > 1e-3
 
 
 def test_bench_forwards_options(monkeypatch):

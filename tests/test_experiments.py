@@ -5,6 +5,7 @@ hashlib + SeedSequence, serial results are the reference for parallel ones, and 
 number is checked against the oracle's DARE gain (python-control), not against our own output.
 """
 
+import dataclasses
 import hashlib
 import json
 import sys
@@ -140,6 +141,34 @@ def test_config_validation_and_round_trip():
         config_from_dict({"env": "lqr", "bogus": 1})
 
 
+def test_config_scale_select_and_lspi_options():
+    c = CartPoleConfig(evaluation="lstdq", regularizer="ridge", lam="cv", scale="sum", select="best-residual",
+                       lspi_options=(("cv", 3),))
+    assert c.label == "LSPI L2-cv-Laplace202 [best-residual, cv=3]"
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(c)))) == c
+    assert c.key != dataclasses.replace(c, scale="mean").key != dataclasses.replace(c, select="last").key
+    kw = c.lspi_kwargs()
+    assert (kw["scale"], kw["select"], kw["lam"], kw["cv"]) == ("sum", "best-residual", "cv", 3)
+    old = config_to_dict(LQRConfig())
+    for k in ("scale", "select", "lspi_options"):
+        del old[k]
+    assert config_from_dict(old) == LQRConfig()  # a configuration saved before these fields loads at their defaults
+    with pytest.raises(ValueError, match=r"scale must be one of \['mean', 'sum'\], got 'both'"):
+        LQRConfig(scale="both")
+    with pytest.raises(TypeError, match="scale must be a string"):
+        CartPoleConfig(scale=1)
+    with pytest.raises(ValueError, match=r"select must be one of \['last', 'average', 'best-residual'\], got 'best'"):
+        CartPoleConfig(select="best")
+    with pytest.raises(ValueError, match="lam must be a number > 0 or 'cv'.*got 'CV!'"):
+        LQRConfig(regularizer="ridge", lam="CV!")
+    with pytest.raises(ValueError, match="lam must be None for regularizer='none'.*got 'cv'"):
+        LQRConfig(lam="cv")
+    with pytest.raises(ValueError, match="lspi_options names must be LSPI parameters .* got 'lam'"):
+        CartPoleConfig(lspi_options=(("lam", 1.0),))
+    with pytest.raises(TypeError, match="lspi_options must be a tuple"):
+        CartPoleConfig(lspi_options={"cv": 3})
+
+
 # ------------------------------------------------------------------------------------------ run_one
 def test_run_one_lqr_exact_basis(tmp_path):
     path = tmp_path / "model.json"
@@ -192,14 +221,165 @@ def test_cartpole_outputs_on_a_tiny_budget(tmp_path):
     from cvxlspi.experiments.cartpole import CartPoleBudget, run_cartpole
     from cvxlspi.experiments.report import OutputDir
 
-    budget = CartPoleBudget(n_screen=1, n_fig66=1, regs=(("ridge", 0.01),), bases=(("laplace", 202),),
+    budget = CartPoleBudget(n_screen=1, n_fig66=1, regs=(("none", None), ("ridge", 0.01)), bases=(("laplace", 202),),
                             n_episodes=30, max_iter=2, n_test=2, test_steps=250,
-                            ablation_bases=(("laplace", 202),), ablation_regs=(("ridge", 0.01),), n_ablation=1)
+                            ablation_bases=(("laplace", 202),), ablation_regs=(("ridge", 0.01),), n_ablation=1,
+                            beyond_bases=(("laplace", 202),), beyond_max_iter=2)
     od = OutputDir(tmp_path, run_info={"seed": 0})
     s = run_cartpole(od, budget, seed=0, progress=False)
     od.write_manifest()
-    for name in ("table6_1.md", "table6_1.csv", "fig6_6_steps_balanced.png", "fig6_6.md", "cartpole_ablation.md",
-                 "cartpole_runs.json", "manifest.json"):
+    for name in ("table6_1.md", "table6_1.csv", "fig6_6_steps_balanced.png", "fig6_6_steps_balanced_sum.png",
+                 "fig6_6.md", "cartpole_ablation.md", "cartpole_beyond.md", "cartpole_runs.json", "manifest.json"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert s["failures"] == []
     assert len(s["ablation"]["totals"]) == 4  # γ ∈ {0.95, 0.99} × terminal ∈ {bootstrap, zero}
+    # both scales in one table; the scale-free row is one run shared by both sections
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "table6_1.csv").open()))
+    assert sorted({r["scale"] for r in rows}) == ["mean", "sum"]
+    assert {r["run_scale"] for r in rows if r["regularizer"] == "None"} == {"mean"}
+    assert {(r["scale"], r["run_scale"]) for r in rows if r["regularizer"] == "L2-0.01"} == {("mean", "mean"),
+                                                                                           ("sum", "sum")}
+    runs = json.loads((tmp_path / "cartpole_runs.json").read_text())["data"]
+    screen_keys = [r["result"]["key"] for r in runs if r["index"] == 0 and r["config"]["gamma"] == 0.95
+                   and r["config"]["terminal"] == "bootstrap" and r["config"]["evaluation"] == "lstdq"
+                   and r["config"]["regularizer"] in ("none", "ridge") and r["config"]["max_iter"] == 2]
+    assert len(screen_keys) == len(set(screen_keys)) == 3  # None once, L2-0.01 at mean and at sum
+    # the counts of the table are those of the runs' episodes, by each criterion
+    by_key = {r["result"]["key"]: r["result"]["steps"] for r in runs if r["index"] == 0}
+    from cvxlspi.experiments.cartpole import table61_plan
+
+    cfg = next(c for c in table61_plan(budget, "sum") if c.regularizer == "ridge" and c.evaluation == "brm")
+    row = next(r for r in rows if r["scale"] == "sum" and r["method"] == "BRPI" and r["regularizer"] == "L2-0.01")
+    steps = by_key[cfg.key]
+    assert int(row["success200_any"]) == int(max(steps) >= 200)
+    assert int(row["success200_first"]) == int(steps[0] >= 200)
+    assert int(row["success200_median"]) == int(sorted(steps)[0] + sorted(steps)[1] >= 400)  # n_test = 2
+    assert set(s["table61"]["by_scale"]) == {"mean", "sum"}
+    assert [r["row"] for r in s["beyond"]["rows"]] == ["defaults", "ridge-cv", "defaults-best-residual"]
+
+
+# ------------------------------------------------------------------------ completion criteria, scales
+@pytest.mark.parametrize("steps, expected", [
+    ([150, 250, 199, 500], {"any": True, "first": False, "median": True}),   # median (199 + 250) / 2 = 224.5
+    ([200, 10, 20], {"any": True, "first": True, "median": False}),          # median 20
+    ([199, 199, 199, 199, 199], {"any": False, "first": False, "median": False}),
+    ([10, 300, 400], {"any": True, "first": False, "median": True}),         # median 300
+    ([500], {"any": True, "first": True, "median": True}),
+])
+def test_completion_criteria_by_hand(steps, expected):
+    from cvxlspi.experiments.cartpole import CRITERIA, completed
+
+    assert {c: completed(np.array(steps), c) for c in CRITERIA} == expected
+    assert completed(steps, "any", threshold=501) is False
+
+
+def test_completion_criteria_bad_input():
+    from cvxlspi.experiments.cartpole import completed
+
+    with pytest.raises(ValueError, match=r"criterion must be one of \['any', 'first', 'median'\], got 'mean'"):
+        completed([1, 2], "mean")
+    with pytest.raises(ValueError, match=r"steps must be a non-empty 1-D array .* got shape \(0,\)"):
+        completed([], "any")
+
+
+@pytest.fixture(scope="module")
+def small_cartpole():
+    """A Cart-Pole data set of the reproduction (30 episodes) and a 20-feature Laplace basis."""
+    from cvxlspi.experiments.cartpole import DATA_KEY, cartpole_dataset
+    from cvxlspi.experiments.sweep import TaskSeeds
+
+    seeds = TaskSeeds(0, "k", 0)
+    return seeds, cartpole_dataset(30, seeds.named(DATA_KEY))
+
+
+@pytest.mark.parametrize("evaluation, power", [("lstdq", 2), ("brm", 1)])
+def test_scale_sum_is_lambda_on_the_unnormalised_system(small_cartpole, evaluation, power):
+    """A ``scale="sum"`` configuration fits the ridge of the thesis' sums: λ_sum = N^power · λ_mean."""
+    from cvxlspi import LSPI
+    from cvxlspi.experiments.cartpole import cartpole_fit, make_basis
+
+    seeds, data = small_cartpole
+    N = len(data)
+    lam_sum = 1e-3 * N**power  # bites: 1e-3 per sample
+    cfg = CartPoleConfig(evaluation=evaluation, basis="laplace", size=20, regularizer="ridge", lam=lam_sum,
+                         scale="sum", n_episodes=30, max_iter=1, n_test=1, test_steps=5)
+    _, model = cartpole_fit(cfg, 0, seeds)
+    basis = make_basis(cfg, data.states, None)
+
+    def fit(scale, lam):
+        return LSPI(basis, gamma=cfg.gamma, evaluation=evaluation, regularizer="ridge", lam=lam, scale=scale,
+                    terminal="bootstrap", max_iter=1).fit(data).weights_
+
+    np.testing.assert_allclose(model.weights_, fit("mean", lam_sum / N**power), rtol=1e-7, atol=1e-10)
+    # the test can fail: the same number at the other scale is another penalty
+    assert np.linalg.norm(fit("mean", lam_sum) - model.weights_) > 1e-2 * np.linalg.norm(model.weights_)
+    # and by hand, the first evaluation step (π0 = action 0, every transition bootstraps) on the sums
+    bf = model.basis_
+    Phi = bf(data.states, data.actions)
+    Phi1 = bf(data.next_states, np.zeros(N, dtype=np.int64))
+    C = Phi - cfg.gamma * Phi1
+    A, b = (Phi.T @ C, Phi.T @ data.rewards) if evaluation == "lstdq" else (C, data.rewards)
+    w = np.linalg.solve(A.T @ A + lam_sum * np.eye(A.shape[1]), A.T @ b)
+    np.testing.assert_allclose(model.weights_, w, rtol=1e-6, atol=1e-9 * np.abs(w).max())
+
+
+def test_scale_free_rows_run_once_for_both_tables():
+    from cvxlspi.experiments.cartpole import CartPoleBudget, table61_plan
+
+    budget = CartPoleBudget()
+    mean, total = table61_plan(budget, "mean"), table61_plan(budget, "sum")
+    assert len(mean) == len(total) == 80
+    assert {c.scale for c in mean} == {"mean"}
+    assert {(c.regularizer, c.scale) for c in total} == {("none", "mean"), ("wsqrt-lasso", "mean"),
+                                                         ("ridge", "sum"), ("sqrt-lasso", "sum")}
+    assert len({c.key for c in mean + total}) == 80 + 60  # λ rows differ by scale in the key
+    assert table61_plan(CartPoleBudget(scales=("sum",)))[0].scale == "sum"
+    with pytest.raises(ValueError, match="scales must be one of"):
+        CartPoleBudget(scales=("mean", "half"))
+    with pytest.raises(ValueError, match="scales must not repeat"):
+        CartPoleBudget(scales=("sum", "sum"))
+
+
+def test_beyond_defaults_row_is_lspi_with_nothing_else_given(small_cartpole):
+    from cvxlspi import LSPI
+    from cvxlspi.experiments.cartpole import CartPoleBudget, beyond_plan, cartpole_fit, make_basis
+
+    seeds, data = small_cartpole
+    budget = CartPoleBudget(n_episodes=30, beyond_bases=(("laplace", 20),), beyond_max_iter=None)
+    (name, cfg), *_ = beyond_plan(budget)
+    assert name == "defaults"
+    _, model = cartpole_fit(dataclasses.replace(cfg, n_test=1, test_steps=5), 0, seeds)
+    ref = LSPI(make_basis(cfg, data.states, None), gamma=budget.gamma).fit(data)  # the estimator's own defaults
+    np.testing.assert_array_equal(model.weights_, ref.weights_)
+    assert model.n_iter_ == ref.n_iter_
+    assert [n for n, _ in beyond_plan(budget)] == ["defaults", "defaults-best-residual"]  # ridge-cv: 202 only
+    cfgs = dict(beyond_plan(CartPoleBudget()))
+    assert (cfgs["ridge-cv"].lam, cfgs["defaults-best-residual"].select) == ("cv", "best-residual")
+    assert cfgs["ridge-cv"].size == 202 and cfgs["defaults"].terminal == "zero"
+
+
+def test_samples_are_counted_once_per_data_set():
+    from cvxlspi.experiments.cartpole import _samples
+
+    results = {("a", 0): {"n_samples": 100}, ("b", 0): {"n_samples": 100}, ("c", 0): {"n_samples": 100},
+               ("a", 1): {"n_samples": 300}, ("a", 2): None}
+    assert _samples(results) == {"n_datasets": 2, "mean": 200.0, "min": 100, "max": 300}  # not 150 (per run)
+
+
+def test_scale_verdict_counts_cells_and_fig66_deviation():
+    from cvxlspi.experiments.report import THESIS
+    from cvxlspi.experiments.reproduce import _scale_verdict
+
+    crit = ("any", "first", "median")
+    names = list(THESIS["fig66"])  # completed 8, 8, 6, 7 in the thesis
+    fig = {"mean": [{"setting": names[0], **{f"completed200_{c}": 2 for c in crit}}],  # |Δ| 6 + 8 + 6 + 7 = 27
+           "sum": [{"setting": n, **{f"completed200_{c}": THESIS["fig66"][n]["completed"] for c in crit}}
+                   for n in names[:3]]}  # |Δ| 0 + 0 + 0 + 7 = 7
+    table = {"mean": {"agree": {"any": 40, "first": 30, "median": 30}, "compared": 75},
+             "sum": {"agree": {"any": 35, "first": 30, "median": 45}, "compared": 75}}
+    text = _scale_verdict({"table61": {"by_scale": table}, "fig66": {"by_scale": fig}})
+    assert "| any | 40/75 | 27 (1/4 re-run) | 35/75 | 7 (3/4 re-run) | Table 6.1: mean; Fig 6.6: sum |" in text
+    assert "| first | 30/75 | 27 (1/4 re-run) | 30/75 | 7 (3/4 re-run) | Table 6.1: tie; Fig 6.6: sum |" in text
+    assert 'Verdict: scale "sum" agrees better (4 of 6 comparisons against 1)' in text

@@ -209,7 +209,8 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
     seed = int(seed)
     final = Path(out)
     with _staged_dir(final) as staging:
-        info = _reproduce_into(staging, which, quick, n_jobs, backend, scheduler, seed, progress, _scales(scale))
+        scales = ("mean",) if which == "lqr" else _scales(scale)
+        info = _reproduce_into(staging, which, quick, n_jobs, backend, scheduler, seed, progress, scales)
     info["out"] = str(final)
     return info
 
