@@ -264,13 +264,21 @@ class State:
 
 # -- the support finish ------------------------------------------------------------------
 def _factor(G_SS):
-    """Upper Cholesky factor (Fortran order, for LAPACK) of ``G_SS`` or None when singular."""
+    """Upper Cholesky factor (Fortran order, for LAPACK) of ``G_SS`` or None when singular.
+
+    Singular means a column (numerically) in the span of the ones before it:
+    ``Rₖₖ ≤ 1e-7·√Gₖₖ`` (``Rₖₖ/‖aₖ‖`` is the sine of the angle between ``aₖ`` and the
+    span of the previous columns). The test is invariant to column scaling, as the
+    accuracy of the factorization is (van der Sluis): SPICE-weighted problems have column
+    norms over many orders (RBF features far from the data), and a test on ``Rₖₖ/maxⱼRⱼⱼ``
+    would reject well-conditioned supports for their scaling alone.
+    """
     try:
         R = sla.cholesky(np.asfortranarray(G_SS), lower=False, check_finite=False)
     except (np.linalg.LinAlgError, ValueError):
         return None
     d = np.abs(np.diag(R))
-    if d.size and not d.min() > 1e-7 * d.max():
+    if d.size and not np.all(d > 1e-7 * np.sqrt(np.abs(np.diag(G_SS)))):
         return None
     return np.asfortranarray(R)
 

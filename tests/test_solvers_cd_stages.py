@@ -87,6 +87,37 @@ def test_active_set_alone_is_exact_sparse_and_within_budget(kind):
     assert np.all(np.abs(pr.A[:, off].T @ r) <= rho * pr.weights[off] * (1 + 1e-7))
 
 
+def _badly_scaled(seed, n=300, p=60):
+    """Columns well conditioned once normalized, with norms over 10 orders (RBF features
+    far from the data look like this under SPICE weights)."""
+    rng = np.random.default_rng(seed)
+    return rng.standard_normal((n, p)) * 10.0 ** rng.uniform(-10, 0, p), rng.standard_normal(n)
+
+
+def test_support_factor_is_invariant_to_column_scaling():
+    A, _ = _badly_scaled(0)
+    G = A.T @ A
+    R = stages._factor(G)  # a test on R_kk / max R_jj rejects this Gram for its scaling alone
+    assert R is not None
+    d = 1.0 / np.sqrt(np.diag(G))
+    np.testing.assert_allclose(d[:, None] * (R.T @ R) * d, d[:, None] * G * d, atol=1e-12)
+    # a column (numerically) in the span of the others is still singular
+    B = np.column_stack([A, A[:, :3] @ np.array([1.0, -2.0, 0.5])])
+    assert stages._factor(B.T @ B) is None
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_warm_active_set_certifies_badly_scaled_columns(seed):
+    A, b = _badly_scaled(seed)
+    w0 = solvers.solve(solvers.WeightedSqrtLasso(A, b), "cd").w
+    pr = solvers.WeightedSqrtLasso(A, b + 0.05 * np.random.default_rng(seed + 10).standard_normal(b.size))
+    sol = solvers.solve(pr, "cd", warm_start=w0, max_iter=200)
+    # the warm start's support is factored, not rejected: the active set finishes in a few steps
+    assert sol.status == "optimal" and sol.info["stage"] == "active-set"
+    assert sol.info["steps"]["active-set"] <= 10
+    assert sol.objective == pytest.approx(reference_solution(pr).objective, rel=1e-8)
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_kernel_cd_alone_decreases_and_is_exact(kind):
     pr = _problem(kind, n=80, p=30, seed=5)
