@@ -38,11 +38,13 @@ from ._cd_stages import gram_gap_loop as _gram_gap_py
 
 __all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "compile_entry_points"]
 
-# no numba cache: the C entry points below are compiled once and their machine code is kept
-# by solvers._cd_kernels; ``error_model="numpy"``: no division can be by zero here (every
+# No numba cache: the C entry points below are compiled once and their machine code is kept
+# by solvers._cd_kernels. ``error_model="numpy"``: no division can be by zero here (every
 # divisor is tested first), so the ZeroDivisionError branches would only be dead code that
-# references numba's exception helpers
-_JIT = dict(cache=False, fastmath=False, nogil=True, error_model="numpy")
+# references numba's exception helpers. The jitted functions are called only from the entry
+# points, never from Python: no CPython or C wrappers for them (a quarter of the compile time).
+_OPTS = dict(cache=False, fastmath=False, error_model="numpy")
+_JIT = dict(_OPTS, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
 @njit(**_JIT)
@@ -283,4 +285,4 @@ def compile_entry_points() -> dict:
     """Compile the C entry points (a few seconds); ``{name: numba CFunc}``."""
     sigs = dict(cd_epoch=(_cd_epoch_c, CD_EPOCH_SIG), gram_gap=(_gram_gap_c, GRAM_GAP_SIG),
                 cmin_sqrt_array=(_cmin_sqrt_array_c, CMIN_SQRT_ARRAY_SIG))
-    return {name: cfunc(sig, **_JIT)(fn) for name, (fn, sig) in sigs.items()}
+    return {name: cfunc(sig, **_OPTS)(fn) for name, (fn, sig) in sigs.items()}

@@ -341,7 +341,8 @@ def cold_start(repeat: int = 3) -> dict:
     with llvmlite, numba is not imported), for a problem the active set finishes (``"auto"``)
     and for one that needs the compiled kernel (``strategy="plain"``). Each run is split into
     importing numpy + scipy.linalg, importing solvers, obtaining the kernels (importing numba,
-    compiling, emitting and storing the object code — or loading it) and the solve itself.
+    compiling, emitting and storing the object code; importing llvmlite and linking the
+    object) and the solve itself; the parts add up to the total.
     For comparison, the same interpreter importing numpy and scipy.linalg only (the floor),
     and numba's own route to cached code: ``import numba`` and the first call of a cached
     one-line function (numba's typing and target contexts are set up then).
@@ -374,11 +375,14 @@ def cold_start(repeat: int = 3) -> dict:
                 r = sorted(runs, key=lambda r: r["total_s"])[len(runs) // 2]
                 k = r["kernel"] or {}
                 load = k.get("load_s", 0.0)
-                parts[f"{strategy}_{when}"] = dict(
-                    numpy_scipy_import_s=r["numpy_scipy_import_s"], solvers_import_s=r["solvers_import_s"],
-                    numba_import_s=k.get("numba_import_s", 0.0), compile_s=k.get("compile_s", 0.0), emit_s=k.get("emit_s", 0.0),
-                    kernel_load_s=load, solve_s=r["first_solve_s"] - load, kernel_source=k.get("source"),
-                    numba_imported=r["numba_imported"], above_numpy_scipy_s=r["total_s"] - r["numpy_scipy_import_s"])
+                q = dict(numpy_scipy_import_s=r["numpy_scipy_import_s"], solvers_import_s=r["solvers_import_s"],
+                         numba_import_s=k.get("numba_import_s", 0.0), compile_s=k.get("compile_s", 0.0),
+                         emit_s=k.get("emit_s", 0.0))
+                # the rest of obtaining the kernels: import llvmlite, hash the sources, link the object
+                q["llvmlite_load_s"] = load - q["numba_import_s"] - q["compile_s"] - q["emit_s"] if k else 0.0
+                q.update(kernel_load_s=load, solve_s=r["first_solve_s"] - load, kernel_source=k.get("source"),
+                         numba_imported=r["numba_imported"], above_numpy_scipy_s=r["total_s"] - r["numpy_scipy_import_s"])
+                parts[f"{strategy}_{when}"] = q
                 out[f"{strategy}_{when}_s"] = r["total_s"]
     with tempfile.TemporaryDirectory() as d:
         with open(os.path.join(d, "numba_probe.py"), "w") as fh:
@@ -393,7 +397,7 @@ def cold_start(repeat: int = 3) -> dict:
 
     print(f"\ncold start: seconds to the first cd solve in a new process (import numpy + scipy.linalg alone: {b:.2f} s)")
     cols = dict(numpy_scipy_import_s="numpy+scipy", solvers_import_s="solvers", numba_import_s="numba",
-                compile_s="compile", emit_s="emit+store", kernel_load_s="kernels", solve_s="solve")
+                compile_s="compile", emit_s="emit+store", llvmlite_load_s="llvm+load", solve_s="solve")
     print(f"  {'':17s} {'total':>6s} {'×base':>6s} {'above np+sp':>11s} " + " ".join(f"{c:>11s}" for c in cols.values()))
     for key, q in parts.items():
         strategy, when = key.split("_")
