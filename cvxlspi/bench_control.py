@@ -8,8 +8,9 @@ The protocol, read top to bottom:
 2. **Features.** ``ActionBlocks(Laplace(M=10), n_actions=2)`` (202 features), γ = 0.95,
    ``max_iter = 20``.
 3. **Settings.** Each is a set of :class:`~cvxlspi.LSPI` keyword arguments
-   (:data:`SETTINGS`): the defaults, ridge with ``lam="cv"``, each with the three
-   ``select`` rules, unregularized LSTD-Q, the hyper-parameter-free SPICE-weighted
+   (:data:`SETTINGS`): the defaults (ridge, ``lam="auto"``) and ridge with ``lam="cv"``,
+   each with the three ``select`` rules, the former default (fixed λ = 1e-6), LASSO with
+   ``lam="auto"``, unregularized LSTD-Q, the hyper-parameter-free SPICE-weighted
    square-root LASSO, and the thesis' settings.
 4. **Test.** Each learned policy runs ``n_test = 10`` greedy episodes on
    ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=500)``, reset with
@@ -41,10 +42,13 @@ ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
 #: name -> (LSPI keyword arguments beyond basis and gamma, description)
 SETTINGS: dict[str, tuple[dict, str]] = {
-    "defaults": ({}, "LSPI(basis, gamma): LSTD-Q, ridge λ = 1e-6 per sample, closed form"),
+    "defaults": ({}, "LSPI(basis, gamma): LSTD-Q, ridge, lam='auto' (one run per λ in {0, 1e-9, …, 1e-3} per sample; "
+                     "the policy with the best return in a linear model of the batch), closed form"),
     "defaults-average": ({"select": "average"}, "defaults, select='average' (mean weights of the cycle)"),
     "defaults-best-residual": ({"select": "best-residual"},
                                "defaults, select='best-residual' (lowest Bellman optimality residual)"),
+    "ridge-1e-6": ({"lam": None}, "ridge, fixed λ = 1e-6 per sample (lam=None; the default before lam='auto')"),
+    "lasso-auto": ({"regularizer": "lasso"}, "LASSO on LSTD-Q, lam='auto' (7 λ from λ_max down to 1e-3·λ_max), cd"),
     "ridge-cv": ({"lam": "cv"}, "ridge, lam='cv': 5-fold CV by episode at every step (projected Bellman error)"),
     "ridge-cv-average": ({"lam": "cv", "select": "average"}, "ridge, lam='cv', select='average'"),
     "ridge-cv-best-residual": ({"lam": "cv", "select": "best-residual"}, "ridge, lam='cv', select='best-residual'"),

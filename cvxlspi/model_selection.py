@@ -1,11 +1,24 @@
-r"""Choosing λ from the data: K-fold cross-validation by episode for one evaluation step.
+r"""Choosing λ from the data: by the learned policy's return in a model of the batch, or by
+K-fold cross-validation by episode of one evaluation step.
 
-At each policy-evaluation step of :class:`~cvxlspi.LSPI` with ``lam="cv"`` (or an explicit
-array of λ), the batch is split into ``n_folds`` folds **by episode** (transitions of one
-episode are never on both sides of a split, so the held-out error is not flattered by
-the strong correlation of consecutive transitions). For every fold the evaluation problem
-is solved on the other folds along a λ path and scored on the held-out fold; the λ with
-the lowest mean held-out error is then used on the whole batch.
+``lam="auto"`` (the default of :class:`~cvxlspi.LSPI`)
+    Policy iteration runs once per λ of a fixed grid (:func:`auto_lams`), and the run kept
+    is the one whose returned policy earns the most in a linear model of the batch
+    (:class:`BatchModel`: next state and reward regressed on the LSPI features plus an
+    affine term, residual bootstrap noise, termination by the nearest next state), chosen by
+    :func:`choose_lambda` (of the runs within one paired standard error of the best, the λ
+    nearest the measured default 1e-6 per sample for ridge, the largest for L1). This
+    scores what matters — the greedy policy of the whole iteration over many steps — and
+    needs no interaction with the environment.
+
+``lam="cv"``
+    At each policy-evaluation step of :class:`~cvxlspi.LSPI` with ``lam="cv"`` (or an
+    explicit array of λ), the batch is split into ``n_folds`` folds **by episode**
+    (transitions of one episode are never on both sides of a split, so the held-out error
+    is not flattered by the strong correlation of consecutive transitions). For every fold
+    the evaluation problem is solved on the other folds along a λ path and scored on the
+    held-out fold; the λ with the lowest mean held-out error is then used on the whole
+    batch.
 
 Criteria (``criterion``)
     With :math:`\delta_i(w) = r_i - c_i^\top w` the sampled TD errors of held-out
@@ -52,7 +65,19 @@ Measured
     ``terminal="zero"``): none 3, 1e-8 6, 1e-7 8, 1e-6 8, 1e-5 7, 1e-4 2, 1e-3 1 of 10
     (1e-6 with LSPI's stop at a detected cycle: 9/10, 8/10 on fresh seeds). So the held-out
     error of one evaluation step does not track the quality of the greedy policy, and
-    :class:`~cvxlspi.LSPI` defaults to the fixed :data:`DEFAULT_RIDGE_LAM` rather than to CV.
+    :class:`~cvxlspi.LSPI` does not default to CV.
+
+    ``lam="auto"`` on the same protocol: 9/10 (88 % of test episodes), and 10/10 (95 %) on
+    10 fresh datasets (seeds 91001–91010) where the fixed λ = 1e-6 balances 8/10; the
+    chosen λ ranges over 1e-9…1e-3 from dataset to dataset. Taking the highest model
+    return instead of the tie rule of :func:`choose_lambda` gives the same figures there;
+    LASSO with ``lam="auto"`` 6/10. 1-D LQR as above: 20/20 (max 3.4e-3). The model return
+    of a linear LQR policy matches its exact value (Lyapunov equation) to < 1 % (tested).
+    Standard tasks of ``cvxlspi bench tasks`` (Fourier features, one-step samples), success
+    rate of ridge ``lam="auto"`` / fixed 1e-6 / unregularized: CartPole-v1 100/100/100 %,
+    MountainCar-v0 100/0/100 %, Acrobot-v1 85/85/100 %. Two choices were measured there:
+    λ = 0 on the grid (MountainCar needs it), and ties going to the default λ rather than
+    to the largest (Acrobot's model cannot separate the runs; the largest λ gave 0 %).
 """
 
 from __future__ import annotations
@@ -66,8 +91,14 @@ import numpy as np
 import solvers
 
 __all__ = [
+    "AUTO_RIDGE_LAMS",
+    "BatchModel",
     "CRITERIA",
     "CVResult",
+    "LambdaSearch",
+    "auto_lams",
+    "choose_lambda",
+    "paired_std_errors",
     "cross_validate",
     "episode_ids",
     "fold_ids",
@@ -282,7 +313,7 @@ def check_lams(lam) -> np.ndarray | None:
     """``"cv"`` → None (default path); an array of >= 2 λ >= 0 → sorted decreasing; else named errors."""
     if isinstance(lam, str):
         if lam != "cv":
-            raise ValueError(f"lam must be a number >= 0, 'cv' or an array of λ to cross-validate, got {lam!r}")
+            raise ValueError(f"lam must be a number >= 0, 'cv', 'auto' or an array of λ to cross-validate, got {lam!r}")
         return None
     try:
         arr = np.asarray(lam, dtype=np.float64)
@@ -438,7 +469,9 @@ def wants_cv(regularizer: str, lam) -> bool:
     """True when λ is to be cross-validated: ``lam="cv"``, an explicit path, or None for lasso/sqrt-lasso."""
     if lam is None:
         return regularizer in ("lasso", "sqrt-lasso")
-    return isinstance(lam, str) or (not isinstance(lam, (numbers.Real, np.floating, np.integer))
+    if isinstance(lam, str):
+        return lam != "auto"
+    return (not isinstance(lam, (numbers.Real, np.floating, np.integer))
                                     and np.ndim(lam) == 1)
 
 
@@ -457,6 +490,15 @@ def check_cv(regularizer: str, lam, evaluation: str, n_folds, chunk_size=None) -
         raise ValueError(f"lam={shown} needs the in-memory features, got chunk_size={chunk_size}; give lam a number")
     check_n_folds(n_folds)
     return lams
+
+
+def wants_auto(regularizer: str, lam) -> bool:
+    """True when ``lam="auto"`` asks for a search: the regularizer has a λ (ridge, lasso, sqrt-lasso).
+
+    For ``"none"`` and ``"wsqrt-lasso"`` there is no λ to choose and ``"auto"`` means nothing
+    to do, so ``LSPI(basis, regularizer="none")`` works with the default ``lam="auto"``.
+    """
+    return isinstance(lam, str) and lam == "auto" and regularizer in _CV_KINDS
 
 
 class LambdaCV:
@@ -556,3 +598,256 @@ def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, 
         best = int(np.flatnonzero(res == np.nanmin(res))[-1])
         return np.asarray(weights[best]), best + 1, f"lowest Bellman optimality residual (iteration {best + 1})"
     raise ValueError(f"select must be one of {list(SELECT)}, got {rule!r}")
+
+
+# ----------------------------------------------------------------------------- λ by the policy's return
+#: per-sample ridge λ tried by ``lam="auto"`` (one decade apart; the measured useful range on
+#: Cart-Pole is 1e-7…1e-5, on the LQR anything <= 1e-4)
+AUTO_RIDGE_LAMS = (0.0, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
+#: number of λ and λ_min / λ_max of the ``lam="auto"`` grid of the L1 kinds
+AUTO_L1_LAMS, AUTO_L1_RATIO = 7, 1e-3
+
+
+def auto_lams(regularizer: str, evaluation: str, scale: str, n: int, A=None, b=None) -> np.ndarray:
+    """The λ grid of ``lam="auto"``, decreasing, in the scale of the evaluation data.
+
+    Parameters
+    ----------
+    regularizer : {"ridge", "lasso", "sqrt-lasso"}
+        The regularizer.
+    evaluation : {"lstdq", "brm", "brm-double"}
+        The evaluation rule (for the scale conversion of ridge).
+    scale : {"mean", "sum"}
+        The scale of the evaluation data.
+    n : int
+        N, the number of transitions.
+    A, b : ndarray, optional
+        The first evaluation system; needed for lasso and sqrt-lasso.
+
+    Returns
+    -------
+    ndarray
+        Ridge: :data:`AUTO_RIDGE_LAMS` (per sample; 0 is unregularized LSTD-Q) converted by :func:`lam_factor`. Lasso /
+        sqrt-lasso: ``AUTO_L1_LAMS`` values log-spaced from λ_max of ``(A, b)`` (the
+        smallest λ with w = 0) down to ``AUTO_L1_RATIO`` · λ_max.
+    """
+    if regularizer == "ridge":
+        ev = "brm" if evaluation == "brm-double" else evaluation
+        return np.array(AUTO_RIDGE_LAMS[::-1]) * lam_factor(ev, regularizer, scale, n)
+    return lambda_path(A, b, regularizer, n_lams=AUTO_L1_LAMS, ratio=AUTO_L1_RATIO)
+
+
+class BatchModel:
+    r"""A linear model of the batch's dynamics and reward, to score policies without the environment.
+
+    Fitted once from the batch: the state change and the reward are regressed (minimum-norm
+    least squares) on :math:`\psi(s, a) = [\phi(s, a), 1, s, a]`, the LSPI features plus
+    an affine term,
+
+    .. math::
+
+        s' - s \approx \psi(s, a)^\top B_s, \qquad r \approx \psi(s, a)^\top B_r,
+
+    and the residual rows :math:`e_i = (s'_i - s_i - \psi_i^\top B_s,\ r_i - \psi_i^\top B_r)`
+    are kept as the model's noise. :meth:`score` rolls a policy out in the model from the
+    batch's episode start states (at most ``max_starts``; random batch states when the batch
+    has no episode boundaries), drawing residual rows with replacement (a residual
+    bootstrap), and returns the mean discounted return over ``horizon`` steps (default: the
+    first :math:`H` with :math:`\gamma^H \le 10^{-3}`). Every policy is scored with the same
+    random numbers (common random numbers), so differences between policies are not noise
+    of the draws.
+
+    Termination is learned from the batch by its nearest neighbour: with
+    ``terminal="zero"``, a simulated next state ends the episode when the batch's next state
+    nearest to it (in coordinates standardized by the next states' mean and deviation) is
+    terminal (its reward counted, no value after, as LSTD-Q assumes). A state leaving the
+    range of the batch's states by more than that range's width in any coordinate counts as
+    a diverging rollout: the rest of its return is the batch's worst reward at every step,
+    or nothing when that reward is positive (as after a termination).
+
+    It is the selection criterion of ``LSPI(lam="auto")``: unlike the held-out error of one
+    evaluation step (:func:`cross_validate`), it scores what the learned *policy* does over
+    many steps, which is what the λ should be chosen for.
+
+    Parameters
+    ----------
+    data : cvxlspi.evaluation.EvaluationData
+        The batch, its fitted basis φ, γ (the discount of the score) and the terminal rule
+        (only ``terminal="zero"`` uses the learned termination box).
+    seed : int or None
+        Seed of the starts and residual draws (0 when None: the score is deterministic).
+    max_starts : int
+        Largest number of start states.
+    horizon : int or None
+        Steps per rollout (None: from γ as above, at most 1000).
+    """
+
+    def __init__(self, data, *, seed=None, max_starts=200, horizon=None):
+        import scipy.linalg
+
+        b = data.batch
+        self.basis, self.gamma = data.basis, float(data.gamma)
+        S, S2, R = b.states, b.next_states, np.asarray(b.rewards, dtype=np.float64)
+        Y = np.column_stack([S2 - S, R])
+        if data.Phi is not None:  # in memory: minimum-norm least squares on ψ itself
+            Psi = self._design(S, b.actions, data.Phi)
+            self.B, *_ = scipy.linalg.lstsq(Psi, Y, cond=1e-12, lapack_driver="gelsd")
+            self.noise = Y - Psi @ self.B
+        else:  # chunked: the normal equations, summed over row chunks (no N x p matrix)
+            q = data.basis.n_features + 1 + S.shape[1] + (1 if b.actions.ndim == 1 else b.actions.shape[1])
+            G, H = np.zeros((q, q)), np.zeros((q, Y.shape[1]))
+            for c in data.chunks():
+                P = self._design(S[c], b.actions[c])
+                G += P.T @ P
+                H += P.T @ Y[c]
+            self.B = np.linalg.pinv(G, rcond=1e-12, hermitian=True) @ H
+            self.noise = np.empty_like(Y)
+            for c in data.chunks():
+                self.noise[c] = Y[c] - self._design(S[c], b.actions[c]) @ self.B
+        term = np.asarray(b.terminated, dtype=bool)
+        inside = np.vstack([S, S2])
+        self.lo, self.hi = inside.min(axis=0), inside.max(axis=0)
+        # termination: the label of the nearest next state of the batch (standardized coordinates)
+        self._tree = None
+        if data.terminal == "zero" and term.any():
+            from scipy.spatial import cKDTree
+
+            self._mu, self._sd = S2.mean(axis=0), np.where(S2.std(axis=0) > 0, S2.std(axis=0), 1.0)
+            self._tree, self._term = cKDTree((S2 - self._mu) / self._sd), term
+        # the value of a diverging rollout for ever after: the worst reward, or nothing (as after a termination)
+        self.tail = min(float(R.min()), 0.0) / (1.0 - self.gamma) if self.gamma < 1 else 0.0
+        rng = np.random.default_rng(0 if seed is None else seed)
+        ids = episode_ids(b.terminated, b.truncated)
+        if ids is None:
+            starts = S[rng.choice(S.shape[0], size=min(max_starts, S.shape[0]), replace=False)]
+        else:
+            first = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+            if first.size > max_starts:
+                first = np.sort(rng.choice(first, size=max_starts, replace=False))
+            starts = S[first]
+        self.starts = starts
+        if horizon is None:
+            horizon = 1 if self.gamma == 0 else int(min(1000, np.ceil(np.log(1e-3) / np.log(self.gamma))))
+        self.horizon = int(horizon)
+        self._draws = rng.integers(0, self.noise.shape[0], size=(self.horizon, starts.shape[0]))
+
+    def _design(self, S, A, Phi=None):
+        A2 = np.asarray(A, dtype=np.float64).reshape(S.shape[0], -1)
+        return np.hstack([self.basis(S, A) if Phi is None else Phi, np.ones((S.shape[0], 1)), S, A2])
+
+    def score(self, policy) -> float:
+        """Mean discounted return of ``policy`` (states ``(m, d)`` -> actions) in the model."""
+        return float(np.mean(self.returns(policy)))
+
+    def returns(self, policy) -> np.ndarray:
+        """Discounted return of ``policy`` from every start state, shape ``(len(starts),)``."""
+        with warnings.catch_warnings():
+            # a rollout may pass beyond the basis' bounds (e.g. Laplace) before it counts as diverging
+            warnings.simplefilter("ignore", UserWarning)
+            return self._rollout(policy)
+
+    def _rollout(self, policy) -> np.ndarray:
+        s = self.starts.copy()
+        m, d = s.shape
+        ret = np.zeros(m)
+        alive = np.ones(m, dtype=bool)
+        width = self.hi - self.lo
+        for t in range(self.horizon):
+            idx = np.flatnonzero(alive)
+            if idx.size == 0:
+                break
+            a = np.asarray(policy(s[idx]))
+            y = self._design(s[idx], a) @ self.B + self.noise[self._draws[t, idx]]
+            ret[idx] += self.gamma**t * y[:, d]
+            s[idx] = s[idx] + y[:, :d]
+            x = s[idx]
+            ended = np.zeros(idx.size, dtype=bool) if self._tree is None else \
+                self._term[self._tree.query((x - self._mu) / self._sd)[1]]
+            diverged = ~ended & np.any((x < self.lo - width) | (x > self.hi + width), axis=1)
+            ret[idx[diverged]] += self.gamma ** (t + 1) * self.tail
+            alive[idx[ended | diverged]] = False
+        return ret
+
+
+def choose_lambda(returns: list, reference: int = 0) -> int:
+    """Index of the chosen λ from each run's per-start model returns (None: a failed run).
+
+    ``returns[j]`` belongs to the j-th λ of the grid. The candidates are the runs whose mean
+    return is within one standard error of the best one — the error of the *paired*
+    difference over the start states (every policy is rolled out from the same starts with
+    the same draws) — and of those the one nearest to position ``reference`` on the grid is
+    chosen (ties: the earlier position). Returns that differ by less than the model's own
+    noise do not decide: the run nearest the reference is kept, e.g. the measured default
+    λ = 1e-6 of ridge, or λ_max's side (the sparsest) of an L1 grid.
+
+    Parameters
+    ----------
+    returns : list of (ndarray or None)
+        Per-start returns of each run.
+    reference : int
+        The preferred grid position among statistically tied runs.
+
+    Returns
+    -------
+    int
+    """
+    means = np.array([-np.inf if r is None else float(np.mean(r)) for r in returns])
+    se = paired_std_errors(returns)
+    tied = [j for j in range(len(returns)) if returns[j] is not None and means.max() - means[j] <= se[j]]
+    return min(tied, key=lambda j: (abs(j - reference), j))
+
+
+def paired_std_errors(returns: list) -> np.ndarray:
+    """Standard error of the mean paired difference between the best run's returns and each run's.
+
+    Parameters
+    ----------
+    returns : list of (ndarray or None)
+        Per-start returns of each run (None: a failed run, error inf).
+
+    Returns
+    -------
+    ndarray (len(returns),)
+        0 for the best run itself.
+    """
+    means = np.array([-np.inf if r is None else float(np.mean(r)) for r in returns])
+    best = returns[int(np.flatnonzero(means == means.max())[0])]
+    out = np.full(len(returns), np.inf)
+    for j, r in enumerate(returns):
+        if r is not None:
+            d = np.asarray(best) - np.asarray(r)
+            out[j] = float(np.std(d, ddof=1) / np.sqrt(d.size)) if d.size > 1 else 0.0
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class LambdaSearch:
+    """The outcome of ``LSPI(lam="auto")``: one policy-iteration run per λ, scored by :class:`BatchModel`.
+
+    Attributes
+    ----------
+    lam : float
+        The chosen λ (highest score; ties: the larger λ).
+    lams : ndarray (L,)
+        The grid, decreasing, in the scale of the evaluation data.
+    scores : ndarray (L,)
+        Model return of each run's returned policy (−inf when the run failed, e.g. an
+        undefined greedy step).
+    std_errors : ndarray (L,)
+        Standard error of the paired difference of each run's returns to the best run's
+        (:func:`paired_std_errors`); runs with ``max(scores) − scores ≤ std_errors`` are
+        tied and the one nearest the reference is kept (:func:`choose_lambda`).
+    n_iter : ndarray of int (L,)
+        Iterations of each run.
+    """
+
+    lam: float
+    lams: np.ndarray
+    scores: np.ndarray
+    std_errors: np.ndarray
+    n_iter: np.ndarray
+
+    @property
+    def index(self) -> int:
+        """Position of :attr:`lam` on the grid."""
+        return int(np.flatnonzero(self.lams == self.lam)[0])

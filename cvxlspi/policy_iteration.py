@@ -229,6 +229,40 @@ def _int_from_json(x, name, minimum):
     return int(x)
 
 
+def _search_to_json(search):
+    if search is None:
+        return None
+    return {"lam": _json_float(search.lam), "lams": _json_floats(search.lams), "scores": _json_floats(search.scores),
+            "std_errors": _json_floats(search.std_errors), "n_iter": [int(k) for k in search.n_iter]}
+
+
+def _search_from_json(d):
+    """A saved :class:`~cvxlspi.model_selection.LambdaSearch`, validated (None stays None)."""
+    if d is None:
+        return None
+    name = "saved model: fitted.lam_search_"
+    if not isinstance(d, dict) or set(d) != {"lam", "lams", "scores", "std_errors", "n_iter"}:
+        raise ValueError(f"{name} must be a dict with keys lam, lams, scores, std_errors, n_iter, got {d!r:.80}")
+    lams = _floats_from_json(d["lams"], f"{name}.lams")
+    scores = _floats_from_json(d["scores"], f"{name}.scores")
+    std_errors = _floats_from_json(d["std_errors"], f"{name}.std_errors")
+    n_iter = d["n_iter"]
+    if not (isinstance(n_iter, list) and all(isinstance(k, int) and not isinstance(k, bool) and k >= 0
+                                             for k in n_iter)):
+        raise ValueError(f"{name}.n_iter must be a list of ints >= 0, got {n_iter!r:.80}")
+    if not (lams.ndim == 1 and lams.shape == scores.shape == std_errors.shape == (len(n_iter),)):
+        raise ValueError(f"{name}: lams, scores, std_errors and n_iter must be 1-D lists of one length, got "
+                         f"shapes {lams.shape}, {scores.shape}, {std_errors.shape}, {len(n_iter)}")
+    try:
+        lam = _float_from_json(d["lam"])
+    except ValueError as exc:
+        raise ValueError(f"{name}.lam: {exc}") from None
+    if lam not in lams:
+        raise ValueError(f"{name}.lam={lam!r} is not on the saved grid {lams.tolist()}")
+    return _ms.LambdaSearch(lam=lam, lams=lams, scores=scores, std_errors=std_errors,
+                            n_iter=np.asarray(n_iter, dtype=np.int64))
+
+
 def _floats_from_json(x, name):
     def conv(v):
         if isinstance(v, list):
@@ -398,6 +432,21 @@ class StopRule:
         return Change(changed, action_change, cycle, reason)
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Run:
+    """One policy iteration inside :meth:`LSPI.fit` (the search of ``lam="auto"`` makes several)."""
+
+    history: list
+    solutions: list
+    reason: str
+    cycle_detected: bool
+    cv_results: list | None
+    cv_split: str | None
+    weights: np.ndarray
+    selected_iteration: int | None
+    converged: bool
+
+
 # ------------------------------------------------------------------------------ estimator
 class LSPI:
     r"""Regularized least-squares policy iteration (LSPI, BRPI and double-sampled BRM).
@@ -415,14 +464,22 @@ class LSPI:
         LSTD-Q fixed point (LSPI), Bellman residual (BRPI), or the unbiased double-sampled
         Bellman residual (needs ``transitions.next_states2``).
     regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "ridge"
-    lam : float, "cv", array_like or None, default None
-        λ of ridge/lasso/sqrt-lasso; must be None for "none" and "wsqrt-lasso". ``"cv"``:
-        chosen at every evaluation step by ``cv``-fold cross-validation by episode over a
-        20-point path (:mod:`cvxlspi.model_selection`); an array: cross-validated over those
-        values. None: 1e-6 per sample for ridge (``DEFAULT_RIDGE_LAM``, measured, see the
-        Notes), cross-validated for lasso/sqrt-lasso. The λ of every step is in
-        :attr:`IterationRecord.lam`. Its scale follows ``scale`` (default: per-sample means,
-        see :mod:`cvxlspi.evaluation`).
+    lam : float, "auto", "cv", array_like or None, default "auto"
+        λ of ridge/lasso/sqrt-lasso. ``"auto"`` (default): policy iteration runs once per λ
+        of a fixed grid (ridge: 0 and 1e-9…1e-3 per sample, a decade apart; lasso/sqrt-lasso:
+        7 values from λ_max down to 1e-3·λ_max) and the run whose returned policy has the
+        highest discounted return in a linear model of the batch
+        (:class:`cvxlspi.model_selection.BatchModel`, no interaction with the environment)
+        is kept — of the runs within one standard error of the best, the one nearest the
+        default λ = 1e-6 (ridge) or the sparsest (L1); :attr:`lam_search_` holds every
+        score. For "none" and "wsqrt-lasso", which have no λ, ``"auto"`` does nothing.
+        ``"cv"``: chosen at every evaluation
+        step by ``cv``-fold cross-validation by episode over a 20-point path
+        (:mod:`cvxlspi.model_selection`); an array: cross-validated over those values.
+        A number: that λ. None: 1e-6 per sample for ridge (``DEFAULT_RIDGE_LAM``, the
+        default before ``"auto"``), cross-validated for lasso/sqrt-lasso. The λ of every
+        step is in :attr:`IterationRecord.lam`. Its scale follows ``scale`` (default:
+        per-sample means, see :mod:`cvxlspi.evaluation`).
     solver : str or solvers.Solver, default "auto"
         Any registered solver supporting the problem kind; ``"auto"`` picks ``"closed-form"``
         for none/ridge and ``"cd"`` for the L1 kinds, so naming a regularizer is enough.
@@ -495,17 +552,18 @@ class LSPI:
     ``"weights-stable"`` *and* a last solve with status ``"optimal"`` or
     ``"optimal_inaccurate"``.
 
-    **The default configuration** (``evaluation="lstdq"``, ``regularizer="ridge"``, λ = 1e-6
-    per sample, ``solver="auto"``, i.e. the closed form) was chosen by measurement (README,
-    *Good policies without hand-tuning*): it reaches K* within 5e-3 on the 1-D LQR with the
-    exact :class:`Quadratic` basis (20 of 20 data seeds) and balances Cart-Pole for 500 steps
-    (Laplace basis) on 9 of 10 datasets (8 of 10 on fresh seeds). ``lam="cv"`` chooses λ from
-    the data instead (LQR 20/20, Cart-Pole 6/10: the held-out error of one evaluation step
-    does not track the quality of the greedy policy). The λ is a default, not a law: it acts
-    on the per-sample normal equations, so features of a very different scale may need
-    ``lam="cv"`` or another value. The former default, the thesis' weighted square-root LASSO on the square LSTD-Q
-    system, zeroes the a² weight of the exact LQR basis (the SPICE weights penalise the
-    columns of A = ΦᵀC/N, not of the data) and raises
+    **The default configuration** (``evaluation="lstdq"``, ``regularizer="ridge"``,
+    ``lam="auto"``, ``solver="auto"``, i.e. the closed form) was chosen by measurement
+    (README, *Good policies without hand-tuning*). On Cart-Pole (``cvxlspi bench control``,
+    Laplace basis, 10 datasets) it balances 500 steps on 9 of 10 datasets of the
+    benchmark and on 10 of 10 fresh ones, where any fixed λ reaches at most 9 and
+    ``lam="cv"`` 6: the held-out error of one evaluation step does not track the quality
+    of the greedy policy, the model return of the policy does. On the 1-D LQR with the
+    exact :class:`Quadratic` basis it reaches K* within 5e-3 on 20 of 20 data seeds
+    (max 3.4e-3). It costs one policy iteration per grid point (8). The former default,
+    the thesis' weighted square-root LASSO on the square LSTD-Q system, zeroes the a² weight
+    of the exact LQR basis (the SPICE weights penalise the columns of A = ΦᵀC/N, not of the
+    data) and raises
     :class:`~cvxlspi.greedy.GreedyStepUndefined`.
 
     Attributes
@@ -525,6 +583,9 @@ class LSPI:
     selected_iteration_ : int or None
         1-based iteration whose weights are :attr:`weights_` (None for ``select="average"``
         of several iterates).
+    lam_search_ : cvxlspi.model_selection.LambdaSearch or None
+        With ``lam="auto"``: the grid, the model return of each run's policy and the
+        chosen λ; the other fitted attributes are those of the chosen run. None otherwise.
     cv_results_ : list of cvxlspi.model_selection.CVResult or None
         The cross-validation of every evaluation step (None for a fixed λ).
     cv_split_ : {"episode", "transition"} or None
@@ -548,7 +609,7 @@ class LSPI:
     True
     """
 
-    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="ridge", lam=None, solver="auto",
+    def __init__(self, basis, gamma=0.99, evaluation="lstdq", regularizer="ridge", lam="auto", solver="auto",
                  actions=None, max_iter=20, tol=1e-6, policy0=None, seed=None, terminal="zero",
                  solver_options=None, verbose=False, greedy="auto", scale="mean", psd="clip", on_cycle="stop",
                  weight_tol=None, chunk_size=None, cv=5, select="last"):
@@ -620,7 +681,11 @@ class LSPI:
         gamma = check_gamma(self.gamma)
         check_choice(self.evaluation, "evaluation", EVALUATIONS)
         self._cv_lams = None
-        if _ms.wants_cv(self.regularizer, self.lam):  # λ from the data (named errors inside)
+        if isinstance(self.lam, str) and self.lam == "auto":  # λ by the learned policy's model return
+            regularizer, lam = check_regularizer(self.regularizer, 1.0 if _ms.wants_auto(self.regularizer, "auto")
+                                                 else None)
+            lam = None
+        elif _ms.wants_cv(self.regularizer, self.lam):  # λ from the data (named errors inside)
             self._cv_lams = _ms.check_cv(self.regularizer, self.lam, self.evaluation, self.cv, self.chunk_size)
             regularizer, lam = self.regularizer, None
         else:
@@ -699,7 +764,7 @@ class LSPI:
         return lambda S: np.asarray(p0(S))
 
     _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
-               "gain_", "_step_", "selected_iteration_", "cv_results_", "cv_split_")
+               "gain_", "_step_", "selected_iteration_", "cv_results_", "cv_split_", "lam_search_")
 
     def _clear_fitted(self):
         for name in self._FITTED:
@@ -764,7 +829,8 @@ class LSPI:
             The closed-form greedy step of a Quadratic basis is undefined at some iteration.
             The estimator is then left unfitted (no ``weights_``; fitted attributes of an
             earlier fit are removed); the iterations so far are in the exception's
-            ``history`` attribute.
+            ``history`` attribute. With ``lam="auto"``, only when it is undefined for every
+            λ of the grid (a run where it is undefined scores −inf).
 
         Warns
         -----
@@ -774,6 +840,69 @@ class LSPI:
         """
         gamma, regularizer, lam, impl, opts = self._validate()
         data, step = self._setup(transitions, gamma)
+        if self.lam is None and regularizer == "ridge":  # the default λ is per sample: convert for scale="sum"
+            lam = lam * _ms.lam_factor(self.evaluation, regularizer, self.scale, data.n_samples)
+        search = None
+        if _ms.wants_auto(regularizer, self.lam):
+            run, search = self._search(data, step, regularizer, impl, opts)
+        else:
+            run = self._run(data, step, regularizer, lam, impl, opts)
+        self._warn(run.history, run.reason, run.cycle_detected)
+        self.history_, self.solutions_ = run.history, run.solutions
+        self.cycle_detected_ = run.cycle_detected
+        self.stop_reason_ = run.reason
+        self.cv_results_, self.cv_split_ = run.cv_results, run.cv_split
+        self.lam_search_ = search
+        self.selected_iteration_ = run.selected_iteration
+        self._finish(run.weights, len(run.history), run.converged)
+        return self
+
+    def _search(self, data, step, regularizer, impl, opts):
+        """``lam="auto"``: one run per λ of the grid, the run whose policy scores best in a :class:`BatchModel`."""
+        grid_A = grid_b = None
+        if regularizer != "ridge":  # the L1 grid starts at λ_max of the first evaluation system
+            n_sets = 2 if self.evaluation == "brm-double" else 1
+            pi0 = self._initial_policy(data.batch)
+            acts = [data.check_next_actions(pi0, j, name="policy0") for j in range(1, n_sets + 1)]
+            system = Evaluator(data, self.evaluation, psd=self.psd).system(acts)
+            grid_A, grid_b = system.A, system.b
+        lams = _ms.auto_lams(regularizer, self.evaluation, self.scale, data.n_samples, grid_A, grid_b)
+        model = _ms.BatchModel(data, seed=self.seed)
+        runs, scores, last_exc = [], [], None
+        caught = []
+        for lam in lams:
+            with warnings.catch_warnings(record=True) as rec:  # only the chosen run's warnings are shown
+                warnings.simplefilter("always")
+                try:
+                    run = self._run(data, step, regularizer, float(lam), impl, opts)
+                except GreedyStepUndefined as exc:
+                    run, last_exc = None, exc
+            caught.append(rec)
+            runs.append(run)
+            if run is None:
+                scores.append(-np.inf)
+                continue
+            ok = run.reason != "solver-failure"
+            scores.append(model.returns(lambda S, w=run.weights: step(w, S)) if ok else None)
+        if all(r is None for r in scores):
+            if last_exc is not None:
+                raise last_exc
+            best = len(runs) - 1
+            std_errors = np.full(len(runs), np.inf)
+        else:
+            std_errors = _ms.paired_std_errors(scores)
+            # ties go to the measured default λ of ridge, to the sparsest λ of the L1 kinds
+            ref = _ms.AUTO_RIDGE_LAMS[::-1].index(_ms.DEFAULT_RIDGE_LAM) if regularizer == "ridge" else 0
+            best = _ms.choose_lambda(scores, ref)
+        scores = np.array([-np.inf if r is None else float(np.mean(r)) for r in scores])
+        for w in caught[best]:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        search = _ms.LambdaSearch(lam=float(lams[best]), lams=lams, scores=scores, std_errors=std_errors,
+                                  n_iter=np.array([0 if r is None else len(r.history) for r in runs]))
+        return runs[best], search
+
+    def _run(self, data, step, regularizer, lam, impl, opts) -> _Run:
+        """One policy iteration on the prepared data with a fixed λ (or a λ cross-validated per step)."""
         n_sets = 2 if self.evaluation == "brm-double" else 1
         evaluator = Evaluator(data, self.evaluation, psd=self.psd)
         improve = Improver(step, data, n_sets)
@@ -781,8 +910,6 @@ class LSPI:
         closed = step.method == "closed-form"
         wtol = self.weight_tol if self.weight_tol is not None else (self.tol if closed else None)
         stop = StopRule(self.tol, wtol, self.on_cycle, data.batch.discrete)
-        if self.lam is None and regularizer == "ridge":  # the default λ is per sample: convert for scale="sum"
-            lam = lam * _ms.lam_factor(self.evaluation, regularizer, self.scale, data.n_samples)
         self._cv = None if not _ms.wants_cv(regularizer, self.lam) else _ms.LambdaCV(
             data, evaluation=self.evaluation, regularizer=regularizer, lams=self._cv_lams, n_folds=self.cv,
             seed=self.seed, solver=impl, solver_options=opts)
@@ -814,7 +941,7 @@ class LSPI:
                 history.append(IterationRecord(**common, changed=float("nan"), action_change=float("nan"),
                                                time_greedy=0.0, stop_reason=reason))
                 warnings.warn(f"LSPI: the solver {sol.solver!r} failed (status 'error') at iteration {k}; stopping "
-                              "with converged_=False", ConvergenceWarning, stacklevel=2)
+                              "with converged_=False", ConvergenceWarning, stacklevel=3)
                 break
             # 2. improve: the greedy policy π_k on the next-state sets
             try:
@@ -844,18 +971,15 @@ class LSPI:
         else:
             reason = "max_iter"
             history[-1] = dataclasses.replace(history[-1], stop_reason=reason)
-        self._warn(history, reason, stop.cycle_detected)
         last_ok = history[-1].status in _OPTIMAL
-        self.history_, self.solutions_ = history, solutions
-        self.cycle_detected_ = stop.cycle_detected
-        self.stop_reason_ = reason
-        self.cv_results_ = None if self._cv is None else self._cv.results
-        self.cv_split_ = None if self._cv is None else self._cv.split
+        cv = self._cv
         self._cv = None  # it holds the batch's features: not kept on the fitted model
-        w_sel, self.selected_iteration_, _ = _ms.select_iterate(
+        w_sel, selected, _ = _ms.select_iterate(
             self.select, [r.weights for r in history], residuals, reason, history[-1].cycle)
-        self._finish(w_sel, len(history), reason in ("policy-stable", "weights-stable") and last_ok)
-        return self
+        return _Run(history=history, solutions=solutions, reason=reason, cycle_detected=stop.cycle_detected,
+                    cv_results=None if cv is None else cv.results, cv_split=None if cv is None else cv.split,
+                    weights=w_sel, selected_iteration=selected,
+                    converged=reason in ("policy-stable", "weights-stable") and last_ok)
 
     def _print(self, rec) -> None:
         g = "" if rec.gain is None else f" K={np.array2string(rec.gain.ravel(), precision=6)}"
@@ -964,6 +1088,7 @@ class LSPI:
                 "stop_reason_": getattr(self, "stop_reason_", None),
                 "gain_": None if self.gain_ is None else _json_floats(self.gain_),
                 "history_": [r.to_dict() for r in self.history_],
+                "lam_search_": _search_to_json(getattr(self, "lam_search_", None)),
             }
         return out
 
@@ -1077,6 +1202,7 @@ class LSPI:
                              "(converged needs 'policy-stable' or 'weights-stable')")
         if reason == "cycle" and not f["cycle_detected_"]:
             raise ValueError("saved model: fitted.stop_reason_='cycle' but fitted.cycle_detected_ is false")
+        self.lam_search_ = _search_from_json(f.get("lam_search_"))  # absent in models saved before lam="auto"
         self._finish(w, n_iter, f["converged_"])
 
     @classmethod

@@ -1,6 +1,8 @@
 """Cross-validation of λ (cvxlspi.model_selection): folds by episode, the pick against brute force."""
 
+import json
 import warnings
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from cvxlspi import LSPI, collect
 from cvxlspi import model_selection as ms
 from cvxlspi.bases import ActionBlocks, Laplace, Quadratic
 from cvxlspi.envs.cartpole import CartPoleBalance
+from cvxlspi.evaluation import EvaluationData
 from cvxlspi.lqr import LQR
 
 
@@ -165,13 +168,17 @@ def cartpole():
 
 @pytest.mark.parametrize("seed", [4, 11])
 def test_defaults_reach_the_optimal_gain_on_the_lqr(seed):
-    """LSPI(basis, gamma) with nothing else (ridge λ = 1e-6, closed form) reaches K* (python-control DARE)."""
+    """LSPI(basis, gamma) with nothing else (ridge, lam="auto", closed form) reaches K* (python-control DARE)."""
     t = collect("cvxlspi/LQR-v0", n_steps=2000, seed=seed)
     m = LSPI(Quadratic(1, 1), gamma=0.99).fit(t)
     K_star = LQR.thesis_1d().optimal_gain()
     assert abs(m.gain_[0, 0] - K_star[0, 0]) < 5e-3
     assert m.converged_ and m.solutions_[0].solver == "closed-form"
-    assert all(r.lam == ms.DEFAULT_RIDGE_LAM for r in m.history_)
+    assert m.lam_search_.lam in m.lam_search_.lams
+    assert all(r.lam == m.lam_search_.lam for r in m.history_)
+    fixed = LSPI(Quadratic(1, 1), gamma=0.99, lam=None).fit(t)  # the former default: λ = 1e-6 per sample
+    assert abs(fixed.gain_[0, 0] - K_star[0, 0]) < 5e-3
+    assert all(r.lam == ms.DEFAULT_RIDGE_LAM for r in fixed.history_)
 
 
 @pytest.mark.parametrize("seed", [4, 11])
@@ -263,9 +270,137 @@ def test_default_ridge_lambda_is_per_sample_under_both_scales(cartpole):
     """scale='sum' multiplies A, b by N (LSTD-Q): the default λ is converted so the solution is the same."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", solvers.ConvergenceWarning)
-        mean = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, max_iter=2).fit(cartpole)
-        summ = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, max_iter=2, scale="sum").fit(cartpole)
+        mean = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, max_iter=2, lam=None).fit(cartpole)
+        summ = LSPI(ActionBlocks(Laplace(4, action_dim=0), 2), gamma=0.95, max_iter=2, lam=None,
+                    scale="sum").fit(cartpole)
     n = len(cartpole)
     assert mean.history_[0].lam == ms.DEFAULT_RIDGE_LAM
     assert summ.history_[0].lam == pytest.approx(ms.DEFAULT_RIDGE_LAM * n * n)
     np.testing.assert_allclose(summ.weights_, mean.weights_, rtol=1e-6, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- lam="auto"
+def _lqr_batch(n, seed):
+    m, rng = LQR.thesis_1d(), np.random.default_rng(seed)
+    s = rng.standard_normal((n, 1)) * 2
+    a = rng.standard_normal((n, 1))
+    return m, SimpleNamespace(states=s, actions=a, rewards=m.reward(s, a), next_states=m.sample(s, a, rng))
+
+
+def test_batch_model_scores_lqr_policies_by_their_exact_value():
+    """Linear dynamics: the model return of a = -Ks matches the exact value (discounted Lyapunov equation of
+    the LQR oracle) averaged over the start states, and ranks the gains as the exact values do."""
+    m, t = _lqr_batch(4000, 0)
+    data = EvaluationData(t, Quadratic(1, 1).fit(t.states, t.actions), m.gamma)
+    model = ms.BatchModel(data, max_starts=2000, horizon=1500)
+    gains = (0.3, float(m.optimal_gain()[0, 0]), 0.8)
+    scores = [model.score(lambda S, K=K: -K * S) for K in gains]
+    exact = [float(np.mean(m.policy_value(np.array([[K]]))(model.starts))) for K in gains]
+    np.testing.assert_allclose(scores, exact, rtol=0.02)
+    assert int(np.argmax(scores)) == 1 == int(np.argmax(exact))
+
+
+def test_batch_model_learns_termination_and_counts_the_terminal_reward():
+    """s' = s + 1, reward 1, episodes 0 → 6 terminated on leaving [0, 5]: from s = 0 the model collects
+    exactly 6 rewards, Σ_{t<6} γ^t (no noise: the dynamics are exact)."""
+    n_ep, gamma = 30, 0.9
+    s = np.tile(np.arange(6.0), n_ep)[:, None]
+    term = np.tile(np.arange(6) == 5, n_ep)
+    t = SimpleNamespace(states=s, actions=np.zeros((s.shape[0], 1)), rewards=np.ones(s.shape[0]),
+                        next_states=s + 1.0, terminated=term, truncated=np.zeros_like(term))
+    data = EvaluationData(t, Quadratic(1, 1).fit(s, np.zeros_like(s)), gamma)
+    model = ms.BatchModel(data)
+    np.testing.assert_allclose(model.starts, 0.0)
+    assert model.score(lambda S: np.zeros_like(S)) == pytest.approx(sum(gamma**k for k in range(6)), rel=1e-10)
+
+
+def test_batch_model_chunked_equals_in_memory():
+    m, t = _lqr_batch(1000, 1)
+    basis = Quadratic(1, 1).fit(t.states, t.actions)
+    a = ms.BatchModel(EvaluationData(t, basis, m.gamma), seed=3)
+    b = ms.BatchModel(EvaluationData(t, basis, m.gamma, chunk_size=77), seed=3)
+    np.testing.assert_allclose(b.B, a.B, rtol=1e-9, atol=1e-12)
+    assert b.score(lambda S: -0.5 * S) == pytest.approx(a.score(lambda S: -0.5 * S), rel=1e-9)
+
+
+def test_auto_keeps_the_run_whose_policy_scores_best(cartpole):
+    """lam="auto": each score is the BatchModel return of a separate fixed-λ fit's policy; the kept run is
+    the best one, identical to fitting that λ directly; deterministic."""
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2)
+    kw = dict(gamma=0.95, max_iter=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = LSPI(basis, **kw).fit(cartpole)
+        again = LSPI(basis, **kw).fit(cartpole)
+        search = m.lam_search_
+        np.testing.assert_allclose(search.lams, np.array(ms.AUTO_RIDGE_LAMS[::-1]))
+        for lam, score in zip(search.lams, search.scores):
+            fixed = LSPI(basis, lam=float(lam), **kw).fit(cartpole)
+            data = EvaluationData(cartpole, fixed.basis_, 0.95)
+            assert ms.BatchModel(data).score(fixed.predict) == pytest.approx(score, rel=1e-12, abs=1e-15)
+            if lam == search.lam:
+                np.testing.assert_array_equal(m.weights_, fixed.weights_)
+    # the kept run is statistically tied with the best (one paired standard error) and, of the tied runs,
+    # the one nearest the default λ = 1e-6 on the grid
+    tied = np.flatnonzero(search.scores.max() - search.scores <= search.std_errors)
+    ref = list(search.lams).index(ms.DEFAULT_RIDGE_LAM)
+    assert search.index in tied and search.index == min(tied, key=lambda j: (abs(j - ref), j))
+    np.testing.assert_array_equal(again.weights_, m.weights_)
+    assert again.lam_search_.lam == search.lam
+
+
+def test_auto_under_scale_sum_chooses_the_same_per_sample_lambda(cartpole):
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mean = LSPI(basis, gamma=0.95, max_iter=3).fit(cartpole)
+        summ = LSPI(basis, gamma=0.95, max_iter=3, scale="sum").fit(cartpole)
+    n = len(cartpole)
+    np.testing.assert_allclose(summ.lam_search_.lams, mean.lam_search_.lams * n * n)
+    assert summ.lam_search_.index == mean.lam_search_.index
+    np.testing.assert_allclose(summ.weights_, mean.weights_, rtol=1e-6, atol=1e-9)
+
+
+def test_auto_does_nothing_without_a_lambda_and_names_bad_values(cartpole):
+    basis = ActionBlocks(Laplace(3, action_dim=0), 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = LSPI(basis, gamma=0.95, regularizer="none", max_iter=2).fit(cartpole)  # lam="auto" by default
+    assert m.lam_search_ is None and all(r.lam is None for r in m.history_)
+    with pytest.raises(ValueError, match="'auto'"):
+        LSPI(basis, lam="automatic").fit(cartpole)
+    with pytest.raises(ValueError, match="regularizer"):
+        LSPI(basis, regularizer="ridge2").fit(cartpole)
+
+
+def test_auto_search_is_saved_and_checked_on_load(cartpole, tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = LSPI(ActionBlocks(Laplace(3, action_dim=0), 2), gamma=0.95, max_iter=2).fit(cartpole)
+    path = tmp_path / "m.json"
+    m.save(path)
+    back = LSPI.load(path)
+    assert back.lam_search_.lam == m.lam_search_.lam
+    np.testing.assert_array_equal(back.lam_search_.scores, m.lam_search_.scores)
+    d = json.loads(path.read_text())
+    d["fitted"]["lam_search_"]["lam"] = 0.5
+    with pytest.raises(ValueError, match="lam_search_.lam=0.5 is not on the saved grid"):
+        LSPI.from_dict(d)
+    del d["fitted"]["lam_search_"]  # a model saved before lam="auto" loads without it
+    assert LSPI.from_dict(d).lam_search_ is None
+
+
+def test_choose_lambda_keeps_the_tied_run_nearest_the_reference():
+    """Hand-made returns over 4 starts. Run 3 has the best mean; run 1 differs from it by 0.01 ± 0.1 per
+    start (tied: standard error √(0.04/3)/2 ≈ 0.0577), run 2 by exactly 0.01 everywhere (not tied: zero
+    error), run 0 by 5 (not tied), run 4 failed."""
+    base = np.array([1.0, 2.0, 3.0, 4.0])
+    noise = np.array([0.1, -0.1, 0.1, -0.1])
+    returns = [base - 5.0, base - noise, base, base + 0.01, None]
+    se = ms.paired_std_errors(returns)
+    np.testing.assert_allclose(se[:4], [0.0, np.sqrt(0.04 / 3) / 2, 0.0, 0.0], atol=1e-12)
+    assert se[4] == np.inf
+    assert ms.choose_lambda(returns, reference=0) == 1  # tied: 1 and 3; nearest position 0 is 1
+    assert ms.choose_lambda(returns, reference=4) == 3
+    assert ms.choose_lambda(returns, reference=2) == 1  # equally near: the earlier position
+    assert ms.choose_lambda([base - 5.0, base], reference=0) == 1  # a clear winner wins whatever the reference
