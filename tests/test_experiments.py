@@ -159,7 +159,7 @@ def test_config_scale_select_and_lspi_options():
         CartPoleConfig(scale=1)
     with pytest.raises(ValueError, match=r"select must be one of \['last', 'average', 'best-residual'\], got 'best'"):
         CartPoleConfig(select="best")
-    with pytest.raises(ValueError, match="lam must be a number > 0 or 'cv'.*got 'CV!'"):
+    with pytest.raises(ValueError, match="lam must be a number > 0, 'auto' .* or 'cv' .*got 'CV!'"):
         LQRConfig(regularizer="ridge", lam="CV!")
     with pytest.raises(ValueError, match="lam must be None for regularizer='none'.*got 'cv'"):
         LQRConfig(lam="cv")

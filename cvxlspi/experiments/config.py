@@ -88,10 +88,11 @@ def _check_common(cfg) -> None:
         if cfg.lam is not None:
             raise ValueError(f"lam must be None for regularizer={cfg.regularizer!r} (it has no parameter), got {cfg.lam!r}")
     elif cfg.lam is None:
-        raise ValueError(f"lam is required for regularizer={cfg.regularizer!r} (a number > 0 or 'cv'), got None")
+        raise ValueError(f"lam is required for regularizer={cfg.regularizer!r} (a number > 0, 'auto' or 'cv'), got None")
     elif isinstance(cfg.lam, str):
-        if cfg.lam != "cv":
-            raise ValueError(f"lam must be a number > 0 or 'cv' (cross-validated at every step), got {cfg.lam!r}")
+        if cfg.lam not in ("auto", "cv"):
+            raise ValueError(f"lam must be a number > 0, 'auto' (chosen by the policy's model return) or 'cv' "
+                             f"(cross-validated at every step), got {cfg.lam!r}")
     else:
         check_real(cfg.lam, "lam", low=0.0, low_open=True)
     check_choice(cfg.scale, "scale", SCALES)
