@@ -347,8 +347,8 @@ def cold_start(repeat: int = 3) -> dict:
     and numba's own route to cached code: ``import numba`` and the first call of a cached
     one-line function (numba's typing and target contexts are set up then).
 
-    A later process is started ``repeat`` times (the median run is kept). Returns the totals
-    under the keys of earlier versions (``baseline_numpy_scipy_import_s``,
+    A later process, and the baseline, is started ``repeat`` times (the median run is kept).
+    Returns the totals under the keys of earlier versions (``baseline_numpy_scipy_import_s``,
     ``{auto,plain}_{fresh,cached}_s``), the split under ``parts`` (with
     ``above_numpy_scipy_s``: the total less that process' own numpy + scipy import, the
     figure least disturbed by the machine's load), the ratios to the baseline under
@@ -364,7 +364,7 @@ def cold_start(repeat: int = 3) -> dict:
 
     out, parts = {}, {}
     base = "import time; t0 = time.perf_counter()\nimport numpy, scipy.linalg\nprint(time.perf_counter() - t0)\n"
-    out["baseline_numpy_scipy_import_s"] = float(child(base))
+    out["baseline_numpy_scipy_import_s"] = float(np.median([float(child(base)) for _ in range(repeat)]))
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         for strategy in ("auto", "plain"):
