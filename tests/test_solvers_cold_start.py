@@ -184,3 +184,20 @@ def test_an_unwritable_store_warns_and_still_solves(tmp_path):
     out = json.loads(res.stdout.splitlines()[-1])
     assert out["source"] == "compiled" and out["stored"] is False
     assert "the compiled cd kernels are not stored" in res.stderr and "NUMBA_CACHE_DIR" in res.stderr
+
+
+def test_bench_cold_start_reports_the_parts_under_the_old_keys():
+    from solvers.bench import cold_start
+
+    res = cold_start(repeat=1)
+    for key in ("baseline_numpy_scipy_import_s", "auto_fresh_s", "auto_cached_s", "plain_fresh_s", "plain_cached_s"):
+        assert res[key] > 0.0, key  # the keys of earlier versions, still the totals
+    cols = ("numpy_scipy_import_s", "solvers_import_s", "numba_import_s", "compile_s", "emit_s", "llvmlite_load_s", "solve_s")
+    for key, q in res["parts"].items():
+        assert sum(q[c] for c in cols) == pytest.approx(res[f"{key}_s"], rel=1e-9), key  # the parts add up
+        assert q["above_numpy_scipy_s"] == pytest.approx(res[f"{key}_s"] - q["numpy_scipy_import_s"])
+    parts = res["parts"]
+    assert parts["auto_fresh"]["kernel_source"] is None and not parts["auto_fresh"]["numba_imported"]
+    assert parts["plain_fresh"]["kernel_source"] == "compiled" and parts["plain_fresh"]["compile_s"] > 0.0
+    assert parts["plain_cached"]["kernel_source"] == "disk" and not parts["plain_cached"]["numba_imported"]
+    assert res["numba_import_s"] > 0.0 and res["numba_cached_call_s"] > 0.0
