@@ -51,6 +51,16 @@ def _lam(text: str):
     return value
 
 
+def _fit_lam(text: str):
+    """argparse type of ``fit --lam``: a non-negative float, ``auto`` or ``cv``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return _lam(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, 'auto' or 'cv', got {text!r}") from None
+
+
 #: ``cvxlspi bench WHAT``: the module whose ``main(argv)`` runs each benchmark (one line per benchmark)
 BENCHMARKS = {
     "solvers": "solvers.bench",          # cd vs Clarabel/OSQP/Gram floor
@@ -111,8 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("--evaluation", default="lstdq", help="lstdq | brm | brm-double (default: lstdq)")
     fit.add_argument("--regularizer", default="ridge",
                      help="none | ridge | lasso | sqrt-lasso | wsqrt-lasso (default: ridge)")
-    fit.add_argument("--lam", default=None, type=_lam,
-                     help="regularization weight, or 'cv' to choose it by cross-validation (default: 1e-3 for ridge)")
+    fit.add_argument("--lam", default="auto", type=_fit_lam,
+                     help="regularization weight; 'auto' (default): chosen by the learned policy's return in a model "
+                          "of the batch; 'cv': cross-validated at every evaluation step")
     fit.add_argument("--gamma", type=float, default=0.99, help="discount (default: 0.99)")
     fit.add_argument("--solver", default=None, help="solver name (default: closed form for none/ridge, cd otherwise)")
     fit.add_argument("--terminal", default="zero", help="zero | bootstrap: next-state features at termination")
@@ -183,15 +194,11 @@ def _fit(args, parser) -> int:
     from .io import load_batch
 
     lam = args.lam
-    if lam is None and args.regularizer == "ridge":
-        lam = 1e-3
     try:
         out = check_save_path(args.out, "out")
         if args.max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {args.max_iter}")
         batch = load_batch(args.data)
-        if lam == "cv":
-            _check_lam_cv(args)
     except (TypeError, ValueError, ImportError, OSError) as exc:
         parser.error(_cli_names(str(exc)))
     try:
@@ -211,18 +218,6 @@ def _fit(args, parser) -> int:
           f"greedy {t['greedy']:.2f})")
     print(f"  model: {out}\n  history plot: {png}")
     return 0
-
-
-def _check_lam_cv(args) -> None:
-    """``--lam cv`` goes to LSPI as ``lam="cv"``; say so plainly if this LSPI cannot take it yet."""
-    from .bases import Laplace
-    from .policy_iteration import LSPI
-
-    try:
-        LSPI(Laplace(2), regularizer=args.regularizer, lam="cv")._validate()
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"--lam cv: this version of LSPI does not choose lam by cross-validation yet ({exc}); "
-                         "pass a number, e.g. --lam 1e-3") from None
 
 
 def _evaluate(args, parser) -> int:

@@ -118,7 +118,7 @@ class _IterationBar(_io.TextIOBase):
         return len(text)
 
 
-def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge", lam=None, gamma=0.99,
+def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge", lam="auto", gamma=0.99,
               solver=None, max_iter=20, terminal="zero", seed=0, progress=False):
     """Fit LSPI/BRPI on a batch; return ``(model, summary)``.
 
@@ -130,7 +130,7 @@ def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge
         A specification for :func:`make_basis`, or a basis.
     evaluation, regularizer, lam, gamma, solver, max_iter, terminal
         As :class:`~cvxlspi.LSPI` (``solver=None``: closed form for none/ridge, ``cd`` otherwise;
-        ``lam="cv"`` is passed through).
+        ``lam="auto"``, its default, and ``lam="cv"`` are passed through).
     seed : int, default 0
         RBF centers.
     progress : bool, default False

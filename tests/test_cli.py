@@ -247,7 +247,7 @@ def test_fit_then_evaluate_balances_the_pole(cartpole_batch, tmp_path, capsys):
         (["fit", "--data", "{batch}", "--basis", "tiles:4"], "basis must be one of laplace:M, rbf:N"),
         (["fit", "--data", "{batch}", "--basis", "laplace:100000"], "choose a smaller basis"),
         (["fit", "--data", "{batch}", "--out", "missing/m.json"], "--out must be in an existing directory"),
-        (["fit", "--data", "{batch}", "--lam", "-1"], "--lam: must be a finite number >= 0 or 'cv'"),
+        (["fit", "--data", "{batch}", "--lam", "-1"], "--lam: must be a finite number >= 0, 'auto' or 'cv'"),
         (["fit", "--data", "{batch}", "--gamma", "1.5"], "gamma"),
         (["fit", "--data", "{notbatch}"], "notbatch"),
         (["evaluate", "{model}", "--env", "NoSuchEnv-v9"], "--env must be a registered gymnasium id"),
@@ -273,20 +273,15 @@ def test_fit_and_evaluate_usage_errors(argv, message, cartpole_batch, tmp_path, 
     assert message in err, err
 
 
-def test_fit_lam_cv_is_passed_through_or_refused_by_name(cartpole_batch, tmp_path, capsys):
-    from cvxlspi.bases import Laplace
-    from cvxlspi.policy_iteration import LSPI
-
-    argv = ["fit", "--data", cartpole_batch, "--basis", "fourier:2", "--lam", "cv", "--max-iter", "2",
-            "--out", str(tmp_path / "m.json"), "--no-progress"]
-    try:
-        LSPI(Laplace(2), regularizer="ridge", lam="cv")._validate()
-    except (TypeError, ValueError):
-        assert "--lam cv: this version of LSPI does not choose lam by cross-validation yet" in _usage_error(
-            argv, capsys)
-    else:  # pragma: no cover - once LSPI chooses lam itself
-        assert cli.main(argv) == 0
-
+def test_fit_lam_defaults_to_auto_and_passes_cv_through(cartpole_batch, tmp_path, capsys):
+    base = ["fit", "--data", cartpole_batch, "--basis", "fourier:2", "--max-iter", "2", "--no-progress"]
+    assert cli.main(base + ["--out", str(tmp_path / "a.json")]) == 0
+    auto = json.loads((tmp_path / "a.json").read_text())
+    assert auto["params"]["lam"] == "auto" and auto["fitted"]["lam_search_"]["lam"] in auto["fitted"]["lam_search_"]["lams"]
+    assert cli.main(base + ["--lam", "cv", "--out", str(tmp_path / "c.json")]) == 0
+    assert json.loads((tmp_path / "c.json").read_text())["params"]["lam"] == "cv"
+    err = _usage_error(base + ["--lam", "often", "--out", str(tmp_path / "x.json")], capsys)
+    assert "--lam: must be a finite number >= 0, 'auto' or 'cv', got 'often'" in err
 
 def test_fit_and_evaluate_a_continuous_action_batch(tmp_path, capsys):
     """The LQR: exact basis, a gain near K*, and an env without a time limit needs --max-steps."""
