@@ -42,7 +42,7 @@ __all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "compile_entry_points"]
 # by solvers._cd_kernels. ``error_model="numpy"``: no division can be by zero here (every
 # divisor is tested first), so the ZeroDivisionError branches would only be dead code that
 # references numba's exception helpers. The jitted functions are called only from the entry
-# points, never from Python: no CPython or C wrappers for them (a quarter of the compile time).
+# points, never from Python: no CPython or C wrappers for them (a sixth of the compile time).
 _OPTS = dict(cache=False, fastmath=False, error_model="numpy")
 _JIT = dict(_OPTS, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
@@ -233,7 +233,7 @@ _f8p = types.CPointer(types.float64)
 _i8p = types.CPointer(types.int64)
 _i8, _f8 = types.int64, types.float64
 
-#: (name, C signature) of each entry point, in the order of :data:`solvers._cd_kernels.C_SIGNATURES`
+#: the C signatures of the entry points (:data:`solvers._cd_kernels.C_SIGNATURES` mirrors them for ctypes)
 CD_EPOCH_SIG = _i8(_f8p, _f8p, _f8p, _f8p, _f8p, _f8p, _i8p, _f8p, _f8p, _f8p, _f8p, _f8p, _f8p,
                    _i8, _i8, _i8, _i8, _f8, _f8, _f8, _f8)
 GRAM_GAP_SIG = _f8(_f8p, _f8p, _f8p, _i8p, _f8p, _i8, _i8, _i8, _f8, _f8)

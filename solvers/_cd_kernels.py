@@ -7,7 +7,8 @@ Numba compiles them into C entry points once per installation (a few seconds); t
 code is then kept on disk, and every later process loads it with llvmlite's MCJIT and calls
 it through ctypes, in a few tens of milliseconds, *without importing numba*. Numba's own
 cache would need ``import numba`` and numba's typing and target contexts before it could load
-anything, ≈ 0.4 s on top of importing numpy and scipy (``solvers.bench.cold_start``).
+anything: 0.45 s on top of importing numpy and scipy on a quiet machine, 0.6–0.9 s on a
+loaded one (``solvers.bench.cold_start`` measures both routes).
 
 The machine code is specific to this CPU, Python, numba and llvmlite, and to the source of
 the kernels: its file name is a hash of all of them, so any change compiles it afresh. It is
