@@ -510,6 +510,34 @@ def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
 
 
 # -- stage: active set -------------------------------------------------------------------
+def _unbounded_descent(R, c, w, S, sgn):
+    r"""Leave a face on which the square-root objective is unbounded below, in place.
+
+    On the face ``(S, s)`` with :math:`\nu^2 = c^\top G_{SS}^{-1} c > 1` (``c = λ_S ⊙ s``),
+    the direction :math:`d = -G_{SS}^{-1}c` decreases the restricted objective from any
+    point: :math:`\|r - t A_S d\| + c^\top(w_S + t d) \le \|r\| + c^\top w_S + t(\nu - \nu^2)`
+    since :math:`\|A_S d\| = \nu`. The objective itself agrees with the restricted one until
+    a penalized coordinate reaches 0, and is bounded below, so some coordinate does: ``w``
+    moves to the first crossing (exact zeros there). Returns the mask of the coordinates
+    to drop, or None when no coordinate crosses (round-off; the caller gives up).
+    """
+    d = -sla.cho_solve((R, False), c, check_finite=False)
+    wS = w[S]
+    pen = sgn != 0
+    cross = pen & (wS * d < 0)
+    if not np.any(cross):
+        return None
+    t_i = -wS[cross] / d[cross]
+    t = float(np.min(t_i))
+    y = wS + t * d
+    drop = np.zeros(S.size, dtype=bool)
+    drop[np.flatnonzero(cross)[t_i <= t * (1 + 1e-12)]] = True
+    drop |= pen & (y * sgn <= 0)
+    y[drop] = 0.0
+    w[S] = y
+    return drop
+
+
 def active_set(st: State, budget: int) -> bool:
     r"""Primal active-set (feature-sign) iterations on the Gram, from ``st.w``.
 
@@ -546,6 +574,14 @@ def active_set(st: State, budget: int) -> bool:
             c = lam[S] * sgn
             x, why = _restricted(st, R, S, c, why=True) if S.size else (np.zeros(0), "ok")
             if x is None:
+                if why == "unbounded" and n_new == 0:
+                    # the face of w itself (e.g. a warm start's) is unbounded: descend along
+                    # the ray to the first zero crossing and drop the coordinates that reach 0
+                    drop = _unbounded_descent(R, c, w, S, sgn)
+                    if drop is not None:
+                        R = _delete(R, drop)
+                        S, sgn, k_add = S[~drop], sgn[~drop], 1
+                        continue
                 if why == "interpolates" or n_new == 0:
                     st.interpolates = st.interpolates or why == "interpolates"
                     break  # a zero-residual optimum: another stage

@@ -99,7 +99,14 @@ def _one_blas_thread():
 
 
 def _as_budget(n: int, p: int) -> int:
-    return 4 * min(n, p, 200) + 20
+    """Active-set steps per entry: a few per coordinate of the largest possible support.
+
+    The stage is finite and exact, and one step costs about one CD sweep; on nearly
+    interpolating problems with large supports (a sqrt-LASSO at λmax/300 on 4477 × 802
+    Laplace features: 413 nonzeros) it needs ~8 steps per final nonzero from a cold start,
+    where CD makes no progress at all.
+    """
+    return 8 * min(n, p) + 20
 
 
 #: the stages of strategy ``"auto"``: (name, stage, budget(n, p) or None for "what is left")

@@ -118,6 +118,36 @@ def test_warm_active_set_certifies_badly_scaled_columns(seed):
     assert sol.objective == pytest.approx(reference_solution(pr).objective, rel=1e-8)
 
 
+def _unbounded_warm_start(seed):
+    """A sqrt-LASSO at λ = λmax/2 warm-started from its solution at λmax/20: on that
+    support and signs the restricted objective is unbounded below (ν² > 1)."""
+    rng = np.random.default_rng(seed)
+    A, b = rng.standard_normal((100, 60)), rng.standard_normal(100)
+    lmax = float(np.max(np.abs(A.T @ b))) / float(np.linalg.norm(b))
+    w0 = solvers.solve(solvers.SqrtLasso(A, b, lam=0.05 * lmax), "cd").w
+    return solvers.SqrtLasso(A, b, lam=0.5 * lmax), w0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_active_set_leaves_an_unbounded_warm_face(seed):
+    pr, w0 = _unbounded_warm_start(seed)
+    st = stages.State(pr, w0, 1e-10, 10_000)
+    S = np.flatnonzero(w0)
+    c = st.lam[S] * np.sign(w0[S])
+    R = stages._factor(st.block(S, S))
+    assert stages._restricted(st, R, S, c, why=True)[1] == "unbounded"
+    # one descent step: the objective decreases and the crossing coordinates are exact zeros
+    w = w0.copy()
+    drop = stages._unbounded_descent(R, c, w, S, np.sign(w0[S]))
+    assert drop is not None and np.any(drop)
+    assert np.all(w[S[drop]] == 0) and np.all(np.sign(w[S[~drop]]) == np.sign(w0[S[~drop]]))
+    assert pr.objective(w) < pr.objective(w0)
+    # the stage alone then certifies (it used to stop at once and leave the solve to CD)
+    st = stages.State(pr, w0, 1e-10, 10_000)
+    assert stages.active_set(st, 200)
+    assert st.best[0] == pytest.approx(reference_solution(pr).objective, rel=1e-8)
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_kernel_cd_alone_decreases_and_is_exact(kind):
     pr = _problem(kind, n=80, p=30, seed=5)
