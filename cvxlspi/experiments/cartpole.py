@@ -176,7 +176,8 @@ class CartPoleBudget:
         return cls(n_screen=1, n_fig66=2, max_fig66_settings=4, regs=(("none", None), ("wsqrt-lasso", None), ("ridge", 0.01)),
                    bases=(("rbf", 200), ("laplace", 202)), max_iter=6, n_test=3, test_steps=500,
                    ablation_bases=(("laplace", 202),), ablation_regs=(("wsqrt-lasso", None),), n_ablation=1,
-                   scales=tuple(scales), beyond_bases=(("laplace", 202),), beyond_max_iter=6)
+                   scales=tuple(scales), beyond=("defaults", "defaults-best-residual"),  # cv: ~20× a fit
+                   beyond_bases=(("laplace", 202),), beyond_max_iter=6)
 
 
 # ---------------------------------------------------------------------------- data
