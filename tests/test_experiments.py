@@ -218,7 +218,7 @@ def test_reproduce_quick_lqr_files_manifest_and_headline(tmp_path):
 
 
 def test_cartpole_outputs_on_a_tiny_budget(tmp_path):
-    from cvxlspi.experiments.cartpole import CartPoleBudget, run_cartpole
+    from cvxlspi.experiments.cartpole import BEYOND, CartPoleBudget, run_cartpole
     from cvxlspi.experiments.report import OutputDir
 
     budget = CartPoleBudget(n_screen=1, n_fig66=1, regs=(("none", None), ("ridge", 0.01)), bases=(("laplace", 202),),
@@ -257,7 +257,7 @@ def test_cartpole_outputs_on_a_tiny_budget(tmp_path):
     assert int(row["success200_first"]) == int(steps[0] >= 200)
     assert int(row["success200_median"]) == int(sorted(steps)[0] + sorted(steps)[1] >= 400)  # n_test = 2
     assert set(s["table61"]["by_scale"]) == {"mean", "sum"}
-    assert [r["row"] for r in s["beyond"]["rows"]] == ["defaults", "ridge-cv", "defaults-best-residual"]
+    assert [r["row"] for r in s["beyond"]["rows"]] == list(BEYOND)
 
 
 # ------------------------------------------------------------------------ completion criteria, scales
@@ -348,15 +348,18 @@ def test_beyond_defaults_row_is_lspi_with_nothing_else_given(small_cartpole):
 
     seeds, data = small_cartpole
     budget = CartPoleBudget(n_episodes=30, beyond_bases=(("laplace", 20),), beyond_max_iter=None)
+    budget = dataclasses.replace(budget, beyond_bases=(("laplace", 202),), beyond_max_iter=2)
     (name, cfg), *_ = beyond_plan(budget)
     assert name == "defaults"
-    _, model = cartpole_fit(dataclasses.replace(cfg, n_test=1, test_steps=5), 0, seeds)
-    ref = LSPI(make_basis(cfg, data.states, None), gamma=budget.gamma).fit(data)  # the estimator's own defaults
+    cfg = dataclasses.replace(cfg, basis="laplace", size=20, n_test=1, test_steps=5)
+    _, model = cartpole_fit(cfg, 0, seeds)
+    ref = LSPI(make_basis(cfg, data.states, None), gamma=budget.gamma, max_iter=2).fit(data)  # its own defaults
     np.testing.assert_array_equal(model.weights_, ref.weights_)
     assert model.n_iter_ == ref.n_iter_
-    assert [n for n, _ in beyond_plan(budget)] == ["defaults", "defaults-best-residual"]  # ridge-cv: 202 only
+    assert [n for n, _ in beyond_plan(dataclasses.replace(budget, beyond_bases=(("laplace", 802),)))] == [
+        "ridge-1e-6", "ridge-1e-6-best-residual"]  # defaults and ridge-cv: 202 only
     cfgs = dict(beyond_plan(CartPoleBudget()))
-    assert (cfgs["ridge-cv"].lam, cfgs["defaults-best-residual"].select) == ("cv", "best-residual")
+    assert (cfgs["ridge-cv"].lam, cfgs["ridge-1e-6-best-residual"].select) == ("cv", "best-residual")
     assert cfgs["ridge-cv"].size == 202 and cfgs["defaults"].terminal == "zero"
 
 

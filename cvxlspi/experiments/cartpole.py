@@ -81,12 +81,17 @@ CRITERIA = {
 #: method is one entry; an LSPI option that no configuration field sets goes in
 #: ``{"lspi_options": (("name", value),)}``.
 BEYOND: dict[str, tuple[dict, str, tuple | None]] = {
-    "defaults": ({}, "LSPI(basis, gamma) with nothing else given", None),
-    # 802 features: about 490 s per fit (20 iterations of 5 folds × 20 λ), 40× the defaults, so 202 only
-    "ridge-cv": ({"lam": "cv"}, "the defaults with lam='cv' (5-fold cross-validation by episode at every step)",
+    # lam="auto" runs one policy iteration per λ of its grid: ≈ 80 s per fit at 202 features, 202 only
+    "defaults": ({}, "LSPI(basis, gamma) with nothing else given", (("laplace", 202),)),
+    "ridge-1e-6": ({"regularizer": "ridge", "lam": 1e-6},
+                   "the defaults with ridge λ = 1e-6 per sample (the former default)", None),
+    # 802 features: about 490 s per fit (20 iterations of 5 folds × 20 λ), 40× a fixed λ, so 202 only
+    "ridge-cv": ({"regularizer": "ridge", "lam": "cv"},
+                 "the defaults with ridge lam='cv' (5-fold cross-validation by episode at every step)",
                  (("laplace", 202),)),
-    "defaults-best-residual": ({"select": "best-residual"},
-                               "the defaults with select='best-residual' (lowest Bellman optimality residual)", None),
+    "ridge-1e-6-best-residual": ({"regularizer": "ridge", "lam": 1e-6, "select": "best-residual"},
+                                 "ridge λ = 1e-6 with select='best-residual' (lowest Bellman optimality residual)",
+                                 None),
 }
 
 
@@ -176,7 +181,7 @@ class CartPoleBudget:
         return cls(n_screen=1, n_fig66=2, max_fig66_settings=4, regs=(("none", None), ("wsqrt-lasso", None), ("ridge", 0.01)),
                    bases=(("rbf", 200), ("laplace", 202)), max_iter=6, n_test=3, test_steps=500,
                    ablation_bases=(("laplace", 202),), ablation_regs=(("wsqrt-lasso", None),), n_ablation=1,
-                   scales=tuple(scales), beyond=("defaults", "defaults-best-residual"),  # cv: ~20× a fit
+                   scales=tuple(scales), beyond=("ridge-1e-6", "ridge-1e-6-best-residual"),  # cv, auto: ~20×
                    beyond_bases=(("laplace", 202),), beyond_max_iter=6)
 
 
