@@ -184,12 +184,13 @@ class LQRConfig(_ConfigIdentity):
         RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
         the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
     cd_sweeps : int or None, default 500
-        Budget of work units (sweeps) per evaluation step for solver "cd" (its ``max_iter``).
-        Most steps certify far below it; on the ill-conditioned RBF-800 BRPI + WL1 problems
-        cd can need its whole default budget (10 000) without certifying, 6 s a step, which
-        would make the full reproduction several times longer. Steps that hit the budget keep
-        status ``max_iter`` and are counted in the tables (``inexact``). ``None``: the
-        solver's own budget.
+        Budget of work units (sweeps, active-set steps) per evaluation step for solver "cd"
+        (its ``max_iter``). Most steps certify far below it; cold, nearly interpolating
+        sqrt-LASSO steps (λ = 0.001 on Cart-Pole Laplace802, ≈ 400 nonzeros) need ≈ 3300
+        active-set steps, and the warm-started steps after a capped one inherit its error.
+        Steps that hit the budget keep status ``max_iter`` and are counted in the tables
+        (``inexact``). ``None``: the solver's own budget (those fits then certify all but rare steps
+        but take 3–10× longer).
     scale : {"mean", "sum"}, default "mean"
         What λ acts on: the per-sample means (A = ΦᵀC/N, our default) or the thesis' unnormalised
         sums (A = ΦᵀC). A λ at ``"sum"`` is the same penalty as
