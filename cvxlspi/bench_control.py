@@ -47,6 +47,8 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     "defaults-average": ({"select": "average"}, "defaults, select='average' (mean weights of the cycle)"),
     "defaults-best-residual": ({"select": "best-residual"},
                                "defaults, select='best-residual' (lowest Bellman optimality residual)"),
+    "defaults-model-return": ({"select": "model-return"},
+                              "defaults, select='model-return' (the iterate whose policy earns most in the batch model)"),
     "ridge-1e-6": ({"lam": None}, "ridge, fixed λ = 1e-6 per sample (lam=None; the default before lam='auto')"),
     "lasso-auto": ({"regularizer": "lasso"}, "LASSO on LSTD-Q, lam='auto' (7 λ from λ_max down to 1e-3·λ_max), cd"),
     "ridge-cv": ({"lam": "cv"}, "ridge, lam='cv': 5-fold CV by episode at every step (projected Bellman error)"),

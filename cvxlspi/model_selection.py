@@ -535,7 +535,7 @@ class LambdaCV:
 
 
 # ----------------------------------------------------------------------------- iterate selection
-SELECT = ("last", "average", "best-residual")
+SELECT = ("last", "average", "best-residual", "model-return")
 
 
 class BellmanOptimalityResidual:
@@ -567,7 +567,8 @@ class BellmanOptimalityResidual:
         return float(np.sqrt(max(float(g @ self.Gi @ g), 0.0)))
 
 
-def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, cycle: int | None):
+def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, cycle: int | None,
+                   returns: list | None = None):
     """The iterate LSPI returns under ``select=rule``: ``(weights, iteration or None, note)``.
 
     Only when policy iteration did not converge (``stop_reason`` ``"cycle"`` or
@@ -583,6 +584,11 @@ def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, 
         cycle the budget ends on; the mean Q is the same whatever the budget.
     ``"best-residual"``
         The iterate with the lowest :class:`BellmanOptimalityResidual` (ties: the latest).
+    ``"model-return"``
+        The iterate whose greedy policy earns most in the :class:`BatchModel` of the batch
+        (``returns``: per-start returns of each iterate); iterates within one paired
+        standard error of the best are tied and the latest of them is kept
+        (:func:`choose_lambda` with the last position as reference).
     """
     n = len(weights)
     if rule == "last" or stop_reason not in ("cycle", "max_iter") or n == 1:
@@ -597,6 +603,11 @@ def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, 
             return np.asarray(weights[-1]), n, "last"
         best = int(np.flatnonzero(res == np.nanmin(res))[-1])
         return np.asarray(weights[best]), best + 1, f"lowest Bellman optimality residual (iteration {best + 1})"
+    if rule == "model-return":
+        if not returns or all(r is None for r in returns):
+            return np.asarray(weights[-1]), n, "last"
+        best = choose_lambda(list(returns), reference=len(returns) - 1)
+        return np.asarray(weights[best]), best + 1, f"highest model return (iteration {best + 1})"
     raise ValueError(f"select must be one of {list(SELECT)}, got {rule!r}")
 
 

@@ -535,12 +535,15 @@ class LSPI:
         Folds of the cross-validated λ (by episode; by transition only when the batch has
         no episode boundaries, with a ``UserWarning``). Shuffled with ``seed`` when given,
         round robin over the episodes otherwise: deterministic either way.
-    select : {"last", "average", "best-residual"}, default "last"
+    select : {"last", "average", "best-residual", "model-return"}, default "last"
         The iterate returned when policy iteration cycles or stops at ``max_iter``
         (:func:`cvxlspi.model_selection.select_iterate`): the last one, the mean weights of
-        the cycle (or of the last half of the iterates), or the iterate with the lowest
-        Bellman optimality residual on the batch (no interaction with the environment).
-        A converged run returns its last iterate. :attr:`selected_iteration_` says which.
+        the cycle (or of the last half of the iterates), the iterate with the lowest
+        Bellman optimality residual on the batch, or the iterate whose policy earns most in
+        the linear model of the batch that ``lam="auto"`` uses (one rollout per iterate;
+        with ``lam="auto"``, the λ is chosen on the runs' last iterates first). None of
+        them interacts with the environment. A converged run returns its last iterate.
+        :attr:`selected_iteration_` says which.
 
     Notes
     -----
@@ -843,10 +846,14 @@ class LSPI:
         if self.lam is None and regularizer == "ridge":  # the default λ is per sample: convert for scale="sum"
             lam = lam * _ms.lam_factor(self.evaluation, regularizer, self.scale, data.n_samples)
         search = None
-        if _ms.wants_auto(regularizer, self.lam):
-            run, search = self._search(data, step, regularizer, impl, opts)
+        auto = _ms.wants_auto(regularizer, self.lam)
+        model = _ms.BatchModel(data, seed=self.seed) if auto or self.select == "model-return" else None
+        if auto:
+            run, search = self._search(data, step, regularizer, impl, opts, model)
         else:
             run = self._run(data, step, regularizer, lam, impl, opts)
+        if self.select == "model-return":
+            run = self._select_by_model(run, model, step)
         self._warn(run.history, run.reason, run.cycle_detected)
         self.history_, self.solutions_ = run.history, run.solutions
         self.cycle_detected_ = run.cycle_detected
@@ -857,7 +864,16 @@ class LSPI:
         self._finish(run.weights, len(run.history), run.converged)
         return self
 
-    def _search(self, data, step, regularizer, impl, opts):
+    def _select_by_model(self, run: _Run, model, step) -> _Run:
+        """``select="model-return"``: the iterate of ``run`` whose policy earns most in ``model``."""
+        if run.reason not in ("cycle", "max_iter"):
+            return run
+        returns = [model.returns(lambda S, w=r.weights: step(w, S)) for r in run.history]
+        w, it, _ = _ms.select_iterate("model-return", [r.weights for r in run.history], [], run.reason,
+                                      run.history[-1].cycle, returns)
+        return dataclasses.replace(run, weights=w, selected_iteration=it)
+
+    def _search(self, data, step, regularizer, impl, opts, model):
         """``lam="auto"``: one run per λ of the grid, the run whose policy scores best in a :class:`BatchModel`."""
         grid_A = grid_b = None
         if regularizer != "ridge":  # the L1 grid starts at λ_max of the first evaluation system
@@ -867,7 +883,6 @@ class LSPI:
             system = Evaluator(data, self.evaluation, psd=self.psd).system(acts)
             grid_A, grid_b = system.A, system.b
         lams = _ms.auto_lams(regularizer, self.evaluation, self.scale, data.n_samples, grid_A, grid_b)
-        model = _ms.BatchModel(data, seed=self.seed)
         runs, scores, last_exc = [], [], None
         caught = []
         for lam in lams:
@@ -974,8 +989,9 @@ class LSPI:
         last_ok = history[-1].status in _OPTIMAL
         cv = self._cv
         self._cv = None  # it holds the batch's features: not kept on the fitted model
+        rule = "last" if self.select == "model-return" else self.select  # model-return: after the run (fit)
         w_sel, selected, _ = _ms.select_iterate(
-            self.select, [r.weights for r in history], residuals, reason, history[-1].cycle)
+            rule, [r.weights for r in history], residuals, reason, history[-1].cycle)
         return _Run(history=history, solutions=solutions, reason=reason, cycle_detected=stop.cycle_detected,
                     cv_results=None if cv is None else cv.results, cv_split=None if cv is None else cv.split,
                     weights=w_sel, selected_iteration=selected,

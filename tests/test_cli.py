@@ -53,7 +53,7 @@ def test_run_lqr_exact_basis_reaches_the_oracle_gain(tmp_path, capsys):
                                                  "LQR part runs at 'mean': expected scale='mean' or no scale with "
                                                  "which='lqr', got scale='sum'"),
         (["run", "--scale", "both"], "--scale must be one of ['mean', 'sum'], got 'both'"),
-        (["run", "--select", "best"], "--select must be one of ['last', 'average', 'best-residual'], got 'best'"),
+        (["run", "--select", "best"], "--select must be one of ['last', 'average', 'best-residual', 'model-return'], got 'best'"),
         (["run", "--regularizer", "ridge", "--lam", "soon"], "argument --lam: must be a number >= 0 or 'cv', got 'soon'"),
     ],
 )

@@ -404,3 +404,21 @@ def test_choose_lambda_keeps_the_tied_run_nearest_the_reference():
     assert ms.choose_lambda(returns, reference=4) == 3
     assert ms.choose_lambda(returns, reference=2) == 1  # equally near: the earlier position
     assert ms.choose_lambda([base - 5.0, base], reference=0) == 1  # a clear winner wins whatever the reference
+
+
+def test_select_model_return_keeps_the_iterate_the_batch_model_prefers(cartpole):
+    """A run stopped by max_iter: the returned weights are those of the iterate chosen from each iterate's
+    BatchModel returns, recomputed here from history_ (ties: the latest iterate)."""
+    from cvxlspi.greedy import GreedyStep
+
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = LSPI(basis, gamma=0.95, lam=1e-6, max_iter=6, select="model-return").fit(cartpole)
+    assert m.stop_reason_ == "max_iter" and m.selected_iteration_ < m.n_iter_  # not simply the last one
+    model = ms.BatchModel(EvaluationData(cartpole, m.basis_, 0.95))
+    step = GreedyStep(m.basis_)
+    returns = [model.returns(lambda S, w=r.weights: step(w, S)) for r in m.history_]
+    j = ms.choose_lambda(returns, reference=len(returns) - 1)
+    assert m.selected_iteration_ == j + 1
+    np.testing.assert_array_equal(m.weights_, m.history_[j].weights)
