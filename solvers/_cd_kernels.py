@@ -10,13 +10,17 @@ cache would need ``import numba`` and numba's typing and target contexts before 
 anything: 0.45 s on top of importing numpy and scipy on a quiet machine, 0.6–0.9 s on a
 loaded one (``solvers.bench.cold_start`` measures both routes).
 
-The machine code is specific to this CPU, Python, numba and llvmlite, and to the source of
-the kernels: its file name is a hash of all of them, so any change compiles it afresh. It is
-kept where numba keeps its cache: ``$NUMBA_CACHE_DIR`` if set, else ``__pycache__`` next to
-this file if writable, else ``$XDG_CACHE_HOME/solvers`` (``~/.cache/solvers``). If it cannot
-be stored, a ``RuntimeWarning`` says so (every process would compile the kernels again); if
-the object cannot be built, the code numba just compiled is called (the same entry points).
-With ``NUMBA_DISABLE_JIT=1`` (numba's switch for debugging) the Python source runs instead.
+The machine code is specific to this CPU (as numba targets it: ``NUMBA_CPU_NAME``,
+``NUMBA_CPU_FEATURES`` and ``NUMBA_ENABLE_AVX`` are applied as numba applies them), Python,
+numba and llvmlite, and to the source of the kernels: its file name is a hash of all of them,
+so any change compiles it afresh, and the files it replaces (same environment, older sources
+or numba) are removed. It is kept where numba keeps its cache: ``$NUMBA_CACHE_DIR`` if set,
+else ``__pycache__`` next to this file if writable, else ``$XDG_CACHE_HOME/solvers``
+(``~/.cache/solvers``). If it cannot be stored, a ``RuntimeWarning`` says so (every process
+would compile the kernels again); if the object cannot be built or loaded (an llvmlite older
+than 0.45 lacks the passes below), the code numba just compiled is called (the same entry
+points) and the warning names the exception. With ``NUMBA_DISABLE_JIT=1`` (numba's switch for
+debugging) the Python source runs instead.
 
 The compiled code is the code numba generates (no ``fastmath``; every function the entry
 points call is internalized, and the branches that could only report a numba exception,
@@ -34,7 +38,6 @@ import sys
 import threading
 import time
 import warnings
-import weakref
 
 import numpy as np
 
@@ -52,7 +55,7 @@ C_SIGNATURES = {
     "cmin_sqrt_array": (None, (_P,) * 5 + (_I,)),
 }
 # bumped when the way the object is built or stored changes
-_FORMAT = b"solvers-cd-kernels/1"
+_FORMAT = b"solvers-cd-kernels/2"
 # external symbols the object may use (resolved in the process: libm, libc); anything else
 # (numba's runtime or exception helpers) means the folding did not happen: numba's code is
 # called instead of a stored object
@@ -71,29 +74,29 @@ stats: dict = {}
 
 # -- the kernels, as the driver calls them ---------------------------------------------------
 _F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
-# the address of the array last passed in each argument slot, with a weak reference to it:
-# the driver passes the same G, Aᵀb, diag, λ, w (and index range) on every call of a solve,
-# and `a.ctypes.data` costs more than the rest of a call's checks. An array's buffer does
-# not move while the array lives (numpy reallocates only in `ndarray.resize`, which also
-# changes the size these checks compare).
-_slots: dict = {}
+_char_at, _addressof = ctypes.c_char.from_buffer, ctypes.addressof
 
 
 def _ptr(a, slot: str, size: int, dtype=_F8, out: bool = False) -> int:
     """Address of ``a`` after checking what the C code assumes: ``dtype``, C order, ``size``
     entries (and writable for an output). Nothing else stands between the arrays and the C
-    code, so these checks are the memory safety of the calls."""
+    code, so these checks are the memory safety of the calls.
+
+    The address is read on every call, never cached: a living array's buffer can move
+    (``ndarray.__setstate__`` replaces it in place and frees the old one), so an address
+    remembered from an earlier call could point into freed memory. It is read through the
+    buffer protocol (0.5 µs; ``a.ctypes.data`` takes 2 µs), falling back to ``a.ctypes``
+    for a read-only or empty array.
+    """
     if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.size == size and a.flags.c_contiguous):
         raise TypeError(f"{slot} must be a C-contiguous {dtype} array of size {size}, got "
                         f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}")
     if out and not a.flags.writeable:
         raise ValueError(f"{slot} must be writable (the kernel updates it in place)")
-    last = _slots.get(slot)
-    if last is not None and last[0]() is a:
-        return last[1]
-    addr = a.ctypes.data
-    _slots[slot] = (weakref.ref(a), addr)
-    return addr
+    try:
+        return _addressof(_char_at(a))  # the export ends with the ctypes object, at once
+    except (TypeError, ValueError):  # read-only, or no byte to point at
+        return a.ctypes.data
 
 
 _tls = threading.local()
@@ -133,8 +136,8 @@ def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_swe
     if fn is None:  # NUMBA_DISABLE_JIT: the Python source
         work = (np.empty((K + 1, m)), np.empty(p), np.empty(m), np.empty((K, K)), np.empty(K))
         return _python().cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, bool(sqrt_loss), ws, m, max_sweeps, target, *work)
-    if G.ndim != 2:
-        raise ValueError(f"G must be the p × p Gram matrix (p = {p}), got shape {G.shape}")
+    if getattr(G, "shape", None) != (p, p):
+        raise ValueError(f"G must be the p × p Gram matrix (p = {p}), got shape {getattr(G, 'shape', None)}")
     a0 = _work((K + 1) * m + p + m + K * K + K)  # history (K+1)·m, x p, ζ buffer m, M K², c K
     a1 = a0 + 8 * (K + 1) * m
     a2 = a1 + 8 * p
@@ -201,35 +204,86 @@ def cache_dir() -> str:
     return os.path.join(base, "solvers")
 
 
+def _avx_by_default(cpu: str) -> bool:
+    """numba's default for ``NUMBA_ENABLE_AVX`` (``numba.core.config``): off on the CPUs where
+    LLVM's AVX code was found slower (Sandy and Ivy Bridge) or that virtual machines report
+    wrongly, and when the kernel of an x86 Linux does not list ``avx``."""
+    import platform
+
+    if cpu in ("corei7-avx", "core-avx-i", "sandybridge", "ivybridge", "nocona"):
+        return False
+    if not sys.platform.startswith("linux") or platform.machine() not in ("i386", "i586", "i686", "x86_64"):
+        return True
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return any(head.strip() == "flags" and "avx" in body.split()
+                       for head, _, body in (line.partition(":") for line in fh))
+    except OSError:
+        return True
+
+
+def _cpu(llb) -> tuple[str, str]:
+    """The CPU name and features numba's JIT compiles for (``numba.core.codegen``): this CPU, or
+    ``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` (no features for ``generic``), with every
+    ``avx*`` feature off unless ``NUMBA_ENABLE_AVX`` (or numba's default for it) allows them.
+    With AVX off no AVX instruction is emitted (numba's own string still lets ``+fma`` turn
+    it back on)."""
+    name, features = os.environ.get("NUMBA_CPU_NAME"), os.environ.get("NUMBA_CPU_FEATURES")
+    if features is None and name is not None and name.lower() == "generic":
+        features = ""
+    cpu = llb.get_host_cpu_name() if name is None else name
+    if features is None:
+        try:
+            fmap = llb.get_host_cpu_features()
+        except RuntimeError:
+            return cpu, ""
+        try:
+            avx = int(os.environ["NUMBA_ENABLE_AVX"]) != 0
+        except (KeyError, ValueError):
+            avx = None
+        if avx is None and any(v for k, v in fmap.items() if k.startswith("avx")):
+            avx = _avx_by_default(name or llb.get_host_cpu_name())
+        off = [k for k in fmap if k.startswith("avx")] if avx is False else []
+        for k in off:
+            del fmap[k]
+        # numba's features turn the avx* ones off (the same set), but the string is applied in
+        # order and a later ``+fma`` or ``+f16c`` implies AVX again: the switches go last, where
+        # ``-avx`` also clears every feature that implies it
+        features = ",".join(filter(None, [fmap.flatten(), *(f"-{k}" for k in sorted(off))]))
+    return cpu, features
+
+
 def _target_machine(llb):
-    """The target machine numba's JIT uses: this CPU (or ``NUMBA_CPU_NAME/FEATURES``), opt 3."""
+    """The target machine numba's JIT uses (:func:`_cpu`), opt 3."""
     arch = llb.Target.from_default_triple().name
     reloc = "static" if arch.startswith("x86") else "pic" if arch.startswith("ppc") else "default"
-    cpu = os.environ.get("NUMBA_CPU_NAME") or llb.get_host_cpu_name()
-    features = os.environ.get("NUMBA_CPU_FEATURES") or llb.get_host_cpu_features().flatten()
+    cpu, features = _cpu(llb)
     return llb.Target.from_default_triple().create_target_machine(
         cpu=cpu, features=features, opt=3, reloc=reloc, codemodel="jitdefault", jit=True)
 
 
-def _key(llb, tm) -> str:
-    """Hash of everything the machine code depends on (the file stamps of numba as numba's
-    own cache does for sources; the kernels' sources by content)."""
+def _names(llb, tm) -> tuple[str, str]:
+    """``(tag, key)`` of the stored file ``cd_kernels-{tag}-{key}.bin``: ``tag`` hashes where
+    the code runs (this copy of the sources, the environment, Python, the target machine),
+    ``key`` what it is built from (the kernels' sources by content, numba by its file stamps
+    as numba's own cache does, llvmlite's version). A file with this tag and another key is
+    stale (the sources or numba changed); one with another tag belongs to another
+    environment or CPU sharing the directory, and is left alone."""
     import importlib.util
     import llvmlite
 
-    h = hashlib.sha256(_FORMAT)
     here = os.path.dirname(os.path.abspath(__file__))
-    for name in ("_cd_jit.py", "_cd_stages.py", "_cd_kernels.py"):
-        with open(os.path.join(here, name), "rb") as fh:
-            h.update(fh.read())
     spec = importlib.util.find_spec("numba")
     origin = spec.origin if spec is not None and spec.origin else ""
     st = os.stat(origin) if origin else None
-    parts = [origin, st and st.st_mtime_ns, st and st.st_size, llvmlite.__version__, sys.version, llb.get_process_triple(),
-             str(tm.target_data), llb.get_host_cpu_name(), llb.get_host_cpu_features().flatten(),
-             *(os.environ.get(v, "") for v in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_OPT", "NUMBA_ENABLE_AVX"))]
-    h.update(repr(parts).encode())
-    return h.hexdigest()[:24]
+    where = [here, sys.prefix, origin, sys.version, llb.get_process_triple(), str(tm.target_data), *_cpu(llb),
+             os.environ.get("NUMBA_OPT", "")]
+    h = hashlib.sha256(_FORMAT)
+    for name in ("_cd_jit.py", "_cd_stages.py", "_cd_kernels.py"):
+        with open(os.path.join(here, name), "rb") as fh:
+            h.update(fh.read())
+    h.update(repr([st and st.st_mtime_ns, st and st.st_size, llvmlite.__version__]).encode())
+    return hashlib.sha256(repr(where).encode()).hexdigest()[:12], h.hexdigest()[:24]
 
 
 def _emit(llb, tm, cfuncs: dict) -> bytes:
@@ -292,21 +346,73 @@ def _link(llb, tm, blob: bytes) -> dict:
     return addr
 
 
-def _write(path: str, blob: bytes) -> bool:
+def _write(path: str, blob: bytes) -> str | None:
+    """Store ``blob`` at ``path`` atomically; ``None``, or why it could not be stored."""
+    tmp = f"{path}.{os.getpid()}.tmp"
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        tmp = f"{path}.{os.getpid()}.tmp"
         with open(tmp, "wb") as fh:
             fh.write(blob)
         os.replace(tmp, path)  # atomic: concurrent processes see the whole file or none
-        return True
+        return None
+    except OSError as exc:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        return f"cannot write {path}: {exc.strerror or exc}"
+
+
+#: seconds after which a ``.tmp`` file is a crashed writer's (a live one renames it at once)
+_TMP_AGE_S = 600.0
+
+
+def _remove_stale(path: str, tag: str) -> list:
+    """After ``path`` was stored: remove the files of this tag with other keys, those of the
+    first format (``cd_kernels-{key}.bin``) and old ``.tmp`` files; the names removed."""
+    folder, keep = os.path.split(path)
+    removed, now = [], time.time()
+    try:
+        names = os.listdir(folder)
     except OSError:
-        return False
+        return removed
+    for name in names:
+        if not name.startswith("cd_kernels-") or name == keep:
+            continue
+        stem = name[len("cd_kernels-"):]
+        full = os.path.join(folder, name)
+        try:
+            if name.endswith(".tmp"):
+                stale = now - os.stat(full).st_mtime > _TMP_AGE_S
+            else:
+                first = len(stem) == 28 and all(c in "0123456789abcdef" for c in stem[:24])
+                stale = name.endswith(".bin") and (stem.startswith(tag + "-") or first)
+            if stale:
+                os.remove(full)
+                removed.append(name)
+        except OSError:
+            pass  # another process removed or replaced it
+    return removed
+
+
+def _stacklevel() -> int:
+    """``stacklevel`` for a warning from :func:`load` that points at the first caller outside
+    this package (the user's code), however deep in the package the kernels were needed."""
+    here = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(here):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def load() -> dict:
     """The kernels as ctypes functions, ``{name: function}``: from the stored object, else
-    compiled by numba now (and stored). Thread-safe; done once per process."""
+    compiled by numba now (and stored). Thread-safe; done once per process.
+
+    Whatever fails in building, storing or loading the object (an llvmlite whose API
+    changed, an unwritable directory) falls back to numba's compiled code, with a
+    ``RuntimeWarning`` naming the cause; only numba's own failure to compile is an error.
+    """
     global _functions
     with _lock:
         if _functions is not None:
@@ -316,18 +422,31 @@ def load() -> dict:
             _functions = dict.fromkeys(C_SIGNATURES)
             stats.update(source="python", path=None, load_s=time.perf_counter() - t0)
             return _functions
-        import llvmlite.binding as llb
-
-        llb.initialize_native_target()
-        llb.initialize_native_asmprinter()
-        tm = _target_machine(llb)
-        addr, source, path = None, "disk", None
+        addr, source, path, tag, llb, tm, broken = None, "disk", None, None, None, None, None
         try:
-            path = os.path.join(cache_dir(), f"cd_kernels-{_key(llb, tm)}.bin")
-            with open(path, "rb") as fh:
-                addr = _link(llb, tm, fh.read())
-        except (OSError, ValueError, KeyError, TypeError, RuntimeError):
-            pass  # absent, unreadable or damaged (or sources not readable as files): compile afresh
+            import llvmlite.binding as llb
+
+            llb.initialize_native_target()
+            llb.initialize_native_asmprinter()
+            tm = _target_machine(llb)
+            try:
+                tag, key = _names(llb, tm)
+                path = os.path.join(cache_dir(), f"cd_kernels-{tag}-{key}.bin")
+            except OSError:
+                pass  # the sources are not files (a zip): nothing can be stored
+        except Exception as exc:  # an llvmlite this code does not know: numba's code below
+            broken = exc
+        if broken is None and path is not None:
+            try:
+                with open(path, "rb") as fh:
+                    blob = fh.read()
+            except OSError:
+                blob = None  # absent or unreadable: compile afresh
+            if blob is not None:
+                try:
+                    addr = _link(llb, tm, blob)
+                except Exception:
+                    pass  # damaged, or not loadable by this llvmlite: compile afresh
         if addr is None:
             t1 = time.perf_counter()
             from . import _cd_jit
@@ -337,21 +456,36 @@ def load() -> dict:
             t3 = time.perf_counter()
             stats.update(numba_import_s=t2 - t1, compile_s=t3 - t2)
             why = None
-            try:
-                blob = _emit(llb, tm, cfuncs)
-                addr = _link(llb, tm, blob)  # this process runs the very code later ones load
-                stats["stored"] = path is not None and _write(path, blob)
-                source = "compiled"
-                if not stats["stored"]:
-                    why = f"cannot write {path or 'a file named after the sources'}"
-            except Exception as exc:  # any failure to build or load the object: numba's code is the same kernels
+            if broken is None:
+                try:
+                    blob = _emit(llb, tm, cfuncs)
+                    addr = _link(llb, tm, blob)  # this process runs the very code later ones load
+                    source = "compiled"
+                except Exception as exc:  # any failure to build or load the object
+                    broken = exc
+            if broken is not None:  # numba's code: the same kernels, compiled again by every process
                 addr, source = {n: cf.address for n, cf in cfuncs.items()}, "numba"
                 _keep.append(cfuncs)
-                why = f"{type(exc).__name__}: {exc}"
+                stats["stored"] = False
+                import llvmlite
+                import numba
+
+                why = (f"the cd kernels cannot be kept as machine code with llvmlite {llvmlite.__version__} "
+                       f"and numba {numba.__version__} ({type(broken).__name__}: {broken}): numba's compiled code "
+                       "runs instead, and every process will compile it again (a few seconds)")
+            else:
+                failed = _write(path, blob) if path is not None else None
+                stats["stored"] = path is not None and failed is None
+                if stats["stored"]:
+                    stats["removed"] = _remove_stale(path, tag)
+                elif path is None:
+                    why = ("the compiled cd kernels are not stored (the sources of solvers are not files): every "
+                           "process will compile them again (a few seconds)")
+                else:
+                    why = (f"the compiled cd kernels are not stored ({failed}): every process will compile them "
+                           "again (a few seconds); set NUMBA_CACHE_DIR to a writable directory")
             if why:
-                warnings.warn(f"the compiled cd kernels are not stored ({why}): every process will compile them "
-                              "again (a few seconds); set NUMBA_CACHE_DIR to a writable directory", RuntimeWarning,
-                              stacklevel=3)
+                warnings.warn(why, RuntimeWarning, stacklevel=_stacklevel())
             stats["emit_s"] = time.perf_counter() - t3
         _functions = {n: ctypes.CFUNCTYPE(res, *args)(addr[n]) for n, (res, args) in C_SIGNATURES.items()}
         stats.update(source=source, path=path, load_s=time.perf_counter() - t0)

@@ -18,6 +18,7 @@ import os
 import subprocess
 import sys
 import types
+import warnings
 
 import numpy as np
 import pytest
@@ -112,6 +113,9 @@ def test_kernels_refuse_arrays_the_c_code_cannot_take():
         K.cd_epoch(**{**args, "lam": lam.astype(np.float32)})
     with pytest.raises(TypeError, match="G must be a C-contiguous"):
         K.cd_epoch(**{**args, "G": np.asfortranarray(G + np.triu(G, 1))})
+    for bad in (G.ravel(), G.reshape(p // 2, 2 * p)):  # p² entries, not p × p
+        with pytest.raises(ValueError, match=r"G must be the p × p Gram matrix \(p = 8\), got shape"):
+            K.cd_epoch(**{**args, "G": bad})
     with pytest.raises(TypeError, match="zeta must be"):
         K.cd_epoch(**{**args, "zeta": zeta[:-1]})
     ro = w.copy()
@@ -149,41 +153,155 @@ def test_a_damaged_store_is_never_linked():
 _CHILD = (
     "import json, sys, warnings, numpy as np, solvers\n"
     "from solvers import _cd_kernels as K\n"
+    "{patch}\n"
     "rng = np.random.default_rng(3); A = rng.standard_normal((90, 30)); b = rng.standard_normal(90)\n"
-    "with warnings.catch_warnings():\n"
-    "    warnings.simplefilter('ignore')\n"
+    "with warnings.catch_warnings(record=True) as caught:\n"
+    "    warnings.simplefilter('always')\n"
     "    s = solvers.solve(solvers.WeightedSqrtLasso(A, b), 'cd', strategy='plain')\n"
     "print(json.dumps(dict(source=K.stats['source'], stored=K.stats.get('stored'), numba='numba' in sys.modules,\n"
-    "                      w=s.w.tobytes().hex(), objective=s.objective)))\n"
+    "                      removed=K.stats.get('removed'), w=s.w.tobytes().hex(), objective=s.objective,\n"
+    "                      warnings=[(str(c.message), c.filename) for c in caught if 'cd kernels' in str(c.message)])))\n"
 )
 
 
-def _child(env):
-    res = subprocess.run([sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, check=True)
+def _child(env, patch=""):
+    res = subprocess.run([sys.executable, "-c", _CHILD.format(patch=patch)], env=env, capture_output=True, text=True,
+                         check=True)
     return json.loads(res.stdout.splitlines()[-1])
+
+
+def _reference_w():
+    """The children's problem solved in this process (by whichever route loaded the kernels here)."""
+    import solvers
+
+    rng = np.random.default_rng(3)
+    A, b = rng.standard_normal((90, 30)), rng.standard_normal(90)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the ConvergenceWarning of 'plain' CD on this problem
+        return solvers.solve(solvers.WeightedSqrtLasso(A, b), "cd", strategy="plain").w.tobytes().hex()
 
 
 def test_a_later_process_loads_the_stored_kernels_without_numba(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     first, later = _child(env), _child(env)
-    assert first["source"] == "compiled" and first["stored"] and first["numba"]
-    assert later["source"] == "disk" and not later["numba"]
-    assert later["w"] == first["w"] and later["objective"] == first["objective"]
+    assert first["source"] == "compiled" and first["stored"] and first["numba"] and not first["warnings"]
+    assert later["source"] == "disk" and not later["numba"] and not later["warnings"]
+    assert later["w"] == first["w"] == _reference_w() and later["objective"] == first["objective"]
     assert len(list(tmp_path.glob("cd_kernels-*.bin"))) == 1
     # numba's debugging switch runs the kernels' Python source: the same solution, bit for bit
     python = _child({**env, "NUMBA_DISABLE_JIT": "1"})
     assert python["source"] == "python" and python["w"] == first["w"]
 
 
-def test_an_unwritable_store_warns_and_still_solves(tmp_path):
+def test_an_unwritable_store_warns_at_the_callers_line_and_still_solves(tmp_path):
     blocker = tmp_path / "a-file"
     blocker.write_text("")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(blocker / "cache")}
-    res = subprocess.run([sys.executable, "-W", "always::RuntimeWarning", "-c", _CHILD.replace("'ignore'", "'default'")],
-                         env=env, capture_output=True, text=True, check=True)
-    out = json.loads(res.stdout.splitlines()[-1])
-    assert out["source"] == "compiled" and out["stored"] is False
-    assert "the compiled cd kernels are not stored" in res.stderr and "NUMBA_CACHE_DIR" in res.stderr
+    out = _child({**os.environ, "NUMBA_CACHE_DIR": str(blocker / "cache")})
+    assert out["source"] == "compiled" and out["stored"] is False and out["w"] == _reference_w()
+    [(message, filename)] = out["warnings"]
+    assert "the compiled cd kernels are not stored (cannot write" in message and "NUMBA_CACHE_DIR" in message
+    assert filename == "<string>"  # the user's call of solvers.solve, not a line inside solvers
+
+
+_PASSES_MISSING = "raise AttributeError(\"'ModulePassManager' object has no attribute 'add_ipsccp_pass'\")"
+
+
+@pytest.mark.parametrize("where", ["_target_machine", "_emit", "_link"])
+def test_an_llvmlite_that_cannot_build_the_object_falls_back_to_numba_code(tmp_path, where):
+    """llvmlite 0.44 lacks the passes (an AttributeError in ``_emit``); a later one may change
+    the target-machine or MCJIT API: each time numba's code solves, and the warning names
+    the exception, not the cache directory."""
+    patch = f"def _broken(*args):\n    {_PASSES_MISSING}\nK.{where} = _broken"
+    out = _child({**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}, patch)
+    assert out["source"] == "numba" and out["stored"] is False and out["w"] == _reference_w()
+    [(message, filename)] = out["warnings"]
+    assert "AttributeError: 'ModulePassManager' object has no attribute 'add_ipsccp_pass'" in message
+    assert "NUMBA_CACHE_DIR" not in message and "numba's compiled code runs instead" in message
+    assert filename == "<string>"
+    assert not list(tmp_path.iterdir())  # nothing half-built is left behind
+
+
+def test_storing_removes_the_stale_files_of_this_environment_only(tmp_path):
+    import llvmlite.binding as llb
+
+    K.load()
+    tag, key = K._names(llb, K._target_machine(llb))
+    other_key = f"cd_kernels-{tag}-{'0' * 24}.bin"  # this environment, older sources or numba: stale
+    first_format = f"cd_kernels-{'1' * 24}.bin"  # the first format's name: stale
+    other_env = f"cd_kernels-{'2' * 12}-{key}.bin"  # another environment or CPU sharing the directory: kept
+    old_tmp, new_tmp = f"cd_kernels-{tag}-{key}.bin.1.tmp", f"cd_kernels-{tag}-{key}.bin.2.tmp"
+    for name in (other_key, first_format, other_env, old_tmp, new_tmp, "unrelated.bin"):
+        (tmp_path / name).write_bytes(b"x")
+    os.utime(tmp_path / old_tmp, (0, 0))  # a crashed writer's; new_tmp may be a live writer's
+    out = _child({**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)})
+    assert out["source"] == "compiled" and out["stored"]
+    assert sorted(out["removed"]) == sorted([other_key, first_format, old_tmp])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [f"cd_kernels-{tag}-{key}.bin", other_env, new_tmp, "unrelated.bin"])
+
+
+_CPU_CHILD = r"""
+import json, os, sys
+import llvmlite.binding as llb
+from numba.core import codegen, config
+from solvers import _cd_kernels as K
+llb.initialize_native_target(); llb.initialize_native_asmprinter()
+ir = ("define void @add(ptr %a, ptr %b) {\n  %x = load <4 x double>, ptr %a\n  %y = load <4 x double>, ptr %b\n"
+      "  %z = fadd <4 x double> %x, %y\n  store <4 x double> %z, ptr %a\n  ret void\n}\n")
+out = []
+for env in json.loads(sys.argv[1]):
+    for k in ("NUMBA_ENABLE_AVX", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES"):
+        os.environ.pop(k, None)
+    os.environ.update(env)
+    config.reload_config()
+    asm = K._target_machine(llb).emit_assembly(llb.parse_assembly(ir))
+    numba = [codegen.JITCPUCodegen._get_host_cpu_name(None), codegen.JITCPUCodegen._get_host_cpu_features(None)]
+    out.append(dict(ours=list(K._cpu(llb)), numba=numba, ymm="ymm" in asm))
+print(json.dumps(out))
+"""
+
+
+def test_the_target_machine_is_numbas_with_its_avx_setting():
+    """The CPU name and features are numba's (asked of numba in the same environment), and
+    ``NUMBA_ENABLE_AVX=0`` (or a Sandy Bridge, where numba turns AVX off) gives no AVX code."""
+    envs = [{}, {"NUMBA_ENABLE_AVX": "0"}, {"NUMBA_ENABLE_AVX": "1"}, {"NUMBA_CPU_NAME": "sandybridge"},
+            {"NUMBA_CPU_NAME": "sandybridge", "NUMBA_ENABLE_AVX": "1"}, {"NUMBA_CPU_NAME": "generic"},
+            {"NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": "+avx,+sse2"}]
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_ENABLE_AVX", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
+    res = subprocess.run([sys.executable, "-c", _CPU_CHILD, json.dumps(envs)], env=env, capture_output=True, text=True,
+                         check=True)
+    out = {json.dumps(e): r for e, r in zip(envs, json.loads(res.stdout.splitlines()[-1]))}
+    for e, r in out.items():  # the same features (ours are ordered so that AVX off stays off)
+        assert r["ours"][0] == r["numba"][0] and sorted(r["ours"][1].split(",")) == sorted(r["numba"][1].split(",")), e
+    for e in ({"NUMBA_ENABLE_AVX": "0"}, {"NUMBA_CPU_NAME": "sandybridge"}, {"NUMBA_CPU_NAME": "generic"}):
+        r = out[json.dumps(e)]
+        assert not any(f.startswith("+avx") for f in r["ours"][1].split(",")) and not r["ymm"], e
+    if "+avx," in out["{}"]["ours"][1] + ",":  # an AVX host: the default and the switch turned on use it
+        assert out["{}"]["ymm"] and out[json.dumps({"NUMBA_ENABLE_AVX": "1"})]["ymm"]
+    assert out[json.dumps({"NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": "+avx,+sse2"})]["ymm"]
+
+
+def test_an_array_whose_buffer_was_swapped_is_written_at_its_new_address():
+    """``ndarray.__setstate__`` moves a living array's buffer (and frees the old one): the
+    kernels must write the new buffer, never an address remembered from an earlier call."""
+    p = 4
+
+    def call(w):
+        return K.cd_epoch(np.eye(p), np.ones(p), 4.0, np.ones(p), np.full(p, 0.1), w, np.ones(p), 4.0, 0.0, False,
+                          np.arange(p), p, 1, 0.0)
+
+    expected = np.zeros(p)
+    call(expected)
+    w = np.zeros(p)
+    call(w)
+    before = w.ctypes.data
+    n = 1 << 20
+    w.__setstate__((1, (n,), np.dtype(float), False, np.zeros(n).tobytes()))  # the old buffer is freed
+    others = [np.full(p, 7.0) for _ in range(50)]  # and may now be one of these
+    w.__setstate__((1, (p,), np.dtype(float), False, np.zeros(p).tobytes()))
+    assert w.ctypes.data != before
+    call(w)
+    assert np.array_equal(w, expected) and all(np.array_equal(o, np.full(p, 7.0)) for o in others)
 
 
 def test_bench_cold_start_reports_the_parts_under_the_old_keys():
@@ -201,3 +319,21 @@ def test_bench_cold_start_reports_the_parts_under_the_old_keys():
     assert parts["plain_fresh"]["kernel_source"] == "compiled" and parts["plain_fresh"]["compile_s"] > 0.0
     assert parts["plain_cached"]["kernel_source"] == "disk" and not parts["plain_cached"]["numba_imported"]
     assert res["numba_import_s"] > 0.0 and res["numba_cached_call_s"] > 0.0
+
+
+def test_read_only_and_empty_arrays_are_passed_by_their_address_too():
+    """Addresses are read through the buffer protocol, which needs a writable, non-empty
+    buffer; read-only inputs and an empty index fall back to ``ndarray.ctypes``."""
+    rng = np.random.default_rng(4)
+    p = 9
+    G, Atb, bb, diag = _gram_problem(rng, 30, p)
+    lam, ws = np.full(p, 0.2), np.arange(p)
+    frozen = [a.copy() for a in (G, Atb, diag, lam, ws)]
+    for a in frozen:
+        a.flags.writeable = False
+    w1, z1, w2, z2 = np.zeros(p), Atb.copy(), np.zeros(p), Atb.copy()
+    r1 = K.cd_epoch(G, Atb, bb, diag, lam, w1, z1, bb, 0.0, True, ws, p, 5, -1.0)
+    r2 = K.cd_epoch(frozen[0], frozen[1], bb, frozen[2], frozen[3], w2, z2, bb, 0.0, True, frozen[4], p, 5, -1.0)
+    assert r1 == r2 and np.array_equal(w1, w2) and np.array_equal(z1, z2) and np.any(w1 != 0)
+    empty = np.empty(0, dtype=np.int64)
+    assert K.gram_gap(r1[1], z1, w1, lam, 0.0, True, empty, 0) == K.gram_gap(r1[1], z1, w1, lam, 0.0, True, ws, 0)
