@@ -73,7 +73,7 @@ _STRATEGIES = ("auto", "plain")
 
 
 def _kernels():
-    """The compiled kernels, imported (and compiled or loaded from numba's cache) on first use."""
+    """The compiled kernels, imported on first use (their machine code loaded from disk, or compiled once)."""
     from . import _cd_kernels
 
     return _cd_kernels
