@@ -253,16 +253,16 @@ def _cpu(llb) -> tuple[str, str]:
     return cpu, features
 
 
-def _target_machine(llb):
-    """The target machine numba's JIT uses (:func:`_cpu`), opt 3."""
+def _target_machine(llb, cpu: tuple[str, str] | None = None):
+    """The target machine numba's JIT uses for ``cpu = (name, features)`` (:func:`_cpu`), opt 3."""
     arch = llb.Target.from_default_triple().name
     reloc = "static" if arch.startswith("x86") else "pic" if arch.startswith("ppc") else "default"
-    cpu, features = _cpu(llb)
+    cpu, features = _cpu(llb) if cpu is None else cpu
     return llb.Target.from_default_triple().create_target_machine(
         cpu=cpu, features=features, opt=3, reloc=reloc, codemodel="jitdefault", jit=True)
 
 
-def _names(llb, tm) -> tuple[str, str]:
+def _names(llb, tm, cpu: tuple[str, str]) -> tuple[str, str]:
     """``(tag, key)`` of the stored file ``cd_kernels-{tag}-{key}.bin``: ``tag`` hashes where
     the code runs (this copy of the sources, the environment, Python, the target machine),
     ``key`` what it is built from (the kernels' sources by content, numba by its file stamps
@@ -276,7 +276,7 @@ def _names(llb, tm) -> tuple[str, str]:
     spec = importlib.util.find_spec("numba")
     origin = spec.origin if spec is not None and spec.origin else ""
     st = os.stat(origin) if origin else None
-    where = [here, sys.prefix, origin, sys.version, llb.get_process_triple(), str(tm.target_data), *_cpu(llb),
+    where = [here, sys.prefix, origin, sys.version, llb.get_process_triple(), str(tm.target_data), *cpu,
              os.environ.get("NUMBA_OPT", "")]
     h = hashlib.sha256(_FORMAT)
     for name in ("_cd_jit.py", "_cd_stages.py", "_cd_kernels.py"):
@@ -428,9 +428,10 @@ def load() -> dict:
 
             llb.initialize_native_target()
             llb.initialize_native_asmprinter()
-            tm = _target_machine(llb)
+            cpu = _cpu(llb)
+            tm = _target_machine(llb, cpu)
             try:
-                tag, key = _names(llb, tm)
+                tag, key = _names(llb, tm, cpu)
                 path = os.path.join(cache_dir(), f"cd_kernels-{tag}-{key}.bin")
             except OSError:
                 pass  # the sources are not files (a zip): nothing can be stored

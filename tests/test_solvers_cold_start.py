@@ -225,7 +225,8 @@ def test_storing_removes_the_stale_files_of_this_environment_only(tmp_path):
     import llvmlite.binding as llb
 
     K.load()
-    tag, key = K._names(llb, K._target_machine(llb))
+    cpu = K._cpu(llb)
+    tag, key = K._names(llb, K._target_machine(llb, cpu), cpu)
     other_key = f"cd_kernels-{tag}-{'0' * 24}.bin"  # this environment, older sources or numba: stale
     first_format = f"cd_kernels-{'1' * 24}.bin"  # the first format's name: stale
     other_env = f"cd_kernels-{'2' * 12}-{key}.bin"  # another environment or CPU sharing the directory: kept
