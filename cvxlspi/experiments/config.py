@@ -183,14 +183,11 @@ class LQRConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
         the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
-    cd_sweeps : int or None, default 500
+    cd_sweeps : int or None, default None
         Budget of work units (sweeps, active-set steps) per evaluation step for solver "cd"
-        (its ``max_iter``). Most steps certify far below it; cold, nearly interpolating
-        sqrt-LASSO steps (λ = 0.001 on Cart-Pole Laplace802, ≈ 400 nonzeros) need ≈ 3300
-        active-set steps, and the warm-started steps after a capped one inherit its error.
-        Steps that hit the budget keep status ``max_iter`` and are counted in the tables
-        (``inexact``). ``None``: the solver's own budget (those fits then certify all but rare steps
-        but take 3–10× longer).
+        (its ``max_iter``); ``None``: the solver's own budget, within which every LQR step of
+        the reproduction certifies. Steps that hit a budget keep status ``max_iter`` and are
+        counted in the tables (``inexact``).
     scale : {"mean", "sum"}, default "mean"
         What λ acts on: the per-sample means (A = ΦᵀC/N, our default) or the thesis' unnormalised
         sums (A = ΦᵀC). A λ at ``"sum"`` is the same penalty as
@@ -221,7 +218,7 @@ class LQRConfig(_ConfigIdentity):
     rbf_low: tuple = (-8.0, -4.0)
     rbf_high: tuple = (8.0, 4.0)
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = 500
+    cd_sweeps: int | None = None
     scale: str = "mean"
     select: str = "last"
     lspi_options: tuple = ()
@@ -284,7 +281,10 @@ class CartPoleConfig(_ConfigIdentity):
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
     cd_sweeps : int or None, default 500
-        As in :class:`LQRConfig`.
+        As in :class:`LQRConfig`, capped here: most steps certify far below 500; cold, nearly
+        interpolating sqrt-LASSO steps (λ = 0.001 on Laplace802, ≈ 400 nonzeros) need ≈ 3300
+        active-set steps, and the warm-started steps after a capped one inherit its error.
+        ``None`` certifies all but rare steps, but those fits take 3–10× longer.
     scale, select, lspi_options :
         As in :class:`LQRConfig`.
     """
