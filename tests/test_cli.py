@@ -201,6 +201,17 @@ def test_interrupted_rerun_leaves_the_finished_run_untouched(tmp_path, monkeypat
     assert after == before  # every file byte for byte, no seed-1 file among them
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]  # no partial directory left behind
 
+    # a cartpole run into the same directory keeps the lqr part in comparison.md and summary.json
+    import cvxlspi.experiments.cartpole as cp_mod
+
+    monkeypatch.setattr(cp_mod, "run_cartpole", lambda od, budget, **kw: {"wall_time_s": 0.0})
+    monkeypatch.setattr(rep, "_cartpole_comparison", lambda s: "cartpole table\n")
+    rep.reproduce("cartpole", quick=True, out=out, seed=0, progress=False)
+    text = (out / "comparison.md").read_text()
+    assert "§6.1" in text and "§6.2" in text
+    assert set(json.loads((out / "summary.json").read_text())["data"]["parts"]) == {"lqr", "cartpole"}
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
     # a re-run that finishes replaces the run whole
     monkeypatch.setattr(lqr_mod, "run_lqr", lambda od, budget, seed=0, **kw: fake_run_lqr(od, budget, seed=2))
     rep.reproduce("lqr", quick=True, out=out, seed=2, progress=False)

@@ -227,7 +227,8 @@ def _reproduce_into(out: Path, which, quick, n_jobs, backend, scheduler, seed, p
     summaries = {}
     if summary_path.exists():
         with contextlib.suppress(OSError, ValueError):
-            summaries = json.loads(summary_path.read_text(encoding="utf-8")).get("parts", {})
+            saved = json.loads(summary_path.read_text(encoding="utf-8"))
+            summaries = saved.get("data", saved).get("parts", {})  # write_json wraps the parts in "data"
     walls = {}
     with _scheduler(backend, scheduler, n_jobs if n_jobs > 0 else 2) as client:
         kw = dict(seed=seed, n_jobs=n_jobs, backend=backend, scheduler=client, progress=progress)
