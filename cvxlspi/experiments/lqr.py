@@ -487,7 +487,8 @@ def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, se
                        f"A policy is *linear* if its greedy actions are within {LINEAR_TOL} of −K s for the "
                        "least-squares K; for those the exact cost gap E_{s0~N(0,1)}[V*(s0) − V_K(s0)] from "
                        "`LQR.cost_gap` (inf if the value of K is infinite). Cycles = policy cycles detected; "
-                       "inexact_evals = evaluation steps whose solve hit the CD sweep budget / all steps.\n\n"
+                       "inexact_evals = evaluation steps whose solve was not certified optimal (a CD sweep budget, "
+                       "or a rank-deficient closed-form least squares) / all steps.\n\n"
                        + markdown_table(rows), "Policy error and cost gap per configuration", stage)
     summary["table_rows"] = len(rows)
     return summary
