@@ -366,7 +366,13 @@ def _fold_system(Phi, C, r, idx, evaluation):
     return C[idx] / np.sqrt(n), r[idx] / np.sqrt(n)
 
 
-def _held_out(W, Phi, C, r, tr, te, criterion):
+def _held_out_basis(P):
+    """Orthonormal basis of the span of the held-out features ``P`` (numerically nonzero singular values)."""
+    U, sv, _ = np.linalg.svd(P, full_matrices=False)
+    return U[:, sv > sv[0] * max(P.shape) * np.finfo(float).eps] if sv.size else U
+
+
+def _held_out(W, Phi, C, r, tr, te, criterion, basis=None):
     n_te = int(te.sum())
     if criterion == "bellman":
         R = r[te][None, :] - W @ C[te].T
@@ -377,15 +383,14 @@ def _held_out(W, Phi, C, r, tr, te, criterion):
         D = R @ P / n_te  # Φ_hᵀδ_h / n_h
         return np.sum(D * D, axis=1)
     # projected: onto the span of the held-out features (an orthogonal projection, norm 1)
-    U, sv, _ = np.linalg.svd(P, full_matrices=False)
-    U = U[:, sv > sv[0] * max(P.shape) * np.finfo(float).eps] if sv.size else U
+    U = _held_out_basis(P) if basis is None else basis
     D = R @ U
     return np.sum(D * D, axis=1) / n_te
 
 
 def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regularizer: str = "ridge",
                    lams=None, criterion: str = "bellman", scale: str = "mean", split: str = "episode",
-                   solver="cd", solver_options=None, rule: str = "min") -> CVResult:
+                   solver="cd", solver_options=None, rule: str = "min", cache: dict | None = None) -> CVResult:
     r"""K-fold cross-validation of λ for one evaluation step.
 
     Parameters
@@ -412,6 +417,10 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
     rule : {"min", "1se"}, default "min"
         The λ of the smallest mean held-out error, or the largest λ within one standard
         error of it (Hastie et al.).
+    cache : dict, optional
+        Kept between calls with the same ``Phi`` and ``folds`` (every evaluation step of one
+        fit): the held-out projection of each fold, which depends on the features only, is
+        computed once.
 
     Returns
     -------
@@ -438,13 +447,24 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
     with warnings.catch_warnings():
         # fold solves along the path are a means to an end: convergence is reported for the final solve
         warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+        if evaluation == "lstdq":  # the training folds' system is the whole batch's minus the held-out fold's
+            G_all, h_all = Phi.T @ C, Phi.T @ rewards
         for f in range(K):
             te = folds == f
             tr = ~te
-            A, b = _fold_system(Phi, C, rewards, tr, evaluation)
+            if evaluation == "lstdq":
+                n_tr = int(tr.sum())
+                A, b = (G_all - Phi[te].T @ C[te]) / n_tr, (h_all - Phi[te].T @ rewards[te]) / n_tr
+            else:
+                A, b = _fold_system(Phi, C, rewards, tr, evaluation)
             W = _ridge_path(A, b, lams_mean) if regularizer == "ridge" else \
                 _l1_path(A, b, regularizer, lams_mean, solver, opts)
-            fold_err[f] = _held_out(W, Phi, C, rewards, tr, te, criterion)
+            basis = None
+            if criterion == "projected-bellman" and cache is not None:
+                if f not in cache:
+                    cache[f] = _held_out_basis(Phi[te])
+                basis = cache[f]
+            fold_err[f] = _held_out(W, Phi, C, rewards, tr, te, criterion, basis)
     err = fold_err.mean(axis=0)
     err = np.where(np.isfinite(err), err, np.inf)
     k = int(np.argmin(err))  # ties: the first, i.e. the largest λ (the simpler model)
@@ -517,6 +537,7 @@ class LambdaCV:
         self.solver, self.solver_options = solver, solver_options
         self.criterion = DEFAULT_CRITERION[evaluation] if criterion is None else criterion
         self.results: list[CVResult] = []
+        self._cache: dict = {}  # held-out projections: the features, hence they, do not change between steps
         if self.split == "transition":
             warnings.warn(f"lam='cv': the batch has no episode boundaries; the {n_folds} folds split transitions, "
                           "not episodes (the held-out error is optimistic for correlated transitions)",
@@ -529,7 +550,7 @@ class LambdaCV:
         res = cross_validate(data.Phi, C, data.rewards, self.folds, evaluation=self.evaluation,
                              regularizer=self.regularizer, lams=self.lams, criterion=self.criterion,
                              scale=data.scale, split=self.split, solver=self.solver,
-                             solver_options=self.solver_options)
+                             solver_options=self.solver_options, cache=self._cache)
         self.results.append(res)
         return res
 

@@ -422,3 +422,19 @@ def test_select_model_return_keeps_the_iterate_the_batch_model_prefers(cartpole)
     j = ms.choose_lambda(returns, reference=len(returns) - 1)
     assert m.selected_iteration_ == j + 1
     np.testing.assert_array_equal(m.weights_, m.history_[j].weights)
+
+
+def test_cross_validation_cache_gives_the_same_result(cartpole):
+    """The per-fit cache of held-out projections changes nothing: two steps with and without it agree exactly."""
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2).fit(cartpole.states, cartpole.actions)
+    data = EvaluationData(cartpole, basis, 0.95)
+    folds, _ = ms.fold_ids(cartpole.terminated, cartpole.truncated, 5, seed=0)
+    cache = {}
+    for acts in (np.zeros(len(cartpole), dtype=np.int64), np.ones(len(cartpole), dtype=np.int64)):
+        C = data.Phi - 0.95 * data.next_features(acts)
+        kw = dict(evaluation="lstdq", regularizer="ridge", criterion="projected-bellman")
+        a = ms.cross_validate(data.Phi, C, data.rewards, folds, **kw)
+        b = ms.cross_validate(data.Phi, C, data.rewards, folds, cache=cache, **kw)
+        np.testing.assert_array_equal(a.errors, b.errors)
+        assert a.lam == b.lam
+    assert sorted(cache) == [0, 1, 2, 3, 4]
