@@ -473,9 +473,9 @@ class LSPI:
         is kept — of the runs within one standard error of the best, the one nearest the
         default λ = 1e-6 (ridge) or the sparsest (L1); :attr:`lam_search_` holds every
         score. For "none" and "wsqrt-lasso", which have no λ, ``"auto"`` does nothing.
-        ``"cv"``: chosen at every evaluation
-        step by ``cv``-fold cross-validation by episode over a 20-point path
-        (:mod:`cvxlspi.model_selection`); an array: cross-validated over those values.
+        ``"cv"``: chosen at every evaluation step by ``cv``-fold cross-validation by episode
+        over a 20-point path (:mod:`cvxlspi.model_selection`); an array: cross-validated
+        over those values.
         A number: that λ. None: 1e-6 per sample for ridge (``DEFAULT_RIDGE_LAM``, the
         default before ``"auto"``), cross-validated for lasso/sqrt-lasso. The λ of every
         step is in :attr:`IterationRecord.lam`. Its scale follows ``scale`` (default:
@@ -684,9 +684,8 @@ class LSPI:
         gamma = check_gamma(self.gamma)
         check_choice(self.evaluation, "evaluation", EVALUATIONS)
         self._cv_lams = None
-        if isinstance(self.lam, str) and self.lam == "auto":  # λ by the learned policy's model return
-            regularizer, lam = check_regularizer(self.regularizer, 1.0 if _ms.wants_auto(self.regularizer, "auto")
-                                                 else None)
+        if isinstance(self.lam, str) and self.lam == "auto":  # λ chosen in fit: only the regularizer is checked
+            regularizer, _ = check_regularizer(self.regularizer, 1.0 if _ms.wants_auto(self.regularizer, "auto") else None)
             lam = None
         elif _ms.wants_cv(self.regularizer, self.lam):  # λ from the data (named errors inside)
             self._cv_lams = _ms.check_cv(self.regularizer, self.lam, self.evaluation, self.cv, self.chunk_size)
