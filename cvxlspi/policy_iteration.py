@@ -893,10 +893,7 @@ class LSPI:
                     run, last_exc = None, exc
             caught.append(rec)
             runs.append(run)
-            if run is None:
-                scores.append(-np.inf)
-                continue
-            ok = run.reason != "solver-failure"
+            ok = run is not None and run.reason != "solver-failure"  # a failed run has no policy to score
             scores.append(model.returns(lambda S, w=run.weights: step(w, S)) if ok else None)
         if all(r is None for r in scores):
             if last_exc is not None:

@@ -438,3 +438,17 @@ def test_cross_validation_cache_gives_the_same_result(cartpole):
         np.testing.assert_array_equal(a.errors, b.errors)
         assert a.lam == b.lam
     assert sorted(cache) == [0, 1, 2, 3, 4]
+
+
+def test_auto_raises_the_greedy_error_when_every_lambda_fails():
+    """Reward +a²: Q is convex in the action for every λ of the grid, so no run has a greedy step; lam="auto"
+    raises GreedyStepUndefined as a fixed λ does (not an error of its own search)."""
+    from cvxlspi.greedy import GreedyStepUndefined
+
+    rng = np.random.default_rng(0)
+    s, a = rng.standard_normal((500, 1)), rng.standard_normal((500, 1))
+    t = SimpleNamespace(states=s, actions=a, rewards=(a**2).ravel(), next_states=0.9 * s + a)
+    with pytest.raises(GreedyStepUndefined, match="greedy step undefined"):
+        LSPI(Quadratic(1, 1), lam=1e-6).fit(t)
+    with pytest.raises(GreedyStepUndefined, match="greedy step undefined"):
+        LSPI(Quadratic(1, 1)).fit(t)
