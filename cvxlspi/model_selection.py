@@ -659,13 +659,13 @@ def auto_lams(regularizer: str, evaluation: str, scale: str, n: int, A=None, b=N
     Returns
     -------
     ndarray
-        Ridge: :data:`AUTO_RIDGE_LAMS` (per sample; 0 is unregularized LSTD-Q) converted by :func:`lam_factor`. Lasso /
-        sqrt-lasso: ``AUTO_L1_LAMS`` values log-spaced from λ_max of ``(A, b)`` (the
-        smallest λ with w = 0) down to ``AUTO_L1_RATIO`` · λ_max.
+        Ridge: :data:`AUTO_RIDGE_LAMS` (per sample; 0 is unregularized LSTD-Q) converted by
+        :func:`lam_factor` (which treats "brm-double" as "brm"). Lasso / sqrt-lasso:
+        ``AUTO_L1_LAMS`` values log-spaced from λ_max of ``(A, b)`` (the smallest λ with
+        w = 0) down to ``AUTO_L1_RATIO`` · λ_max.
     """
     if regularizer == "ridge":
-        ev = "brm" if evaluation == "brm-double" else evaluation
-        return np.array(AUTO_RIDGE_LAMS[::-1]) * lam_factor(ev, regularizer, scale, n)
+        return np.array(AUTO_RIDGE_LAMS[::-1]) * lam_factor(evaluation, regularizer, scale, n)
     return lambda_path(A, b, regularizer, n_lams=AUTO_L1_LAMS, ratio=AUTO_L1_RATIO)
 
 
@@ -705,7 +705,7 @@ class BatchModel:
     ----------
     data : cvxlspi.evaluation.EvaluationData
         The batch, its fitted basis φ, γ (the discount of the score) and the terminal rule
-        (only ``terminal="zero"`` uses the learned termination box).
+        (only ``terminal="zero"`` reads termination from the batch).
     seed : int or None
         Seed of the starts and residual draws (0 when None: the score is deterministic).
     max_starts : int

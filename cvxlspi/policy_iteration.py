@@ -846,13 +846,13 @@ class LSPI:
             lam = lam * _ms.lam_factor(self.evaluation, regularizer, self.scale, data.n_samples)
         search = None
         auto = _ms.wants_auto(regularizer, self.lam)
-        model = _ms.BatchModel(data, seed=self.seed) if auto or self.select == "model-return" else None
+        model = _ms.BatchModel(data, seed=self.seed) if auto else None
         if auto:
             run, search = self._search(data, step, regularizer, impl, opts, model)
         else:
             run = self._run(data, step, regularizer, lam, impl, opts)
-        if self.select == "model-return":
-            run = self._select_by_model(run, model, step)
+        if self.select == "model-return" and run.reason in ("cycle", "max_iter"):  # a converged run is kept
+            run = self._select_by_model(run, model or _ms.BatchModel(data, seed=self.seed), step)
         self._warn(run.history, run.reason, run.cycle_detected)
         self.history_, self.solutions_ = run.history, run.solutions
         self.cycle_detected_ = run.cycle_detected
@@ -865,8 +865,6 @@ class LSPI:
 
     def _select_by_model(self, run: _Run, model, step) -> _Run:
         """``select="model-return"``: the iterate of ``run`` whose policy earns most in ``model``."""
-        if run.reason not in ("cycle", "max_iter"):
-            return run
         returns = [model.returns(lambda S, w=r.weights: step(w, S)) for r in run.history]
         w, it, _ = _ms.select_iterate("model-return", [r.weights for r in run.history], [], run.reason,
                                       run.history[-1].cycle, returns)
