@@ -372,7 +372,7 @@ def _held_out_basis(P):
     return U[:, sv > sv[0] * max(P.shape) * np.finfo(float).eps] if sv.size else U
 
 
-def _held_out(W, Phi, C, r, tr, te, criterion, basis=None):
+def _held_out(W, Phi, C, r, te, criterion, basis=None):
     n_te = int(te.sum())
     if criterion == "bellman":
         R = r[te][None, :] - W @ C[te].T
@@ -464,7 +464,7 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
                 if f not in cache:
                     cache[f] = _held_out_basis(Phi[te])
                 basis = cache[f]
-            fold_err[f] = _held_out(W, Phi, C, rewards, tr, te, criterion, basis)
+            fold_err[f] = _held_out(W, Phi, C, rewards, te, criterion, basis)
     err = fold_err.mean(axis=0)
     err = np.where(np.isfinite(err), err, np.inf)
     k = int(np.argmin(err))  # ties: the first, i.e. the largest λ (the simpler model)
