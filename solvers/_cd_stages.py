@@ -347,6 +347,49 @@ def _truncate(wS, x, pen):
     return y, True
 
 
+def _gram_objective(st: State, R, S, c, v) -> float:
+    """The objective at ``v`` on support ``S`` (in the closed orthant of the signs ``c``)
+    from the Gram: :math:`\eta = b^\top b - 2v^\top A_S^\top b + \|Rv\|^2`, NaN when η is
+    too small against ``bᵀb`` to be resolved (the Gram's cancellation)."""
+    Rv = R @ v
+    eta = st.bb - 2.0 * float(st.Atb[S] @ v) + float(Rv @ Rv)
+    if not eta >= 1e-6 * st.bb:
+        return math.nan
+    return (math.sqrt(eta) if st.sqrt else eta) + float(c @ v)
+
+
+def _projected_step(st: State, R, S, c, wS, x, y, pen):
+    """A longer step when the step towards ``x`` crosses zeros: the projected arc.
+
+    ``v(t) = P(wS + t(x − wS))``, ``P`` setting every coordinate that has changed sign to
+    0, for ``t = 1, 1/2, …, 1/128`` while above the first crossing; the first ``v(t)`` whose
+    objective is no worse than that of the truncated point ``y`` is taken, else ``y``.
+    From a warm start of the previous problem dozens of coordinates cross at once, and the
+    truncated step drops them one per step; the arc drops them together. Either point
+    descends, and every step still drops a coordinate or ends on a face's exact minimum, so
+    the iteration stays finite.
+    """
+    sg = np.sign(wS)
+    bad = pen & (x * sg <= 0)
+    if np.count_nonzero(bad) < 2:
+        return y
+    f_y = _gram_objective(st, R, S, c, y)
+    if not math.isfinite(f_y):
+        return y
+    d = x - wS
+    t_first = float(np.min(wS[bad] / (wS[bad] - x[bad])))
+    t = 1.0
+    for _ in range(8):
+        if not t > 2.0 * t_first:
+            break
+        v = wS + t * d
+        v[pen & (v * sg <= 0)] = 0.0
+        if _gram_objective(st, R, S, c, v) <= f_y:
+            return v
+        t *= 0.5
+    return y
+
+
 def gram_finish(st: State, steps: int = 2):
     r"""The support finish from the Gram only (square-root kinds), or None.
 
@@ -510,6 +553,12 @@ def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
 
 
 # -- stage: active set -------------------------------------------------------------------
+#: violators added at once after a cut step (doubling, up to 64, after each exact minimum);
+#: 4 rather than 1 takes a third fewer steps on the warm-started policy-iteration sequences
+#: of solvers.bench (Cart-Pole 802 features: 542 against 859 over 8 solves; LQR sqrt-LASSO:
+#: 1052 against 1655 over 6)
+_ADD0 = 4
+
 def _unbounded_descent(R, c, w, S, sgn):
     r"""Leave a face on which the square-root objective is unbounded below, in place.
 
@@ -548,7 +597,8 @@ def active_set(st: State, budget: int) -> bool:
     :math:`|\zeta_i| > \rho\lambda_i` (ρ = ‖r‖, or 1/2 for the LASSO) with the sign of
     :math:`\zeta_i`. Each untruncated step is the exact minimum on a distinct (support,
     sign) pair with a lower objective, so the iteration is finite (Lee, Battle, Raina, Ng,
-    "Efficient sparse coding algorithms", NIPS 2006). A column that is (numerically)
+    "Efficient sparse coding algorithms", NIPS 2006). When several signs would flip, the
+    projected arc (:func:`_projected_step`) drops them in one step if that is no worse. A column that is (numerically)
     dependent on the support, or that cannot enter with its sign, is set aside. When no
     violator is left, the support finish refines on ``A`` and certifies. One step = one
     unit of budget. Returns True when certified optimal.
@@ -564,7 +614,7 @@ def active_set(st: State, budget: int) -> bool:
     banned[st.zero_col] = True
     sgn = np.where(st.free[S], 0.0, np.sign(w[S]))
     at_min = S.size == 0
-    k_add = 1
+    k_add = _ADD0
     n_new = 0  # coordinates appended by the last addition (at the end of S)
     spent = 0
     while spent < budget:
@@ -609,12 +659,14 @@ def active_set(st: State, budget: int) -> bool:
                 at_min = not np.any(w[S][sgn != 0] == 0)
                 continue
             y, crossed = _truncate(wS, x, pen)
+            if crossed:
+                y = _projected_step(st, R, S, c, wS, x, y, pen)
             w[S] = y
             if crossed:
                 keep = (y != 0) | ~pen
                 R = _delete(R, ~keep)
                 S, sgn = S[keep], sgn[keep]
-                k_add = 1
+                k_add = _ADD0
                 continue
             at_min = True
             banned[:] = st.zero_col  # a new face: set-aside columns may enter again

@@ -149,6 +149,48 @@ def test_active_set_leaves_an_unbounded_warm_face(seed):
 
 
 @pytest.mark.parametrize("kind", KINDS)
+def test_warm_start_with_wrong_signs_drops_them_together(kind):
+    # every sign of the warm start is wrong: the step to the face's minimum crosses zero on
+    # most coordinates at once; cut at the first crossing it drops one coordinate per step
+    pr = _problem(kind, n=400, p=80, seed=5, lam=0.01)
+    w_star = solvers.solve(pr, "cd").w
+    S = np.flatnonzero(w_star)
+    assert S.size >= 20
+    st = stages.State(pr, -w_star, 1e-10, 10_000)
+    assert stages.active_set(st, 10_000)
+    assert st.best[0] == pytest.approx(reference_solution(pr).objective, rel=1e-8)
+    # cut at every crossing: 29–64 steps here (at least one per coordinate); measured 7–14
+    assert st.steps < S.size / 2
+
+
+def test_projected_step_descends_at_least_as_far_as_the_cut_step():
+    pr = _problem("wsqrt-lasso", n=200, p=60, seed=5, lam=0.01)
+    w_star = solvers.solve(pr, "cd").w
+    S = np.flatnonzero(w_star)
+    st = stages.State(pr, -w_star, 1e-10, 10_000)
+    R = stages._factor(st.block(S, S))
+    wS, sgn = -w_star[S], -np.sign(w_star[S])
+    c = st.lam[S] * sgn
+    x = stages._restricted(st, R, S, c)
+    pen = np.ones(S.size, dtype=bool)
+    y, crossed = stages._truncate(wS, x, pen)
+    assert crossed and np.count_nonzero(y == 0) == 1
+    v = stages._projected_step(st, R, S, c, wS, x, y, pen)
+
+    def objective(z):
+        full = np.zeros(pr.p)
+        full[S] = z
+        return pr.objective(full)  # on A: an independent route from the Gram's
+
+    assert np.all(v * sgn >= 0)  # in the closed orthant of the face: the penalty is c·v
+    assert np.count_nonzero(v == 0) > 1 and objective(v) <= objective(y) * (1 + 1e-12)
+    assert objective(y) < objective(wS)
+    # a single crossing: the cut step itself
+    one = np.where(np.arange(S.size) == 0, -wS, wS)  # x crosses on the first coordinate only
+    assert stages._projected_step(st, R, S, c, wS, one, y, pen) is y
+
+
+@pytest.mark.parametrize("kind", KINDS)
 def test_kernel_cd_alone_decreases_and_is_exact(kind):
     pr = _problem(kind, n=80, p=30, seed=5)
     st = stages.State(pr, None, 1e-10, 10_000)
