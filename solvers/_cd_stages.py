@@ -348,7 +348,7 @@ def _truncate(wS, x, pen):
 
 
 def _gram_objective(st: State, R, S, c, v) -> float:
-    """The objective at ``v`` on support ``S`` (in the closed orthant of the signs ``c``)
+    r"""The objective at ``v`` on support ``S`` (in the closed orthant of the signs ``c``)
     from the Gram: :math:`\eta = b^\top b - 2v^\top A_S^\top b + \|Rv\|^2`, NaN when η is
     too small against ``bᵀb`` to be resolved (the Gram's cancellation)."""
     Rv = R @ v

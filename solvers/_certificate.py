@@ -200,8 +200,26 @@ def evaluate(problem: Problem, w, dual=None, *, refine: bool = False) -> tuple[f
     ``refine=True`` also tries the support dual points of :func:`_support_duals` (L1
     penalties; least-squares solves on the support), which :func:`solvers.solve` does
     before it declares a point not optimal.
+
+    The last result is kept on the (immutable) problem with its exact inputs, so that
+    :func:`solvers.solve`, judging the point a solver has just certified by this very
+    formula, does not repeat the two products with ``A``.
     """
     w = problem._check_w(w)
+    d = None if dual is None else np.asarray(dual)
+    key = (w.tobytes(), None if d is None else (d.dtype.str, d.shape, d.tobytes()), bool(refine))
+    last = problem.__dict__.get(_LAST)
+    if last is not None and last[0] == key:
+        return last[1]
+    out = _evaluate(problem, w, dual, refine)
+    object.__setattr__(problem, _LAST, (key, out))
+    return out
+
+
+_LAST = "_solvers_last_evaluation"
+
+
+def _evaluate(problem: Problem, w: np.ndarray, dual, refine: bool) -> tuple[float, float]:
     A, b, loss, pen = problem.A, problem.b, problem.loss, problem.penalty
     r = b - A @ w
     primal = loss.value(r) + pen.value(w)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._problems import Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso
+from ._problems import EXTENT, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, _abs_max
 
 __all__ = ["Rescaled", "rescale"]
 
@@ -69,9 +69,9 @@ def rescale(problem: Problem) -> Rescaled | None:
     if type(problem) not in (LeastSquares, Ridge, Lasso, SqrtLasso, WeightedSqrtLasso):
         return None
     # cheap screen without a copy of A: max column norm ∈ [max|A|, √n·max|A|], ‖b‖ ∈ [max|b|, √n·max|b|]
+    # (the maxima were taken when the problem was validated)
     rn = math.sqrt(problem.A.shape[0])
-    ma = max(float(problem.A.max()), -float(problem.A.min()))
-    mb = max(float(problem.b.max()), -float(problem.b.min()))
+    ma, mb = problem.__dict__.get(EXTENT) or (_abs_max(problem.A), _abs_max(problem.b))
     if (ma == 0 or (_LO <= ma and rn * ma <= _HI)) and (mb == 0 or (_LO <= mb and rn * mb <= _HI)):
         return None
     a = float(np.max(column_norms(problem.A)))

@@ -7,6 +7,7 @@ immutable; their arrays are read-only float64 copies.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import ClassVar
@@ -29,17 +30,29 @@ __all__ = [
 ]
 
 
-def _as_matrix(A, name: str = "A") -> np.ndarray:
+#: ``(max|A|, max|b|)`` of a problem, kept at validation for :func:`solvers._magnitude.rescale`
+EXTENT = "_solvers_extent"
+
+
+def _abs_max(arr: np.ndarray) -> float:
+    """``max|arr|``, NaN or inf when ``arr`` is not finite: two reductions, which also
+    check finiteness (NaN propagates through both, ±inf reaches one)."""
+    return max(float(arr.max()), -float(arr.min())) if arr.size else 0.0
+
+
+def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, float]:
+    """``A`` as a read-only float64 copy, and ``max|A|``."""
     arr = as_real_array(A, name, "a 2-D array")
     if arr.ndim != 2:
         raise ValueError(f"{name} must be 2-D of shape (n, p), got an array with shape {arr.shape}")
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise ValueError(f"{name} must have at least one row and one column, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    m = _abs_max(arr)
+    if not math.isfinite(m):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         raise ValueError(f"{name} must contain only finite values, got {bad} NaN/inf entries")
     arr.flags.writeable = False
-    return arr
+    return arr, m
 
 
 def _as_vector(b, length: int, name: str, what: str) -> np.ndarray:
@@ -139,9 +152,11 @@ class Problem:
         return isinstance(self.penalty, L1Penalty)
 
     def __post_init__(self):
-        A = _as_matrix(self.A, "A")
+        A, ma = _as_matrix(self.A, "A")
         object.__setattr__(self, "A", A)
-        object.__setattr__(self, "b", _as_vector(self.b, A.shape[0], "b", "the number of rows of A"))
+        b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A")
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, EXTENT, (ma, _abs_max(b)))
 
     # -- shape -----------------------------------------------------------------------
     @property

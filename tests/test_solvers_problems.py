@@ -33,10 +33,16 @@ def test_non_finite_inputs(make):
     bad[1, 2] = np.nan
     with pytest.raises(ValueError, match=r"A must contain only finite values, got 1 NaN/inf entries"):
         make(bad, B)
-    bb = B.copy()
-    bb[0] = np.inf
-    with pytest.raises(ValueError, match=r"b must contain only finite values"):
-        make(A, bb)
+    for v in (np.inf, -np.inf):  # each is seen by one of the two reductions that check finiteness
+        bad = A.copy()
+        bad[0, 0] = v
+        with pytest.raises(ValueError, match=r"A must contain only finite values, got 1 NaN/inf entries"):
+            make(bad, B)
+    for v in (np.inf, -np.inf, np.nan):
+        bb = B.copy()
+        bb[0] = v
+        with pytest.raises(ValueError, match=r"b must contain only finite values"):
+            make(A, bb)
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)

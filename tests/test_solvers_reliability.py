@@ -133,6 +133,35 @@ def test_cd_status_comes_from_the_one_certificate():
             assert sol.gap <= 1e-15 * sol.objective
 
 
+def test_the_judge_reuses_the_certificate_of_the_same_point_only(monkeypatch):
+    """solve() recomputes the certificate by the very formula a solver certified with: on
+    the same point and dual it is not computed twice, on any other input it is."""
+    import solvers._certificate as cert
+
+    rng = np.random.default_rng(4)
+    X = rng.standard_normal((40, 6))
+    y = X @ rng.standard_normal(6) + rng.standard_normal(40)
+    w_cd = solvers.solve(solvers.WeightedSqrtLasso(X, y), "cd").w
+    pr = solvers.WeightedSqrtLasso(X, y)
+    w = solvers.solve(solvers.WeightedSqrtLasso(X, y), "clarabel").w
+    calls = []
+    real = cert._evaluate
+    monkeypatch.setattr(cert, "_evaluate", lambda *a: calls.append(a[1].copy()) or real(*a))
+    sol = solvers.solve(pr, "cd", warm_start=w_cd)  # certified at its start point
+    assert len(calls) == 1 and sol.status is solvers.Status.OPTIMAL  # cd's own check; the judge reuses it
+    F, gap = evaluate(pr, w)
+    assert len(calls) == 2 and evaluate(pr, w) == (F, gap) and len(calls) == 2
+    evaluate(pr, w, dual=np.full(pr.n, 0.01))
+    assert len(calls) == 3  # another dual: computed
+    w2 = w.copy()
+    w2[0] += 1e-3
+    assert evaluate(pr, w2)[0] > F and len(calls) == 4
+    assert evaluate(pr, w, refine=True)[0] == F and len(calls) == 5
+    # another problem with the same arrays (another λ) has its own result
+    pr2 = solvers.WeightedSqrtLasso(pr.A, pr.b, weights=2 * pr.weights)
+    assert evaluate(pr2, w)[0] > F and len(calls) == 6
+
+
 def test_non_finite_point_or_objective_is_an_error():
     with pytest.warns(solvers.ConvergenceWarning, match=r"gives status 'error'"):
         sol = solvers.solve(PROBLEMS[0], _Fixed(np.full(6, np.nan), 0.1))
