@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import lapack
 
 from ._certificate import evaluate
 from ._problems import Problem
@@ -283,6 +284,14 @@ def _factor(G_SS):
     return np.asfortranarray(R)
 
 
+def _cho_solve(R, rhs):
+    """``G_SS⁻¹ rhs`` from the upper factor ``R`` (LAPACK potrs called directly: the stages
+    solve with the factor at every step, and scipy's wrappers cost as much as the solve)."""
+    if R.shape[0] == 0:
+        return np.zeros(rhs.shape)
+    return lapack.dpotrs(R, rhs, lower=0)[0]
+
+
 def _delete(R, drop):
     """The factor of ``G_SS`` without the coordinates at positions ``drop`` (Givens, O(s²) each)."""
     for k in sorted(np.flatnonzero(drop), reverse=True):
@@ -290,6 +299,18 @@ def _delete(R, drop):
         _, R1 = sla.qr_delete(np.eye(s), R, int(k), 1, which="col", check_finite=False)
         R = np.asfortranarray(R1[: s - 1])
     return R
+
+
+def _shrink(st: State, R, S, drop):
+    """The factor of ``G_SS`` without the coordinates at positions ``drop``: Givens
+    deletions for one or two, a new factorization of the smaller block for more (a
+    projected step drops dozens at once, and each deletion costs a pass over ``R``)."""
+    k = int(np.count_nonzero(drop))
+    if k > 2:
+        R2 = _factor(st.block(S[~drop], S[~drop]))
+        if R2 is not None:
+            return R2
+    return _delete(R, drop) if k else R
 
 
 def _insert(R, g, d2):
@@ -307,7 +328,7 @@ def _restricted(st: State, R, S, c, why: bool = False):
     (Gram only), or None when it is unbounded on the span or (nearly) interpolates
     (``why=True``: a pair ``(x or None, "ok" | "unbounded" | "interpolates")``)."""
     rhs = np.column_stack([st.Atb[S], c])
-    sol = sla.cho_solve((R, False), rhs, check_finite=False)
+    sol = _cho_solve(R, rhs)
     x_ls, z = sol[:, 0], sol[:, 1]
     x, reason = None, "ok"
     if not st.sqrt:
@@ -426,7 +447,7 @@ def gram_finish(st: State, steps: int = 2):
         if not rho > 1e-6 * np.sqrt(st.bb):
             return None
         q = zeta / rho
-        sol = sla.cho_solve((R, False), np.column_stack([c - q, q]), check_finite=False)
+        sol = _cho_solve(R, np.column_stack([c - q, q]))
         Gi_g, Gi_q = sol[:, 0], sol[:, 1]
         den = 1.0 - float(q @ Gi_q)
         if not den > 1e-14:
@@ -462,7 +483,7 @@ def _newton_polish(st: State, R, AS, x, c, steps=2):
         if rho <= 0:
             break
         q = AS.T @ r / rho
-        sol = sla.cho_solve((R, False), np.column_stack([c - q, q]), check_finite=False)
+        sol = _cho_solve(R, np.column_stack([c - q, q]))
         Gi_g, Gi_q = sol[:, 0], sol[:, 1]
         den = 1.0 - float(q @ Gi_q)
         if not den > 1e-14:
@@ -498,7 +519,7 @@ def support_finish(st: State, u_mu=None):
     AS = st.columns(S)
 
     def solve2(M):
-        return sla.cho_solve((R, False), M, check_finite=False)
+        return _cho_solve(R, M)
 
     duals: list = [None]
     if st.sqrt:
@@ -570,7 +591,7 @@ def _unbounded_descent(R, c, w, S, sgn):
     moves to the first crossing (exact zeros there). Returns the mask of the coordinates
     to drop, or None when no coordinate crosses (round-off; the caller gives up).
     """
-    d = -sla.cho_solve((R, False), c, check_finite=False)
+    d = -_cho_solve(R, c)
     wS = w[S]
     pen = sgn != 0
     cross = pen & (wS * d < 0)
@@ -629,7 +650,7 @@ def active_set(st: State, budget: int) -> bool:
                     # the ray to the first zero crossing and drop the coordinates that reach 0
                     drop = _unbounded_descent(R, c, w, S, sgn)
                     if drop is not None:
-                        R = _delete(R, drop)
+                        R = _shrink(st, R, S, drop)
                         S, sgn, k_add = S[~drop], sgn[~drop], 1
                         continue
                 if why == "interpolates" or n_new == 0:
@@ -652,7 +673,7 @@ def active_set(st: State, budget: int) -> bool:
                 drop = new & (x * sgn <= 0)
                 banned[S[drop]] = True
                 keep = ~drop
-                R = _delete(R, drop)
+                R = _shrink(st, R, S, drop)
                 S, sgn = S[keep], sgn[keep]
                 k_add = 1
                 # without joining coordinates left, w is still the minimum of its own face
@@ -664,7 +685,7 @@ def active_set(st: State, budget: int) -> bool:
             w[S] = y
             if crossed:
                 keep = (y != 0) | ~pen
-                R = _delete(R, ~keep)
+                R = _shrink(st, R, S, ~keep)
                 S, sgn = S[keep], sgn[keep]
                 k_add = _ADD0
                 continue
@@ -690,7 +711,7 @@ def active_set(st: State, budget: int) -> bool:
         for j in top:
             if S.size:
                 g = st.block(S, [j])[:, 0]
-                r = sla.solve_triangular(R, g, trans="T", check_finite=False)
+                r = lapack.dtrtrs(R, g, lower=0, trans=1)[0]
                 d2 = diag[j] - float(r @ r)
             else:
                 r, d2 = np.zeros(0), diag[j]
