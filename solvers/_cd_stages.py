@@ -815,6 +815,10 @@ def plain_cd(st: State, budget: int) -> bool:
 
 
 # -- stages: the zero-residual regime of the square-root kinds -------------------------------
+#: relative least-squares residual above which a tall system cannot interpolate (the LP is not tried)
+_BP_RESIDUAL = 1e-9
+
+
 def basis_pursuit(st: State, budget: int) -> bool:
     r"""Weighted basis pursuit :math:`\min_w \sum_i\lambda_i|w_i|` s.t. :math:`Aw = b` on HiGHS.
 
@@ -822,7 +826,9 @@ def basis_pursuit(st: State, budget: int) -> bool:
     solution, and the LP's equality marginals ``y`` (:math:`|a_i^\top y| \le \lambda_i`)
     are a dual point of the square-root LASSO as soon as ``‖y‖ ≤ 1`` — the certificate is
     then the LP's own duality gap. One LP solve = one unit of budget. Returns True when
-    certified optimal (otherwise the optimum does not interpolate, or the LP failed).
+    certified optimal (otherwise the optimum does not interpolate, or the LP failed). A tall
+    ``A`` whose least-squares residual is above ``1e-9·‖b‖`` cannot interpolate: the LP is
+    then not tried (the history says why).
     """
     if budget < 1 or not st.sqrt or "basis-pursuit" in st.tried or not (st.interpolates or st.stalled):
         return False
@@ -832,6 +838,16 @@ def basis_pursuit(st: State, budget: int) -> bool:
     pr = st.problem
     A, b, lam = pr.A, pr.b, st.lam
     st.steps += 1
+    if not st.interpolates and pr.n > pr.p:
+        # CD stalled on a tall system: the LP is feasible only if b ∈ range(A). HiGHS does not
+        # fail fast otherwise (Cart-Pole BRPI, 4477 × 802, least-squares residual 1.6e-6·‖b‖:
+        # still running after 300 s), so the least-squares residual decides (a few Gram times)
+        x, *_ = np.linalg.lstsq(A, b, rcond=None)
+        rel = float(np.linalg.norm(b - A @ x)) / math.sqrt(st.bb)
+        if not rel <= _BP_RESIDUAL:
+            st.history.append(dict(stage="basis-pursuit", skipped=f"b is not in range(A): least-squares residual "
+                                   f"{rel:.2e}·‖b‖ > {_BP_RESIDUAL:g}"))
+            return False
     keep = ~st.zero_col
     Ak = A[:, keep]
     ck = lam[keep]

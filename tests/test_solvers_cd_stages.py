@@ -239,6 +239,24 @@ def test_basis_pursuit_finds_the_zero_residual_optimum(kind):
         assert sol.status == "optimal" or sol.gap > 1e-10 * sol.objective
 
 
+def test_basis_pursuit_is_not_tried_when_a_tall_system_cannot_interpolate(monkeypatch):
+    import scipy.optimize
+
+    pr = _problem("sqrt-lasso", n=300, p=40, seed=8, lam=1e-4)  # b ∉ range(A)
+    st = stages.State(pr, None, 1e-10, 100)
+    st.stalled = True
+    monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, **k: pytest.fail("the LP was tried"))
+    assert not stages.basis_pursuit(st, 1)
+    assert "b is not in range(A)" in st.history[-1]["skipped"]
+    # b ∈ range(A) (to round-off): the LP runs
+    monkeypatch.undo()
+    pr = _problem("sqrt-lasso", n=300, p=40, seed=8, lam=1e-4, in_range=True)
+    st = stages.State(pr, None, 1e-10, 100)
+    st.stalled = True
+    assert stages.basis_pursuit(st, 1)  # certified by the LP
+    assert st.history[0]["stage"] == "basis-pursuit" and st.history[0]["status"] == 0
+
+
 def test_basis_pursuit_only_runs_when_it_applies():
     pr = _problem("lasso", n=20, p=50, seed=8, in_range=True)
     st = stages.State(pr, None, 1e-10, 100)
