@@ -454,6 +454,10 @@ def _skglm_path(A, b, lams) -> dict:
     return dict(skglm_path_s=t, skglm_objectives=objs)
 
 
+#: largest n·p on which the single-instance table runs skglm's weighted sqrt-LASSO
+_SKGLM_WSQRT_MAX = 2_000_000
+
+
 def _skglm_wsqrt(problem):
     try:
         from skglm.experimental.sqrt_lasso import SqrtLasso
@@ -504,7 +508,10 @@ def _case(name, A, b, source, *, stated: bool, skglm: bool, repeat: int, lam_fra
     if stated:
         t, s = _timed(lambda: _quiet(solve, W(A, b), solver="clarabel", formulation="stated"))
         rec("wsqrt_clarabel_stated", t, s)
-    if skglm:
+    if skglm and n * p > _SKGLM_WSQRT_MAX:
+        row["wsqrt_skglm_skipped"] = (f"n·p = {n * p} > {_SKGLM_WSQRT_MAX:.0e}: skglm's SqrtLasso (ProxNewton, tol 1e-10) "
+                                      "ran for more than 10 minutes on cartpole-4100x802")
+    elif skglm:
         out = _skglm_wsqrt(W(A, b))
         if out is not None:
             rec("wsqrt_skglm", out[0], float(out[1]))

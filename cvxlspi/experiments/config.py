@@ -281,10 +281,14 @@ class CartPoleConfig(_ConfigIdentity):
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
     cd_sweeps : int or None, default 500
-        As in :class:`LQRConfig`, capped here: most steps certify far below 500; cold, nearly
-        interpolating sqrt-LASSO steps (λ = 0.001 on Laplace802, ≈ 400 nonzeros) need ≈ 3300
-        active-set steps, and the warm-started steps after a capped one inherit its error.
-        ``None`` certifies all but rare steps, but those fits take 3–10× longer.
+        As in :class:`LQRConfig`, capped here: most steps certify far below 500. Measured on
+        Laplace802 (two data sets each) with the sqrt-LASSO at λ = 0.001: at ``scale="mean"``
+        BRPI certifies every step uncapped in the same time (8–9 s a fit, against 2 inexact
+        steps capped), but LSTD-Q takes 18 s instead of 3.5 s and keeps one
+        ``optimal_inaccurate`` step; at ``scale="sum"`` the steps are nearly interpolating
+        and rank-deficient (λ/λmax ≈ 5e-5, ‖r*‖/‖b‖ ≈ 1e-4, rank of AᵀA ≈ 690 of 802), where
+        ``cd`` does not certify within its own budget (15 s a step) and Clarabel reports
+        ``optimal_inaccurate`` too. ``None`` removes the cap.
     scale, select, lspi_options :
         As in :class:`LQRConfig`.
     """
