@@ -313,14 +313,44 @@ def _shrink(st: State, R, S, drop):
     return _delete(R, drop) if k else R
 
 
-def _insert(R, g, d2):
-    """The factor with one more column: ``g = G[S, j]`` solved into ``r``, new diagonal √(d²)."""
-    m = R.shape[0]
-    R2 = np.zeros((m + 1, m + 1), order="F")
+def _append(st: State, R, S, J):
+    """The factor of ``G`` on ``S`` followed by the columns ``J`` that are not (numerically)
+    in the span of the columns before them, in order: ``(R', accepted mask over J)``.
+
+    One block solve :math:`X = R^{-\top} G_{SJ}` and the Schur complement
+    :math:`C = G_{JJ} - X^\top X`, then an incremental factorization of ``C`` that skips
+    column ``t`` when its new pivot is ``d² ≤ 1e-10·G_tt`` — the same test, column by
+    column, as appending them one at a time.
+    """
+    m, k = S.size, J.size
+    if m:
+        X = lapack.dtrtrs(R, st.block(S, J), lower=0, trans=1)[0]
+        C = st.block(J, J) - X.T @ X
+    else:
+        X, C = np.zeros((0, k)), np.array(st.block(J, J), dtype=np.float64)
+    U = np.zeros((k, k), order="F")
+    acc = np.zeros(k, dtype=bool)
+    a = 0
+    for t in range(k):
+        if a:
+            u = lapack.dtrtrs(U[:a, :a], C[acc, t], lower=0, trans=1)[0]
+            d2 = C[t, t] - float(u @ u)
+        else:
+            u, d2 = None, C[t, t]
+        if not d2 > 1e-10 * st.diag[J[t]]:
+            continue
+        if a:
+            U[:a, a] = u
+        U[a, a] = math.sqrt(d2)
+        acc[t] = True
+        a += 1
+    if not a:
+        return R, acc
+    R2 = np.zeros((m + a, m + a), order="F")
     R2[:m, :m] = R
-    R2[:m, m] = g
-    R2[m, m] = np.sqrt(d2)
-    return R2
+    R2[:m, m:] = X[:, acc]
+    R2[m:, m:] = U[:a, :a]
+    return R2, acc
 
 
 def _restricted(st: State, R, S, c, why: bool = False):
@@ -706,24 +736,12 @@ def active_set(st: State, budget: int) -> bool:
             st.w = w
             return st.certify_on_gram(w, "active-set") or _finish_and_consider(st, "active-set")
         top = top[np.argsort(-viol[top])]
-        added = False
-        n_new = 0
-        for j in top:
-            if S.size:
-                g = st.block(S, [j])[:, 0]
-                r = lapack.dtrtrs(R, g, lower=0, trans=1)[0]
-                d2 = diag[j] - float(r @ r)
-            else:
-                r, d2 = np.zeros(0), diag[j]
-            if not d2 > 1e-10 * diag[j]:
-                banned[j] = True  # (numerically) in the span of the support
-                continue
-            R = _insert(R, r, d2)
-            S = np.append(S, j)
-            sgn = np.append(sgn, np.sign(zeta[j]))
-            added = True
-            n_new += 1
-        if added:
+        R, ok = _append(st, R, S, top)
+        banned[top[~ok]] = True  # (numerically) in the span of the support
+        n_new = int(np.count_nonzero(ok))
+        if n_new:
+            S = np.concatenate([S, top[ok]])
+            sgn = np.concatenate([sgn, np.sign(zeta[top[ok]])])
             at_min = False
     st.w = w
     return False

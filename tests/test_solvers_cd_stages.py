@@ -106,6 +106,26 @@ def test_support_factor_is_invariant_to_column_scaling():
     assert stages._factor(B.T @ B) is None
 
 
+def test_appended_columns_factor_the_gram_and_skip_dependent_ones():
+    A, b = _badly_scaled(3, n=200, p=30)
+    # column 30 is in the span of the support {0, 1, 2}; column 32 repeats column 31
+    A = np.column_stack([A, A[:, :3] @ np.array([1.0, -2.0, 0.5]), A[:, 10] + A[:, 11], A[:, 10] + A[:, 11]])
+    st = stages.State(solvers.WeightedSqrtLasso(A, b), None, 1e-10, 100)
+    S = np.array([0, 1, 2])
+    R = stages._factor(st.block(S, S))
+    J = np.array([5, 30, 31, 32, 7])
+    R2, ok = stages._append(st, R, S, J)
+    assert ok.tolist() == [True, False, True, False, True]
+    T = np.concatenate([S, J[ok]])
+    G = A[:, T].T @ A[:, T]  # the Gram of the accepted columns, from A
+    d = 1.0 / np.sqrt(np.diag(G))
+    np.testing.assert_allclose(d[:, None] * (R2.T @ R2) * d, d[:, None] * G * d, atol=1e-12)
+    assert np.allclose(np.tril(R2, -1), 0.0)
+    # from an empty support
+    R3, ok3 = stages._append(st, np.zeros((0, 0), order="F"), np.zeros(0, dtype=np.intp), np.array([31, 32, 4]))
+    assert ok3.tolist() == [True, False, True] and R3.shape == (2, 2)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_warm_active_set_certifies_badly_scaled_columns(seed):
     A, b = _badly_scaled(seed)
