@@ -642,15 +642,17 @@ def active_set(st: State, budget: int) -> bool:
     r"""Primal active-set (feature-sign) iterations on the Gram, from ``st.w``.
 
     Repeat: minimize the smooth objective on the support ``S`` with its signs fixed (the
-    closed form of :func:`_restricted` from the Cholesky factor of :math:`G_{SS}`, updated
-    by one triangular solve when a column joins); if a sign would flip, stop at the first
-    zero crossing and drop the zeroed coordinates; otherwise add the worst KKT violator
-    :math:`|\zeta_i| > \rho\lambda_i` (ρ = ‖r‖, or 1/2 for the LASSO) with the sign of
+    closed form of :func:`_restricted` from the Cholesky factor of :math:`G_{SS}`, extended
+    by one block when columns join, :func:`_append`); if a sign would flip, stop at the first
+    zero crossing and drop the zeroed coordinates; otherwise add the worst KKT violators
+    :math:`|\zeta_i| > \rho\lambda_i` (ρ = ‖r‖, or 1/2 for the LASSO; 4 after a cut step,
+    twice as many after each exact minimum, up to 64) with the sign of
     :math:`\zeta_i`. Each untruncated step is the exact minimum on a distinct (support,
     sign) pair with a lower objective, so the iteration is finite (Lee, Battle, Raina, Ng,
     "Efficient sparse coding algorithms", NIPS 2006). When several signs would flip, the
-    projected arc (:func:`_projected_step`) drops them in one step if that is no worse. A column that is (numerically)
-    dependent on the support, or that cannot enter with its sign, is set aside. When no
+    projected arc (:func:`_projected_step`) drops them in one step if that is no worse. A
+    column that is (numerically) dependent on the support, or that cannot enter with its
+    sign, is set aside. When no
     violator is left, the support finish refines on ``A`` and certifies. One step = one
     unit of budget. Returns True when certified optimal.
     """
