@@ -420,7 +420,7 @@ def _projected_step(st: State, R, S, c, wS, x, y, pen):
     descends, and every step still drops a coordinate or ends on a face's exact minimum, so
     the iteration stays finite.
     """
-    sg = np.sign(wS)
+    sg = np.sign(c)  # the face's signs (λᵢ > 0 where ``pen``); a joining coordinate has wᵢ = 0
     bad = pen & (x * sg <= 0)
     if np.count_nonzero(bad) < 2:
         return y
@@ -609,6 +609,7 @@ def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
 #: of solvers.bench (Cart-Pole 802 features: 542 against 859 over 8 solves; LQR sqrt-LASSO:
 #: 1052 against 1655 over 6)
 _ADD0 = 4
+
 
 def _unbounded_descent(R, c, w, S, sgn):
     r"""Leave a face on which the square-root objective is unbounded below, in place.

@@ -210,6 +210,31 @@ def test_projected_step_descends_at_least_as_far_as_the_cut_step():
     assert stages._projected_step(st, R, S, c, wS, one, y, pen) is y
 
 
+def test_projected_step_keeps_a_joining_coordinate():
+    # a coordinate that joins the face (w_j = 0, the sign of its violation) and moves the
+    # right way is not a sign change: the projection keeps it
+    pr = _problem("wsqrt-lasso", n=400, p=80, seed=5, lam=0.01)
+    w_star = solvers.solve(pr, "cd").w
+    S = np.flatnonzero(w_star)
+    st = stages.State(pr, -w_star, 1e-10, 10_000)
+    R = stages._factor(st.block(S, S))
+    pen = np.ones(S.size, dtype=bool)
+    checked = 0
+    for j in range(S.size):
+        wS, sgn = -w_star[S], -np.sign(w_star[S])
+        wS[j], sgn[j] = 0.0, -sgn[j]
+        c = st.lam[S] * sgn
+        x = stages._restricted(st, R, S, c)
+        if x[j] * sgn[j] <= 0:
+            continue
+        y, crossed = stages._truncate(wS, x, pen)
+        v = stages._projected_step(st, R, S, c, wS, x, y, pen)
+        if crossed and v is not y:
+            assert v[j] * sgn[j] > 0
+            checked += 1
+    assert checked >= 5
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_kernel_cd_alone_decreases_and_is_exact(kind):
     pr = _problem(kind, n=80, p=30, seed=5)
