@@ -605,9 +605,9 @@ def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
 
 # -- stage: active set -------------------------------------------------------------------
 #: violators added at once after a cut step (doubling, up to 64, after each exact minimum);
-#: 4 rather than 1 takes a third fewer steps on the warm-started policy-iteration sequences
-#: of solvers.bench (Cart-Pole 802 features: 542 against 859 over 8 solves; LQR sqrt-LASSO:
-#: 1052 against 1655 over 6)
+#: 4 rather than 1 took a third fewer steps on the warm-started policy-iteration sequences
+#: of solvers.bench (with the projected arc: Cart-Pole 802 features 542 against 859 steps
+#: over 8 solves, LQR sqrt-LASSO 1052 against 1655 over 6)
 _ADD0 = 4
 
 
