@@ -293,11 +293,21 @@ def _cho_solve(R, rhs):
 
 
 def _delete(R, drop):
-    """The factor of ``G_SS`` without the coordinates at positions ``drop`` (Givens, O(s²) each)."""
-    for k in sorted(np.flatnonzero(drop), reverse=True):
+    """The factor of ``G_SS`` without the coordinates at positions ``drop``.
+
+    Deleting column ``k`` leaves the first ``k`` rows as they are and the trailing block
+    ``R[k:, k+1:]`` upper Hessenberg: only that block is re-triangularized (Givens, by
+    scipy's ``qr_delete`` on the block), O((s − k)²) per coordinate.
+    """
+    for k in sorted((int(i) for i in np.flatnonzero(drop)), reverse=True):
         s = R.shape[0]
-        _, R1 = sla.qr_delete(np.eye(s), R, int(k), 1, which="col", check_finite=False)
-        R = np.asfortranarray(R1[: s - 1])
+        R2 = np.zeros((s - 1, s - 1), order="F")
+        R2[:k, :k] = R[:k, :k]
+        R2[:k, k:] = R[:k, k + 1:]
+        if k < s - 1:
+            _, T = sla.qr_delete(np.eye(s - k), R[k:, k:], 0, 1, which="col", check_finite=False)
+            R2[k:, k:] = T[: s - k - 1]
+        R = R2
     return R
 
 

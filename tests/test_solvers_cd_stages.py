@@ -106,6 +106,19 @@ def test_support_factor_is_invariant_to_column_scaling():
     assert stages._factor(B.T @ B) is None
 
 
+@pytest.mark.parametrize("drop", [[0], [7], [11], [0, 5, 11], [2, 3]])
+def test_deleted_columns_leave_the_factor_of_the_rest(drop):
+    A, _ = _badly_scaled(4, n=100, p=12)
+    R = stages._factor(A.T @ A)
+    mask = np.zeros(12, dtype=bool)
+    mask[drop] = True
+    R2 = stages._delete(R, mask)
+    G = A[:, ~mask].T @ A[:, ~mask]  # from A: an independent route
+    d = 1.0 / np.sqrt(np.diag(G))
+    np.testing.assert_allclose(d[:, None] * (R2.T @ R2) * d, d[:, None] * G * d, atol=1e-12)
+    assert R2.shape == (12 - len(drop),) * 2 and np.allclose(np.tril(R2, -1), 0.0)
+
+
 def test_appended_columns_factor_the_gram_and_skip_dependent_ones():
     A, b = _badly_scaled(3, n=200, p=30)
     # column 30 is in the span of the support {0, 1, 2}; column 32 repeats column 31
