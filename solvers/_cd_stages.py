@@ -337,7 +337,7 @@ def _append(st: State, R, S, J):
         X = lapack.dtrtrs(R, st.block(S, J), lower=0, trans=1)[0]
         C = st.block(J, J) - X.T @ X
     else:
-        X, C = np.zeros((0, k)), np.array(st.block(J, J), dtype=np.float64)
+        X, C = np.zeros((0, k)), st.block(J, J)
     U = np.zeros((k, k), order="F")
     acc = np.zeros(k, dtype=bool)
     a = 0

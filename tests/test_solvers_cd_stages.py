@@ -196,12 +196,18 @@ def test_warm_start_with_wrong_signs_drops_them_together(kind):
     assert st.steps < S.size / 2
 
 
-def test_projected_step_descends_at_least_as_far_as_the_cut_step():
-    pr = _problem("wsqrt-lasso", n=200, p=60, seed=5, lam=0.01)
+def _wrong_sign_face(n, p):
+    """A weighted sqrt-LASSO, its optimum's support ``S`` and a state at ``−w*`` (every sign
+    wrong) with the factor of ``G_SS``."""
+    pr = _problem("wsqrt-lasso", n=n, p=p, seed=5, lam=0.01)
     w_star = solvers.solve(pr, "cd").w
     S = np.flatnonzero(w_star)
     st = stages.State(pr, -w_star, 1e-10, 10_000)
-    R = stages._factor(st.block(S, S))
+    return pr, w_star, S, st, stages._factor(st.block(S, S))
+
+
+def test_projected_step_descends_at_least_as_far_as_the_cut_step():
+    pr, w_star, S, st, R = _wrong_sign_face(200, 60)
     wS, sgn = -w_star[S], -np.sign(w_star[S])
     c = st.lam[S] * sgn
     x = stages._restricted(st, R, S, c)
@@ -226,11 +232,7 @@ def test_projected_step_descends_at_least_as_far_as_the_cut_step():
 def test_projected_step_keeps_a_joining_coordinate():
     # a coordinate that joins the face (w_j = 0, the sign of its violation) and moves the
     # right way is not a sign change: the projection keeps it
-    pr = _problem("wsqrt-lasso", n=400, p=80, seed=5, lam=0.01)
-    w_star = solvers.solve(pr, "cd").w
-    S = np.flatnonzero(w_star)
-    st = stages.State(pr, -w_star, 1e-10, 10_000)
-    R = stages._factor(st.block(S, S))
+    _, w_star, S, st, R = _wrong_sign_face(400, 80)
     pen = np.ones(S.size, dtype=bool)
     checked = 0
     for j in range(S.size):
