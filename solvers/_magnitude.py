@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._problems import EXTENT, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, _abs_max
+from ._problems import COLSQ, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso
 
 __all__ = ["Rescaled", "rescale"]
 
@@ -68,15 +68,16 @@ def rescale(problem: Problem) -> Rescaled | None:
     """The exactly rescaled problem, or None when the magnitudes are moderate (or the type is not a built-in)."""
     if type(problem) not in (LeastSquares, Ridge, Lasso, SqrtLasso, WeightedSqrtLasso):
         return None
-    # cheap screen without a copy of A: max column norm ∈ [max|A|, √n·max|A|], ‖b‖ ∈ [max|b|, √n·max|b|]
-    # (the maxima were taken when the problem was validated)
-    rn = math.sqrt(problem.A.shape[0])
-    ma, mb = problem.__dict__.get(EXTENT) or (_abs_max(problem.A), _abs_max(problem.b))
-    if (ma == 0 or (_LO <= ma and rn * ma <= _HI)) and (mb == 0 or (_LO <= mb and rn * mb <= _HI)):
+    # screen without a pass over A: the column sums of squares taken at validation give the
+    # largest column norm wherever they are normal numbers (no overflow or underflow)
+    colsq = problem.__dict__.get(COLSQ)
+    top = float(colsq.max()) if colsq is not None else math.nan
+    nb = vector_norm(problem.b)
+    in_range = (nb == 0 or _LO <= nb <= _HI)
+    if _LO**2 <= top <= _HI**2 and in_range:
         return None
     a = float(np.max(column_norms(problem.A)))
-    nb = vector_norm(problem.b)
-    if (a == 0 or _LO <= a <= _HI) and (nb == 0 or _LO <= nb <= _HI):
+    if (a == 0 or _LO <= a <= _HI) and in_range:
         return None
     ea = round(math.log2(a)) if a > 0 else 0
     eb = round(math.log2(nb)) if nb > 0 else 0

@@ -30,29 +30,36 @@ __all__ = [
 ]
 
 
-#: ``(max|A|, max|b|)`` of a problem, kept at validation for :func:`solvers._magnitude.rescale`
-EXTENT = "_solvers_extent"
+#: the column sums of squares ``Σᵢ aᵢⱼ²`` of ``A`` (one pass over ``A``), kept at validation:
+#: they check finiteness, give the SPICE weights and :func:`solvers._magnitude.rescale`'s screen
+COLSQ = "_solvers_colsq"
 
 
-def _abs_max(arr: np.ndarray) -> float:
-    """``max|arr|``, NaN or inf when ``arr`` is not finite: two reductions, which also
-    check finiteness (NaN propagates through both, ±inf reaches one)."""
-    return max(float(arr.max()), -float(arr.min())) if arr.size else 0.0
+def _column_squares(arr: np.ndarray) -> np.ndarray:
+    """``Σᵢ aᵢⱼ²`` per column (:func:`spice_weights` squares and sums the same way)."""
+    return np.einsum("ij,ij->j", arr, arr)
 
 
-def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, float]:
-    """``A`` as a read-only float64 copy, and ``max|A|``."""
+def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, np.ndarray]:
+    """``A`` as a read-only float64 copy, and its column sums of squares.
+
+    One pass over ``A`` checks finiteness: a NaN or an infinity makes its column's sum NaN
+    or inf. A non-finite sum can also be an overflow of finite entries (``|aᵢⱼ| > 1e154``):
+    only then is ``A`` itself checked, entry by entry.
+    """
     arr = as_real_array(A, name, "a 2-D array")
     if arr.ndim != 2:
         raise ValueError(f"{name} must be 2-D of shape (n, p), got an array with shape {arr.shape}")
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise ValueError(f"{name} must have at least one row and one column, got shape {arr.shape}")
-    m = _abs_max(arr)
-    if not math.isfinite(m):
+    colsq = _column_squares(arr)
+    if not np.isfinite(colsq.sum()):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
-        raise ValueError(f"{name} must contain only finite values, got {bad} NaN/inf entries")
+        if bad:
+            raise ValueError(f"{name} must contain only finite values, got {bad} NaN/inf entries")
     arr.flags.writeable = False
-    return arr, m
+    colsq.flags.writeable = False
+    return arr, colsq
 
 
 def _as_vector(b, length: int, name: str, what: str) -> np.ndarray:
@@ -98,7 +105,11 @@ def spice_weights(A) -> np.ndarray:
     problem is then invariant to column scaling: ``A → A·diag(s)`` gives ``w → w/s``.
     """
     A = np.asarray(A, dtype=np.float64)
-    return np.sqrt(np.einsum("ij,ij->j", A, A)) / np.sqrt(A.shape[0])
+    return _spice_from(_column_squares(A), A.shape[0])
+
+
+def _spice_from(colsq: np.ndarray, n: int) -> np.ndarray:
+    return np.sqrt(colsq) / np.sqrt(n)
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,11 +163,11 @@ class Problem:
         return isinstance(self.penalty, L1Penalty)
 
     def __post_init__(self):
-        A, ma = _as_matrix(self.A, "A")
+        A, colsq = _as_matrix(self.A, "A")
         object.__setattr__(self, "A", A)
         b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A")
         object.__setattr__(self, "b", b)
-        object.__setattr__(self, EXTENT, (ma, _abs_max(b)))
+        object.__setattr__(self, COLSQ, colsq)
 
     # -- shape -----------------------------------------------------------------------
     @property
@@ -344,7 +355,7 @@ class WeightedSqrtLasso(Problem):
     def __post_init__(self):
         super().__post_init__()
         if self._weights is None:
-            wts = spice_weights(self.A)
+            wts = _spice_from(self.__dict__[COLSQ], self.n)  # = spice_weights(self.A), without a pass over A
         else:
             wts = _as_vector(self._weights, self.p, "weights", "the number of columns of A")
             if np.any(wts < 0):

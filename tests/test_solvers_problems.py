@@ -33,7 +33,7 @@ def test_non_finite_inputs(make):
     bad[1, 2] = np.nan
     with pytest.raises(ValueError, match=r"A must contain only finite values, got 1 NaN/inf entries"):
         make(bad, B)
-    for v in (np.inf, -np.inf):  # each is seen by one of the two reductions that check finiteness
+    for v in (np.inf, -np.inf):
         bad = A.copy()
         bad[0, 0] = v
         with pytest.raises(ValueError, match=r"A must contain only finite values, got 1 NaN/inf entries"):
@@ -43,6 +43,20 @@ def test_non_finite_inputs(make):
         bb[0] = v
         with pytest.raises(ValueError, match=r"b must contain only finite values"):
             make(A, bb)
+
+
+def test_finite_entries_whose_squares_overflow_are_accepted():
+    """Finiteness is checked on the column sums of squares; an overflow there (|a| > 1e154)
+    is not a non-finite entry, and the SPICE weights are still those of spice_weights(A)."""
+    big = A.copy()
+    big[:, 1] *= 1e200
+    assert not np.isfinite(np.einsum("ij,ij->j", big, big)[1])
+    for make in ALL:
+        p = make(big, B)
+        np.testing.assert_array_equal(p.A, big)
+    w = solvers.WeightedSqrtLasso(big, B)
+    np.testing.assert_array_equal(w.weights, solvers.spice_weights(big))
+    assert w.spice
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
