@@ -225,6 +225,315 @@ def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_swe
     return sweeps, eta
 
 
+# -- the active set ------------------------------------------------------------------------
+# The steps of solvers._cd_stages.active_set, compiled. The support's Cholesky factor R
+# (upper, row-major: the leading m × m block of a p × p buffer; entries below the diagonal
+# are never read) is extended a column at a time and reduced by Givens rotations, and so are
+# yu = R⁻ᵀ A_Sᵀb and yv = R⁻ᵀ(λ_S ⊙ s): the face's minimizer is then one back substitution,
+# w_S = R⁻¹(yu − f·yv) with f = √((bᵀb − ‖yu‖²)/(1 − ‖yv‖²)) (LASSO: f = 1/2), the
+# closed form of _cd_stages._restricted. Dot products run on four partial sums: a single
+# sum would wait on each addition (no fastmath: the order of the additions is fixed).
+
+
+@njit(**_JIT)
+def _dot_from(Ri, z, j, m):
+    """``Σ_{l=j}^{m-1} Ri[l]·z[l]`` on four partial sums."""
+    s0 = s1 = s2 = s3 = 0.0
+    while j + 3 < m:
+        s0 += Ri[j] * z[j]
+        s1 += Ri[j + 1] * z[j + 1]
+        s2 += Ri[j + 2] * z[j + 2]
+        s3 += Ri[j + 3] * z[j + 3]
+        j += 4
+    while j < m:
+        s0 += Ri[j] * z[j]
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(**_JIT)
+def _forward(R, m, z):
+    """``z ← R⁻ᵀz`` (by rows of ``R``)."""
+    for k in range(m):
+        zk = z[k] / R[k, k]
+        z[k] = zk
+        Rk = R[k]
+        for i in range(k + 1, m):
+            z[i] -= Rk[i] * zk
+
+
+@njit(**_JIT)
+def _backward(R, m, z):
+    """``z ← R⁻¹z``."""
+    for i in range(m - 1, -1, -1):
+        z[i] = (z[i] - _dot_from(R[i], z, i + 1, m)) / R[i, i]
+
+
+@njit(**_JIT)
+def _drop(R, yu, yv, S, sgn, in_s, m, k):
+    """Remove position ``k`` of the support; returns the new size.
+
+    The columns of ``R`` after ``k`` move left; rows ``k..m−1`` are then upper Hessenberg,
+    and the Givens rotations of rows ``(j, j+1)``, ``j = k..m−2``, make them triangular
+    again. ``yu`` and ``yv`` take the same rotations (``Rᵀy = a`` stays true without the
+    k-th equation, and the last entry drops out).
+    """
+    for i in range(m):
+        Ri = R[i]
+        for j in range(max(k, i - 1), m - 1):
+            Ri[j] = Ri[j + 1]
+    for j in range(k, m - 1):
+        a = R[j, j]
+        b = R[j + 1, j]
+        r = math.sqrt(a * a + b * b)
+        if r > 0.0:
+            c, s = a / r, b / r
+            R[j, j] = r
+            Rj, Rj1 = R[j], R[j + 1]
+            for col in range(j + 1, m - 1):
+                t1, t2 = Rj[col], Rj1[col]
+                Rj[col] = c * t1 + s * t2
+                Rj1[col] = c * t2 - s * t1
+            t1, t2 = yu[j], yu[j + 1]
+            yu[j], yu[j + 1] = c * t1 + s * t2, c * t2 - s * t1
+            t1, t2 = yv[j], yv[j + 1]
+            yv[j], yv[j + 1] = c * t1 + s * t2, c * t2 - s * t1
+    in_s[S[k]] = 0
+    for t in range(k, m - 1):
+        S[t] = S[t + 1]
+        sgn[t] = sgn[t + 1]
+    return m - 1
+
+
+@njit(**_JIT)
+def _join(R, yu, yv, m, G, Atb, lam, S, j, sj, diag, u):
+    """Append column ``j`` (sign ``sj``) to the factor, ``yu`` and ``yv``, unless it is
+    (numerically) in the span of the support: new pivot ``d² ≤ 1e-10·G_jj`` (the test of
+    ``_cd_stages._append``). True if appended."""
+    Gj = G[j]
+    for t in range(m):
+        u[t] = Gj[S[t]]
+    _forward(R, m, u)
+    d2 = diag[j]
+    for t in range(m):
+        d2 -= u[t] * u[t]
+    if not d2 > 1e-10 * diag[j]:
+        return False
+    d = math.sqrt(d2)
+    for t in range(m):
+        R[t, m] = u[t]
+    R[m, m] = d
+    yu[m] = (Atb[j] - _dot_from(u, yu, 0, m)) / d
+    yv[m] = (lam[j] * sj - _dot_from(u, yv, 0, m)) / d
+    return True
+
+
+@njit(**_JIT)
+def _face_objective(R, m, S, Atb, bb, lam, sgn, v, sqrt_loss):
+    """The objective at ``v`` on the face from the Gram (``_cd_stages._gram_objective``):
+    NaN when ``η`` is too small against ``bᵀb`` to be resolved."""
+    nrm2 = 0.0
+    lin = 0.0
+    pen = 0.0
+    for i in range(m):
+        s = _dot_from(R[i], v, i, m)
+        nrm2 += s * s
+        lin += Atb[S[i]] * v[i]
+        pen += lam[S[i]] * sgn[i] * v[i]
+    eta = bb - 2.0 * lin + nrm2
+    if not eta >= 1e-6 * bb:
+        return math.nan
+    return (math.sqrt(eta) if sqrt_loss else eta) + pen
+
+
+@njit(**_JIT)
+def _sign(x):
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(**_JIT)
+def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, state, budget, sqrt_loss, add0,
+                   x, y, yu, yv, zeta, topv, topi):
+    """Up to ``budget`` steps of the primal active set of ``_cd_stages.active_set``, in place.
+
+    ``state = [m, at_min, n_new, k_add, steps]``: the support ``S[:m]`` with signs
+    ``sgn[:m]`` (0 on unpenalized coordinates) and factor ``R[:m, :m]``, whether ``w`` is
+    the minimum of that face, the coordinates that joined last, the violators to add next;
+    ``steps`` is set to the steps taken. ``banned``, ``in_s`` (rebuilt here) and
+    ``zero_col`` are 0/1 per coordinate. ``x, y, yu, yv, zeta`` (p), ``topv`` and ``topi``
+    (64) are work arrays.
+
+    Returns 0 (budget spent), 1 (no KKT violator: ``w`` is the minimum of its face and
+    satisfies the optimality conditions on the Gram), 2 or 3 (the face's minimum is
+    unbounded or interpolates: left to the Python stage, with that step not taken).
+    """
+    p = w.shape[0]
+    m, at_min, n_new, k_add = state[0], state[1], state[2], state[3]
+    for i in range(p):
+        in_s[i] = 0
+    for t in range(m):
+        i = S[t]
+        in_s[i] = 1
+        yu[t] = Atb[i]
+        yv[t] = lam[i] * sgn[t]
+    _forward(R, m, yu)
+    _forward(R, m, yv)
+    spent = 0
+    code = 0
+    while spent < budget:
+        spent += 1
+        if at_min == 0:
+            if sqrt_loss:
+                beta2 = bb
+                nu2 = 0.0
+                for t in range(m):
+                    beta2 -= yu[t] * yu[t]
+                    nu2 += yv[t] * yv[t]
+                if not nu2 < 1.0:
+                    code = 2
+                elif not beta2 > 1e-12 * bb:
+                    code = 3
+                if code:
+                    spent -= 1
+                    break
+                f = math.sqrt(beta2 / (1.0 - nu2))
+            else:
+                f = 0.5
+            for t in range(m):
+                x[t] = yu[t] - f * yv[t]
+            _backward(R, m, x)
+            n_new = 0
+            # a joining coordinate that would leave its orthant is set aside
+            leaving = False
+            for t in range(m - 1, -1, -1):
+                if sgn[t] != 0.0 and w[S[t]] == 0.0 and x[t] * sgn[t] <= 0.0:
+                    banned[S[t]] = 1
+                    m = _drop(R, yu, yv, S, sgn, in_s, m, t)
+                    leaving = True
+            if leaving:
+                k_add = 1
+                at_min = 1
+                for t in range(m):
+                    if sgn[t] != 0.0 and w[S[t]] == 0.0:
+                        at_min = 0
+                        break
+                continue
+            # the step towards x, cut at the first sign change (_cd_stages._truncate)
+            tcut = math.inf
+            for t in range(m):
+                wt = w[S[t]]
+                if sgn[t] != 0.0 and wt != 0.0 and x[t] * _sign(wt) <= 0.0:
+                    st_ = wt / (wt - x[t])
+                    if st_ < tcut:
+                        tcut = st_
+            if tcut == math.inf:
+                for t in range(m):
+                    w[S[t]] = x[t]
+                at_min = 1
+                for i in range(p):
+                    banned[i] = zero_col[i]
+                k_add = min(2 * k_add, 64)
+                continue
+            for t in range(m):
+                wt = w[S[t]]
+                yt = wt + tcut * (x[t] - wt)
+                if sgn[t] != 0.0 and wt != 0.0:
+                    sw = _sign(wt)
+                    if x[t] * sw <= 0.0 and wt / (wt - x[t]) <= tcut * (1 + 1e-12):
+                        yt = 0.0
+                    elif yt * sw < 0.0:
+                        yt = 0.0
+                y[t] = yt
+            # the projected arc (_cd_stages._projected_step), on the face's signs; zeta is
+            # free until the next KKT step and holds its points
+            nbad = 0
+            tfirst = math.inf
+            for t in range(m):
+                if sgn[t] != 0.0 and x[t] * sgn[t] <= 0.0:
+                    nbad += 1
+                    wt = w[S[t]]
+                    st_ = wt / (wt - x[t])
+                    if st_ < tfirst:
+                        tfirst = st_
+            if nbad >= 2:
+                fy = _face_objective(R, m, S, Atb, bb, lam, sgn, y, sqrt_loss)
+                if math.isfinite(fy):
+                    tt = 1.0
+                    for _ in range(8):
+                        if not tt > 2.0 * tfirst:
+                            break
+                        for t in range(m):
+                            wt = w[S[t]]
+                            vt = wt + tt * (x[t] - wt)
+                            if sgn[t] != 0.0 and vt * sgn[t] <= 0.0:
+                                vt = 0.0
+                            zeta[t] = vt
+                        if _face_objective(R, m, S, Atb, bb, lam, sgn, zeta, sqrt_loss) <= fy:
+                            for t in range(m):
+                                y[t] = zeta[t]
+                            break
+                        tt *= 0.5
+            for t in range(m):
+                w[S[t]] = y[t]
+            for t in range(m - 1, -1, -1):
+                if sgn[t] != 0.0 and y[t] == 0.0:
+                    m = _drop(R, yu, yv, S, sgn, in_s, m, t)
+            k_add = add0
+            continue
+        # at the minimum of the face: the KKT conditions on the other coordinates
+        for i in range(p):
+            zeta[i] = Atb[i]
+        for t in range(m):
+            wi = w[S[t]]
+            if wi != 0.0:
+                Gi = G[S[t]]
+                for j in range(p):
+                    zeta[j] -= wi * Gi[j]
+        eta = bb
+        for t in range(m):
+            i = S[t]
+            eta -= w[i] * (Atb[i] + zeta[i])
+        if eta < 0.0:
+            eta = 0.0
+        rho = math.sqrt(eta) if sqrt_loss else 0.5
+        kk = min(k_add, p, topv.shape[0])
+        nt = 0
+        for i in range(p):
+            if in_s[i] or banned[i]:
+                continue
+            d = diag[i] if diag[i] > 1e-300 else 1e-300
+            val = (abs(zeta[i]) - rho * lam[i] * (1.0 + 1e-9)) / math.sqrt(d)
+            if not val > 0.0 or (nt == kk and val <= topv[nt - 1]):
+                continue
+            q = nt if nt < kk else kk - 1  # insertion into the sorted list of the worst
+            while q > 0 and topv[q - 1] < val:
+                topv[q] = topv[q - 1]
+                topi[q] = topi[q - 1]
+                q -= 1
+            topv[q] = val
+            topi[q] = i
+            if nt < kk:
+                nt += 1
+        if nt == 0:
+            code = 1
+            break
+        for q in range(nt):
+            j = topi[q]
+            sj = _sign(zeta[j])
+            if m < p and _join(R, yu, yv, m, G, Atb, lam, S, j, sj, diag, x):
+                S[m] = j
+                sgn[m] = sj
+                in_s[j] = 1
+                m += 1
+                n_new += 1
+            else:
+                banned[j] = 1  # (numerically) in the span of the support
+        if n_new:
+            at_min = 0
+    state[0], state[1], state[2], state[3], state[4] = m, at_min, n_new, k_add, spent
+    return code
+
+
 # -- C entry points ------------------------------------------------------------------------
 # Plain C signatures (pointers and scalars): solvers._cd_kernels calls them through ctypes,
 # from the machine code kept on disk, so a later process needs neither numba nor its typing
@@ -238,6 +547,8 @@ CD_EPOCH_SIG = _i8(_f8p, _f8p, _f8p, _f8p, _f8p, _f8p, _i8p, _f8p, _f8p, _f8p, _
                    _i8, _i8, _i8, _i8, _f8, _f8, _f8, _f8)
 GRAM_GAP_SIG = _f8(_f8p, _f8p, _f8p, _i8p, _f8p, _i8, _i8, _i8, _f8, _f8)
 CMIN_SQRT_ARRAY_SIG = types.void(_f8p, _f8p, _f8p, _f8p, _f8p, _i8)
+ACTIVE_SET_SIG = _i8(_f8p, _f8p, _f8p, _f8p, _i8p, _f8p, _i8p, _f8p, _f8p, _i8p, _i8p, _i8p, _f8p, _i8p,
+                     _i8, _i8, _i8, _i8, _f8)
 
 
 @njit(**_JIT)
@@ -277,6 +588,32 @@ def _gram_gap_c(zeta_, w_, lam_, idx_, primal_out_, p, m, sqrt_loss, eta, mu2):
     return gap
 
 
+def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, R_, banned_, in_s_, state_, work_, topi_,
+                  p, budget, sqrt_loss, add0, bb):
+    """:func:`active_set_run` on raw arrays (``work``: 5p + 64 float64, ``topi``: 64 int64);
+    −1 if ``state`` or ``S[:m]`` is not valid (nothing is touched then). ``in_s`` is
+    rebuilt from ``S[:m]`` here, so that the C code never trusts it."""
+    state = carray(state_, 5)
+    m = state[0]
+    if m < 0 or m > p or state[3] < 1:
+        return -1
+    S = carray(S_, p)
+    if not _indices_ok(S, m, p):
+        return -1
+    in_s = carray(in_s_, p)
+    for i in range(p):
+        in_s[i] = 0
+    for t in range(m):
+        if in_s[S[t]]:
+            return -1
+        in_s[S[t]] = 1
+    work = carray(work_, 5 * p + 64)
+    return active_set_run(carray(G_, (p, p)), carray(Atb_, p), bb, carray(diag_, p), carray(lam_, p),
+                          carray(zero_col_, p), carray(w_, p), S, carray(sgn_, p), carray(R_, (p, p)),
+                          carray(banned_, p), in_s, state, budget, sqrt_loss != 0, add0, work[:p], work[p:2 * p],
+                          work[2 * p:3 * p], work[3 * p:4 * p], work[4 * p:5 * p], work[5 * p:], carray(topi_, 64))
+
+
 def _cmin_sqrt_array_c(alpha_, beta_, g_, lam_, out_, n):
     cmin_sqrt_array(carray(alpha_, n), carray(beta_, n), carray(g_, n), carray(lam_, n), carray(out_, n))
 
@@ -284,5 +621,5 @@ def _cmin_sqrt_array_c(alpha_, beta_, g_, lam_, out_, n):
 def compile_entry_points() -> dict:
     """Compile the C entry points (a few seconds); ``{name: numba CFunc}``."""
     sigs = dict(cd_epoch=(_cd_epoch_c, CD_EPOCH_SIG), gram_gap=(_gram_gap_c, GRAM_GAP_SIG),
-                cmin_sqrt_array=(_cmin_sqrt_array_c, CMIN_SQRT_ARRAY_SIG))
+                cmin_sqrt_array=(_cmin_sqrt_array_c, CMIN_SQRT_ARRAY_SIG), active_set=(_active_set_c, ACTIVE_SET_SIG))
     return {name: cfunc(sig, **_OPTS)(fn) for name, (fn, sig) in sigs.items()}

@@ -41,7 +41,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "load", "ANDERSON_K", "C_SIGNATURES"]
+__all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "active_set", "load", "ANDERSON_K", "C_SIGNATURES"]
 
 #: iterates combined by one Anderson extrapolation (as in skglm)
 ANDERSON_K = 5
@@ -53,6 +53,7 @@ C_SIGNATURES = {
     "cd_epoch": (_I, (_P,) * 12 + (_DP,) + (_I,) * 4 + (_D,) * 4),
     "gram_gap": (_D, (_P,) * 4 + (_DP,) + (_I,) * 3 + (_D,) * 2),
     "cmin_sqrt_array": (None, (_P,) * 5 + (_I,)),
+    "active_set": (_I, (_P,) * 14 + (_I,) * 4 + (_D,)),
 }
 # bumped when the way the object is built or stored changes
 _FORMAT = b"solvers-cd-kernels/2"
@@ -176,6 +177,38 @@ def cmin_sqrt_array(alpha, beta, g, lam, out):
         return _python().cmin_sqrt_array(alpha, beta, g, lam, out)
     fn(_ptr(alpha, "alpha", n), _ptr(beta, "beta", n), _ptr(g, "g", n), _ptr(lam, "lam", n),
        _ptr(out, "out", n, out=True), n)
+
+
+#: violators the active set adds at most at once (the size of its list of the worst)
+AS_TOP = 64
+
+
+def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, state, budget, sqrt_loss, add0):
+    """Up to ``budget`` active-set steps on the Gram, in place; see
+    :func:`solvers._cd_jit.active_set_run` for the arguments (``zero_col``, ``S``,
+    ``banned``, ``in_s`` and ``state`` are int64; ``R`` is p × p, row-major).
+
+    Returns the outcome code (0 budget spent, 1 KKT conditions met, 2 unbounded face,
+    3 interpolating face); ``state[4]`` holds the steps taken.
+    """
+    fn = (_functions or load())["active_set"]
+    p = w.shape[0]
+    if fn is None:
+        return _python().active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, state, int(budget),
+                                        bool(sqrt_loss), int(add0), *(np.empty(p) for _ in range(5)),
+                                        np.empty(AS_TOP), np.empty(AS_TOP, dtype=np.int64))
+    topi = getattr(_tls, "topi", None)
+    if topi is None:
+        topi = _tls.topi = np.empty(AS_TOP, dtype=np.int64)
+    code = fn(_ptr(G, "G", p * p), _ptr(Atb, "Atb", p), _ptr(diag, "diag", p), _ptr(lam, "lam", p),
+              _ptr(zero_col, "zero_col", p, _I8), _ptr(w, "w", p, out=True), _ptr(S, "S", p, _I8, out=True),
+              _ptr(sgn, "sgn", p, out=True), _ptr(R, "R", p * p, out=True), _ptr(banned, "banned", p, _I8, out=True),
+              _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(5 * p + AS_TOP),
+              _ptr(topi, "topi", AS_TOP, _I8, out=True), p, int(budget), 1 if sqrt_loss else 0, int(add0), float(bb))
+    if code < 0:
+        raise ValueError(f"state must be [m, at_min, n_new, k_add, steps] with 0 <= m <= {p}, k_add >= 1, and S[:m] "
+                         f"distinct indices 0..{p - 1}")
+    return code
 
 
 # -- loading ---------------------------------------------------------------------------------

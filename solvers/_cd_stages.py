@@ -44,7 +44,7 @@ import scipy.linalg as sla
 from scipy.linalg import lapack
 
 from ._certificate import evaluate
-from ._problems import Problem
+from ._problems import COLSQ, Problem
 
 __all__ = [
     "State", "gram_gap", "gram_gap_loop", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
@@ -151,7 +151,10 @@ class State:
             stats = problem.__dict__.get(_COLSTATS)
             if stats is None:  # cached on the (immutable) problem like the Gram: a path shares it
                 A, b = problem.A, problem.b
-                stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(np.einsum("ij,ij->j", A, A)))
+                colsq = problem.__dict__.get(COLSQ)  # taken at validation
+                if colsq is None:
+                    colsq = np.einsum("ij,ij->j", A, A)
+                stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(colsq))
                 object.__setattr__(problem, _COLSTATS, stats)
             self.Atb, self.bb, self.diag = stats
         else:
@@ -654,8 +657,8 @@ def active_set(st: State, budget: int) -> bool:
 
     Repeat: minimize the smooth objective on the support ``S`` with its signs fixed (the
     closed form of :func:`_restricted` from the Cholesky factor of :math:`G_{SS}`, extended
-    by one block when columns join, :func:`_append`); if a sign would flip, stop at the first
-    zero crossing and drop the zeroed coordinates; otherwise add the worst KKT violators
+    when columns join, :func:`_append`); if a sign would flip, stop at the first zero
+    crossing and drop the zeroed coordinates; otherwise add the worst KKT violators
     :math:`|\zeta_i| > \rho\lambda_i` (ρ = ‖r‖, or 1/2 for the LASSO; 4 after a cut step,
     twice as many after each exact minimum, up to 64) with the sign of
     :math:`\zeta_i`. Each untruncated step is the exact minimum on a distinct (support,
@@ -663,101 +666,177 @@ def active_set(st: State, budget: int) -> bool:
     "Efficient sparse coding algorithms", NIPS 2006). When several signs would flip, the
     projected arc (:func:`_projected_step`) drops them in one step if that is no worse. A
     column that is (numerically) dependent on the support, or that cannot enter with its
-    sign, is set aside. When no
-    violator is left, the support finish refines on ``A`` and certifies. One step = one
-    unit of budget. Returns True when certified optimal.
+    sign, is set aside. When no violator is left, the support finish refines on ``A`` and
+    certifies. One step = one unit of budget. Returns True when certified optimal.
+
+    The steps run compiled (:func:`solvers._cd_kernels.active_set`, the same steps with the
+    factor updated by a column at a time and by Givens rotations) whenever the whole Gram
+    is at hand; a face whose minimum is unbounded or interpolates (rare) is handled by one
+    step of :func:`_python_step`, the same iteration in numpy and LAPACK, which also runs
+    the whole stage in residual mode.
     """
-    lam, diag = st.lam, st.diag
-    p = st.p
-    w = st.w.copy()
-    S = np.union1d(np.flatnonzero(w), np.flatnonzero(st.free)).astype(np.intp)
-    R = _factor(st.block(S, S)) if S.size else np.zeros((0, 0), order="F")
-    if R is None:
+    f = _Face.start(st)
+    if f is None:
         return False
-    banned = np.zeros(p, dtype=bool)
-    banned[st.zero_col] = True
-    sgn = np.where(st.free[S], 0.0, np.sign(w[S]))
-    at_min = S.size == 0
-    k_add = _ADD0
-    n_new = 0  # coordinates appended by the last addition (at the end of S)
-    spent = 0
-    while spent < budget:
+    kernel = _CompiledSteps(st) if st._G is not None else None
+    spent, outcome = 0, None
+    while spent < budget and outcome is None:
+        if kernel is not None:
+            code, used = kernel.run(f, budget - spent)
+            spent += used
+            st.steps += used
+            if code == 1:
+                outcome = "kkt"
+                break
+            if code == 0:
+                break
         spent += 1
         st.steps += 1
-        if not at_min:
-            c = lam[S] * sgn
-            x, why = _restricted(st, R, S, c, why=True) if S.size else (np.zeros(0), "ok")
-            if x is None:
-                if why == "unbounded" and n_new == 0:
-                    # the face of w itself (e.g. a warm start's) is unbounded: descend along
-                    # the ray to the first zero crossing and drop the coordinates that reach 0
-                    drop = _unbounded_descent(R, c, w, S, sgn)
-                    if drop is not None:
-                        R = _shrink(st, R, S, drop)
-                        S, sgn, k_add = S[~drop], sgn[~drop], 1
-                        continue
-                if why == "interpolates" or n_new == 0:
-                    st.interpolates = st.interpolates or why == "interpolates"
-                    break  # a zero-residual optimum: another stage
-                # unbounded with the new coordinates: keep only the first (or set it aside)
-                if n_new == 1:
-                    banned[S[-1]] = True
-                    m, n_new, at_min = S.size - 1, 0, True  # w is the minimum of the old face
-                else:
-                    m, n_new = S.size - n_new + 1, 1
-                S, sgn, R, k_add = S[:m], sgn[:m], R[:m, :m], 1
-                continue
-            n_new = 0
-            pen = sgn != 0
-            wS = w[S]
-            new = pen & (wS == 0)
-            if np.any(new & (x * sgn <= 0)):
-                # a joining coordinate would leave its orthant: set it aside, keep the rest
-                drop = new & (x * sgn <= 0)
-                banned[S[drop]] = True
-                keep = ~drop
-                R = _shrink(st, R, S, drop)
-                S, sgn = S[keep], sgn[keep]
-                k_add = 1
-                # without joining coordinates left, w is still the minimum of its own face
-                at_min = not np.any(w[S][sgn != 0] == 0)
-                continue
-            y, crossed = _truncate(wS, x, pen)
-            if crossed:
-                y = _projected_step(st, R, S, c, wS, x, y, pen)
-            w[S] = y
-            if crossed:
-                keep = (y != 0) | ~pen
-                R = _shrink(st, R, S, ~keep)
-                S, sgn = S[keep], sgn[keep]
-                k_add = _ADD0
-                continue
-            at_min = True
-            banned[:] = st.zero_col  # a new face: set-aside columns may enter again
-            k_add = min(2 * k_add, 64)
-            continue
-        # at the minimum on (S, sgn): KKT on the other coordinates
-        zeta, eta = st.zeta_eta(w)
-        rho = np.sqrt(eta) if st.sqrt else 0.5
-        viol = (np.abs(zeta) - rho * lam * (1.0 + 1e-9)) / np.sqrt(np.maximum(diag, 1e-300))
-        viol[S] = -np.inf
-        viol[banned] = -np.inf
-        k = min(k_add, p)
-        top = np.argpartition(-viol, k - 1)[:k] if k < p else np.arange(p)
-        top = top[viol[top] > 0]
-        if top.size == 0:
-            st.w = w
-            return st.certify_on_gram(w, "active-set") or _finish_and_consider(st, "active-set")
-        top = top[np.argsort(-viol[top])]
-        R, ok = _append(st, R, S, top)
-        banned[top[~ok]] = True  # (numerically) in the span of the support
-        n_new = int(np.count_nonzero(ok))
-        if n_new:
-            S = np.concatenate([S, top[ok]])
-            sgn = np.concatenate([sgn, np.sign(zeta[top[ok]])])
-            at_min = False
-    st.w = w
+        outcome = _python_step(st, f)
+    st.w = f.w
+    if outcome == "kkt":
+        return st.certify_on_gram(f.w, "active-set") or _finish_and_consider(st, "active-set")
     return False
+
+
+class _Face:
+    """The active set's state: the iterate ``w``, the support ``S`` with its signs ``sgn``
+    (0 on unpenalized coordinates) and the upper factor ``R`` of :math:`G_{SS}`, the columns
+    set aside, whether ``w`` is the minimum of its face, the violators to add next and the
+    coordinates that joined last."""
+
+    __slots__ = ("w", "S", "sgn", "R", "banned", "at_min", "k_add", "n_new")
+
+    @classmethod
+    def start(cls, st: State):
+        """The face of the warm start (its support and the unpenalized columns); None when
+        its system is singular."""
+        f = cls()
+        f.w = st.w.copy()
+        f.S = np.union1d(np.flatnonzero(f.w), np.flatnonzero(st.free)).astype(np.intp)
+        f.R = _factor(st.block(f.S, f.S)) if f.S.size else np.zeros((0, 0), order="F")
+        if f.R is None:
+            return None
+        f.banned = st.zero_col.copy()
+        f.sgn = np.where(st.free[f.S], 0.0, np.sign(f.w[f.S]))
+        f.at_min, f.k_add, f.n_new = f.S.size == 0, _ADD0, 0
+        return f
+
+
+class _CompiledSteps:
+    """The buffers of the compiled steps for one solve, and the copies between them and a
+    :class:`_Face` (at the start and around a step the kernel leaves to Python)."""
+
+    def __init__(self, st: State):
+        from . import _cd_kernels as K  # compiled on first use only
+
+        self.K, self.st = K, st
+        p = st.p
+        self.R = np.empty((p, p))
+        self.S = np.empty(p, dtype=np.int64)
+        self.sgn = np.empty(p)
+        self.banned = np.empty(p, dtype=np.int64)
+        self.in_s = np.empty(p, dtype=np.int64)
+        self.zero_col = st.zero_col.astype(np.int64)
+        self.state = np.empty(5, dtype=np.int64)
+
+    def run(self, f: _Face, budget: int):
+        """Compiled steps from ``f`` (updated in place): ``(code, steps)``."""
+        st, m = self.st, f.S.size
+        self.R[:m, :m] = f.R
+        self.S[:m] = f.S
+        self.sgn[:m] = f.sgn
+        self.banned[:] = f.banned
+        self.state[:] = (m, f.at_min, f.n_new, f.k_add, 0)
+        code = self.K.active_set(st.G, st.Atb, st.bb, st.diag, st.lam, self.zero_col, f.w, self.S, self.sgn, self.R,
+                                 self.banned, self.in_s, self.state, budget, st.sqrt, _ADD0)
+        m, at_min, n_new, k_add, used = (int(v) for v in self.state)
+        f.S = self.S[:m].astype(np.intp)
+        f.sgn = self.sgn[:m].copy()
+        f.R = np.asfortranarray(np.triu(self.R[:m, :m]))
+        f.banned = self.banned.astype(bool)
+        f.at_min, f.n_new, f.k_add = bool(at_min), n_new, k_add
+        return code, used
+
+
+def _python_step(st: State, f: _Face):
+    """One step of the active set on ``f`` (in place), in numpy and LAPACK: None, or
+    ``"kkt"`` (no violator left: ``f.w`` is to be certified) or ``"stop"`` (a
+    zero-residual or unbounded face that the stage cannot leave: another stage)."""
+    lam, diag, p = st.lam, st.diag, st.p
+    w, S, R, sgn = f.w, f.S, f.R, f.sgn
+    if not f.at_min:
+        c = lam[S] * sgn
+        x, why = _restricted(st, R, S, c, why=True) if S.size else (np.zeros(0), "ok")
+        if x is None:
+            if why == "unbounded" and f.n_new == 0:
+                # the face of w itself (e.g. a warm start's) is unbounded: descend along
+                # the ray to the first zero crossing and drop the coordinates that reach 0
+                drop = _unbounded_descent(R, c, w, S, sgn)
+                if drop is not None:
+                    f.R = _shrink(st, R, S, drop)
+                    f.S, f.sgn, f.k_add = S[~drop], sgn[~drop], 1
+                    return None
+            if why == "interpolates" or f.n_new == 0:
+                st.interpolates = st.interpolates or why == "interpolates"
+                return "stop"  # a zero-residual optimum: another stage
+            # unbounded with the new coordinates: keep only the first (or set it aside)
+            if f.n_new == 1:
+                f.banned[S[-1]] = True
+                m, f.n_new, f.at_min = S.size - 1, 0, True  # w is the minimum of the old face
+            else:
+                m, f.n_new = S.size - f.n_new + 1, 1
+            f.S, f.sgn, f.R, f.k_add = S[:m], sgn[:m], R[:m, :m], 1
+            return None
+        f.n_new = 0
+        pen = sgn != 0
+        wS = w[S]
+        new = pen & (wS == 0)
+        if np.any(new & (x * sgn <= 0)):
+            # a joining coordinate would leave its orthant: set it aside, keep the rest
+            drop = new & (x * sgn <= 0)
+            f.banned[S[drop]] = True
+            keep = ~drop
+            f.R = _shrink(st, R, S, drop)
+            f.S, f.sgn = S[keep], sgn[keep]
+            f.k_add = 1
+            # without joining coordinates left, w is still the minimum of its own face
+            f.at_min = not np.any(w[f.S][f.sgn != 0] == 0)
+            return None
+        y, crossed = _truncate(wS, x, pen)
+        if crossed:
+            y = _projected_step(st, R, S, c, wS, x, y, pen)
+        w[S] = y
+        if crossed:
+            keep = (y != 0) | ~pen
+            f.R = _shrink(st, R, S, ~keep)
+            f.S, f.sgn = S[keep], sgn[keep]
+            f.k_add = _ADD0
+            return None
+        f.at_min = True
+        f.banned[:] = st.zero_col  # a new face: set-aside columns may enter again
+        f.k_add = min(2 * f.k_add, 64)
+        return None
+    # at the minimum on (S, sgn): KKT on the other coordinates
+    zeta, eta = st.zeta_eta(w)
+    rho = np.sqrt(eta) if st.sqrt else 0.5
+    viol = (np.abs(zeta) - rho * lam * (1.0 + 1e-9)) / np.sqrt(np.maximum(diag, 1e-300))
+    viol[S] = -np.inf
+    viol[f.banned] = -np.inf
+    k = min(f.k_add, p)
+    top = np.argpartition(-viol, k - 1)[:k] if k < p else np.arange(p)
+    top = top[viol[top] > 0]
+    if top.size == 0:
+        return "kkt"
+    top = top[np.argsort(-viol[top])]
+    f.R, ok = _append(st, R, S, top)
+    f.banned[top[~ok]] = True  # (numerically) in the span of the support
+    f.n_new = int(np.count_nonzero(ok))
+    if f.n_new:
+        f.S = np.concatenate([S, top[ok]])
+        f.sgn = np.concatenate([sgn, np.sign(zeta[top[ok]])])
+        f.at_min = False
+    return None
 
 
 # -- stage: working-set coordinate descent -------------------------------------------------

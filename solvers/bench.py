@@ -339,7 +339,8 @@ def cold_start(repeat: int = 3) -> dict:
     With an empty kernel store (a fresh install: numba compiles the kernels and their machine
     code is stored) and again with it filled (every later process: the machine code is loaded
     with llvmlite, numba is not imported), for a problem the active set finishes (``"auto"``)
-    and for one that needs the compiled kernel (``strategy="plain"``). Each run is split into
+    and for plain cyclic CD (``strategy="plain"``); both need the compiled kernels, each
+    starts from its own empty store. Each run is split into
     importing numpy + scipy.linalg, importing solvers, obtaining the kernels (importing numba,
     compiling, emitting and storing the object code; importing llvmlite and linking the
     object) and the solve itself; the parts add up to the total.
@@ -365,9 +366,9 @@ def cold_start(repeat: int = 3) -> dict:
     out, parts = {}, {}
     base = "import time; t0 = time.perf_counter()\nimport numpy, scipy.linalg\nprint(time.perf_counter() - t0)\n"
     out["baseline_numpy_scipy_import_s"] = float(np.median([float(child(base)) for _ in range(repeat)]))
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for strategy in ("auto", "plain"):
+    for strategy in ("auto", "plain"):
+        with tempfile.TemporaryDirectory() as cache:  # a fresh install for each
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache}
             for when in ("fresh", "cached"):
                 # a fresh install happens once; a later process is started `repeat` times (median)
                 runs = [json.loads(child(_COLD_CHILD.replace("STRATEGY", repr(strategy)), env))

@@ -32,7 +32,8 @@ def _python_kernels():
     from solvers import _cd_jit as J
 
     ns = dict(vars(J))
-    for name in ("_cmin_sqrt", "_sweep", "_anderson", "cd_epoch", "gram_gap", "cmin_sqrt_array"):
+    for name in ("_cmin_sqrt", "_sweep", "_anderson", "cd_epoch", "gram_gap", "cmin_sqrt_array", "_dot_from", "_forward",
+                 "_backward", "_drop", "_join", "_face_objective", "_sign", "active_set_run"):
         f = getattr(J, name).py_func
         ns[name] = types.FunctionType(f.__code__, ns, name)
     return ns
@@ -79,6 +80,99 @@ def test_compiled_kernels_are_bit_identical_to_their_python_source(sqrt_loss, mu
     assert np.array_equal(out1, out2) and out1[50] == 0.0 and out1[52] == 3.0
 
 
+def _active_set_inputs(rng, sqrt_loss, n=80, p=30):
+    """A warm start with wrong signs and a support to leave and to enter, as the stage gives it."""
+    import scipy.linalg as sla
+
+    G, Atb, bb, diag = _gram_problem(rng, n, p)
+    lam = rng.uniform(0.02, 0.2, p) * (1.0 if sqrt_loss else np.sqrt(bb))
+    w = np.zeros(p)
+    S = np.sort(rng.choice(p, 9, replace=False)).astype(np.int64)
+    w[S] = rng.standard_normal(S.size)
+    R = np.zeros((p, p))
+    R[:S.size, :S.size] = sla.cholesky(G[np.ix_(S, S)], lower=False)
+    sgn = np.zeros(p)
+    sgn[:S.size] = np.sign(w[S])
+    state = np.array([S.size, 0, 0, 4, 0], dtype=np.int64)
+    S_full = np.zeros(p, dtype=np.int64)
+    S_full[:S.size] = S
+    zero_col = np.zeros(p, dtype=np.int64)
+    return [G, Atb, bb, diag, lam, zero_col, w, S_full, sgn, R, zero_col.copy(), np.zeros(p, dtype=np.int64), state]
+
+
+@pytest.mark.parametrize("sqrt_loss", [True, False])
+def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss):
+    py = _python_kernels()
+    for seed in range(3):
+        for budget in (7, 400):  # stopped on the budget, and run to the KKT conditions
+            args1 = _active_set_inputs(np.random.default_rng(seed), sqrt_loss)
+            args2 = [a.copy() if isinstance(a, np.ndarray) else a for a in args1]
+            p = args1[6].size
+            code1 = K.active_set(*args1, budget, sqrt_loss, 4)
+            code2 = py["active_set_run"](*args2, budget, sqrt_loss, 4, *(np.empty(p) for _ in range(5)), np.empty(64),
+                                        np.empty(64, dtype=np.int64))
+            assert code1 == code2 == (0 if budget == 7 else 1)
+            m = int(args1[12][0])
+            assert np.array_equal(args1[12], args2[12]) and args1[12][4] == (7 if budget == 7 else args1[12][4])
+            for a1, a2 in zip(args1[6:9], args2[6:9]):  # w, S, sgn
+                assert np.array_equal(a1[:m] if a1 is not args1[6] else a1, a2[:m] if a2 is not args2[6] else a2)
+            assert np.array_equal(np.triu(args1[9][:m, :m]), np.triu(args2[9][:m, :m]))
+
+
+def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions():
+    """After appends and Givens deletions, RᵀR is G on the support, computed afresh from A;
+    at the end no coordinate violates |ζᵢ| ≤ ρλᵢ, with ζ and ρ from A, and w is the exact
+    minimum on its support and signs (the closed form solved with numpy)."""
+    rng = np.random.default_rng(7)
+    n, p = 80, 30
+    A, b = rng.standard_normal((n, p)), rng.standard_normal(n)
+    G, Atb, bb = A.T @ A, A.T @ b, float(b @ b)
+    args = _active_set_inputs(np.random.default_rng(7), True, n, p)
+    args[:4] = G, Atb, bb, np.ascontiguousarray(np.diag(G))
+    w, S_full, sgn, R, state = args[6], args[7], args[8], args[9], args[12]
+    mid = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+    assert K.active_set(*mid, 3, True, 4) == 0  # mid-way: the factor after a few updates
+    m = int(mid[12][0])
+    Rm, Sm = np.triu(mid[9][:m, :m]), mid[7][:m]
+    np.testing.assert_allclose(Rm.T @ Rm, A[:, Sm].T @ A[:, Sm], rtol=1e-12, atol=1e-10)
+    assert K.active_set(*args, 400, True, 4) == 1
+    m = int(state[0])
+    S = S_full[:m]
+    assert set(np.flatnonzero(w)) == set(S) and np.array_equal(np.sign(w[S]), sgn[:m])
+    Rm = np.triu(R[:m, :m])
+    np.testing.assert_allclose(Rm.T @ Rm, A[:, S].T @ A[:, S], rtol=1e-12, atol=1e-10)
+    lam = args[4]
+    r = b - A @ w
+    rho = np.linalg.norm(r)
+    off = np.setdiff1d(np.arange(p), S)
+    assert np.all(np.abs(A[:, off].T @ r) <= rho * lam[off] * (1 + 1e-8))
+    # on its face, the gradient of ‖b − A_S x‖ + cᵀx vanishes: A_Sᵀr/‖r‖ = λ_S ⊙ s
+    np.testing.assert_allclose(A[:, S].T @ r / rho, lam[S] * sgn[:m], rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_active_set_refuses_a_state_it_cannot_trust():
+    args = _active_set_inputs(np.random.default_rng(1), True)
+    p = args[6].size
+    w0 = args[6].copy()
+    for state, why in (([p + 1, 0, 0, 4, 0], "m > p"), ([3, 0, 0, 0, 0], "k_add < 1")):
+        bad = [*args[:12], np.array(state, dtype=np.int64)]
+        with pytest.raises(ValueError, match=r"state must be \[m, at_min, n_new, k_add, steps\]"):
+            K.active_set(*bad, 10, True, 4)
+    dup = [*args]
+    dup[7] = args[7].copy()
+    dup[7][1] = dup[7][0]  # a repeated support index
+    with pytest.raises(ValueError, match="distinct indices"):
+        K.active_set(*dup, 10, True, 4)
+    out = [*args]
+    out[7] = args[7].copy()
+    out[7][0] = p  # out of range
+    with pytest.raises(ValueError, match="distinct indices"):
+        K.active_set(*out, 10, True, 4)
+    with pytest.raises(TypeError, match="S must be a C-contiguous int64"):
+        K.active_set(*args[:7], args[7].astype(np.int32), *args[8:], 10, True, 4)
+    assert np.array_equal(args[6], w0)  # refused calls touched nothing
+
+
 def test_ctypes_prototypes_match_numba_c_signatures():
     from numba import types as nt
 
@@ -94,7 +188,8 @@ def test_ctypes_prototypes_match_numba_c_signatures():
     def ckind(t):  # ctypes type -> the same
         return "pointer" if t is ctypes.c_void_p or (isinstance(t, type) and issubclass(t, ctypes._Pointer)) else t
 
-    sigs = dict(cd_epoch=J.CD_EPOCH_SIG, gram_gap=J.GRAM_GAP_SIG, cmin_sqrt_array=J.CMIN_SQRT_ARRAY_SIG)
+    sigs = dict(cd_epoch=J.CD_EPOCH_SIG, gram_gap=J.GRAM_GAP_SIG, cmin_sqrt_array=J.CMIN_SQRT_ARRAY_SIG,
+                active_set=J.ACTIVE_SET_SIG)
     assert set(sigs) == set(K.C_SIGNATURES)
     for name, sig in sigs.items():
         res, args = K.C_SIGNATURES[name]
@@ -316,9 +411,9 @@ def test_bench_cold_start_reports_the_parts_under_the_old_keys():
         assert sum(q[c] for c in cols) == pytest.approx(res[f"{key}_s"], rel=1e-9), key  # the parts add up
         assert q["above_numpy_scipy_s"] == pytest.approx(res[f"{key}_s"] - q["numpy_scipy_import_s"])
     parts = res["parts"]
-    assert parts["auto_fresh"]["kernel_source"] is None and not parts["auto_fresh"]["numba_imported"]
-    assert parts["plain_fresh"]["kernel_source"] == "compiled" and parts["plain_fresh"]["compile_s"] > 0.0
-    assert parts["plain_cached"]["kernel_source"] == "disk" and not parts["plain_cached"]["numba_imported"]
+    for strategy in ("auto", "plain"):  # each from its own empty store
+        assert parts[f"{strategy}_fresh"]["kernel_source"] == "compiled" and parts[f"{strategy}_fresh"]["compile_s"] > 0.0
+        assert parts[f"{strategy}_cached"]["kernel_source"] == "disk" and not parts[f"{strategy}_cached"]["numba_imported"]
     assert res["numba_import_s"] > 0.0 and res["numba_cached_call_s"] > 0.0
 
 
