@@ -44,7 +44,7 @@ import scipy.linalg as sla
 from scipy.linalg import lapack
 
 from ._certificate import evaluate
-from ._problems import COLSQ, Problem
+from ._problems import Problem, column_squares
 
 __all__ = [
     "State", "gram_gap", "gram_gap_loop", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
@@ -151,10 +151,7 @@ class State:
             stats = problem.__dict__.get(_COLSTATS)
             if stats is None:  # cached on the (immutable) problem like the Gram: a path shares it
                 A, b = problem.A, problem.b
-                colsq = problem.__dict__.get(COLSQ)  # taken at validation
-                if colsq is None:
-                    colsq = np.einsum("ij,ij->j", A, A)
-                stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(colsq))
+                stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(column_squares(problem)))
                 object.__setattr__(problem, _COLSTATS, stats)
             self.Atb, self.bb, self.diag = stats
         else:

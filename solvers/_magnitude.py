@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._problems import COLSQ, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso
+from ._problems import SUMSQ, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso
 
 __all__ = ["Rescaled", "rescale"]
 
@@ -68,13 +68,12 @@ def rescale(problem: Problem) -> Rescaled | None:
     """The exactly rescaled problem, or None when the magnitudes are moderate (or the type is not a built-in)."""
     if type(problem) not in (LeastSquares, Ridge, Lasso, SqrtLasso, WeightedSqrtLasso):
         return None
-    # screen without a pass over A: the column sums of squares taken at validation give the
-    # largest column norm wherever they are normal numbers (no overflow or underflow)
-    colsq = problem.__dict__.get(COLSQ)
-    top = float(colsq.max()) if colsq is not None else math.nan
+    # screen without a pass over A: ‖A‖_F² taken at validation bounds the largest column
+    # norm a by a² ∈ [‖A‖_F²/p, ‖A‖_F²] wherever it is a normal number (no overflow or underflow)
+    f2 = problem.__dict__.get(SUMSQ, math.nan)
     nb = vector_norm(problem.b)
     in_range = (nb == 0 or _LO <= nb <= _HI)
-    if _LO**2 <= top <= _HI**2 and in_range:
+    if problem.p * _LO**2 <= f2 <= _HI**2 and in_range:
         return None
     a = float(np.max(column_norms(problem.A)))
     if (a == 0 or _LO <= a <= _HI) and in_range:

@@ -30,8 +30,9 @@ __all__ = [
 ]
 
 
-#: the column sums of squares ``Σᵢ aᵢⱼ²`` of ``A`` (one pass over ``A``), kept at validation:
-#: they check finiteness, give the SPICE weights and :func:`solvers._magnitude.rescale`'s screen
+#: ``‖A‖_F²`` (one BLAS pass over ``A``), kept at validation for :func:`solvers._magnitude.rescale`'s screen
+SUMSQ = "_solvers_sumsq"
+#: the column sums of squares ``Σᵢ aᵢⱼ²`` of ``A``, cached on first use (:func:`column_squares`)
 COLSQ = "_solvers_colsq"
 
 
@@ -40,26 +41,38 @@ def _column_squares(arr: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->j", arr, arr)
 
 
-def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, np.ndarray]:
-    """``A`` as a read-only float64 copy, and its column sums of squares.
+def column_squares(problem: "Problem") -> np.ndarray:
+    """The column sums of squares of ``problem.A``, computed once per problem (read-only)."""
+    cs = problem.__dict__.get(COLSQ)
+    if cs is None:
+        cs = _column_squares(problem.A)
+        cs.flags.writeable = False
+        object.__setattr__(problem, COLSQ, cs)
+    return cs
 
-    One pass over ``A`` checks finiteness: a NaN or an infinity makes its column's sum NaN
-    or inf. A non-finite sum can also be an overflow of finite entries (``|aᵢⱼ| > 1e154``):
-    only then is ``A`` itself checked, entry by entry.
+
+def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, float]:
+    """``A`` as a read-only float64 copy, and ``‖A‖_F²``.
+
+    One pass over ``A`` (a BLAS dot product of the copy with itself) checks finiteness: a
+    NaN or an infinity makes the sum of squares NaN or inf. A non-finite sum can also be an
+    overflow of finite entries (``|aᵢⱼ| > 1e154``): only then is ``A`` itself checked,
+    entry by entry.
     """
     arr = as_real_array(A, name, "a 2-D array")
     if arr.ndim != 2:
         raise ValueError(f"{name} must be 2-D of shape (n, p), got an array with shape {arr.shape}")
     if arr.shape[0] == 0 or arr.shape[1] == 0:
         raise ValueError(f"{name} must have at least one row and one column, got shape {arr.shape}")
-    colsq = _column_squares(arr)
-    if not np.isfinite(colsq.sum()):
+    flat = arr.reshape(-1)  # the copy is C-contiguous: a view
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is checked below
+        sumsq = float(flat @ flat)
+    if not math.isfinite(sumsq):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         if bad:
             raise ValueError(f"{name} must contain only finite values, got {bad} NaN/inf entries")
     arr.flags.writeable = False
-    colsq.flags.writeable = False
-    return arr, colsq
+    return arr, sumsq
 
 
 def _as_vector(b, length: int, name: str, what: str) -> np.ndarray:
@@ -163,11 +176,11 @@ class Problem:
         return isinstance(self.penalty, L1Penalty)
 
     def __post_init__(self):
-        A, colsq = _as_matrix(self.A, "A")
+        A, sumsq = _as_matrix(self.A, "A")
         object.__setattr__(self, "A", A)
         b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A")
         object.__setattr__(self, "b", b)
-        object.__setattr__(self, COLSQ, colsq)
+        object.__setattr__(self, SUMSQ, sumsq)
 
     # -- shape -----------------------------------------------------------------------
     @property
@@ -200,8 +213,13 @@ class Problem:
     def gram(self) -> Gram:
         """Cached :class:`Gram` statistics (computed once per problem)."""
         A, b = self.A, self.b
-        G = A.T @ A  # numpy calls BLAS syrk for AᵀA: normally exactly symmetric already
-        if not np.array_equal(G, G.T):
+        G = A.T @ A
+        # numpy computes AᵀA by BLAS syrk and copies one triangle into the other, so G is
+        # exactly symmetric; a product by gemm instead (another numpy) would differ from its
+        # transpose in rounding almost everywhere, which three rows and columns reveal at
+        # O(p) cost instead of the O(p²) of comparing G with Gᵀ
+        p = G.shape[0]
+        if not all(np.array_equal(G[i], G[:, i]) for i in {0, p // 2, p - 1}):
             G = 0.5 * (G + G.T)
         G.flags.writeable = False
         Atb = A.T @ b
@@ -355,7 +373,7 @@ class WeightedSqrtLasso(Problem):
     def __post_init__(self):
         super().__post_init__()
         if self._weights is None:
-            wts = _spice_from(self.__dict__[COLSQ], self.n)  # = spice_weights(self.A), without a pass over A
+            wts = _spice_from(column_squares(self), self.n)  # = spice_weights(self.A)
         else:
             wts = _as_vector(self._weights, self.p, "weights", "the number of columns of A")
             if np.any(wts < 0):

@@ -241,42 +241,64 @@ def load_sequence(path) -> list:
 
 
 def in_loop(seq, name: str, make=None, repeat: int = 2) -> dict:
-    """Per step: Gram time, ``cd`` warm-started (as in the loop) and cold, both on a fresh
-    problem (Gram included), the ratios to the Gram (median over interleaved rounds), the
-    status and the finishing stage."""
-    make = make or (lambda A, b: P.WeightedSqrtLasso(A, b))
+    """Per step: Gram time, ``cd`` warm-started (as in the loop) and cold, the ratios to the
+    Gram (median over interleaved rounds), the status and the finishing stage.
+
+    As in the loop (``cvxlspi.policy_iteration``, whose ``time_solve`` is the
+    :func:`solvers.solve` call alone), the problem is built first and the solve is timed on
+    it, the Gram included (a fresh problem forms it inside the solve); the SPICE weights are
+    given, as the loop's evaluator gives them from its running column statistics. The
+    construction (copy and validation of ``A``) is timed too, and ``warm_with_problem``
+    adds it to the warm solve.
+    """
     rows = []
     for k, (A, b, w0) in enumerate(seq):
+        if make is None:
+            wts = P.spice_weights(A)
+
+            def build(A=A, b=b, wts=wts):
+                return P.WeightedSqrtLasso(A, b, weights=wts)
+        else:
+            def build(A=A, b=b):
+                return make(A, b)
         # Gram and solves interleaved, ratio per round, median over the rounds: on a shared
         # machine a best-of over separate batches compares different loads
-        rw, rc, tg, tw, tc = [], [], [], [], []
+        rw, rwp, rc, tg, tw, tc, tm = [], [], [], [], [], [], []
         for _ in range(max(repeat, 3)):
             t_gram, _ = _timed(lambda: A.T @ A, repeat=2)
-            t_w, s_w = _timed(lambda: _quiet(solve, make(A, b), solver="cd", warm_start=w0), 1)
-            t_c, s_c = _timed(lambda: _quiet(solve, make(A, b), solver="cd"), 1)
-            rw.append(t_w / t_gram), rc.append(t_c / t_gram), tg.append(t_gram), tw.append(t_w), tc.append(t_c)
-        t_gram, t_w, t_c = float(np.median(tg)), float(np.median(tw)), float(np.median(tc))
-        rows.append(dict(step=k, n=A.shape[0], p=A.shape[1], gram_s=t_gram, warm_s=t_w, cold_s=t_c,
-                         warm_over_gram=float(np.median(rw)), cold_over_gram=float(np.median(rc)),
-                         warm_status=str(s_w.status),
+            t_m, pw = _timed(build, 1)
+            t_w, s_w = _timed(lambda: _quiet(solve, pw, solver="cd", warm_start=w0), 1)
+            pc = build()
+            t_c, s_c = _timed(lambda: _quiet(solve, pc, solver="cd"), 1)
+            del pw, pc
+            rw.append(t_w / t_gram), rwp.append((t_m + t_w) / t_gram), rc.append(t_c / t_gram)
+            tg.append(t_gram), tw.append(t_w), tc.append(t_c), tm.append(t_m)
+        t_gram, t_w, t_c, t_m = (float(np.median(t)) for t in (tg, tw, tc, tm))
+        rows.append(dict(step=k, n=A.shape[0], p=A.shape[1], gram_s=t_gram, problem_s=t_m, warm_s=t_w, cold_s=t_c,
+                         warm_over_gram=float(np.median(rw)), warm_with_problem_over_gram=float(np.median(rwp)),
+                         cold_over_gram=float(np.median(rc)), warm_status=str(s_w.status),
                          cold_status=str(s_c.status), warm_stage=s_w.info.get("stage"), cold_stage=s_c.info.get("stage"),
                          warm_steps=s_w.iterations, nnz=int(np.count_nonzero(s_w.w)), warm_started=w0 is not None))
-    warm = [r["warm_over_gram"] for r in rows if r["warm_started"]] or [r["warm_over_gram"] for r in rows]
+    started = [r for r in rows if r["warm_started"]] or rows
+    warm = [r["warm_over_gram"] for r in started]
     return dict(sequence=name, steps=rows, median_warm_over_gram=float(np.median(warm)),
                 max_warm_over_gram=float(np.max(warm)),
+                median_warm_with_problem_over_gram=float(np.median([r["warm_with_problem_over_gram"] for r in started])),
                 median_cold_over_gram=float(np.median([r["cold_over_gram"] for r in rows])),
                 all_optimal=all(r["warm_status"] == "optimal" and r["cold_status"] == "optimal" for r in rows))
 
 
 def _print_in_loop(res):
     print(f"\nin-loop: {res['sequence']}")
-    print(f"{'step':>4s} {'n x p':>10s} {'gram':>7s} {'warm':>7s} {'w/G':>5s} {'cold':>7s} {'c/G':>5s} {'stage':>12s} {'nnz':>4s} status")
+    print(f"{'step':>4s} {'n x p':>10s} {'gram':>7s} {'build':>7s} {'warm':>7s} {'w/G':>5s} {'(b+w)/G':>7s} {'cold':>7s} "
+          f"{'c/G':>5s} {'stage':>12s} {'nnz':>4s} status")
     for r in res["steps"]:
-        print(f"{r['step']:4d} {r['n']:5d}x{r['p']:<4d} {r['gram_s']:7.4f} {r['warm_s']:7.4f} {r['warm_over_gram']:5.2f} "
-              f"{r['cold_s']:7.4f} {r['cold_over_gram']:5.2f} {str(r['warm_stage']):>12s} {r['nnz']:4d} "
-              f"{r['warm_status']}/{r['cold_status']}")
+        print(f"{r['step']:4d} {r['n']:5d}x{r['p']:<4d} {r['gram_s']:7.4f} {r['problem_s']:7.4f} {r['warm_s']:7.4f} "
+              f"{r['warm_over_gram']:5.2f} {r['warm_with_problem_over_gram']:7.2f} {r['cold_s']:7.4f} "
+              f"{r['cold_over_gram']:5.2f} {str(r['warm_stage']):>12s} {r['nnz']:4d} {r['warm_status']}/{r['cold_status']}")
     print(f"median warm cd/Gram {res['median_warm_over_gram']:.2f} (target <= {TARGETS['in_loop_median_cd_over_gram']}), "
           f"max {res['max_warm_over_gram']:.2f} (target <= {TARGETS['in_loop_max_cd_over_gram']}), "
+          f"with building the problem {res['median_warm_with_problem_over_gram']:.2f}, "
           f"every step optimal: {res['all_optimal']}", flush=True)
 
 

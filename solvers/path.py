@@ -38,7 +38,7 @@ from ._solution import Solution
 __all__ = ["SolutionPath", "lam_max", "lam_grid", "solve_path"]
 
 #: caches of a problem that depend on ``(A, b)`` only, shared along a path
-_SHARED_CACHES = frozenset({"gram", "_solvers_compressed", "_solvers_colstats", "_solvers_colsq"})
+_SHARED_CACHES = frozenset({"gram", "_solvers_compressed", "_solvers_colstats", "_solvers_colsq", "_solvers_sumsq"})
 
 #: kinds whose penalty level is the scalar attribute ``lam``
 _SCALAR_LAM_KINDS = ("ridge", "lasso", "sqrt-lasso")

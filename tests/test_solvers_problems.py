@@ -46,11 +46,12 @@ def test_non_finite_inputs(make):
 
 
 def test_finite_entries_whose_squares_overflow_are_accepted():
-    """Finiteness is checked on the column sums of squares; an overflow there (|a| > 1e154)
+    """Finiteness is checked on the sum of squares of A; an overflow there (|a| > 1e154)
     is not a non-finite entry, and the SPICE weights are still those of spice_weights(A)."""
     big = A.copy()
     big[:, 1] *= 1e200
-    assert not np.isfinite(np.einsum("ij,ij->j", big, big)[1])
+    with np.errstate(over="ignore"):
+        assert not np.isfinite(big.ravel() @ big.ravel())
     for make in ALL:
         p = make(big, B)
         np.testing.assert_array_equal(p.A, big)
@@ -209,3 +210,14 @@ def test_repr():
 def test_lam_is_required_not_silently_defaulted(cls):
     with pytest.raises(TypeError, match="lam"):
         cls(np.eye(2), np.ones(2))
+
+
+@pytest.mark.parametrize("shape", [(9, 1), (9, 2), (12, 7), (30, 50)])
+def test_gram_is_exactly_symmetric_and_equals_the_products_from_a(shape):
+    rng = np.random.default_rng(shape[1])
+    A_, b_ = rng.standard_normal(shape), rng.standard_normal(shape[0])
+    g = solvers.Lasso(A_, b_, lam=0.1).gram
+    assert np.array_equal(g.G, g.G.T)
+    np.testing.assert_allclose(g.G, np.einsum("ki,kj->ij", A_, A_), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(g.Atb, np.einsum("ki,k->i", A_, b_), rtol=1e-13, atol=1e-13)
+    assert g.bb == pytest.approx(float(np.sum(b_ * b_)), rel=1e-14)
