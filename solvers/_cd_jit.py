@@ -226,13 +226,15 @@ def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_swe
 
 
 # -- the active set ------------------------------------------------------------------------
-# The steps of solvers._cd_stages.active_set, compiled. The support's Cholesky factor R
-# (upper, row-major: the leading m × m block of a p × p buffer; entries below the diagonal
-# are never read) is extended a column at a time and reduced by Givens rotations, and so are
-# yu = R⁻ᵀ A_Sᵀb and yv = R⁻ᵀ(λ_S ⊙ s): the face's minimizer is then one back substitution,
-# w_S = R⁻¹(yu − f·yv) with f = √((bᵀb − ‖yu‖²)/(1 − ‖yv‖²)) (LASSO: f = 1/2), the
-# closed form of _cd_stages._restricted. Dot products run on four partial sums: a single
-# sum would wait on each addition (no fastmath: the order of the additions is fixed).
+# The steps of solvers._cd_stages.active_set, compiled. The support's Cholesky factor is kept
+# as L = Rᵀ (lower, row-major: the leading m × m block of a p × p buffer; entries above the
+# diagonal are never read), so that every update streams along rows: a column joins as a new
+# row, and removing one moves the rows after it up while the Givens rotations that make R
+# triangular again are applied along each row. yu = R⁻ᵀ A_Sᵀb and yv = R⁻ᵀ(λ_S ⊙ s) are
+# updated with it, so that the face's minimizer is one back substitution,
+# w_S = R⁻¹(yu − f·yv) with f = √((bᵀb − ‖yu‖²)/(1 − ‖yv‖²)) (LASSO: f = 1/2), the closed
+# form of _cd_stages._restricted. Dot products run on four partial sums: a single sum would
+# wait on each addition (no fastmath: the order of the additions is fixed).
 
 
 @njit(**_JIT)
@@ -252,52 +254,56 @@ def _dot_from(Ri, z, j, m):
 
 
 @njit(**_JIT)
-def _forward(R, m, z):
-    """``z ← R⁻ᵀz`` (by rows of ``R``)."""
-    for k in range(m):
-        zk = z[k] / R[k, k]
-        z[k] = zk
-        Rk = R[k]
-        for i in range(k + 1, m):
-            z[i] -= Rk[i] * zk
+def _forward(L, m, z):
+    """``z ← L⁻¹z`` (= R⁻ᵀz), by rows of ``L``."""
+    for i in range(m):
+        z[i] = (z[i] - _dot_from(L[i], z, 0, i)) / L[i, i]
 
 
 @njit(**_JIT)
-def _backward(R, m, z):
-    """``z ← R⁻¹z``."""
+def _backward(L, m, z):
+    """``z ← L⁻ᵀz`` (= R⁻¹z), by rows of ``L``."""
     for i in range(m - 1, -1, -1):
-        z[i] = (z[i] - _dot_from(R[i], z, i + 1, m)) / R[i, i]
+        Li = L[i]
+        zi = z[i] / Li[i]
+        z[i] = zi
+        for j in range(i):
+            z[j] -= Li[j] * zi
 
 
 @njit(**_JIT)
-def _drop(R, yu, yv, S, sgn, in_s, m, k):
+def _drop(L, yu, yv, S, sgn, in_s, m, k, cs, sn):
     """Remove position ``k`` of the support; returns the new size.
 
-    The columns of ``R`` after ``k`` move left; rows ``k..m−1`` are then upper Hessenberg,
-    and the Givens rotations of rows ``(j, j+1)``, ``j = k..m−2``, make them triangular
-    again. ``yu`` and ``yv`` take the same rotations (``Rᵀy = a`` stays true without the
-    k-th equation, and the last entry drops out).
+    Row ``r + 1`` of ``L`` (column ``r + 1`` of ``R``) moves to row ``r`` for ``r ≥ k``;
+    ``R`` is then upper Hessenberg from row ``k`` on, and the Givens rotation ``j`` of its
+    rows ``(j, j+1)`` (``j = k..m−2``, the cosines and sines kept in ``cs`` and ``sn``) is
+    applied along each moved row as it is reached, the rotation of that row's own
+    subdiagonal entry last. ``yu`` and ``yv`` take the same rotations (``Rᵀy = a`` stays
+    true without the k-th equation, and the last entry drops out).
     """
-    for i in range(m):
-        Ri = R[i]
-        for j in range(max(k, i - 1), m - 1):
-            Ri[j] = Ri[j + 1]
+    for r in range(k, m - 1):
+        src, dst = L[r + 1], L[r]
+        for q in range(k):
+            dst[q] = src[q]
+        carry = src[k]
+        for j in range(k, r):
+            b = src[j + 1]
+            dst[j] = cs[j] * carry + sn[j] * b
+            carry = cs[j] * b - sn[j] * carry
+        b = src[r + 1]
+        rr = math.sqrt(carry * carry + b * b)
+        if rr > 0.0:
+            cs[r], sn[r] = carry / rr, b / rr
+        else:
+            cs[r], sn[r] = 1.0, 0.0
+        dst[r] = rr
     for j in range(k, m - 1):
-        a = R[j, j]
-        b = R[j + 1, j]
-        r = math.sqrt(a * a + b * b)
-        if r > 0.0:
-            c, s = a / r, b / r
-            R[j, j] = r
-            Rj, Rj1 = R[j], R[j + 1]
-            for col in range(j + 1, m - 1):
-                t1, t2 = Rj[col], Rj1[col]
-                Rj[col] = c * t1 + s * t2
-                Rj1[col] = c * t2 - s * t1
-            t1, t2 = yu[j], yu[j + 1]
-            yu[j], yu[j + 1] = c * t1 + s * t2, c * t2 - s * t1
-            t1, t2 = yv[j], yv[j + 1]
-            yv[j], yv[j + 1] = c * t1 + s * t2, c * t2 - s * t1
+        c, s = cs[j], sn[j]
+        t1, t2 = yu[j], yu[j + 1]
+        yu[j], yu[j + 1] = c * t1 + s * t2, c * t2 - s * t1
+        t1, t2 = yv[j], yv[j + 1]
+        yv[j], yv[j + 1] = c * t1 + s * t2, c * t2 - s * t1
     in_s[S[k]] = 0
     for t in range(k, m - 1):
         S[t] = S[t + 1]
@@ -306,41 +312,45 @@ def _drop(R, yu, yv, S, sgn, in_s, m, k):
 
 
 @njit(**_JIT)
-def _join(R, yu, yv, m, G, Atb, lam, S, j, sj, diag, u):
-    """Append column ``j`` (sign ``sj``) to the factor, ``yu`` and ``yv``, unless it is
-    (numerically) in the span of the support: new pivot ``d² ≤ 1e-10·G_jj`` (the test of
-    ``_cd_stages._append``). True if appended."""
+def _join(L, yu, yv, m, G, Atb, lam, S, j, sj, diag):
+    """Append column ``j`` (sign ``sj``) to the factor (row ``m`` of ``L``), ``yu`` and
+    ``yv``, unless it is (numerically) in the span of the support: new pivot
+    ``d² ≤ 1e-10·G_jj`` (the test of ``_cd_stages._append``). True if appended."""
     Gj = G[j]
+    u = L[m]
     for t in range(m):
         u[t] = Gj[S[t]]
-    _forward(R, m, u)
+    _forward(L, m, u)
     d2 = diag[j]
     for t in range(m):
         d2 -= u[t] * u[t]
     if not d2 > 1e-10 * diag[j]:
         return False
     d = math.sqrt(d2)
-    for t in range(m):
-        R[t, m] = u[t]
-    R[m, m] = d
+    u[m] = d
     yu[m] = (Atb[j] - _dot_from(u, yu, 0, m)) / d
     yv[m] = (lam[j] * sj - _dot_from(u, yv, 0, m)) / d
     return True
 
 
 @njit(**_JIT)
-def _face_objective(R, m, S, Atb, bb, lam, sgn, v, sqrt_loss):
-    """The objective at ``v`` on the face from the Gram (``_cd_stages._gram_objective``):
-    NaN when ``η`` is too small against ``bᵀb`` to be resolved."""
-    nrm2 = 0.0
+def _face_objective(L, m, S, Atb, bb, lam, sgn, v, sqrt_loss, u):
+    """The objective at ``v`` on the face from the Gram (``_cd_stages._gram_objective``,
+    with ``‖Rv‖² = ‖Lᵀv‖²``; ``u`` is work): NaN when ``η`` is too small against ``bᵀb``
+    to be resolved."""
+    for i in range(m):
+        u[i] = 0.0
     lin = 0.0
     pen = 0.0
-    for i in range(m):
-        s = _dot_from(R[i], v, i, m)
-        nrm2 += s * s
-        lin += Atb[S[i]] * v[i]
-        pen += lam[S[i]] * sgn[i] * v[i]
-    eta = bb - 2.0 * lin + nrm2
+    for j in range(m):
+        vj = v[j]
+        if vj != 0.0:
+            Lj = L[j]
+            for i in range(j + 1):
+                u[i] += Lj[i] * vj
+            lin += Atb[S[j]] * vj
+            pen += lam[S[j]] * sgn[j] * vj
+    eta = bb - 2.0 * lin + _dot_from(u, u, 0, m)
     if not eta >= 1e-6 * bb:
         return math.nan
     return (math.sqrt(eta) if sqrt_loss else eta) + pen
@@ -352,16 +362,16 @@ def _sign(x):
 
 
 @njit(**_JIT)
-def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, state, budget, sqrt_loss, add0,
-                   x, y, yu, yv, zeta, topv, topi):
+def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, budget, sqrt_loss, add0,
+                   x, y, yu, yv, zeta, u, cs, sn, topv, topi):
     """Up to ``budget`` steps of the primal active set of ``_cd_stages.active_set``, in place.
 
     ``state = [m, at_min, n_new, k_add, steps]``: the support ``S[:m]`` with signs
-    ``sgn[:m]`` (0 on unpenalized coordinates) and factor ``R[:m, :m]``, whether ``w`` is
+    ``sgn[:m]`` (0 on unpenalized coordinates) and factor ``L[:m, :m]`` (``Rᵀ``), whether ``w`` is
     the minimum of that face, the coordinates that joined last, the violators to add next;
     ``steps`` is set to the steps taken. ``banned``, ``in_s`` (rebuilt here) and
-    ``zero_col`` are 0/1 per coordinate. ``x, y, yu, yv, zeta`` (p), ``topv`` and ``topi``
-    (64) are work arrays.
+    ``zero_col`` are 0/1 per coordinate. ``x, y, yu, yv, zeta, u, cs, sn`` (p), ``topv``
+    and ``topi`` (64) are work arrays.
 
     Returns 0 (budget spent), 1 (no KKT violator: ``w`` is the minimum of its face and
     satisfies the optimality conditions on the Gram), 2 or 3 (the face's minimum is
@@ -376,8 +386,8 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, 
         in_s[i] = 1
         yu[t] = Atb[i]
         yv[t] = lam[i] * sgn[t]
-    _forward(R, m, yu)
-    _forward(R, m, yv)
+    _forward(L, m, yu)
+    _forward(L, m, yv)
     spent = 0
     code = 0
     while spent < budget:
@@ -401,14 +411,14 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, 
                 f = 0.5
             for t in range(m):
                 x[t] = yu[t] - f * yv[t]
-            _backward(R, m, x)
+            _backward(L, m, x)
             n_new = 0
             # a joining coordinate that would leave its orthant is set aside
             leaving = False
             for t in range(m - 1, -1, -1):
                 if sgn[t] != 0.0 and w[S[t]] == 0.0 and x[t] * sgn[t] <= 0.0:
                     banned[S[t]] = 1
-                    m = _drop(R, yu, yv, S, sgn, in_s, m, t)
+                    m = _drop(L, yu, yv, S, sgn, in_s, m, t, cs, sn)
                     leaving = True
             if leaving:
                 k_add = 1
@@ -456,7 +466,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, 
                     if st_ < tfirst:
                         tfirst = st_
             if nbad >= 2:
-                fy = _face_objective(R, m, S, Atb, bb, lam, sgn, y, sqrt_loss)
+                fy = _face_objective(L, m, S, Atb, bb, lam, sgn, y, sqrt_loss, u)
                 if math.isfinite(fy):
                     tt = 1.0
                     for _ in range(8):
@@ -468,7 +478,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, 
                             if sgn[t] != 0.0 and vt * sgn[t] <= 0.0:
                                 vt = 0.0
                             zeta[t] = vt
-                        if _face_objective(R, m, S, Atb, bb, lam, sgn, zeta, sqrt_loss) <= fy:
+                        if _face_objective(L, m, S, Atb, bb, lam, sgn, zeta, sqrt_loss, u) <= fy:
                             for t in range(m):
                                 y[t] = zeta[t]
                             break
@@ -477,7 +487,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, 
                 w[S[t]] = y[t]
             for t in range(m - 1, -1, -1):
                 if sgn[t] != 0.0 and y[t] == 0.0:
-                    m = _drop(R, yu, yv, S, sgn, in_s, m, t)
+                    m = _drop(L, yu, yv, S, sgn, in_s, m, t, cs, sn)
             k_add = add0
             continue
         # at the minimum of the face: the KKT conditions on the other coordinates
@@ -520,7 +530,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, 
         for q in range(nt):
             j = topi[q]
             sj = _sign(zeta[j])
-            if m < p and _join(R, yu, yv, m, G, Atb, lam, S, j, sj, diag, x):
+            if m < p and _join(L, yu, yv, m, G, Atb, lam, S, j, sj, diag):
                 S[m] = j
                 sgn[m] = sj
                 in_s[j] = 1
@@ -588,9 +598,9 @@ def _gram_gap_c(zeta_, w_, lam_, idx_, primal_out_, p, m, sqrt_loss, eta, mu2):
     return gap
 
 
-def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, R_, banned_, in_s_, state_, work_, topi_,
+def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, in_s_, state_, work_, topi_,
                   p, budget, sqrt_loss, add0, bb):
-    """:func:`active_set_run` on raw arrays (``work``: 5p + 64 float64, ``topi``: 64 int64);
+    """:func:`active_set_run` on raw arrays (``work``: 8p + 64 float64, ``topi``: 64 int64);
     −1 if ``state`` or ``S[:m]`` is not valid (nothing is touched then). ``in_s`` is
     rebuilt from ``S[:m]`` here, so that the C code never trusts it."""
     state = carray(state_, 5)
@@ -607,11 +617,12 @@ def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, R_, banned_, i
         if in_s[S[t]]:
             return -1
         in_s[S[t]] = 1
-    work = carray(work_, 5 * p + 64)
+    work = carray(work_, 8 * p + 64)
     return active_set_run(carray(G_, (p, p)), carray(Atb_, p), bb, carray(diag_, p), carray(lam_, p),
-                          carray(zero_col_, p), carray(w_, p), S, carray(sgn_, p), carray(R_, (p, p)),
+                          carray(zero_col_, p), carray(w_, p), S, carray(sgn_, p), carray(L_, (p, p)),
                           carray(banned_, p), in_s, state, budget, sqrt_loss != 0, add0, work[:p], work[p:2 * p],
-                          work[2 * p:3 * p], work[3 * p:4 * p], work[4 * p:5 * p], work[5 * p:], carray(topi_, 64))
+                          work[2 * p:3 * p], work[3 * p:4 * p], work[4 * p:5 * p], work[5 * p:6 * p],
+                          work[6 * p:7 * p], work[7 * p:8 * p], work[8 * p:], carray(topi_, 64))
 
 
 def _cmin_sqrt_array_c(alpha_, beta_, g_, lam_, out_, n):

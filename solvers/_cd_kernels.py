@@ -183,10 +183,10 @@ def cmin_sqrt_array(alpha, beta, g, lam, out):
 AS_TOP = 64
 
 
-def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, state, budget, sqrt_loss, add0):
+def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, budget, sqrt_loss, add0):
     """Up to ``budget`` active-set steps on the Gram, in place; see
     :func:`solvers._cd_jit.active_set_run` for the arguments (``zero_col``, ``S``,
-    ``banned``, ``in_s`` and ``state`` are int64; ``R`` is p × p, row-major).
+    ``banned``, ``in_s`` and ``state`` are int64; ``L``, the lower factor, is p × p, row-major).
 
     Returns the outcome code (0 budget spent, 1 KKT conditions met, 2 unbounded face,
     3 interpolating face); ``state[4]`` holds the steps taken.
@@ -194,16 +194,16 @@ def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, stat
     fn = (_functions or load())["active_set"]
     p = w.shape[0]
     if fn is None:
-        return _python().active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, R, banned, in_s, state, int(budget),
-                                        bool(sqrt_loss), int(add0), *(np.empty(p) for _ in range(5)),
+        return _python().active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, int(budget),
+                                        bool(sqrt_loss), int(add0), *(np.empty(p) for _ in range(8)),
                                         np.empty(AS_TOP), np.empty(AS_TOP, dtype=np.int64))
     topi = getattr(_tls, "topi", None)
     if topi is None:
         topi = _tls.topi = np.empty(AS_TOP, dtype=np.int64)
     code = fn(_ptr(G, "G", p * p), _ptr(Atb, "Atb", p), _ptr(diag, "diag", p), _ptr(lam, "lam", p),
               _ptr(zero_col, "zero_col", p, _I8), _ptr(w, "w", p, out=True), _ptr(S, "S", p, _I8, out=True),
-              _ptr(sgn, "sgn", p, out=True), _ptr(R, "R", p * p, out=True), _ptr(banned, "banned", p, _I8, out=True),
-              _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(5 * p + AS_TOP),
+              _ptr(sgn, "sgn", p, out=True), _ptr(L, "L", p * p, out=True), _ptr(banned, "banned", p, _I8, out=True),
+              _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(8 * p + AS_TOP),
               _ptr(topi, "topi", AS_TOP, _I8, out=True), p, int(budget), 1 if sqrt_loss else 0, int(add0), float(bb))
     if code < 0:
         raise ValueError(f"state must be [m, at_min, n_new, k_add, steps] with 0 <= m <= {p}, k_add >= 1, and S[:m] "

@@ -729,7 +729,7 @@ class _CompiledSteps:
 
         self.K, self.st = K, st
         p = st.p
-        self.R = np.empty((p, p))
+        self.L = np.empty((p, p))  # the factor's transpose, row-major (the kernel's layout)
         self.S = np.empty(p, dtype=np.int64)
         self.sgn = np.empty(p)
         self.banned = np.empty(p, dtype=np.int64)
@@ -740,17 +740,17 @@ class _CompiledSteps:
     def run(self, f: _Face, budget: int):
         """Compiled steps from ``f`` (updated in place): ``(code, steps)``."""
         st, m = self.st, f.S.size
-        self.R[:m, :m] = f.R
+        self.L[:m, :m] = f.R.T
         self.S[:m] = f.S
         self.sgn[:m] = f.sgn
         self.banned[:] = f.banned
         self.state[:] = (m, f.at_min, f.n_new, f.k_add, 0)
-        code = self.K.active_set(st.G, st.Atb, st.bb, st.diag, st.lam, self.zero_col, f.w, self.S, self.sgn, self.R,
+        code = self.K.active_set(st.G, st.Atb, st.bb, st.diag, st.lam, self.zero_col, f.w, self.S, self.sgn, self.L,
                                  self.banned, self.in_s, self.state, budget, st.sqrt, _ADD0)
         m, at_min, n_new, k_add, used = (int(v) for v in self.state)
         f.S = self.S[:m].astype(np.intp)
         f.sgn = self.sgn[:m].copy()
-        f.R = np.asfortranarray(np.triu(self.R[:m, :m]))
+        f.R = np.asfortranarray(np.tril(self.L[:m, :m]).T)
         f.banned = self.banned.astype(bool)
         f.at_min, f.n_new, f.k_add = bool(at_min), n_new, k_add
         return code, used

@@ -89,15 +89,15 @@ def _active_set_inputs(rng, sqrt_loss, n=80, p=30):
     w = np.zeros(p)
     S = np.sort(rng.choice(p, 9, replace=False)).astype(np.int64)
     w[S] = rng.standard_normal(S.size)
-    R = np.zeros((p, p))
-    R[:S.size, :S.size] = sla.cholesky(G[np.ix_(S, S)], lower=False)
+    L = np.zeros((p, p))  # the factor's transpose, as the kernel keeps it
+    L[:S.size, :S.size] = sla.cholesky(G[np.ix_(S, S)], lower=True)
     sgn = np.zeros(p)
     sgn[:S.size] = np.sign(w[S])
     state = np.array([S.size, 0, 0, 4, 0], dtype=np.int64)
     S_full = np.zeros(p, dtype=np.int64)
     S_full[:S.size] = S
     zero_col = np.zeros(p, dtype=np.int64)
-    return [G, Atb, bb, diag, lam, zero_col, w, S_full, sgn, R, zero_col.copy(), np.zeros(p, dtype=np.int64), state]
+    return [G, Atb, bb, diag, lam, zero_col, w, S_full, sgn, L, zero_col.copy(), np.zeros(p, dtype=np.int64), state]
 
 
 @pytest.mark.parametrize("sqrt_loss", [True, False])
@@ -109,18 +109,18 @@ def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss):
             args2 = [a.copy() if isinstance(a, np.ndarray) else a for a in args1]
             p = args1[6].size
             code1 = K.active_set(*args1, budget, sqrt_loss, 4)
-            code2 = py["active_set_run"](*args2, budget, sqrt_loss, 4, *(np.empty(p) for _ in range(5)), np.empty(64),
+            code2 = py["active_set_run"](*args2, budget, sqrt_loss, 4, *(np.empty(p) for _ in range(8)), np.empty(64),
                                         np.empty(64, dtype=np.int64))
             assert code1 == code2 == (0 if budget == 7 else 1)
             m = int(args1[12][0])
             assert np.array_equal(args1[12], args2[12]) and args1[12][4] == (7 if budget == 7 else args1[12][4])
             for a1, a2 in zip(args1[6:9], args2[6:9]):  # w, S, sgn
                 assert np.array_equal(a1[:m] if a1 is not args1[6] else a1, a2[:m] if a2 is not args2[6] else a2)
-            assert np.array_equal(np.triu(args1[9][:m, :m]), np.triu(args2[9][:m, :m]))
+            assert np.array_equal(np.tril(args1[9][:m, :m]), np.tril(args2[9][:m, :m]))
 
 
 def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions():
-    """After appends and Givens deletions, RᵀR is G on the support, computed afresh from A;
+    """After appends and Givens deletions, LLᵀ (= RᵀR) is G on the support, computed afresh from A;
     at the end no coordinate violates |ζᵢ| ≤ ρλᵢ, with ζ and ρ from A, and w is the exact
     minimum on its support and signs (the closed form solved with numpy)."""
     rng = np.random.default_rng(7)
@@ -129,18 +129,18 @@ def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions():
     G, Atb, bb = A.T @ A, A.T @ b, float(b @ b)
     args = _active_set_inputs(np.random.default_rng(7), True, n, p)
     args[:4] = G, Atb, bb, np.ascontiguousarray(np.diag(G))
-    w, S_full, sgn, R, state = args[6], args[7], args[8], args[9], args[12]
+    w, S_full, sgn, L, state = args[6], args[7], args[8], args[9], args[12]
     mid = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
     assert K.active_set(*mid, 3, True, 4) == 0  # mid-way: the factor after a few updates
     m = int(mid[12][0])
-    Rm, Sm = np.triu(mid[9][:m, :m]), mid[7][:m]
-    np.testing.assert_allclose(Rm.T @ Rm, A[:, Sm].T @ A[:, Sm], rtol=1e-12, atol=1e-10)
+    Lm, Sm = np.tril(mid[9][:m, :m]), mid[7][:m]
+    np.testing.assert_allclose(Lm @ Lm.T, A[:, Sm].T @ A[:, Sm], rtol=1e-12, atol=1e-10)
     assert K.active_set(*args, 400, True, 4) == 1
     m = int(state[0])
     S = S_full[:m]
     assert set(np.flatnonzero(w)) == set(S) and np.array_equal(np.sign(w[S]), sgn[:m])
-    Rm = np.triu(R[:m, :m])
-    np.testing.assert_allclose(Rm.T @ Rm, A[:, S].T @ A[:, S], rtol=1e-12, atol=1e-10)
+    Lm = np.tril(L[:m, :m])
+    np.testing.assert_allclose(Lm @ Lm.T, A[:, S].T @ A[:, S], rtol=1e-12, atol=1e-10)
     lam = args[4]
     r = b - A @ w
     rho = np.linalg.norm(r)
