@@ -2,8 +2,11 @@ r"""The numba source of the coordinate-descent kernels of :mod:`solvers.cd`.
 
 Imported only to compile them, once per installation: :mod:`solvers._cd_kernels` keeps the
 machine code of the C entry points at the end of this file on disk and calls it without
-numba. Three functions:
+numba. Four functions:
 
+* :func:`active_set_run` — the steps of the primal active set of
+  :func:`solvers._cd_stages.active_set` on the Gram statistics, with the support's Cholesky
+  factor updated a column at a time;
 * :func:`cd_epoch` — cyclic coordinate descent on a working set of the Gram statistics
   ``G = AᵀA``, ``Atb = Aᵀb``, ``bb = bᵀb``, with Anderson extrapolation, stopped on the
   working set's duality gap;
@@ -21,8 +24,10 @@ the square-root LASSO on the augmented data ``[A; 0]``, ``[b; μ]``; ``μ = 0`` 
 problem itself.
 
 Nothing here calls numpy's linear algebra or sorting (whose compiled implementations
-dominate numba's compile time): the working set is chosen by the Python driver, and the
-Anderson step solves its K × K system by a hand-written Cholesky. ``fastmath`` stays off
+dominate numba's compile time): the working set is chosen by the Python driver, the
+Anderson step solves its K × K system by a hand-written Cholesky, and the active set keeps
+its factor by triangular solves and Givens rotations written out (the first factor of a
+warm start's support comes from LAPACK, in the Python stage). ``fastmath`` stays off
 (the duality gap is a difference of nearly equal numbers). Nothing allocates either (the
 caller passes the work arrays), so the compiled code needs no numba runtime.
 """

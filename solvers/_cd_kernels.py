@@ -1,8 +1,9 @@
 r"""The compiled coordinate-descent kernels of :mod:`solvers.cd`, loaded without numba.
 
-The kernels are written for numba in :mod:`solvers._cd_jit`: :func:`cd_epoch` (working-set
-coordinate descent with Anderson extrapolation on the Gram statistics), :func:`gram_gap`
-(the Gram duality gap) and :func:`cmin_sqrt_array` (the closed-form coordinate minimizer).
+The kernels are written for numba in :mod:`solvers._cd_jit`: :func:`active_set` (the steps
+of the primal active set on the Gram), :func:`cd_epoch` (working-set coordinate descent
+with Anderson extrapolation on the Gram statistics), :func:`gram_gap` (the Gram duality
+gap) and :func:`cmin_sqrt_array` (the closed-form coordinate minimizer).
 Numba compiles them into C entry points once per installation (a few seconds); their machine
 code is then kept on disk, and every later process loads it with llvmlite's MCJIT and calls
 it through ctypes, in a few tens of milliseconds, *without importing numba*. Numba's own

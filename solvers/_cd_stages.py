@@ -16,8 +16,9 @@ Stages
 :func:`active_set`
     Primal active-set (feature-sign) iterations on the Gram: the exact minimizer on a
     support and sign pattern in closed form, from an incrementally updated Cholesky factor.
-    Finite, and independent of the conditioning that makes cyclic CD crawl. Pure LAPACK:
-    nothing is compiled.
+    Finite, and independent of the conditioning that makes cyclic CD crawl. The steps run
+    compiled (:func:`solvers._cd_kernels.active_set`); the same iteration in numpy and
+    LAPACK (:func:`_python_step`) takes the faces the kernel leaves to it.
 :func:`kernel_cd`
     Working-set coordinate descent with Anderson extrapolation (the compiled kernel of
     :mod:`solvers._cd_kernels`, celer/skglm style), stopped on the duality gap, with the

@@ -6,10 +6,10 @@ interface ``stage(state, budget) -> certified`` and run in the declared order of
 :data:`PLAN` until one of them certifies the optimum:
 
 1. ``active-set`` — primal active-set (feature-sign) steps on the Gram from the warm start:
-   the exact minimizer on a support and sign pattern in closed form (below), the Cholesky
-   factor extended by a block for the entering columns, and the sign flips of a warm start
+   the exact minimizer on a support and sign pattern in closed form (below), from a
+   Cholesky factor updated as columns join and leave, and the sign flips of a warm start
    dropped together along the projected arc. Finite, and blind to the conditioning that makes
-   cyclic CD crawl; nothing is compiled.
+   cyclic CD crawl; its steps run compiled (the kernel of :mod:`solvers._cd_kernels`).
 2. ``cd`` — working-set coordinate descent with Anderson extrapolation (the compiled
    kernel, celer/skglm style), stopped on the duality gap, with the support finish after
    each accuracy level (``support``).
