@@ -674,8 +674,6 @@ def active_set(st: State, budget: int) -> bool:
     the whole stage in residual mode.
     """
     f = _Face.start(st)
-    if f is None:
-        return False
     kernel = _CompiledSteps(st) if st._G is not None else None
     spent, outcome = 0, None
     while spent < budget and outcome is None:
@@ -707,14 +705,18 @@ class _Face:
 
     @classmethod
     def start(cls, st: State):
-        """The face of the warm start (its support and the unpenalized columns); None when
-        its system is singular."""
+        """The face of the warm start: its support and the unpenalized columns, less those
+        (numerically) in the span of the others."""
         f = cls()
         f.w = st.w.copy()
         f.S = np.union1d(np.flatnonzero(f.w), np.flatnonzero(st.free)).astype(np.intp)
         f.R = _factor(st.block(f.S, f.S)) if f.S.size else np.zeros((0, 0), order="F")
         if f.R is None:
-            return None
+            # a singular support (rank-deficient LSPI systems): the columns that are not in
+            # the span of the ones before them, as they would join; w leaves the others at 0
+            f.R, ok = _append(st, np.zeros((0, 0), order="F"), np.zeros(0, dtype=np.intp), f.S)
+            f.w[f.S[~ok]] = 0.0
+            f.S = f.S[ok]
         f.banned = st.zero_col.copy()
         f.sgn = np.where(st.free[f.S], 0.0, np.sign(f.w[f.S]))
         f.at_min, f.k_add, f.n_new = f.S.size == 0, _ADD0, 0
@@ -925,6 +927,8 @@ def plain_cd(st: State, budget: int) -> bool:
 # -- stages: the zero-residual regime of the square-root kinds -------------------------------
 #: relative least-squares residual above which a tall system cannot interpolate (the LP is not tried)
 _BP_RESIDUAL = 1e-9
+#: simplex iterations allowed to the basis-pursuit LP (at least two per equality)
+_BP_ITERATIONS = 1000
 
 
 def basis_pursuit(st: State, budget: int) -> bool:
@@ -946,10 +950,12 @@ def basis_pursuit(st: State, budget: int) -> bool:
     pr = st.problem
     A, b, lam = pr.A, pr.b, st.lam
     st.steps += 1
-    if not st.interpolates and pr.n > pr.p:
-        # CD stalled on a tall system: the LP is feasible only if b ∈ range(A). HiGHS does not
-        # fail fast otherwise (Cart-Pole BRPI, 4477 × 802, least-squares residual 1.6e-6·‖b‖:
-        # still running after 300 s), so the least-squares residual decides (a few Gram times)
+    if not st.interpolates and pr.n >= pr.p:
+        # CD stalled on a tall or square system: the LP is feasible only if b ∈ range(A), and
+        # HiGHS does not fail fast otherwise (Cart-Pole BRPI, 4477 × 802, least-squares
+        # residual 1.6e-6·‖b‖: still running after 300 s; LSPI's square 802 × 802 of rank 667,
+        # 9e-9·‖b‖: 30 s for a vertex 15× above the optimum), so the least-squares residual
+        # decides (a few Gram times)
         x, *_ = np.linalg.lstsq(A, b, rcond=None)
         rel = float(np.linalg.norm(b - A @ x)) / math.sqrt(st.bb)
         if not rel <= _BP_RESIDUAL:
@@ -960,8 +966,13 @@ def basis_pursuit(st: State, budget: int) -> bool:
     Ak = A[:, keep]
     ck = lam[keep]
     # w = u − v, u, v ≥ 0
-    res = linprog(np.concatenate([ck, ck]), A_eq=np.hstack([Ak, -Ak]), b_eq=b, bounds=(0, None), method="highs")
-    st.history.append(dict(stage="basis-pursuit", status=int(res.status), message=str(res.message)))
+    # at most _BP_ITERATIONS simplex iterations (or two per equality, if more; a random
+    # 400 × 1000 system takes 799): HiGHS's simplex took 4213 iterations and 325 s on a
+    # rank-deficient 802 × 802 LSTD-Q system
+    res = linprog(np.concatenate([ck, ck]), A_eq=np.hstack([Ak, -Ak]), b_eq=b, bounds=(0, None), method="highs",
+                  options={"maxiter": max(_BP_ITERATIONS, 2 * pr.n)})
+    st.history.append(dict(stage="basis-pursuit", status=int(res.status), message=str(res.message),
+                           iterations=int(getattr(res, "nit", -1))))
     if res.status != 0 or res.x is None:
         return False
     k = int(keep.sum())

@@ -41,7 +41,7 @@ def _column_squares(arr: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->j", arr, arr)
 
 
-def column_squares(problem: "Problem") -> np.ndarray:
+def column_squares(problem: Problem) -> np.ndarray:
     """The column sums of squares of ``problem.A``, computed once per problem (read-only)."""
     cs = problem.__dict__.get(COLSQ)
     if cs is None:

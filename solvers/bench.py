@@ -270,7 +270,7 @@ def in_loop(seq, name: str, make=None, repeat: int = 2) -> dict:
             t_w, s_w = _timed(lambda: _quiet(solve, pw, solver="cd", warm_start=w0), 1)
             pc = build()
             t_c, s_c = _timed(lambda: _quiet(solve, pc, solver="cd"), 1)
-            del pw, pc
+            pw = pc = None  # both problems freed before the next round
             rw.append(t_w / t_gram), rwp.append((t_m + t_w) / t_gram), rc.append(t_c / t_gram)
             tg.append(t_gram), tw.append(t_w), tc.append(t_c), tm.append(t_m)
         t_gram, t_w, t_c, t_m = (float(np.median(t)) for t in (tg, tw, tc, tm))

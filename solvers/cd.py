@@ -326,6 +326,12 @@ def _drive(st: stages.State, strategy: str, spent: dict) -> bool:
         if ok:
             return True
         last = name if st.steps > before else last
+        if st.best is not None and st.best[3] <= _certificate_floor(st, st.best[1], st.best[0]):
+            # the best point is certified down to the rounding floor of the certificate itself:
+            # the later stages cannot resolve more (optimal_inaccurate), only spend the budget
+            st.history.append(dict(stage=name, stopped="at the certificate floor"))
+            st.log(f"{name}: the best point's certificate is at its rounding floor; stopping")
+            break
     st.consider(st.w, None, last)  # the current iterate competes with the best certified point
     return False
 

@@ -167,6 +167,11 @@ def test_small_uniform_lambda_dense_ill_conditioned():
     assert sol.gap <= max(1e-10 * sol.objective, sol.info["certificate_floor"])
     ref = clarabel_objective(p)
     assert abs(sol.objective - ref) <= 1e-8 * ref
+    if sol.status == "optimal_inaccurate":
+        # once the best point is certified down to the floor, the plan stops: the later
+        # stages (CD, smoothing) could only spend the budget on what the certificate cannot resolve
+        assert {"stage": "active-set", "stopped": "at the certificate floor"} in sol.info["history"]
+        assert set(sol.info["steps"]) == {"active-set"} and sol.iterations < 100
 
 
 def test_zero_and_duplicate_columns():

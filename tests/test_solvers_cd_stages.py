@@ -317,6 +317,25 @@ def test_basis_pursuit_is_not_tried_when_a_tall_system_cannot_interpolate(monkey
     assert st.history[0]["stage"] == "basis-pursuit" and st.history[0]["status"] == 0
 
 
+def test_basis_pursuit_is_not_tried_when_a_rank_deficient_square_system_cannot_interpolate(monkeypatch):
+    """LSPI's square systems are often rank-deficient: with b off range(A) the LP is skipped too."""
+    import scipy.optimize
+
+    rng = np.random.default_rng(5)
+    A = rng.standard_normal((40, 30)) @ rng.standard_normal((30, 40))  # 40 × 40 of rank 30
+    b = rng.standard_normal(40)
+    st = stages.State(solvers.SqrtLasso(A, b, lam=1e-4), None, 1e-10, 100)
+    st.stalled = True
+    monkeypatch.setattr(scipy.optimize, "linprog", lambda *a, **k: pytest.fail("the LP was tried"))
+    assert not stages.basis_pursuit(st, 1)
+    assert "b is not in range(A)" in st.history[-1]["skipped"]
+    monkeypatch.undo()
+    st = stages.State(solvers.SqrtLasso(A, A @ rng.standard_normal(40), lam=1e-4), None, 1e-10, 100)
+    st.stalled = True
+    stages.basis_pursuit(st, 1)
+    assert st.history[0]["stage"] == "basis-pursuit" and "skipped" not in st.history[0]  # in range: the LP runs
+
+
 def test_basis_pursuit_only_runs_when_it_applies():
     pr = _problem("lasso", n=20, p=50, seed=8, in_range=True)
     st = stages.State(pr, None, 1e-10, 100)

@@ -154,7 +154,7 @@ def test_compiled_active_set_refuses_a_state_it_cannot_trust():
     args = _active_set_inputs(np.random.default_rng(1), True)
     p = args[6].size
     w0 = args[6].copy()
-    for state, why in (([p + 1, 0, 0, 4, 0], "m > p"), ([3, 0, 0, 0, 0], "k_add < 1")):
+    for state in ([p + 1, 0, 0, 4, 0], [3, 0, 0, 0, 0]):  # m > p; k_add < 1
         bad = [*args[:12], np.array(state, dtype=np.int64)]
         with pytest.raises(ValueError, match=r"state must be \[m, at_min, n_new, k_add, steps\]"):
             K.active_set(*bad, 10, True, 4)
