@@ -435,3 +435,24 @@ def test_interior_point_free_exact_zeros_in_every_regime():
 
 def test_cvxpy_reference_is_available():  # the tests above call cvxpy directly
     assert "CLARABEL" in cp.installed_solvers()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_active_set_starts_from_a_singular_warm_support(kind):
+    """A warm start on linearly dependent columns (a repeated column, rank-deficient LSPI
+    systems): the face starts on the independent ones and still reaches the reference optimum."""
+    rng = np.random.default_rng(11)
+    A = rng.standard_normal((60, 20))
+    A[:, 7] = A[:, 3]  # a repeated column
+    b = rng.standard_normal(60)
+    pr = {"lasso": solvers.Lasso(A, b, lam=2.0), "sqrt-lasso": solvers.SqrtLasso(A, b, lam=0.05),
+          "wsqrt-lasso": solvers.WeightedSqrtLasso(A, b)}[kind]
+    w0 = np.zeros(20)
+    w0[[3, 7, 12]] = [0.5, 0.5, -0.2]
+    st = stages.State(pr, w0, 1e-10, 1000)
+    f = stages._Face.start(st)
+    assert list(f.S) == [3, 12] and f.w[7] == 0.0 and f.R.shape == (2, 2)
+    np.testing.assert_allclose(f.R.T @ f.R, A[:, [3, 12]].T @ A[:, [3, 12]], rtol=1e-12)
+    assert stages.active_set(st, 1000)
+    ref = reference_solution(pr)
+    assert st.best[0] == pytest.approx(ref.objective, rel=1e-9)
