@@ -281,13 +281,15 @@ class CartPoleConfig(_ConfigIdentity):
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
     cd_sweeps : int or None, default 500
-        As in :class:`LQRConfig`, capped here: most steps certify far below 500. Measured on
-        Laplace802 (two data sets each) with the sqrt-LASSO at λ = 0.001: at ``scale="mean"``
-        BRPI certifies every step uncapped in the same time (8–9 s a fit, against 2 inexact
-        steps capped), but LSTD-Q takes 18 s instead of 3.5 s and keeps one
-        ``optimal_inaccurate`` step; at ``scale="sum"`` the steps are nearly interpolating
-        and rank-deficient (λ/λmax ≈ 5e-5, ‖r*‖/‖b‖ ≈ 1e-4, rank of AᵀA ≈ 690 of 802), where
-        ``cd`` does not certify within its own budget (15 s a step) and Clarabel reports
+        As in :class:`LQRConfig`, capped here for the thesis' λ on unnormalised sums. Measured
+        on Laplace802 with the sqrt-LASSO at λ = 0.001 (the active set compiled): at
+        ``scale="mean"`` the cap only costs exactness — uncapped, BRPI certifies every step
+        (2.8–3.5 s a fit, two data sets; capped: 2 ``max_iter`` steps each) and LSTD-Q keeps 2
+        ``optimal_inaccurate`` steps at the certificate's rounding floor (1.3–2.4 s; capped: 4
+        inexact, 1.9 s). At ``scale="sum"`` the steps are nearly interpolating and
+        rank-deficient (λ/λmax ≈ 5e-5, ‖r*‖/‖b‖ ≈ 1e-4, rank of AᵀA ≈ 690 of 802): uncapped,
+        BRPI ends every step ``optimal_inaccurate`` (6.6 s a fit) and LSTD-Q every step
+        ``max_iter`` after 99 s a fit (capped: 2.7 and 3.1 s), where Clarabel reports
         ``optimal_inaccurate`` too. ``None`` removes the cap.
     scale, select, lspi_options :
         As in :class:`LQRConfig`.
