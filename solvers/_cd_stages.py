@@ -681,11 +681,12 @@ def active_set(st: State, budget: int) -> bool:
             code, used = kernel.run(f, budget - spent)
             spent += used
             st.steps += used
-            if code == 1:
+            if code == _KERNEL_KKT:
                 outcome = "kkt"
                 break
-            if code == 0:
+            if code == _KERNEL_BUDGET:
                 break
+            # an unbounded or interpolating face: one step in numpy, then the kernel again
         spent += 1
         st.steps += 1
         outcome = _python_step(st, f)
@@ -693,6 +694,11 @@ def active_set(st: State, budget: int) -> bool:
     if outcome == "kkt":
         return st.certify_on_gram(f.w, "active-set") or _finish_and_consider(st, "active-set")
     return False
+
+
+#: outcome codes of the compiled steps (:func:`solvers._cd_kernels.active_set`) that end
+#: the stage's loop; the others leave one step to :func:`_python_step`
+_KERNEL_BUDGET, _KERNEL_KKT = 0, 1
 
 
 class _Face:

@@ -386,3 +386,20 @@ def test_scale_verdict_counts_cells_and_fig66_deviation():
     assert "| any | 40/75 | 27 (1/4 re-run) | 35/75 | 7 (3/4 re-run) | Table 6.1: mean; Fig 6.6: sum |" in text
     assert "| first | 30/75 | 27 (1/4 re-run) | 30/75 | 7 (3/4 re-run) | Table 6.1: tie; Fig 6.6: sum |" in text
     assert 'Verdict: scale "sum" agrees better (4 of 6 comparisons against 1)' in text
+
+
+def test_cd_sweeps_auto_caps_cd_at_the_sum_scale_only():
+    from cvxlspi.experiments.config import AUTO_SUM_CD_SWEEPS, _solver_options, resolved_cd_sweeps
+
+    mean = CartPoleConfig(evaluation="brm", regularizer="sqrt-lasso", lam=0.001, solver="cd")
+    assert mean.cd_sweeps == "auto" and resolved_cd_sweeps(mean) is None and _solver_options(mean) is None
+    total = dataclasses.replace(mean, scale="sum")
+    assert resolved_cd_sweeps(total) == AUTO_SUM_CD_SWEEPS == 500
+    assert _solver_options(total) == {"max_iter": 500}
+    assert _solver_options(dataclasses.replace(mean, cd_sweeps=40)) == {"max_iter": 40}
+    assert _solver_options(dataclasses.replace(total, solver="clarabel")) is None  # a budget of cd only
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(total)))) == total
+    with pytest.raises(ValueError, match="cd_sweeps must be an int >= 1, None or 'auto', got 'all'"):
+        CartPoleConfig(cd_sweeps="all")
+    with pytest.raises(ValueError, match="cd_sweeps"):
+        LQRConfig(cd_sweeps=0)

@@ -55,10 +55,23 @@ def regularizer_label(regularizer: str, lam: float | str | None) -> str:
     return f"{base}-{lam}" if isinstance(lam, str) else f"{base}-{lam:g}"
 
 
+#: the budget ``cd_sweeps="auto"`` gives ``cd`` at the thesis' λ scale (``scale="sum"``)
+AUTO_SUM_CD_SWEEPS = 500
+
+
+def resolved_cd_sweeps(cfg) -> int | None:
+    """``cfg.cd_sweeps`` with ``"auto"`` resolved: :data:`AUTO_SUM_CD_SWEEPS` at ``scale="sum"``,
+    no cap (``None``) at ``"mean"``."""
+    if cfg.cd_sweeps == "auto":
+        return AUTO_SUM_CD_SWEEPS if cfg.scale == "sum" else None
+    return cfg.cd_sweeps
+
+
 def _solver_options(cfg) -> dict | None:
     """Options passed to ``solvers.solve`` by every evaluation step of a configuration."""
-    if cfg.resolved_solver == "cd" and cfg.cd_sweeps is not None:
-        return {"max_iter": int(cfg.cd_sweeps)}
+    sweeps = resolved_cd_sweeps(cfg)
+    if cfg.resolved_solver == "cd" and sweeps is not None:
+        return {"max_iter": int(sweeps)}
     return None
 
 
@@ -102,7 +115,9 @@ def _check_common(cfg) -> None:
         raise TypeError(f"solver must be a str, got {type(cfg.solver).__name__}")
     check_real(cfg.gamma, "gamma", low=0.0, high=1.0, high_open=True)
     check_int(cfg.max_iter, "max_iter", minimum=1)
-    if cfg.cd_sweeps is not None:
+    if cfg.cd_sweeps is not None and not (isinstance(cfg.cd_sweeps, str) and cfg.cd_sweeps == "auto"):
+        if isinstance(cfg.cd_sweeps, str):
+            raise ValueError(f"cd_sweeps must be an int >= 1, None or 'auto', got {cfg.cd_sweeps!r}")
         check_int(cfg.cd_sweeps, "cd_sweeps", minimum=1)
 
 
@@ -183,10 +198,10 @@ class LQRConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         RBF width per dimension = factor × (box side) / n_centers^{1/2}, the typical spacing of
         the centers (the thesis gives no width; ``GaussianRBF.uniform``'s default at factor 1).
-    cd_sweeps : int or None, default None
+    cd_sweeps : int, None or "auto", default None
         Budget of work units (sweeps, active-set steps) per evaluation step for solver "cd"
         (its ``max_iter``); ``None``: the solver's own budget, within which every LQR step of
-        the reproduction certifies. Steps that hit a budget keep status ``max_iter`` and are
+        the reproduction certifies; ``"auto"``: 500 at ``scale="sum"``, none at ``"mean"``. Steps that hit a budget keep status ``max_iter`` and are
         counted in the tables (``inexact``).
     scale : {"mean", "sum"}, default "mean"
         What λ acts on: the per-sample means (A = ΦᵀC/N, our default) or the thesis' unnormalised
@@ -218,7 +233,7 @@ class LQRConfig(_ConfigIdentity):
     rbf_low: tuple = (-8.0, -4.0)
     rbf_high: tuple = (8.0, 4.0)
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = None
+    cd_sweeps: int | str | None = None
     scale: str = "mean"
     select: str = "last"
     lspi_options: tuple = ()
@@ -280,17 +295,19 @@ class CartPoleConfig(_ConfigIdentity):
     rbf_width_factor : float, default 1.0
         Centers uniform in the box 1.1 × max|s| of the batch (as the Laplace bounds), width
         per dimension = factor × box side / n_centers^{1/2}.
-    cd_sweeps : int or None, default 500
-        As in :class:`LQRConfig`, capped here for the thesis' λ on unnormalised sums. Measured
+    cd_sweeps : int, None or "auto", default "auto"
+        As in :class:`LQRConfig`: no cap at ``scale="mean"``, 500 at ``"sum"``. Measured
         on Laplace802 with the sqrt-LASSO at λ = 0.001 (the active set compiled): at
-        ``scale="mean"`` the cap only costs exactness — uncapped, BRPI certifies every step
-        (2.8–3.5 s a fit, two data sets; capped: 2 ``max_iter`` steps each) and LSTD-Q keeps 2
+        ``scale="mean"`` a cap would only cost exactness — uncapped, BRPI certifies every step
+        (2.8–3.5 s a fit, two data sets; capped at 500: 2 ``max_iter`` steps each) and LSTD-Q keeps 2
         ``optimal_inaccurate`` steps at the certificate's rounding floor (1.3–2.4 s; capped: 4
         inexact, 1.9 s). At ``scale="sum"`` the steps are nearly interpolating and
         rank-deficient (λ/λmax ≈ 5e-5, ‖r*‖/‖b‖ ≈ 1e-4, rank of AᵀA ≈ 690 of 802): uncapped,
         BRPI ends every step ``optimal_inaccurate`` (6.6 s a fit) and LSTD-Q every step
         ``max_iter`` after 99 s a fit (capped: 2.7 and 3.1 s), where Clarabel reports
-        ``optimal_inaccurate`` too. ``None`` removes the cap.
+        ``optimal_inaccurate`` too. On the whole ``reproduce cartpole --scale mean``, no cap
+        leaves no ``cd`` step at ``max_iter`` (16 ``optimal_inaccurate`` at the floor; 39 inexact
+        steps capped at 500) for 2% more time. ``None`` removes the cap at both scales.
     scale, select, lspi_options :
         As in :class:`LQRConfig`.
     """
@@ -308,7 +325,7 @@ class CartPoleConfig(_ConfigIdentity):
     n_test: int = 10
     test_steps: int = 500
     rbf_width_factor: float = 1.0
-    cd_sweeps: int | None = 500
+    cd_sweeps: int | str | None = "auto"
     scale: str = "mean"
     select: str = "last"
     lspi_options: tuple = ()
