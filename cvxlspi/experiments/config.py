@@ -201,8 +201,9 @@ class LQRConfig(_ConfigIdentity):
     cd_sweeps : int, None or "auto", default None
         Budget of work units (sweeps, active-set steps) per evaluation step for solver "cd"
         (its ``max_iter``); ``None``: the solver's own budget, within which every LQR step of
-        the reproduction certifies; ``"auto"``: 500 at ``scale="sum"``, none at ``"mean"``. Steps that hit a budget keep status ``max_iter`` and are
-        counted in the tables (``inexact``).
+        the reproduction certifies; ``"auto"``: 500 at ``scale="sum"``, none at ``"mean"``.
+        Steps that hit a budget keep status ``max_iter`` and are counted in the tables
+        (``inexact``).
     scale : {"mean", "sum"}, default "mean"
         What λ acts on: the per-sample means (A = ΦᵀC/N, our default) or the thesis' unnormalised
         sums (A = ΦᵀC). A λ at ``"sum"`` is the same penalty as
