@@ -610,7 +610,7 @@ def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, i
     rebuilt from ``S[:m]`` here, so that the C code never trusts it."""
     state = carray(state_, 5)
     m = state[0]
-    if m < 0 or m > p or state[3] < 1:
+    if m < 0 or m > p or state[3] < 1 or add0 < 1:
         return -1
     S = carray(S_, p)
     if not _indices_ok(S, m, p):

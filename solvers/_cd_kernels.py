@@ -207,8 +207,8 @@ def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, stat
               _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(8 * p + AS_TOP),
               _ptr(topi, "topi", AS_TOP, _I8, out=True), p, int(budget), 1 if sqrt_loss else 0, int(add0), float(bb))
     if code < 0:
-        raise ValueError(f"state must be [m, at_min, n_new, k_add, steps] with 0 <= m <= {p}, k_add >= 1, and S[:m] "
-                         f"distinct indices 0..{p - 1}")
+        raise ValueError(f"state must be [m, at_min, n_new, k_add, steps] with 0 <= m <= {p}, k_add >= 1, add0 >= 1 "
+                         f"and S[:m] distinct indices 0..{p - 1}")
     return code
 
 

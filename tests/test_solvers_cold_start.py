@@ -158,6 +158,8 @@ def test_compiled_active_set_refuses_a_state_it_cannot_trust():
         bad = [*args[:12], np.array(state, dtype=np.int64)]
         with pytest.raises(ValueError, match=r"state must be \[m, at_min, n_new, k_add, steps\]"):
             K.active_set(*bad, 10, True, 4)
+    with pytest.raises(ValueError, match="add0 >= 1"):
+        K.active_set(*args, 10, True, 0)
     dup = [*args]
     dup[7] = args[7].copy()
     dup[7][1] = dup[7][0]  # a repeated support index
