@@ -380,15 +380,19 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
 
     Returns 0 (budget spent), 1 (no KKT violator: ``w`` is the minimum of its face and
     satisfies the optimality conditions on the Gram), 2 or 3 (the face's minimum is
-    unbounded or interpolates: left to the Python stage, with that step not taken).
+    unbounded or interpolates: left to the Python stage, with that step not taken), −1 if
+    ``S[:m]`` repeats an index (nothing but ``in_s`` is touched then).
     """
     p = w.shape[0]
     m, at_min, n_new, k_add = state[0], state[1], state[2], state[3]
     for i in range(p):
         in_s[i] = 0
     for t in range(m):
+        if in_s[S[t]]:
+            return -1
+        in_s[S[t]] = 1
+    for t in range(m):
         i = S[t]
-        in_s[i] = 1
         yu[t] = Atb[i]
         yv[t] = lam[i] * sgn[t]
     _forward(L, m, yu)
@@ -606,8 +610,8 @@ def _gram_gap_c(zeta_, w_, lam_, idx_, primal_out_, p, m, sqrt_loss, eta, mu2):
 def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, in_s_, state_, work_, topi_,
                   p, budget, sqrt_loss, add0, bb):
     """:func:`active_set_run` on raw arrays (``work``: 8p + 64 float64, ``topi``: 64 int64);
-    −1 if ``state`` or ``S[:m]`` is not valid (nothing is touched then). ``in_s`` is
-    rebuilt from ``S[:m]`` here, so that the C code never trusts it."""
+    −1 if ``state`` or ``S[:m]`` is not valid (nothing but ``in_s``, which
+    :func:`active_set_run` rebuilds from ``S[:m]``, is touched then)."""
     state = carray(state_, 5)
     m = state[0]
     if m < 0 or m > p or state[3] < 1 or add0 < 1:
@@ -615,17 +619,10 @@ def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, i
     S = carray(S_, p)
     if not _indices_ok(S, m, p):
         return -1
-    in_s = carray(in_s_, p)
-    for i in range(p):
-        in_s[i] = 0
-    for t in range(m):
-        if in_s[S[t]]:
-            return -1
-        in_s[S[t]] = 1
     work = carray(work_, 8 * p + 64)
     return active_set_run(carray(G_, (p, p)), carray(Atb_, p), bb, carray(diag_, p), carray(lam_, p),
                           carray(zero_col_, p), carray(w_, p), S, carray(sgn_, p), carray(L_, (p, p)),
-                          carray(banned_, p), in_s, state, budget, sqrt_loss != 0, add0, work[:p], work[p:2 * p],
+                          carray(banned_, p), carray(in_s_, p), state, budget, sqrt_loss != 0, add0, work[:p], work[p:2 * p],
                           work[2 * p:3 * p], work[3 * p:4 * p], work[4 * p:5 * p], work[5 * p:6 * p],
                           work[6 * p:7 * p], work[7 * p:8 * p], work[8 * p:], carray(topi_, 64))
 
