@@ -931,7 +931,7 @@ def plain_cd(st: State, budget: int) -> bool:
 
 
 # -- stages: the zero-residual regime of the square-root kinds -------------------------------
-#: relative least-squares residual above which a tall system cannot interpolate (the LP is not tried)
+#: relative least-squares residual above which a tall or square system cannot interpolate (the LP is not tried)
 _BP_RESIDUAL = 1e-9
 #: simplex iterations allowed to the basis-pursuit LP (at least two per equality)
 _BP_ITERATIONS = 1000
@@ -945,8 +945,8 @@ def basis_pursuit(st: State, budget: int) -> bool:
     are a dual point of the square-root LASSO as soon as ``‖y‖ ≤ 1`` — the certificate is
     then the LP's own duality gap. One LP solve = one unit of budget. Returns True when
     certified optimal (otherwise the optimum does not interpolate, or the LP failed). A tall
-    ``A`` whose least-squares residual is above ``1e-9·‖b‖`` cannot interpolate: the LP is
-    then not tried (the history says why).
+    or square ``A`` whose least-squares residual is above ``1e-9·‖b‖`` cannot interpolate:
+    the LP is then not tried (the history says why).
     """
     if budget < 1 or not st.sqrt or "basis-pursuit" in st.tried or not (st.interpolates or st.stalled):
         return False

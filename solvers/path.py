@@ -31,14 +31,14 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ._problems import Problem
+from ._problems import COLSQ, SUMSQ, Problem
 from ._registry import get_solver, solve
 from ._solution import Solution
 
 __all__ = ["SolutionPath", "lam_max", "lam_grid", "solve_path"]
 
 #: caches of a problem that depend on ``(A, b)`` only, shared along a path
-_SHARED_CACHES = frozenset({"gram", "_solvers_compressed", "_solvers_colstats", "_solvers_colsq", "_solvers_sumsq"})
+_SHARED_CACHES = frozenset({"gram", "_solvers_compressed", "_solvers_colstats", COLSQ, SUMSQ})
 
 #: kinds whose penalty level is the scalar attribute ``lam``
 _SCALAR_LAM_KINDS = ("ridge", "lasso", "sqrt-lasso")
