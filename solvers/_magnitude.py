@@ -71,7 +71,9 @@ def rescale(problem: Problem) -> Rescaled | None:
     # screen without a pass over A: ‖A‖_F² taken at validation bounds the largest column
     # norm a by a² ∈ [‖A‖_F²/p, ‖A‖_F²] wherever it is a normal number (no overflow or underflow)
     f2 = problem.__dict__.get(SUMSQ, math.nan)
-    nb = vector_norm(problem.b)
+    with np.errstate(over="ignore", under="ignore"):  # an extreme ‖b‖ is taken exactly below
+        bb = float(problem.b @ problem.b)
+    nb = math.sqrt(bb) if _LO**2 <= bb <= _HI**2 else vector_norm(problem.b)
     in_range = (nb == 0 or _LO <= nb <= _HI)
     if problem.p * _LO**2 <= f2 <= _HI**2 and in_range:
         return None
