@@ -184,20 +184,25 @@ def cmin_sqrt_array(alpha, beta, g, lam, out):
 AS_TOP = 64
 
 
-def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, budget, sqrt_loss, add0):
+def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, budget, sqrt_loss, add0,
+               zeta_out=None):
     """Up to ``budget`` active-set steps on the Gram, in place; see
     :func:`solvers._cd_jit.active_set_run` for the arguments (``zero_col``, ``S``,
     ``banned``, ``in_s`` and ``state`` are int64; ``L``, the lower factor, is p × p, row-major).
 
     Returns the outcome code (0 budget spent, 1 KKT conditions met, 2 unbounded face,
-    3 interpolating face); ``state[4]`` holds the steps taken.
+    3 interpolating face); ``state[4]`` holds the steps taken. With code 1, ``zeta_out``
+    (an array of shape (p,), optional) receives the ``ζ = Aᵀb − Gw`` of that last KKT check.
     """
     fn = (_functions or load())["active_set"]
     p = w.shape[0]
     if fn is None:
+        work = [np.empty(p) for _ in range(8)]  # x, y, yu, yv, zeta, u, cs, sn
         code = _python().active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, int(budget),
-                                        bool(sqrt_loss), int(add0), *(np.empty(p) for _ in range(8)),
+                                        bool(sqrt_loss), int(add0), *work,
                                         np.empty(AS_TOP), np.empty(AS_TOP, dtype=np.int64))
+        if code == 1 and zeta_out is not None:
+            zeta_out[:] = work[4]
     else:
         topi = getattr(_tls, "topi", None)
         if topi is None:
@@ -207,6 +212,8 @@ def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, stat
                   _ptr(sgn, "sgn", p, out=True), _ptr(L, "L", p * p, out=True), _ptr(banned, "banned", p, _I8, out=True),
                   _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(8 * p + AS_TOP),
                   _ptr(topi, "topi", AS_TOP, _I8, out=True), p, int(budget), 1 if sqrt_loss else 0, int(add0), float(bb))
+        if code == 1 and zeta_out is not None:
+            zeta_out[:] = _tls.work[4 * p:5 * p]  # the kernel's ζ: the fifth of its work arrays
     if code < 0:
         raise ValueError(f"state must be [m, at_min, n_new, k_add, steps] with 0 <= m <= {p}, k_add >= 1, add0 >= 1 "
                          f"and S[:m] distinct indices 0..{p - 1}")

@@ -227,16 +227,21 @@ class State:
         self._cols = (key, AS)
         return AS
 
-    def certify_on_gram(self, w, stage: str) -> bool:
+    def certify_on_gram(self, w, stage: str, zeta=None) -> bool:
         """Certify ``w`` by its Gram gap alone, when that is reliable; True if certified.
 
         Reliable means: the gap is ≤ 0.1·tol·F and the residual is not small against ``b``
         (η ≥ 1e-4·bᵀb), so that the Gram's cancellation in η (about eps·bᵀb) moves the gap by
         far less than tol·F; otherwise the caller certifies on ``A``. This saves the two
         products with ``A`` of :meth:`consider`; :func:`solvers.solve` recomputes the
-        certificate on ``A`` in any case.
+        certificate on ``A`` in any case. ``zeta``: ``ζ`` at ``w`` if the caller has it
+        (the compiled active set's last KKT check).
         """
-        zeta, eta = self.zeta_eta(w)
+        if zeta is None:
+            zeta, eta = self.zeta_eta(w)
+        else:
+            S = np.flatnonzero(w)
+            eta = max(self.bb - float(w[S] @ (self.Atb[S] + zeta[S])), 0.0)
         if self._G is not None and not eta >= 1e-4 * self.bb:
             return False
         gap, F = gram_gap(eta, zeta, w, self.lam, 0.0, self.sqrt, np.arange(self.p), self.p)
@@ -275,14 +280,15 @@ def _factor(G_SS):
     norms over many orders (RBF features far from the data), and a test on ``Rₖₖ/maxⱼRⱼⱼ``
     would reject well-conditioned supports for their scaling alone.
     """
-    try:
-        R = sla.cholesky(np.asfortranarray(G_SS), lower=False, check_finite=False)
-    except (np.linalg.LinAlgError, ValueError):
+    if G_SS.shape[0] == 0:
+        return np.zeros((0, 0), order="F")
+    diag = np.abs(np.diag(G_SS))
+    # G_SS is symmetric: its transpose is the Fortran-ordered copy LAPACK wants (potrf
+    # called directly, as potrs in _cho_solve: scipy's wrapper costs as much as the factor)
+    R, info = lapack.dpotrf(G_SS.T, lower=0, clean=1, overwrite_a=0)
+    if info != 0 or not np.all(np.abs(np.diag(R)) > 1e-7 * np.sqrt(diag)):
         return None
-    d = np.abs(np.diag(R))
-    if d.size and not np.all(d > 1e-7 * np.sqrt(np.abs(np.diag(G_SS)))):
-        return None
-    return np.asfortranarray(R)
+    return R
 
 
 def _cho_solve(R, rhs):
@@ -692,7 +698,8 @@ def active_set(st: State, budget: int) -> bool:
         outcome = _python_step(st, f)
     st.w = f.w
     if outcome == "kkt":
-        return st.certify_on_gram(f.w, "active-set") or _finish_and_consider(st, "active-set")
+        zeta = kernel.zeta if kernel is not None and kernel.zeta_at is f.w else None
+        return st.certify_on_gram(f.w, "active-set", zeta) or _finish_and_consider(st, "active-set")
     return False
 
 
@@ -705,9 +712,21 @@ class _Face:
     """The active set's state: the iterate ``w``, the support ``S`` with its signs ``sgn``
     (0 on unpenalized coordinates) and the upper factor ``R`` of :math:`G_{SS}`, the columns
     set aside, whether ``w`` is the minimum of its face, the violators to add next and the
-    coordinates that joined last."""
+    coordinates that joined last. After compiled steps, ``R`` is formed from the kernel's
+    factor only when a Python step reads it."""
 
-    __slots__ = ("w", "S", "sgn", "R", "banned", "at_min", "k_add", "n_new")
+    __slots__ = ("w", "S", "sgn", "_R", "_L", "banned", "at_min", "k_add", "n_new")
+
+    @property
+    def R(self) -> np.ndarray:
+        if self._R is None:
+            L, m = self._L
+            self._R = np.asfortranarray(np.tril(L[:m, :m]).T)
+        return self._R
+
+    @R.setter
+    def R(self, R) -> None:
+        self._R, self._L = R, None
 
     @classmethod
     def start(cls, st: State):
@@ -715,14 +734,15 @@ class _Face:
         (numerically) in the span of the others."""
         f = cls()
         f.w = st.w.copy()
-        f.S = np.union1d(np.flatnonzero(f.w), np.flatnonzero(st.free)).astype(np.intp)
-        f.R = _factor(st.block(f.S, f.S)) if f.S.size else np.zeros((0, 0), order="F")
-        if f.R is None:
+        f.S = np.flatnonzero((f.w != 0) | st.free)
+        R = _factor(st.block(f.S, f.S))
+        if R is None:
             # a singular support (rank-deficient LSPI systems): the columns that are not in
             # the span of the ones before them, as they would join; w leaves the others at 0
-            f.R, ok = _append(st, np.zeros((0, 0), order="F"), np.zeros(0, dtype=np.intp), f.S)
+            R, ok = _append(st, np.zeros((0, 0), order="F"), np.zeros(0, dtype=np.intp), f.S)
             f.w[f.S[~ok]] = 0.0
             f.S = f.S[ok]
+        f.R = R
         f.banned = st.zero_col.copy()
         f.sgn = np.where(st.free[f.S], 0.0, np.sign(f.w[f.S]))
         f.at_min, f.k_add, f.n_new = f.S.size == 0, _ADD0, 0
@@ -745,21 +765,25 @@ class _CompiledSteps:
         self.in_s = np.empty(p, dtype=np.int64)
         self.zero_col = st.zero_col.astype(np.int64)
         self.state = np.empty(5, dtype=np.int64)
+        self.zeta = np.empty(p)  # ζ of the last KKT check, at the point zeta_at
+        self.zeta_at = None
 
     def run(self, f: _Face, budget: int):
         """Compiled steps from ``f`` (updated in place): ``(code, steps)``."""
         st, m = self.st, f.S.size
-        self.L[:m, :m] = f.R.T
+        if f._L is None or f._L[0] is not self.L:  # else the kernel's factor is still in place
+            self.L[:m, :m] = f.R.T
         self.S[:m] = f.S
         self.sgn[:m] = f.sgn
         self.banned[:] = f.banned
         self.state[:] = (m, f.at_min, f.n_new, f.k_add, 0)
         code = self.K.active_set(st.G, st.Atb, st.bb, st.diag, st.lam, self.zero_col, f.w, self.S, self.sgn, self.L,
-                                 self.banned, self.in_s, self.state, budget, st.sqrt, _ADD0)
+                                 self.banned, self.in_s, self.state, budget, st.sqrt, _ADD0, self.zeta)
+        self.zeta_at = f.w if code == _KERNEL_KKT else None
         m, at_min, n_new, k_add, used = (int(v) for v in self.state)
         f.S = self.S[:m].astype(np.intp)
         f.sgn = self.sgn[:m].copy()
-        f.R = np.asfortranarray(np.tril(self.L[:m, :m]).T)
+        f._R, f._L = None, (self.L, m)
         f.banned = self.banned.astype(bool)
         f.at_min, f.n_new, f.k_add = bool(at_min), n_new, k_add
         return code, used

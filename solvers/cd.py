@@ -307,13 +307,16 @@ def _drive(st: stages.State, strategy: str, spent: dict) -> bool:
     if st.bb == 0.0:  # b = 0: w = 0 is optimal with objective 0
         st.w = np.zeros(st.p)
         return st.consider(st.w, None, "trivial")
-    # the start point (w = 0 at λ ≥ λ_max, or a warm start at the optimum): screened by its
-    # Gram gap, certified on A only when that is small
-    zeta, eta = st.zeta_eta(st.w)
-    gap, F = stages.gram_gap(eta, zeta, st.w, st.lam, 0.0, st.sqrt, np.arange(st.p), st.p)
-    if gap <= 0.5 * st.tol * F and st.consider(st.w, None, "start"):
-        return True
     plan = (("cd", lambda s, budget: stages.plain_cd(s, budget), None),) if strategy == "plain" else PLAN
+    # the start point (w = 0 at λ ≥ λ_max, or a warm start at the optimum): screened by its
+    # Gram gap, certified on A only when that is small. The compiled active set screens it
+    # itself (its first step reaches the face's minimum, its second checks the KKT
+    # conditions), so it is screened here only when another stage comes first.
+    if plan[0][1] is not stages.active_set or st._G is None:
+        zeta, eta = st.zeta_eta(st.w)
+        gap, F = stages.gram_gap(eta, zeta, st.w, st.lam, 0.0, st.sqrt, np.arange(st.p), st.p)
+        if gap <= 0.5 * st.tol * F and st.consider(st.w, None, "start"):
+            return True
     n, p = st.problem.shape
     last = "start"
     for name, stage, budget in plan:

@@ -150,6 +150,26 @@ def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions():
     np.testing.assert_allclose(A[:, S].T @ r / rho, lam[S] * sgn[:m], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_active_set_hands_back_the_zeta_of_its_last_kkt_check(compiled, monkeypatch):
+    """``zeta_out`` is ``Aᵀ(b − Aw)`` at the returned ``w`` (computed from A) when the steps end on
+    the KKT conditions, compiled or in the kernel's Python source; untouched otherwise."""
+    if not compiled:  # the wrapper's path without numba (NUMBA_DISABLE_JIT), on the kernel's Python source
+        monkeypatch.setattr(K, "_functions", {**K.load(), "active_set": None})
+        monkeypatch.setattr(K, "_python", lambda: types.SimpleNamespace(active_set_run=_python_kernels()["active_set_run"]))
+    rng = np.random.default_rng(11)
+    n, p = 80, 30
+    A, b = rng.standard_normal((n, p)), rng.standard_normal(n)
+    args = _active_set_inputs(np.random.default_rng(11), True, n, p)
+    args[:4] = A.T @ A, A.T @ b, float(b @ b), np.ascontiguousarray(np.einsum("ij,ij->j", A, A))
+    mid = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+    zeta = np.full(p, np.nan)
+    assert K.active_set(*mid, 2, True, 4, zeta) == 0
+    assert np.all(np.isnan(zeta))
+    assert K.active_set(*args, 400, True, 4, zeta) == 1
+    np.testing.assert_allclose(zeta, A.T @ (b - A @ args[6]), rtol=1e-10, atol=1e-10)
+
+
 def test_compiled_active_set_refuses_a_state_it_cannot_trust():
     args = _active_set_inputs(np.random.default_rng(1), True)
     p = args[6].size
