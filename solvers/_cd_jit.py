@@ -277,6 +277,24 @@ def _backward(L, m, z):
 
 
 @njit(**_JIT)
+def _row_tail(L, r, j0, carry, cs, sn):
+    """Row ``r`` of :func:`_drop` from rotation ``j0`` on, with the running entry ``carry``:
+    the rotations ``j0..r−1`` along it, then its own (which sets ``cs[r]``, ``sn[r]``)."""
+    src, dst = L[r + 1], L[r]
+    for j in range(j0, r):
+        b = src[j + 1]
+        dst[j] = cs[j] * carry + sn[j] * b
+        carry = cs[j] * b - sn[j] * carry
+    b = src[r + 1]
+    rr = math.sqrt(carry * carry + b * b)
+    if rr > 0.0:
+        cs[r], sn[r] = carry / rr, b / rr
+    else:
+        cs[r], sn[r] = 1.0, 0.0
+    dst[r] = rr
+
+
+@njit(**_JIT)
 def _drop(L, yu, yv, S, sgn, in_s, m, k, cs, sn):
     """Remove position ``k`` of the support; returns the new size.
 
@@ -286,23 +304,47 @@ def _drop(L, yu, yv, S, sgn, in_s, m, k, cs, sn):
     applied along each moved row as it is reached, the rotation of that row's own
     subdiagonal entry last. ``yu`` and ``yv`` take the same rotations (``Rᵀy = a`` stays
     true without the k-th equation, and the last entry drops out).
+
+    Along one row each rotation waits for the previous one (the running entry), so rows
+    are taken four at a time: their common rotations ``k..r−1`` in one loop (four
+    independent chains), then each row's last ones in order (:func:`_row_tail`). Every row
+    sees the same operations in the same order as alone: the result is the same to the bit.
+    In place, row ``i`` reads entry ``j + 1`` of row ``i + 1`` before row ``i + 1`` writes
+    its entry ``j``.
     """
-    for r in range(k, m - 1):
-        src, dst = L[r + 1], L[r]
-        for q in range(k):
-            dst[q] = src[q]
-        carry = src[k]
-        for j in range(k, r):
-            b = src[j + 1]
-            dst[j] = cs[j] * carry + sn[j] * b
-            carry = cs[j] * b - sn[j] * carry
-        b = src[r + 1]
-        rr = math.sqrt(carry * carry + b * b)
-        if rr > 0.0:
-            cs[r], sn[r] = carry / rr, b / rr
+    r = k
+    while r < m - 1:
+        if r + 4 <= m - 1:
+            for q in range(k):
+                L[r, q] = L[r + 1, q]
+                L[r + 1, q] = L[r + 2, q]
+                L[r + 2, q] = L[r + 3, q]
+                L[r + 3, q] = L[r + 4, q]
+            c0, c1, c2, c3 = L[r + 1, k], L[r + 2, k], L[r + 3, k], L[r + 4, k]
+            for j in range(k, r):
+                c, s = cs[j], sn[j]
+                b0 = L[r + 1, j + 1]
+                L[r, j] = c * c0 + s * b0
+                c0 = c * b0 - s * c0
+                b1 = L[r + 2, j + 1]
+                L[r + 1, j] = c * c1 + s * b1
+                c1 = c * b1 - s * c1
+                b2 = L[r + 3, j + 1]
+                L[r + 2, j] = c * c2 + s * b2
+                c2 = c * b2 - s * c2
+                b3 = L[r + 4, j + 1]
+                L[r + 3, j] = c * c3 + s * b3
+                c3 = c * b3 - s * c3
+            _row_tail(L, r, r, c0, cs, sn)
+            _row_tail(L, r + 1, r, c1, cs, sn)
+            _row_tail(L, r + 2, r, c2, cs, sn)
+            _row_tail(L, r + 3, r, c3, cs, sn)
+            r += 4
         else:
-            cs[r], sn[r] = 1.0, 0.0
-        dst[r] = rr
+            for q in range(k):
+                L[r, q] = L[r + 1, q]
+            _row_tail(L, r, k, L[r + 1, k], cs, sn)
+            r += 1
     for j in range(k, m - 1):
         c, s = cs[j], sn[j]
         t1, t2 = yu[j], yu[j + 1]

@@ -33,7 +33,7 @@ def _python_kernels():
 
     ns = dict(vars(J))
     for name in ("_cmin_sqrt", "_sweep", "_anderson", "cd_epoch", "gram_gap", "cmin_sqrt_array", "_dot_from", "_forward",
-                 "_backward", "_drop", "_join", "_face_objective", "_sign", "active_set_run"):
+                 "_backward", "_row_tail", "_drop", "_join", "_face_objective", "_sign", "active_set_run"):
         f = getattr(J, name).py_func
         ns[name] = types.FunctionType(f.__code__, ns, name)
     return ns
