@@ -2,13 +2,14 @@
 
 Every problem is a regression on a pair ``(A, b)`` with ``A`` of shape (n, p) (n rows =
 samples or equations, p columns = features) and ``b`` of length n. The problems are
-immutable; their arrays are read-only float64 copies.
+immutable; their arrays are read-only float64 copies (with ``copy=False``, a C-contiguous
+float64 input is used as it is and made read-only instead).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, InitVar, dataclass, field
 from functools import cached_property
 from typing import ClassVar
 from numbers import Real
@@ -51,15 +52,18 @@ def column_squares(problem: Problem) -> np.ndarray:
     return cs
 
 
-def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, float]:
-    """``A`` as a read-only float64 copy, and ``‖A‖_F²``.
+def _as_matrix(A, name: str = "A", copy: bool = True) -> tuple[np.ndarray, float]:
+    """``A`` as a read-only float64 copy (``copy=False``: ``A`` itself when it is a
+    C-contiguous float64 array, made read-only), and ``‖A‖_F²``.
 
     One pass over ``A`` (a BLAS dot product of the copy with itself) checks finiteness: a
     NaN or an infinity makes the sum of squares NaN or inf. A non-finite sum can also be an
     overflow of finite entries (``|aᵢⱼ| > 1e154``): only then is ``A`` itself checked,
     entry by entry.
     """
-    arr = as_real_array(A, name, "a 2-D array")
+    arr = _own(A) if not copy else None
+    if arr is None:
+        arr = as_real_array(A, name, "a 2-D array")
     if arr.ndim != 2:
         raise ValueError(f"{name} must be 2-D of shape (n, p), got an array with shape {arr.shape}")
     if arr.shape[0] == 0 or arr.shape[1] == 0:
@@ -75,8 +79,17 @@ def _as_matrix(A, name: str = "A") -> tuple[np.ndarray, float]:
     return arr, sumsq
 
 
-def _as_vector(b, length: int, name: str, what: str) -> np.ndarray:
-    arr = as_real_array(b, name, "a 1-D array")
+def _own(x) -> np.ndarray | None:
+    """``x`` itself if it can be used without a copy (a C-contiguous float64 ndarray), else None."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous:
+        return x
+    return None
+
+
+def _as_vector(b, length: int, name: str, what: str, copy: bool = True) -> np.ndarray:
+    arr = _own(b) if not copy else None
+    if arr is None:
+        arr = as_real_array(b, name, "a 1-D array")
     if arr.ndim != 1:
         raise ValueError(f"{name} must be 1-D of length {length} ({what}), got an array with shape {arr.shape}")
     if arr.shape[0] != length:
@@ -142,11 +155,21 @@ class Gram:
 class Problem:
     """Base class of all regression problems on ``(A, b)``.
 
-    Subclasses define :attr:`kind`, :meth:`objective` and :meth:`to_cvxpy`.
+    Subclasses define :attr:`kind`, :meth:`objective` and :meth:`to_cvxpy`. Every problem
+    takes the keyword ``copy`` (default True): with ``copy=False``, ``A`` and ``b`` are used
+    as they are when they are C-contiguous float64 arrays, and are made read-only (the
+    caller must not write to them afterwards: a loop that builds ``A`` for each problem
+    saves the copy, which on a 4400 × 802 Cart-Pole system costs about two thirds of the
+    Gram); any other input is copied, as with ``copy=True``.
     """
 
     A: np.ndarray
     b: np.ndarray
+    _: KW_ONLY
+    #: ``copy=False``: ``A`` and ``b`` are used as they are when they are C-contiguous
+    #: float64 arrays (and become read-only: the caller must not write to them afterwards),
+    #: as a caller that builds them for the problem does; other inputs are still copied
+    copy: InitVar[bool] = True
 
     kind = "abstract"
     #: The loss of the model (:mod:`solvers._model`); set by each subclass.
@@ -175,10 +198,12 @@ class Problem:
         """True for problems with an L1 penalty Σ weights_i |w_i|."""
         return isinstance(self.penalty, L1Penalty)
 
-    def __post_init__(self):
-        A, sumsq = _as_matrix(self.A, "A")
+    def __post_init__(self, copy: bool = True):
+        if not isinstance(copy, (bool, np.bool_)):
+            raise TypeError(f"copy must be a bool, got {type(copy).__name__} {copy!r}")
+        A, sumsq = _as_matrix(self.A, "A", copy)
         object.__setattr__(self, "A", A)
-        b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A")
+        b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A", copy)
         object.__setattr__(self, "b", b)
         object.__setattr__(self, SUMSQ, sumsq)
 
@@ -293,8 +318,8 @@ class _ScalarPenalty(Problem):
 
     lam: float
 
-    def __post_init__(self):
-        super().__post_init__()
+    def __post_init__(self, copy: bool = True):
+        super().__post_init__(copy)
         object.__setattr__(self, "lam", _as_lam(self.lam))
 
     def _repr_extra(self) -> str:
@@ -364,14 +389,14 @@ class WeightedSqrtLasso(Problem):
     kind = Kind.WSQRT_LASSO.value
     _loss = NormLoss()
 
-    def __init__(self, A, b, weights=None):
+    def __init__(self, A, b, weights=None, *, copy: bool = True):
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "b", b)
         object.__setattr__(self, "_weights", weights)
-        self.__post_init__()
+        self.__post_init__(copy)
 
-    def __post_init__(self):
-        super().__post_init__()
+    def __post_init__(self, copy: bool = True):
+        super().__post_init__(copy)
         if self._weights is None:
             wts = _spice_from(column_squares(self), self.n)  # = spice_weights(self.A)
         else:

@@ -14,7 +14,7 @@ _KIND_NAMES = {"c": "complex", "U": "string", "S": "bytes", "M": "datetime64", "
 
 
 def as_real_array(x, name: str, what: str) -> np.ndarray:
-    """``x`` as a float64 array copy; a TypeError naming ``name`` for anything that is not real numbers.
+    """``x`` as a C-ordered float64 array copy; a TypeError naming ``name`` for anything that is not real numbers.
 
     Complex values (whose imaginary part a cast would drop), strings (even numeric ones),
     datetimes and object arrays are refused rather than converted.
@@ -28,7 +28,7 @@ def as_real_array(x, name: str, what: str) -> np.ndarray:
     if arr.dtype.kind not in _REAL_KINDS:
         kind = _KIND_NAMES.get(arr.dtype.kind, str(arr.dtype))
         raise TypeError(f"{name} must be {what} of real numbers, got an array of dtype {arr.dtype} ({kind})")
-    return np.array(arr, dtype=np.float64, copy=True)
+    return np.array(arr, dtype=np.float64, copy=True, order="C")
 
 
 def _is_real(v) -> bool:

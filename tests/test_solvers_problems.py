@@ -134,6 +134,46 @@ def test_arrays_are_read_only_copies():
         p.lam = 2.0  # frozen
 
 
+COPY_FALSE = [
+    lambda A, b: solvers.LeastSquares(A, b, copy=False),
+    lambda A, b: solvers.Ridge(A, b, lam=0.3, copy=False),
+    lambda A, b: solvers.Lasso(A, b, lam=0.3, copy=False),
+    lambda A, b: solvers.SqrtLasso(A, b, lam=0.3, copy=False),
+    lambda A, b: solvers.WeightedSqrtLasso(A, b, copy=False),
+]
+
+
+@pytest.mark.parametrize("make", COPY_FALSE, ids=IDS)
+def test_copy_false_uses_contiguous_float64_arrays_and_freezes_them(make):
+    A2, b2 = A.copy(), B.copy()
+    p = make(A2, b2)
+    assert p.A is A2 and p.b is b2
+    assert not A2.flags.writeable and not b2.flags.writeable
+    with pytest.raises(ValueError):
+        A2[0, 0] = 1.0  # the caller can no longer write to them by accident
+    q = make(A, B)  # the same problem as with a copy
+    assert q.objective(np.ones(3)) == ALL[IDS.index(q.kind)](A.copy(), B.copy()).objective(np.ones(3))
+
+
+@pytest.mark.parametrize("make", COPY_FALSE, ids=IDS)
+def test_copy_false_still_copies_what_it_cannot_use_as_is(make):
+    A_f, A_int, b_strided = np.asfortranarray(A), np.arange(24).reshape(8, 3), np.repeat(B, 2)[::2]
+    for A2, b2 in ((A_f, B.copy()), (A_int, B.copy()), (A.copy(), b_strided)):
+        p = make(A2, b2)
+        assert p.A is not A2 or p.b is not b2
+        assert p.A.flags.c_contiguous and p.A.dtype == np.float64 and not p.A.flags.writeable
+        assert A2.flags.writeable or A2 is p.A  # a copied input is left writeable
+    with pytest.raises(ValueError, match="finite"):  # and the input is validated all the same
+        make(np.full((8, 3), np.nan), B.copy())
+
+
+def test_copy_must_be_a_bool_and_copies_are_c_ordered():
+    with pytest.raises(TypeError, match="copy must be a bool, got str 'no'"):
+        solvers.Lasso(A, B, lam=0.1, copy="no")
+    p = solvers.LeastSquares(np.asfortranarray(A), B)
+    assert p.A.flags.c_contiguous and np.array_equal(p.A, A)
+
+
 def test_objectives_by_hand():
     w = np.array([0.5, -1.0, 2.0])
     r = B - A @ w
