@@ -339,7 +339,7 @@ class LinearSystem:
 
 
 def make_problem(system: LinearSystem, regularizer: str = "none", lam=None, *,
-                 check_input: bool = True) -> solvers.Problem:
+                 check_input: bool = True, copy: bool = True) -> solvers.Problem:
     """Wrap a :class:`LinearSystem` into the ``solvers`` problem of the chosen regularizer.
 
     ``"none"`` → :class:`solvers.LeastSquares`, ``"ridge"`` → :class:`solvers.Ridge`,
@@ -358,6 +358,10 @@ def make_problem(system: LinearSystem, regularizer: str = "none", lam=None, *,
         Required for ridge/lasso/sqrt-lasso; must be None otherwise.
     check_input : bool, default True
         Validate ``(regularizer, lam)`` with :func:`check_regularizer`.
+    copy : bool, default True
+        False: the problem uses ``system.A`` and ``system.b`` as they are (and makes them
+        read-only) instead of copying them; for a caller that built the system for this
+        problem alone, as the policy-iteration loop does.
 
     Returns
     -------
@@ -368,10 +372,10 @@ def make_problem(system: LinearSystem, regularizer: str = "none", lam=None, *,
         regularizer, lam = check_regularizer(regularizer, lam)
     cls = problem_class(regularizer)
     if regularizer == "wsqrt-lasso":
-        return cls(system.A, system.b, weights=system.spice_weights)
+        return cls(system.A, system.b, weights=system.spice_weights, copy=copy)
     if regularizer == "none":
-        return cls(system.A, system.b)
-    return cls(system.A, system.b, lam=lam)
+        return cls(system.A, system.b, copy=copy)
+    return cls(system.A, system.b, lam=lam, copy=copy)
 
 
 class EvaluationData:

@@ -933,7 +933,7 @@ class LSPI:
             t0 = time.perf_counter()
             system = evaluator.system(policy.actions)
             lam_k = self._lam_at(k, system, lam, policy.actions[0])
-            problem = make_problem(system, regularizer, lam_k, check_input=False)
+            problem = make_problem(system, regularizer, lam_k, check_input=False, copy=False)  # a fresh system
             t1 = time.perf_counter()
             sol = solvers.solve(problem, solver=impl, warm_start=w_prev, **opts)
             t2 = time.perf_counter()

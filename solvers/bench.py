@@ -247,28 +247,33 @@ def in_loop(seq, name: str, make=None, repeat: int = 2) -> dict:
     As in the loop (``cvxlspi.policy_iteration``, whose ``time_solve`` is the
     :func:`solvers.solve` call alone), the problem is built first and the solve is timed on
     it, the Gram included (a fresh problem forms it inside the solve); the SPICE weights are
-    given, as the loop's evaluator gives them from its running column statistics. The
-    construction (copy and validation of ``A``) is timed too, and ``warm_with_problem``
-    adds it to the warm solve.
+    given, as the loop's evaluator gives them from its running column statistics. As the
+    loop does, the problem is built with ``copy=False`` on a freshly written ``A`` (the
+    evaluator's output; written outside the timing); the construction (the validation of
+    ``A``) is timed too, and ``warm_with_problem`` adds it to the warm solve. ``make(A, b,
+    copy)`` builds another kind.
     """
     rows = []
     for k, (A, b, w0) in enumerate(seq):
         if make is None:
             wts = P.spice_weights(A)
 
-            def build(A=A, b=b, wts=wts):
-                return P.WeightedSqrtLasso(A, b, weights=wts)
+            def build(A, b, copy, wts=wts):
+                return P.WeightedSqrtLasso(A, b, weights=wts, copy=copy)
         else:
-            def build(A=A, b=b):
-                return make(A, b)
+            build = make
+
+        def fresh(A=A, b=b):
+            return A.copy(), b.copy()
         # Gram and solves interleaved, ratio per round, median over the rounds: on a shared
         # machine a best-of over separate batches compares different loads
         rw, rwp, rc, tg, tw, tc, tm = [], [], [], [], [], [], []
         for _ in range(max(repeat, 3)):
             t_gram, _ = _timed(lambda: A.T @ A, repeat=2)
-            t_m, pw = _timed(build, 1)
+            Af, bf = fresh()
+            t_m, pw = _timed(lambda: build(Af, bf, False), 1)
             t_w, s_w = _timed(lambda: _quiet(solve, pw, solver="cd", warm_start=w0), 1)
-            pc = build()
+            pc = build(*fresh(), False)
             t_c, s_c = _timed(lambda: _quiet(solve, pc, solver="cd"), 1)
             pw = pc = None  # both problems freed before the next round
             rw.append(t_w / t_gram), rwp.append((t_m + t_w) / t_gram), rc.append(t_c / t_gram)
@@ -659,7 +664,7 @@ def run(quick: bool = False, seed: int = 0, stated: bool | None = None, skglm: b
                ("lqr BRPI wsqrt 2000x401", lambda: lqr_pi_sequence(2000, M=20, steps=6, seed=seed), None),
                ("lqr BRPI sqrt-lasso(0.01) 2000x401",
                 lambda: lqr_pi_sequence(2000, M=20, steps=6, kind="sqrt-lasso", seed=seed),
-                lambda A, b: P.SqrtLasso(A, b, lam=0.01))]
+                lambda A, b, copy: P.SqrtLasso(A, b, lam=0.01, copy=copy))]
     for name, build, make in gen:
         loops.append(in_loop(build(), name, make))
         _print_in_loop(loops[-1])

@@ -173,6 +173,18 @@ def test_problem_kinds_scaling_and_cvxpy(small):
     np.testing.assert_allclose(make_problem(ls, "wsqrt-lasso").weights, solvers.spice_weights(ls.A))
 
 
+def test_make_problem_copy_false_keeps_the_systems_arrays(small):
+    t, basis = small
+    pol = LinearPolicy(0.1)
+    for reg, lam in (("none", None), ("ridge", 0.1), ("wsqrt-lasso", None)):
+        ls = build_linear_system(t, basis, pol, GAMMA, "brm")
+        copied = make_problem(ls, reg, lam)
+        assert copied.A is not ls.A and ls.A.flags.writeable
+        kept = make_problem(ls, reg, lam, copy=False)
+        assert kept.A is ls.A and kept.b is ls.b and not ls.A.flags.writeable
+        assert kept.objective(np.ones(kept.p)) == copied.objective(np.ones(kept.p))
+
+
 def test_phi_is_cached_only_next_features_change(small):
     t, basis = small
     data = EvaluationData(t, basis, GAMMA)
