@@ -515,7 +515,8 @@ class EvaluationData:
         r"""Masked :math:`\Phi'` with rows :math:`m_i\,\phi(s'_i, a'_i)` (only ``rows`` if given).
 
         With ``rows`` (an index array), ``next_actions`` holds the actions of those rows and
-        is trusted (no validation): the incremental route of :class:`Evaluator`.
+        is trusted (no validation): the incremental route of :class:`Evaluator`. The array
+        returned is new (the evaluator forms ``Φ − γΦ'`` in it, in place).
         """
         if rows is None:
             a = self.check_next_actions(next_actions, which)
@@ -531,8 +532,10 @@ class EvaluationData:
         mask = self.masks[which - 1]
         if rows is not None:
             mask = mask[rows]
+        if not (F.flags.owndata and F.flags.writeable):  # the caller's to modify (a product just formed is)
+            F = np.array(F)
         if not mask.all():
-            F = F * mask[:, None]
+            F *= mask[:, None]
         return F
 
     def gram(self):
@@ -823,12 +826,18 @@ class Evaluator:
         if self.evaluation == "lstdq":
             self._stats = {"T": d.Phi.T @ F[0]}
         elif self.evaluation == "brm":
-            self._C = d.Phi - g * F[0]
+            # C = Φ − γΦ' in place in the fresh Φ' (BRM keeps C, not Φ': the update of a row
+            # reads its old C back, the same numbers as Φ − γΦ' recomputed)
+            C = F[0]
+            C *= -g
+            C += d.Phi
+            self._C = C
             self._stats = {"colsq": np.einsum("ij,ij->j", self._C, self._C)}
+            F = None
         else:
             C1, C2 = d.Phi - g * F[0], d.Phi - g * F[1]
             self._stats = {"C12": C1.T @ C2, "m1": C1.T @ d.rewards2, "m2": C2.T @ d.rewards}
-        self._F = F if self.incremental else None
+        self._F = F if self.incremental and F is not None else None
 
     def _update(self, next_actions, rows):
         """Replace the contribution of ``rows`` (in chunks on the chunked route)."""
@@ -846,6 +855,13 @@ class Evaluator:
             return
         Phi = d.Phi[u]
         new = [d.next_features(a[u], j + 1, rows=u) for j, a in enumerate(next_actions)]
+        if self.evaluation == "brm":
+            Co, Cn = self._C[u], new[0]
+            Cn *= -g
+            Cn += Phi  # Φ − γΦ' of the rows, in place in their fresh Φ'
+            st["colsq"] += np.einsum("ij,ij->j", Cn, Cn) - np.einsum("ij,ij->j", Co, Co)
+            self._C[u] = Cn
+            return
         old = [F[u] for F in self._F]
         for F, Fn in zip(self._F, new):
             F[u] = Fn
@@ -854,10 +870,6 @@ class Evaluator:
             return
         Cn = [Phi - g * Fn for Fn in new]
         Co = [Phi - g * Fo for Fo in old]
-        if self.evaluation == "brm":
-            st["colsq"] += np.einsum("ij,ij->j", Cn[0], Cn[0]) - np.einsum("ij,ij->j", Co[0], Co[0])
-            self._C[u] = Cn[0]
-            return
         st["C12"] += Cn[0].T @ Cn[1] - Co[0].T @ Co[1]
         st["m1"] += (Cn[0] - Co[0]).T @ d.rewards2[u]
         st["m2"] += (Cn[1] - Co[1]).T @ d.rewards[u]

@@ -199,6 +199,14 @@ def test_phi_is_cached_only_next_features_change(small):
     assert d2.next_state_factor() is sf
     np.testing.assert_allclose(d2.next_features(np.array([1, 0, 1, 1])),
                                db(discrete.next_states, np.array([1, 0, 1, 1])) * d2.mask[:, None])
+    # the array returned is new, whichever route formed it: the evaluator writes Φ − γΦ' into it
+    for route in (dict(), dict(rows=np.array([0, 2]))):
+        acts = np.array([1, 0, 1, 1]) if not route else np.array([1, 1])
+        F = d2.next_features(acts, **route)
+        expected = F.copy()
+        F[:] = -7.0
+        np.testing.assert_array_equal(d2.next_features(acts, **route), expected)
+    assert np.all(d2.next_state_factor() == sf) and not np.any(Phi == -7.0)
 
 
 @pytest.mark.parametrize(
