@@ -227,24 +227,24 @@ class State:
         self._cols = (key, AS)
         return AS
 
-    def certify_on_gram(self, w, stage: str, zeta=None) -> bool:
+    def certify_on_gram(self, w, stage: str, zeta=None, eta=None) -> bool:
         """Certify ``w`` by its Gram gap alone, when that is reliable; True if certified.
 
         Reliable means: the gap is ≤ 0.1·tol·F and the residual is not small against ``b``
         (η ≥ 1e-4·bᵀb), so that the Gram's cancellation in η (about eps·bᵀb) moves the gap by
         far less than tol·F; otherwise the caller certifies on ``A``. This saves the two
         products with ``A`` of :meth:`consider`; :func:`solvers.solve` recomputes the
-        certificate on ``A`` in any case. ``zeta``: ``ζ`` at ``w`` if the caller has it
-        (the compiled active set's last KKT check).
+        certificate on ``A`` in any case. ``zeta`` (and ``eta``): ``ζ`` (and ``η``) at ``w``
+        if the caller has them (from the active set's last KKT check).
         """
         if zeta is None:
             zeta, eta = self.zeta_eta(w)
-        else:
+        elif eta is None:
             S = np.flatnonzero(w)
             eta = max(self.bb - float(w[S] @ (self.Atb[S] + zeta[S])), 0.0)
         if self._G is not None and not eta >= 1e-4 * self.bb:
             return False
-        gap, F = gram_gap(eta, zeta, w, self.lam, 0.0, self.sqrt, np.arange(self.p), self.p)
+        gap, F = gram_gap(eta, zeta, w, self.lam, 0.0, self.sqrt)
         if np.any(self.free) or not gap <= 0.1 * self.tol * F:
             return False
         self.history.append(dict(stage=stage, objective=F, gram_gap=gap))
@@ -698,8 +698,12 @@ def active_set(st: State, budget: int) -> bool:
         outcome = _python_step(st, f)
     st.w = f.w
     if outcome == "kkt":
-        zeta = kernel.zeta if kernel is not None and kernel.zeta_at is f.w else None
-        return st.certify_on_gram(f.w, "active-set", zeta) or _finish_and_consider(st, "active-set")
+        # ζ at f.w from the last KKT check, compiled or in numpy
+        if kernel is not None and kernel.zeta_at is f.w:
+            zeta, eta = kernel.zeta, None
+        else:
+            zeta, eta = f.kkt_zeta
+        return st.certify_on_gram(f.w, "active-set", zeta, eta) or _finish_and_consider(st, "active-set")
     return False
 
 
@@ -715,7 +719,7 @@ class _Face:
     coordinates that joined last. After compiled steps, ``R`` is formed from the kernel's
     factor only when a Python step reads it."""
 
-    __slots__ = ("w", "S", "sgn", "_R", "_L", "banned", "at_min", "k_add", "n_new")
+    __slots__ = ("w", "S", "sgn", "_R", "_L", "banned", "at_min", "k_add", "n_new", "kkt_zeta")
 
     @property
     def R(self) -> np.ndarray:
@@ -733,6 +737,7 @@ class _Face:
         """The face of the warm start: its support and the unpenalized columns, less those
         (numerically) in the span of the others."""
         f = cls()
+        f.kkt_zeta = (None, None)
         f.w = st.w.copy()
         f.S = np.flatnonzero((f.w != 0) | st.free)
         R = _factor(st.block(f.S, f.S))
@@ -857,6 +862,7 @@ def _python_step(st: State, f: _Face):
     top = np.argpartition(-viol, k - 1)[:k] if k < p else np.arange(p)
     top = top[viol[top] > 0]
     if top.size == 0:
+        f.kkt_zeta = (zeta, eta)  # the certificate's ζ and η at f.w
         return "kkt"
     top = top[np.argsort(-viol[top])]
     f.R, ok = _append(st, R, S, top)

@@ -309,12 +309,12 @@ def _drive(st: stages.State, strategy: str, spent: dict) -> bool:
         return st.consider(st.w, None, "trivial")
     plan = (("cd", lambda s, budget: stages.plain_cd(s, budget), None),) if strategy == "plain" else PLAN
     # the start point (w = 0 at λ ≥ λ_max, or a warm start at the optimum): screened by its
-    # Gram gap, certified on A only when that is small. The compiled active set screens it
-    # itself (its first step reaches the face's minimum, its second checks the KKT
-    # conditions), so it is screened here only when another stage comes first.
-    if plan[0][1] is not stages.active_set or st._G is None:
+    # Gram gap, certified on A only when that is small. The active set screens it itself
+    # (its first step reaches the face's minimum, its second checks the KKT conditions), so
+    # it is screened here only when another stage comes first.
+    if plan[0][1] is not stages.active_set:
         zeta, eta = st.zeta_eta(st.w)
-        gap, F = stages.gram_gap(eta, zeta, st.w, st.lam, 0.0, st.sqrt, np.arange(st.p), st.p)
+        gap, F = stages.gram_gap(eta, zeta, st.w, st.lam, 0.0, st.sqrt)
         if gap <= 0.5 * st.tol * F and st.consider(st.w, None, "start"):
             return True
     n, p = st.problem.shape
