@@ -9,7 +9,7 @@ float64 input is used as it is and made read-only instead).
 from __future__ import annotations
 
 import math
-from dataclasses import KW_ONLY, InitVar, dataclass, field
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import ClassVar
 from numbers import Real
@@ -165,11 +165,10 @@ class Problem:
 
     A: np.ndarray
     b: np.ndarray
-    _: KW_ONLY
-    #: ``copy=False``: ``A`` and ``b`` are used as they are when they are C-contiguous
-    #: float64 arrays (and become read-only: the caller must not write to them afterwards),
-    #: as a caller that builds them for the problem does; other inputs are still copied
-    copy: InitVar[bool] = True
+    #: False if the problem was built with ``copy=False``: ``A`` and ``b`` were then used as
+    #: they were when they were C-contiguous float64 arrays (and made read-only: the caller
+    #: must not write to them afterwards); other inputs are copied either way
+    copy: bool = field(default=True, kw_only=True, repr=False)
 
     kind = "abstract"
     #: The loss of the model (:mod:`solvers._model`); set by each subclass.
@@ -198,9 +197,11 @@ class Problem:
         """True for problems with an L1 penalty Σ weights_i |w_i|."""
         return isinstance(self.penalty, L1Penalty)
 
-    def __post_init__(self, copy: bool = True):
+    def __post_init__(self):
+        copy = self.copy
         if not isinstance(copy, (bool, np.bool_)):
             raise TypeError(f"copy must be a bool, got {type(copy).__name__} {copy!r}")
+        object.__setattr__(self, "copy", bool(copy))
         A, sumsq = _as_matrix(self.A, "A", copy)
         object.__setattr__(self, "A", A)
         b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A", copy)
@@ -318,8 +319,8 @@ class _ScalarPenalty(Problem):
 
     lam: float
 
-    def __post_init__(self, copy: bool = True):
-        super().__post_init__(copy)
+    def __post_init__(self):
+        super().__post_init__()
         object.__setattr__(self, "lam", _as_lam(self.lam))
 
     def _repr_extra(self) -> str:
@@ -393,10 +394,11 @@ class WeightedSqrtLasso(Problem):
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "b", b)
         object.__setattr__(self, "_weights", weights)
-        self.__post_init__(copy)
+        object.__setattr__(self, "copy", copy)
+        self.__post_init__()
 
-    def __post_init__(self, copy: bool = True):
-        super().__post_init__(copy)
+    def __post_init__(self):
+        super().__post_init__()
         if self._weights is None:
             wts = _spice_from(column_squares(self), self.n)  # = spice_weights(self.A)
         else:

@@ -1,5 +1,7 @@
 """Problem types: validation (messages pinned), objectives, SPICE weights, invariances, repr."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -147,7 +149,9 @@ COPY_FALSE = [
 def test_copy_false_uses_contiguous_float64_arrays_and_freezes_them(make):
     A2, b2 = A.copy(), B.copy()
     p = make(A2, b2)
-    assert p.A is A2 and p.b is b2
+    assert p.A is A2 and p.b is b2 and p.copy is False
+    if p.kind != "wsqrt-lasso":  # (whose own __init__ takes weights, not the field _weights)
+        assert dataclasses.replace(p).A is A2  # a replaced problem shares the read-only arrays
     assert not A2.flags.writeable and not b2.flags.writeable
     with pytest.raises(ValueError):
         A2[0, 0] = 1.0  # the caller can no longer write to them by accident
