@@ -309,8 +309,9 @@ def _drop(L, yu, yv, S, sgn, in_s, m, k, cs, sn):
     are taken four at a time: their common rotations ``k..r−1`` in one loop (four
     independent chains), then each row's last ones in order (:func:`_row_tail`). Every row
     sees the same operations in the same order as alone: the result is the same to the bit.
-    In place, row ``i`` reads entry ``j + 1`` of row ``i + 1`` before row ``i + 1`` writes
-    its entry ``j``.
+    In place, row ``i`` reads entry ``j + 1`` of row ``i + 1`` (at rotation ``j``) before row
+    ``i + 1`` overwrites it (at rotation ``j + 1``), and the first ``k`` entries are copied
+    from the top row of the group down.
     """
     r = k
     while r < m - 1:

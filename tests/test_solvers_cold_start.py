@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import subprocess
 import sys
@@ -148,6 +149,46 @@ def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions():
     assert np.all(np.abs(A[:, off].T @ r) <= rho * lam[off] * (1 + 1e-8))
     # on its face, the gradient of ‖b − A_S x‖ + cᵀx vanishes: A_Sᵀr/‖r‖ = λ_S ⊙ s
     np.testing.assert_allclose(A[:, S].T @ r / rho, lam[S] * sgn[:m], rtol=1e-9, atol=1e-12)
+
+
+def _drop_one_row_at_a_time(L, m, k, cs, sn):
+    """The deletion of column ``k`` from ``L = Rᵀ`` row by row (the order before rows were grouped)."""
+    for r in range(k, m - 1):
+        src, dst = L[r + 1], L[r]
+        dst[:k] = src[:k]
+        carry = src[k]
+        for j in range(k, r):
+            b = src[j + 1]
+            dst[j] = cs[j] * carry + sn[j] * b
+            carry = cs[j] * b - sn[j] * carry
+        b = src[r + 1]
+        rr = math.sqrt(carry * carry + b * b)
+        cs[r], sn[r] = (carry / rr, b / rr) if rr > 0.0 else (1.0, 0.0)
+        dst[r] = rr
+
+
+@pytest.mark.parametrize("m", [2, 5, 9, 14])
+def test_a_deletion_rotates_grouped_rows_to_the_same_bits_and_keeps_the_factor(m):
+    """The kernel's deletion (four rows at a time) gives the row-by-row result to the bit, and
+    LLᵀ is G of the remaining columns (computed afresh from A)."""
+    py = _python_kernels()
+    rng = np.random.default_rng(m)
+    p = 16
+    A = rng.standard_normal((40, m))
+    for k in range(m):
+        L = np.zeros((p, p))
+        L[:m, :m] = np.linalg.cholesky(A.T @ A)
+        L_ref, cs_ref, sn_ref = L.copy(), np.zeros(p), np.zeros(p)
+        _drop_one_row_at_a_time(L_ref, m, k, cs_ref, sn_ref)
+        S, sgn, in_s = np.arange(p), np.ones(p), np.ones(p, dtype=np.int64)
+        cs, sn = np.zeros(p), np.zeros(p)
+        assert py["_drop"](L, np.ones(p), np.ones(p), S, sgn, in_s, m, k, cs, sn) == m - 1
+        assert np.array_equal(np.tril(L[:m - 1, :m - 1]), np.tril(L_ref[:m - 1, :m - 1]))
+        assert np.array_equal(cs[k:m - 1], cs_ref[k:m - 1]) and np.array_equal(sn[k:m - 1], sn_ref[k:m - 1])
+        keep = np.delete(np.arange(m), k)
+        Lm = np.tril(L[:m - 1, :m - 1])
+        np.testing.assert_allclose(Lm @ Lm.T, A[:, keep].T @ A[:, keep], rtol=1e-12, atol=1e-10)
+        assert np.array_equal(S[:m - 1], keep) and in_s[k] == 0
 
 
 @pytest.mark.parametrize("compiled", [True, False])
