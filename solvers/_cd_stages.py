@@ -698,11 +698,7 @@ def active_set(st: State, budget: int) -> bool:
         outcome = _python_step(st, f)
     st.w = f.w
     if outcome == "kkt":
-        # ζ at f.w from the last KKT check, compiled or in numpy
-        if kernel is not None and kernel.zeta_at is f.w:
-            zeta, eta = kernel.zeta, None
-        else:
-            zeta, eta = f.kkt_zeta
+        zeta, eta = f.kkt_zeta  # at f.w, from the KKT check that ended the stage
         return st.certify_on_gram(f.w, "active-set", zeta, eta) or _finish_and_consider(st, "active-set")
     return False
 
@@ -716,8 +712,9 @@ class _Face:
     """The active set's state: the iterate ``w``, the support ``S`` with its signs ``sgn``
     (0 on unpenalized coordinates) and the upper factor ``R`` of :math:`G_{SS}`, the columns
     set aside, whether ``w`` is the minimum of its face, the violators to add next and the
-    coordinates that joined last. After compiled steps, ``R`` is formed from the kernel's
-    factor only when a Python step reads it."""
+    coordinates that joined last, and ``kkt_zeta``: ``(ζ, η)`` of the KKT check that found no
+    violator (``η`` None when the kernel's: the caller forms it from ``ζ``). After compiled
+    steps, ``R`` is formed from the kernel's factor only when a Python step reads it."""
 
     __slots__ = ("w", "S", "sgn", "_R", "_L", "banned", "at_min", "k_add", "n_new", "kkt_zeta")
 
@@ -770,8 +767,7 @@ class _CompiledSteps:
         self.in_s = np.empty(p, dtype=np.int64)
         self.zero_col = st.zero_col.astype(np.int64)
         self.state = np.empty(5, dtype=np.int64)
-        self.zeta = np.empty(p)  # ζ of the last KKT check, at the point zeta_at
-        self.zeta_at = None
+        self.zeta = np.empty(p)  # ζ of the KKT check that ends the steps
 
     def run(self, f: _Face, budget: int):
         """Compiled steps from ``f`` (updated in place): ``(code, steps)``."""
@@ -784,7 +780,8 @@ class _CompiledSteps:
         self.state[:] = (m, f.at_min, f.n_new, f.k_add, 0)
         code = self.K.active_set(st.G, st.Atb, st.bb, st.diag, st.lam, self.zero_col, f.w, self.S, self.sgn, self.L,
                                  self.banned, self.in_s, self.state, budget, st.sqrt, _ADD0, self.zeta)
-        self.zeta_at = f.w if code == _KERNEL_KKT else None
+        if code == _KERNEL_KKT:
+            f.kkt_zeta = (self.zeta, None)
         m, at_min, n_new, k_add, used = (int(v) for v in self.state)
         f.S = self.S[:m].astype(np.intp)
         f.sgn = self.sgn[:m].copy()
