@@ -403,7 +403,10 @@ def test_certificate_zero_residual_needs_the_dual():
     p = solvers.SqrtLasso(A, A @ w0, lam=0.01)
     sol = solvers.solve(p, "clarabel")
     np.testing.assert_allclose(sol.w, w0, atol=1e-9)
-    assert solvers.certificate(p, sol.w) > 0.5 * p.penalty(sol.w)  # loose without a dual
+    # without a dual: the residual is rounding noise and so is the dual point scaled from it;
+    # the gap F − bᵀu lies anywhere in (0, 2F] with the machine's rounding (0.45·F on one, over 0.5·F on
+    # another), far above tol·F
+    assert solvers.certificate(p, sol.w) > 1e-3 * p.penalty(sol.w)
     assert sol.gap <= 1e-9 * np.linalg.norm(p.b)  # solve() passes Clarabel's dual
     with pytest.raises(ValueError, match=r"dual must be a finite array of shape \(30,\), got shape \(3,\)"):
         solvers.certificate(p, sol.w, dual=np.zeros(3))
