@@ -382,26 +382,85 @@ def _join(L, yu, yv, m, G, Atb, lam, S, j, sj, diag):
 
 
 @njit(**_JIT)
-def _face_objective(L, m, S, Atb, bb, lam, sgn, v, sqrt_loss, u):
-    """The objective at ``v`` on the face from the Gram (``_cd_stages._gram_objective``,
-    with ``‖Rv‖² = ‖Lᵀv‖²``; ``u`` is work): NaN when ``η`` is too small against ``bᵀb``
-    to be resolved."""
-    for i in range(m):
-        u[i] = 0.0
-    lin = 0.0
-    pen = 0.0
-    for j in range(m):
-        vj = v[j]
-        if vj != 0.0:
-            Lj = L[j]
-            for i in range(j + 1):
-                u[i] += Lj[i] * vj
-            lin += Atb[S[j]] * vj
-            pen += lam[S[j]] * sgn[j] * vj
-    eta = bb - 2.0 * lin + _dot_from(u, u, 0, m)
+def _arc_objective(G, S, m, w, x, v, s, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi):
+    """The objective at ``v`` on the face (``_cd_stages._gram_objective``) for a point of the
+    projected arc ``v = P(w + s(x − w))``: ``P`` zeroes a set ``Z`` of its coordinates.
+
+    With ``g = G_SS w`` (``gw``), ``G_SS x = A_Sᵀb − f·c`` (``x`` is the face's minimum:
+    ``G_SS x = L(yu − f·yv)``, ``c = λ_S ⊙ sgn``) and the scalars ``coef = (wᵀg, dᵀg,
+    dᵀG_SS d, A_Sᵀb·w, A_Sᵀb·d, c·w, c·d)`` of the step ``d = x − w``, the quadratic
+    ``vᵀG_SS v`` of ``v = w + sd + e`` (``e`` on ``Z``) is
+    ``wᵀg + 2s·dᵀg + s²·dᵀG_SS d + 2eᵀ(g + s·G_SS d) + eᵀG_ZZ e``: ``O(m + |Z|²)``
+    instead of the ``m²/2`` of forming ``Lᵀv``. ``e`` is found as ``v − (w + s(x − w))``,
+    exactly 0 off ``Z`` (the same operations as the point's own), and left in ``zc[:nz]``
+    with its positions in ``zi[:nz]``; returns ``(objective, nz)``, the objective NaN when
+    ``η`` is too small against ``bᵀb`` to be resolved.
+    """
+    quad = coef[0] + s * (2.0 * coef[1] + s * coef[2])
+    lin = coef[3] + s * coef[4]
+    pen = coef[5] + s * coef[6]
+    nz = 0
+    for t in range(m):
+        i = S[t]
+        wt = w[i]
+        et = v[t] - (wt + s * (x[t] - wt))
+        if et != 0.0:
+            zc[nz] = et
+            zi[nz] = t
+            nz += 1
+            ct = lam[i] * sgn[t]
+            gdt = Atb[i] - f * ct - gw[t]  # (G_SS d)_t
+            quad += 2.0 * et * (gw[t] + s * gdt)
+            lin += Atb[i] * et
+            pen += ct * et
+    for a in range(nz):
+        Ga = G[S[zi[a]]]
+        acc = 0.0
+        for q in range(nz):
+            acc += Ga[S[zi[q]]] * zc[q]
+        quad += zc[a] * acc
+    eta = bb - 2.0 * lin + quad
     if not eta >= 1e-6 * bb:
-        return math.nan
-    return (math.sqrt(eta) if sqrt_loss else eta) + pen
+        return math.nan, nz
+    return (math.sqrt(eta) if sqrt_loss else eta) + pen, nz
+
+
+@njit(**_JIT)
+def _arc_coefficients(S, m, w, x, f, gw, Atb, lam, sgn):
+    """The scalars of :func:`_arc_objective` for the step ``d = x − w`` on the face."""
+    a0 = a1 = a2 = p0 = p1 = q0 = q1 = 0.0
+    for t in range(m):
+        i = S[t]
+        wt = w[i]
+        dt = x[t] - wt
+        ct = lam[i] * sgn[t]
+        gdt = Atb[i] - f * ct - gw[t]
+        a0 += wt * gw[t]
+        a1 += dt * gw[t]
+        a2 += dt * gdt
+        p0 += Atb[i] * wt
+        p1 += Atb[i] * dt
+        q0 += ct * wt
+        q1 += ct * dt
+    return (a0, a1, a2, p0, p1, q0, q1)
+
+
+@njit(**_JIT)
+def _face_gw(G, S, m, w, gw):
+    """``gw[:m] = G_SS w_S`` from the Gram (``m²`` reads: at the start of a run only)."""
+    for t in range(m):
+        Gi = G[S[t]]
+        acc = 0.0
+        for q in range(m):
+            acc += Gi[S[q]] * w[S[q]]
+        gw[t] = acc
+
+
+@njit(**_JIT)
+def _remove_at(a, t, m):
+    """Shift ``a[t + 1:m]`` one place down (position ``t`` of the support leaves)."""
+    for q in range(t, m - 1):
+        a[q] = a[q + 1]
 
 
 @njit(**_JIT)
@@ -411,15 +470,17 @@ def _sign(x):
 
 @njit(**_JIT)
 def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, budget, sqrt_loss, add0,
-                   x, y, yu, yv, zeta, u, cs, sn, topv, topi):
+                   x, y, yu, yv, zeta, gw, cs, sn, zc, topv, topi, zi):
     """Up to ``budget`` steps of the primal active set of ``_cd_stages.active_set``, in place.
 
     ``state = [m, at_min, n_new, k_add, steps]``: the support ``S[:m]`` with signs
     ``sgn[:m]`` (0 on unpenalized coordinates) and factor ``L[:m, :m]`` (``Rᵀ``), whether ``w`` is
     the minimum of that face, the coordinates that joined last, the violators to add next;
     ``steps`` is set to the steps taken. ``banned``, ``in_s`` (rebuilt here) and
-    ``zero_col`` are 0/1 per coordinate. ``x, y, yu, yv, zeta, u, cs, sn`` (p), ``topv``
-    and ``topi`` (64) are work arrays.
+    ``zero_col`` are 0/1 per coordinate. ``x, y, yu, yv, zeta, gw, cs, sn, zc`` (p),
+    ``topv``, ``topi`` (64) and ``zi`` (p, int64) are work arrays; ``gw[:m]`` keeps
+    ``G_SS w_S`` for the projected arc (:func:`_arc_objective`), formed at the start and
+    from ``ζ`` at each KKT check, updated along each cut step.
 
     Returns 0 (budget spent), 1 (no KKT violator: ``w`` is the minimum of its face and
     satisfies the optimality conditions on the Gram), 2 or 3 (the face's minimum is
@@ -440,6 +501,8 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
         yv[t] = lam[i] * sgn[t]
     _forward(L, m, yu)
     _forward(L, m, yv)
+    if at_min == 0:
+        _face_gw(G, S, m, w, gw)
     spent = 0
     code = 0
     while spent < budget:
@@ -470,6 +533,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
             for t in range(m - 1, -1, -1):
                 if sgn[t] != 0.0 and w[S[t]] == 0.0 and x[t] * sgn[t] <= 0.0:
                     banned[S[t]] = 1
+                    _remove_at(gw, t, m)
                     m = _drop(L, yu, yv, S, sgn, in_s, m, t, cs, sn)
                     leaving = True
             if leaving:
@@ -517,8 +581,10 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                     st_ = wt / (wt - x[t])
                     if st_ < tfirst:
                         tfirst = st_
+            coef = _arc_coefficients(S, m, w, x, f, gw, Atb, lam, sgn)
+            sy = tcut
             if nbad >= 2:
-                fy = _face_objective(L, m, S, Atb, bb, lam, sgn, y, sqrt_loss, u)
+                fy, _ = _arc_objective(G, S, m, w, x, y, tcut, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
                 if math.isfinite(fy):
                     tt = 1.0
                     for _ in range(8):
@@ -530,15 +596,29 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                             if sgn[t] != 0.0 and vt * sgn[t] <= 0.0:
                                 vt = 0.0
                             zeta[t] = vt
-                        if _face_objective(L, m, S, Atb, bb, lam, sgn, zeta, sqrt_loss, u) <= fy:
+                        fv, _ = _arc_objective(G, S, m, w, x, zeta, tt, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+                        if fv <= fy:
                             for t in range(m):
                                 y[t] = zeta[t]
+                            sy = tt
                             break
                         tt *= 0.5
+            # G_SS w at the new point y = w + sy·d + e: the corrections e (on the coordinates
+            # set to 0) from _arc_objective, then g += sy·G_SS d + G_SZ e
+            _, nz = _arc_objective(G, S, m, w, x, y, sy, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+            for t in range(m):
+                i = S[t]
+                gw[t] += sy * (Atb[i] - f * lam[i] * sgn[t] - gw[t])
+            for a in range(nz):
+                Ga = G[S[zi[a]]]
+                ea = zc[a]
+                for t in range(m):
+                    gw[t] += ea * Ga[S[t]]
             for t in range(m):
                 w[S[t]] = y[t]
             for t in range(m - 1, -1, -1):
                 if sgn[t] != 0.0 and y[t] == 0.0:
+                    _remove_at(gw, t, m)
                     m = _drop(L, yu, yv, S, sgn, in_s, m, t, cs, sn)
             k_add = add0
             continue
@@ -592,6 +672,8 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                 banned[j] = 1  # (numerically) in the span of the support
         if n_new:
             at_min = 0
+            for t in range(m):
+                gw[t] = Atb[S[t]] - zeta[S[t]]  # G_SS w_S (w is 0 off S)
     state[0], state[1], state[2], state[3], state[4] = m, at_min, n_new, k_add, spent
     return code
 
@@ -652,7 +734,7 @@ def _gram_gap_c(zeta_, w_, lam_, idx_, primal_out_, p, m, sqrt_loss, eta, mu2):
 
 def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, in_s_, state_, work_, topi_,
                   p, budget, sqrt_loss, add0, bb):
-    """:func:`active_set_run` on raw arrays (``work``: 8p + 64 float64, ``topi``: 64 int64);
+    """:func:`active_set_run` on raw arrays (``work``: 9p + 64 float64, ``topi``: 64 + p int64);
     −1 if ``state`` or ``S[:m]`` is not valid (nothing but ``in_s``, which
     :func:`active_set_run` rebuilds from ``S[:m]``, is touched then)."""
     state = carray(state_, 5)
@@ -662,12 +744,13 @@ def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, i
     S = carray(S_, p)
     if not _indices_ok(S, m, p):
         return -1
-    work = carray(work_, 8 * p + 64)
+    work = carray(work_, 9 * p + 64)
+    ints = carray(topi_, 64 + p)
     return active_set_run(carray(G_, (p, p)), carray(Atb_, p), bb, carray(diag_, p), carray(lam_, p),
                           carray(zero_col_, p), carray(w_, p), S, carray(sgn_, p), carray(L_, (p, p)),
                           carray(banned_, p), carray(in_s_, p), state, budget, sqrt_loss != 0, add0, work[:p], work[p:2 * p],
                           work[2 * p:3 * p], work[3 * p:4 * p], work[4 * p:5 * p], work[5 * p:6 * p],
-                          work[6 * p:7 * p], work[7 * p:8 * p], work[8 * p:], carray(topi_, 64))
+                          work[6 * p:7 * p], work[7 * p:8 * p], work[8 * p:9 * p], work[9 * p:], ints[:64], ints[64:])
 
 
 def _cmin_sqrt_array_c(alpha_, beta_, g_, lam_, out_, n):

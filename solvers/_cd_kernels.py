@@ -197,21 +197,21 @@ def active_set(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, stat
     fn = (_functions or load())["active_set"]
     p = w.shape[0]
     if fn is None:
-        work = [np.empty(p) for _ in range(8)]  # x, y, yu, yv, zeta, u, cs, sn
+        work = [np.empty(p) for _ in range(9)]  # x, y, yu, yv, zeta, gw, cs, sn, zc
         code = _python().active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, int(budget),
                                         bool(sqrt_loss), int(add0), *work,
-                                        np.empty(AS_TOP), np.empty(AS_TOP, dtype=np.int64))
+                                        np.empty(AS_TOP), np.empty(AS_TOP, dtype=np.int64), np.empty(p, dtype=np.int64))
         if code == 1 and zeta_out is not None:
             zeta_out[:] = work[4]
     else:
-        topi = getattr(_tls, "topi", None)
-        if topi is None:
-            topi = _tls.topi = np.empty(AS_TOP, dtype=np.int64)
+        topi = getattr(_tls, "topi", None)  # the 64 worst violators, then the arc's p positions
+        if topi is None or topi.size < AS_TOP + p:
+            topi = _tls.topi = np.empty(AS_TOP + p, dtype=np.int64)
         code = fn(_ptr(G, "G", p * p), _ptr(Atb, "Atb", p), _ptr(diag, "diag", p), _ptr(lam, "lam", p),
                   _ptr(zero_col, "zero_col", p, _I8), _ptr(w, "w", p, out=True), _ptr(S, "S", p, _I8, out=True),
                   _ptr(sgn, "sgn", p, out=True), _ptr(L, "L", p * p, out=True), _ptr(banned, "banned", p, _I8, out=True),
-                  _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(8 * p + AS_TOP),
-                  _ptr(topi, "topi", AS_TOP, _I8, out=True), p, int(budget), 1 if sqrt_loss else 0, int(add0), float(bb))
+                  _ptr(in_s, "in_s", p, _I8, out=True), _ptr(state, "state", 5, _I8, out=True), _work(9 * p + AS_TOP),
+                  _ptr(topi[:AS_TOP + p], "topi", AS_TOP + p, _I8, out=True), p, int(budget), 1 if sqrt_loss else 0, int(add0), float(bb))
         if code == 1 and zeta_out is not None:
             zeta_out[:] = _tls.work[4 * p:5 * p]  # the kernel's ζ: the fifth of its work arrays
     if code < 0:

@@ -34,7 +34,8 @@ def _python_kernels():
 
     ns = dict(vars(J))
     for name in ("_cmin_sqrt", "_sweep", "_anderson", "cd_epoch", "gram_gap", "cmin_sqrt_array", "_dot_from", "_forward",
-                 "_backward", "_row_tail", "_drop", "_join", "_face_objective", "_sign", "active_set_run"):
+                 "_backward", "_row_tail", "_drop", "_join", "_arc_objective", "_arc_coefficients", "_face_gw", "_remove_at",
+                 "_sign", "active_set_run"):
         f = getattr(J, name).py_func
         ns[name] = types.FunctionType(f.__code__, ns, name)
     return ns
@@ -110,8 +111,8 @@ def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss):
             args2 = [a.copy() if isinstance(a, np.ndarray) else a for a in args1]
             p = args1[6].size
             code1 = K.active_set(*args1, budget, sqrt_loss, 4)
-            code2 = py["active_set_run"](*args2, budget, sqrt_loss, 4, *(np.empty(p) for _ in range(8)), np.empty(64),
-                                        np.empty(64, dtype=np.int64))
+            code2 = py["active_set_run"](*args2, budget, sqrt_loss, 4, *(np.empty(p) for _ in range(9)), np.empty(64),
+                                        np.empty(64, dtype=np.int64), np.empty(p, dtype=np.int64))
             assert code1 == code2 == (0 if budget == 7 else 1)
             m = int(args1[12][0])
             assert np.array_equal(args1[12], args2[12]) and args1[12][4] == (7 if budget == 7 else args1[12][4])
@@ -189,6 +190,44 @@ def test_a_deletion_rotates_grouped_rows_to_the_same_bits_and_keeps_the_factor(m
         Lm = np.tril(L[:m - 1, :m - 1])
         np.testing.assert_allclose(Lm @ Lm.T, A[:, keep].T @ A[:, keep], rtol=1e-12, atol=1e-10)
         assert np.array_equal(S[:m - 1], keep) and in_s[k] == 0
+
+
+@pytest.mark.parametrize("sqrt_loss", [True, False])
+def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss):
+    """The O(m + |Z|²) objective of a point of the projected arc, from ``G_SS w`` and the face
+    minimum's ``G_SS x = A_Sᵀb − f·c``, against ``bᵀb − 2A_Sᵀb·v + vᵀG_SS v`` formed from ``v``
+    itself (fails if a term of the expansion or the corrections ``e`` on ``Z`` is wrong)."""
+    py = _python_kernels()
+    rng = np.random.default_rng(7)
+    n, p = 70, 24
+    G, Atb, bb, _ = _gram_problem(rng, n, p)
+    lam = rng.uniform(0.05, 0.3, p)
+    m = 11
+    S = rng.choice(p, m, replace=False).astype(np.int64)
+    sgn = np.sign(rng.standard_normal(m))
+    sgn[2] = 0.0  # an unpenalized coordinate
+    w = np.zeros(p)
+    w[S] = sgn * rng.uniform(0.1, 1.0, m)
+    w[S[2]] = 0.4
+    f = 0.37 if sqrt_loss else 0.5
+    c = lam[S] * sgn
+    G_SS = G[np.ix_(S, S)]
+    x = np.linalg.solve(G_SS, Atb[S] - f * c)
+    gw = G_SS @ w[S]
+    coef = py["_arc_coefficients"](S, m, w, x, f, gw, Atb, lam, sgn)
+    zc, zi = np.empty(p), np.empty(p, dtype=np.int64)
+    seen = set()
+    for s in (1.0, 0.5, 0.25, 0.03):
+        for zeros in ([], [0], [1, 4, 7], list(range(0, m, 2))):
+            v = w[S] + s * (x - w[S])
+            v[zeros] = 0.0
+            eta = bb - 2.0 * Atb[S] @ v + v @ G_SS @ v
+            want = (np.sqrt(eta) if sqrt_loss else eta) + c @ v
+            got, nz = py["_arc_objective"](G, S, m, w, x, v, s, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+            assert got == pytest.approx(want, rel=1e-12, abs=0.0)
+            assert sorted(zi[:nz]) == sorted(t for t in zeros if (w[S] + s * (x - w[S]))[t] != 0.0)
+            seen.add(nz)
+    assert len(seen) >= 3  # points with no, one and several corrections were checked
 
 
 @pytest.mark.parametrize("compiled", [True, False])
