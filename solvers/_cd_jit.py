@@ -382,37 +382,35 @@ def _join(L, yu, yv, m, G, Atb, lam, S, j, sj, diag):
 
 
 @njit(**_JIT)
-def _arc_objective(G, S, m, w, x, v, s, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi):
+def _arc_objective(G, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi):
     """The objective at ``v`` on the face (``_cd_stages._gram_objective``) for a point of the
     projected arc ``v = P(w + s(x − w))``: ``P`` zeroes a set ``Z`` of its coordinates.
 
-    With ``g = G_SS w`` (``gw``), ``G_SS x = A_Sᵀb − f·c`` (``x`` is the face's minimum:
-    ``G_SS x = L(yu − f·yv)``, ``c = λ_S ⊙ sgn``) and the scalars ``coef = (wᵀg, dᵀg,
-    dᵀG_SS d, A_Sᵀb·w, A_Sᵀb·d, c·w, c·d)`` of the step ``d = x − w``, the quadratic
-    ``vᵀG_SS v`` of ``v = w + sd + e`` (``e`` on ``Z``) is
-    ``wᵀg + 2s·dᵀg + s²·dᵀG_SS d + 2eᵀ(g + s·G_SS d) + eᵀG_ZZ e``: ``O(m + |Z|²)``
-    instead of the ``m²/2`` of forming ``Lᵀv``. ``e`` is found as ``v − (w + s(x − w))``,
-    exactly 0 off ``Z`` (the same operations as the point's own), and left in ``zc[:nz]``
-    with its positions in ``zi[:nz]``; returns ``(objective, nz)``, the objective NaN when
-    ``η`` is too small against ``bᵀb`` to be resolved.
+    With ``g = G_SS w`` (``gw``) and ``G_SS x = A_Sᵀb − f·c`` (``x`` is the face's minimum:
+    ``G_SS x = L(yu − f·yv)``, ``c = λ_S ⊙ sgn``), so that ``G_SS d = A_Sᵀb − f·c − g`` for
+    the step ``d = x − w``, the quadratic of ``v = w + sd + e`` (``e`` on ``Z``) is
+    ``vᵀG_SS v = wᵀg + 2s·dᵀg + s²·dᵀG_SS d + 2eᵀ(g + s·G_SS d) + eᵀG_ZZ e``: ``O(m + |Z|²)``
+    instead of the ``m²/2`` of forming ``Lᵀv``; ``quad0 = (wᵀg, dᵀg, dᵀG_SS d)`` is formed
+    once per step. ``e`` is found as ``v − (w + s(x − w))``, exactly 0 off ``Z`` (the same
+    operations as the point's own); ``zc`` and ``zi`` (work) take its values and positions.
+    NaN when ``η`` is too small against ``bᵀb`` to be resolved.
     """
-    quad = coef[0] + s * (2.0 * coef[1] + s * coef[2])
-    lin = coef[3] + s * coef[4]
-    pen = coef[5] + s * coef[6]
+    eh = lin = pen = 0.0
     nz = 0
     for t in range(m):
         i = S[t]
+        vt = v[t]
+        ct = lam[i] * sgn[t]
+        lin += Atb[i] * vt
+        pen += ct * vt
         wt = w[i]
-        et = v[t] - (wt + s * (x[t] - wt))
+        et = vt - (wt + s * (x[t] - wt))
         if et != 0.0:
             zc[nz] = et
             zi[nz] = t
             nz += 1
-            ct = lam[i] * sgn[t]
-            gdt = Atb[i] - f * ct - gw[t]  # (G_SS d)_t
-            quad += 2.0 * et * (gw[t] + s * gdt)
-            lin += Atb[i] * et
-            pen += ct * et
+            eh += et * (gw[t] + s * (Atb[i] - f * ct - gw[t]))  # eᵀ(g + s·G_SS d)
+    quad = quad0[0] + s * (2.0 * quad0[1] + s * quad0[2]) + 2.0 * eh
     for a in range(nz):
         Ga = G[S[zi[a]]]
         acc = 0.0
@@ -421,28 +419,8 @@ def _arc_objective(G, S, m, w, x, v, s, f, gw, Atb, lam, sgn, bb, sqrt_loss, coe
         quad += zc[a] * acc
     eta = bb - 2.0 * lin + quad
     if not eta >= 1e-6 * bb:
-        return math.nan, nz
-    return (math.sqrt(eta) if sqrt_loss else eta) + pen, nz
-
-
-@njit(**_JIT)
-def _arc_coefficients(S, m, w, x, f, gw, Atb, lam, sgn):
-    """The scalars of :func:`_arc_objective` for the step ``d = x − w`` on the face."""
-    a0 = a1 = a2 = p0 = p1 = q0 = q1 = 0.0
-    for t in range(m):
-        i = S[t]
-        wt = w[i]
-        dt = x[t] - wt
-        ct = lam[i] * sgn[t]
-        gdt = Atb[i] - f * ct - gw[t]
-        a0 += wt * gw[t]
-        a1 += dt * gw[t]
-        a2 += dt * gdt
-        p0 += Atb[i] * wt
-        p1 += Atb[i] * dt
-        q0 += ct * wt
-        q1 += ct * dt
-    return (a0, a1, a2, p0, p1, q0, q1)
+        return math.nan
+    return (math.sqrt(eta) if sqrt_loss else eta) + pen
 
 
 @njit(**_JIT)
@@ -581,10 +559,17 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                     st_ = wt / (wt - x[t])
                     if st_ < tfirst:
                         tfirst = st_
-            coef = _arc_coefficients(S, m, w, x, f, gw, Atb, lam, sgn)
             sy = tcut
             if nbad >= 2:
-                fy, _ = _arc_objective(G, S, m, w, x, y, tcut, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+                wg = dg = dgd = 0.0
+                for t in range(m):
+                    i = S[t]
+                    dt = x[t] - w[i]
+                    wg += w[i] * gw[t]
+                    dg += dt * gw[t]
+                    dgd += dt * (Atb[i] - f * lam[i] * sgn[t] - gw[t])
+                quad0 = (wg, dg, dgd)
+                fy = _arc_objective(G, S, m, w, x, y, tcut, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi)
                 if math.isfinite(fy):
                     tt = 1.0
                     for _ in range(8):
@@ -596,24 +581,27 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                             if sgn[t] != 0.0 and vt * sgn[t] <= 0.0:
                                 vt = 0.0
                             zeta[t] = vt
-                        fv, _ = _arc_objective(G, S, m, w, x, zeta, tt, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+                        fv = _arc_objective(G, S, m, w, x, zeta, tt, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi)
                         if fv <= fy:
                             for t in range(m):
                                 y[t] = zeta[t]
                             sy = tt
                             break
                         tt *= 0.5
-            # G_SS w at the new point y = w + sy·d + e: the corrections e (on the coordinates
-            # set to 0) from _arc_objective, then g += sy·G_SS d + G_SZ e
-            _, nz = _arc_objective(G, S, m, w, x, y, sy, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+            # G_SS w at the new point y = w + sy·d + e (e on the coordinates set to 0, as in
+            # _arc_objective): g + sy·G_SS d, plus G_SZ e a row of G at a time
             for t in range(m):
                 i = S[t]
+                wt = w[i]
+                et = y[t] - (wt + sy * (x[t] - wt))
+                zc[t] = et
                 gw[t] += sy * (Atb[i] - f * lam[i] * sgn[t] - gw[t])
-            for a in range(nz):
-                Ga = G[S[zi[a]]]
+            for a in range(m):
                 ea = zc[a]
-                for t in range(m):
-                    gw[t] += ea * Ga[S[t]]
+                if ea != 0.0:
+                    Ga = G[S[a]]
+                    for t in range(m):
+                        gw[t] += ea * Ga[S[t]]
             for t in range(m):
                 w[S[t]] = y[t]
             for t in range(m - 1, -1, -1):

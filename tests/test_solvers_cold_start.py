@@ -34,7 +34,7 @@ def _python_kernels():
 
     ns = dict(vars(J))
     for name in ("_cmin_sqrt", "_sweep", "_anderson", "cd_epoch", "gram_gap", "cmin_sqrt_array", "_dot_from", "_forward",
-                 "_backward", "_row_tail", "_drop", "_join", "_arc_objective", "_arc_coefficients", "_face_gw", "_remove_at",
+                 "_backward", "_row_tail", "_drop", "_join", "_arc_objective", "_face_gw", "_remove_at",
                  "_sign", "active_set_run"):
         f = getattr(J, name).py_func
         ns[name] = types.FunctionType(f.__code__, ns, name)
@@ -196,7 +196,8 @@ def test_a_deletion_rotates_grouped_rows_to_the_same_bits_and_keeps_the_factor(m
 def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss):
     """The O(m + |Z|²) objective of a point of the projected arc, from ``G_SS w`` and the face
     minimum's ``G_SS x = A_Sᵀb − f·c``, against ``bᵀb − 2A_Sᵀb·v + vᵀG_SS v`` formed from ``v``
-    itself (fails if a term of the expansion or the corrections ``e`` on ``Z`` is wrong)."""
+    itself, with none, one, three and half of the coordinates zeroed (fails if a term of the
+    expansion or the corrections ``e`` on ``Z`` is wrong)."""
     py = _python_kernels()
     rng = np.random.default_rng(7)
     n, p = 70, 24
@@ -214,20 +215,40 @@ def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss)
     G_SS = G[np.ix_(S, S)]
     x = np.linalg.solve(G_SS, Atb[S] - f * c)
     gw = G_SS @ w[S]
-    coef = py["_arc_coefficients"](S, m, w, x, f, gw, Atb, lam, sgn)
     zc, zi = np.empty(p), np.empty(p, dtype=np.int64)
-    seen = set()
     for s in (1.0, 0.5, 0.25, 0.03):
         for zeros in ([], [0], [1, 4, 7], list(range(0, m, 2))):
             v = w[S] + s * (x - w[S])
             v[zeros] = 0.0
             eta = bb - 2.0 * Atb[S] @ v + v @ G_SS @ v
             want = (np.sqrt(eta) if sqrt_loss else eta) + c @ v
-            got, nz = py["_arc_objective"](G, S, m, w, x, v, s, f, gw, Atb, lam, sgn, bb, sqrt_loss, coef, zc, zi)
+            d = x - w[S]
+            quad0 = (w[S] @ gw, d @ gw, d @ (Atb[S] - f * c - gw))
+            got = py["_arc_objective"](G, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi)
             assert got == pytest.approx(want, rel=1e-12, abs=0.0)
-            assert sorted(zi[:nz]) == sorted(t for t in zeros if (w[S] + s * (x - w[S]))[t] != 0.0)
-            seen.add(nz)
-    assert len(seen) >= 3  # points with no, one and several corrections were checked
+
+
+@pytest.mark.parametrize("sqrt_loss", [True, False])
+def test_the_active_set_keeps_g_equal_to_the_gram_times_w_along_its_steps(sqrt_loss):
+    """``gw[:m]``, which the projected arc reads, equals ``G_SS w_S`` computed afresh after every
+    step that leaves a face to solve (cut steps, set-aside steps, KKT checks that add): fails if
+    an update along a cut step, a shift at a deletion or the reset from ζ is wrong."""
+    py = _python_kernels()
+    checked = 0
+    for seed in range(3):
+        for budget in range(1, 40):
+            args = _active_set_inputs(np.random.default_rng(seed), sqrt_loss)
+            p = args[6].size
+            work = [np.full(p, np.nan) for _ in range(9)]
+            code = py["active_set_run"](*args, budget, sqrt_loss, 4, *work, np.empty(64), np.empty(64, dtype=np.int64),
+                                        np.empty(p, dtype=np.int64))
+            m, at_min = int(args[12][0]), int(args[12][1])
+            if code != 0 or at_min:
+                continue  # at a face's minimum g is not needed (the next step recomputes ζ)
+            G, w, S = args[0], args[6], args[7][:m]
+            np.testing.assert_allclose(work[5][:m], G[np.ix_(S, S)] @ w[S], rtol=1e-9, atol=1e-12 * np.abs(G).max())
+            checked += 1
+    assert checked >= 20
 
 
 @pytest.mark.parametrize("compiled", [True, False])
