@@ -581,6 +581,19 @@ def _quiet(fn, *args, **kw):
         return fn(*args, **kw)
 
 
+def _cpu_model() -> str | None:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux), else ``None``."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                head, _, value = line.partition(":")
+                if head.strip() == "model name":
+                    return value.strip()
+    except OSError:
+        pass
+    return None
+
+
 def _machine() -> dict[str, Any]:
     import importlib
 
@@ -595,6 +608,10 @@ def _machine() -> dict[str, Any]:
         info["load_average_1_5_15"] = os.getloadavg()  # timings on a shared machine are noisy
     except Exception:  # noqa: BLE001
         pass
+    # the ratios to the Gram depend on the CPU (its BLAS speed against the Python around it)
+    cpu = _cpu_model()
+    if cpu:
+        info["cpu_model"] = cpu
     for mod in ("numpy", "scipy", "numba", "cvxpy", "clarabel", "osqp", "skglm", "gymnasium"):
         try:
             info[mod] = importlib.import_module(mod).__version__
