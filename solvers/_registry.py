@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ._base import DEFAULT_TOL, Solver
+from ._base import DEFAULT_TOL, BaseSolver, Solver
 from ._certificate import certificate_scale, evaluate
 from ._exceptions import ConvergenceWarning
 from ._magnitude import rescale
@@ -94,7 +94,9 @@ def get_solver(solver: str | Solver) -> Solver:
 
             return CvxpySolver(solver.split(":", 1)[1])
         raise ValueError(f"solver must be one of {available_solvers()} or 'cvxpy:NAME', got {solver!r}")
-    if isinstance(solver, Solver):
+    # BaseSolver first: 0.15 µs against 16 µs for the runtime-checkable protocol, paid at
+    # every level of a path (solve_path passes the same instance each time)
+    if isinstance(solver, BaseSolver) or isinstance(solver, Solver):
         return solver
     raise TypeError(f"solver must be a registered name (str) or a Solver instance, got {type(solver).__name__}")
 
