@@ -382,6 +382,13 @@ def _join(L, yu, yv, m, G, Atb, lam, S, j, sj, diag):
 
 
 @njit(**_JIT)
+def _gd(Atb, lam, sgn, gw, f, i, t):
+    """``(G_SS d)_t = aᵢᵀb − f·λᵢ·sgn_t − g_t`` for the step ``d = x − w`` to the face's
+    minimum ``x`` (``G_SS x = A_Sᵀb − f·c``; ``i = S[t]``, ``g = G_SS w``)."""
+    return Atb[i] - f * (lam[i] * sgn[t]) - gw[t]
+
+
+@njit(**_JIT)
 def _arc_objective(G, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi):
     """The objective at ``v`` on the face (``_cd_stages._gram_objective``) for a point of the
     projected arc ``v = P(w + s(x − w))``: ``P`` zeroes a set ``Z`` of its coordinates.
@@ -409,7 +416,7 @@ def _arc_objective(G, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb, sqrt_lo
             zc[nz] = et
             zi[nz] = t
             nz += 1
-            eh += et * (gw[t] + s * (Atb[i] - f * ct - gw[t]))  # eᵀ(g + s·G_SS d)
+            eh += et * (gw[t] + s * _gd(Atb, lam, sgn, gw, f, i, t))  # eᵀ(g + s·G_SS d)
     quad = quad0[0] + s * (2.0 * quad0[1] + s * quad0[2]) + 2.0 * eh
     for a in range(nz):
         Ga = G[S[zi[a]]]
@@ -567,7 +574,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                     dt = x[t] - w[i]
                     wg += w[i] * gw[t]
                     dg += dt * gw[t]
-                    dgd += dt * (Atb[i] - f * lam[i] * sgn[t] - gw[t])
+                    dgd += dt * _gd(Atb, lam, sgn, gw, f, i, t)
                 quad0 = (wg, dg, dgd)
                 fy = _arc_objective(G, S, m, w, x, y, tcut, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi)
                 if math.isfinite(fy):
@@ -595,7 +602,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
                 wt = w[i]
                 et = y[t] - (wt + sy * (x[t] - wt))
                 zc[t] = et
-                gw[t] += sy * (Atb[i] - f * lam[i] * sgn[t] - gw[t])
+                gw[t] += sy * _gd(Atb, lam, sgn, gw, f, i, t)
             for a in range(m):
                 ea = zc[a]
                 if ea != 0.0:

@@ -34,7 +34,7 @@ def _python_kernels():
 
     ns = dict(vars(J))
     for name in ("_cmin_sqrt", "_sweep", "_anderson", "cd_epoch", "gram_gap", "cmin_sqrt_array", "_dot_from", "_forward",
-                 "_backward", "_row_tail", "_drop", "_join", "_arc_objective", "_face_gw", "_remove_at",
+                 "_backward", "_row_tail", "_drop", "_join", "_gd", "_arc_objective", "_face_gw", "_remove_at",
                  "_sign", "active_set_run"):
         f = getattr(J, name).py_func
         ns[name] = types.FunctionType(f.__code__, ns, name)
@@ -216,14 +216,14 @@ def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss)
     x = np.linalg.solve(G_SS, Atb[S] - f * c)
     gw = G_SS @ w[S]
     zc, zi = np.empty(p), np.empty(p, dtype=np.int64)
+    d = x - w[S]
+    quad0 = (w[S] @ gw, d @ gw, d @ (Atb[S] - f * c - gw))
     for s in (1.0, 0.5, 0.25, 0.03):
         for zeros in ([], [0], [1, 4, 7], list(range(0, m, 2))):
             v = w[S] + s * (x - w[S])
             v[zeros] = 0.0
             eta = bb - 2.0 * Atb[S] @ v + v @ G_SS @ v
             want = (np.sqrt(eta) if sqrt_loss else eta) + c @ v
-            d = x - w[S]
-            quad0 = (w[S] @ gw, d @ gw, d @ (Atb[S] - f * c - gw))
             got = py["_arc_objective"](G, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi)
             assert got == pytest.approx(want, rel=1e-12, abs=0.0)
 
