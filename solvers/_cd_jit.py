@@ -1,8 +1,8 @@
-r"""The numba source of the coordinate-descent kernels of :mod:`solvers.cd`.
+r"""The compiled kernels of the coordinate-descent solver :mod:`solvers.cd`, in numba.
 
-Imported only to compile them, once per installation: :mod:`solvers._cd_kernels` keeps the
-machine code of the C entry points at the end of this file on disk and calls it without
-numba. Four functions:
+Every function numba compiles for :mod:`solvers.cd` is in this one module (numba's cache
+keys a function by the file that defines it, so a change elsewhere would not recompile it).
+Four entry points, called from :mod:`solvers._cd_stages` with numpy arrays:
 
 * :func:`active_set_run` — the steps of the primal active set of
   :func:`solvers._cd_stages.active_set` on the Gram statistics, with the support's Cholesky
@@ -10,9 +10,16 @@ numba. Four functions:
 * :func:`cd_epoch` — cyclic coordinate descent on a working set of the Gram statistics
   ``G = AᵀA``, ``Atb = Aᵀb``, ``bb = bᵀb``, with Anderson extrapolation, stopped on the
   working set's duality gap;
-* :func:`gram_gap` — the duality gap from the Gram statistics (used inside
-  :func:`cd_epoch` and by the Python driver between epochs);
+* :func:`gram_gap` — the duality gap from the Gram statistics (inside :func:`cd_epoch`, and
+  by the stages between epochs);
 * :func:`cmin_sqrt_array` — the closed-form coordinate minimizer, element-wise.
+
+They are ``@njit(cache=True)`` functions: each is compiled on its first call (a process
+compiles or loads only the kernels it uses), numba keeps the machine code in its cache and
+later processes load it. The stages call each with one set of argument types (float64
+C-contiguous arrays, the Gram statistics as read-only views, int64 indices, Python bool and
+int scalars), so that each is compiled once. With ``NUMBA_DISABLE_JIT=1`` (numba's switch
+for debugging) the same source runs in Python.
 
 The state of a run is the iterate ``w``, the correlations ``ζ = Aᵀ(b − Aw)`` and the
 squared residual ``η = ‖b − Aw‖²`` (thesis eqs. 4.21–4.28; docs/errata.md, items 12–13).
@@ -24,32 +31,50 @@ the square-root LASSO on the augmented data ``[A; 0]``, ``[b; μ]``; ``μ = 0`` 
 problem itself.
 
 Nothing here calls numpy's linear algebra or sorting (whose compiled implementations
-dominate numba's compile time): the working set is chosen by the Python driver, the
-Anderson step solves its K × K system by a hand-written Cholesky, and the active set keeps
-its factor by triangular solves and Givens rotations written out (the first factor of a
-warm start's support comes from LAPACK, in the Python stage). ``fastmath`` stays off
-(the duality gap is a difference of nearly equal numbers). Nothing allocates either (the
-caller passes the work arrays), so the compiled code needs no numba runtime.
+dominate numba's compile time): the working set is chosen by the stages, the Anderson step
+solves its K × K system by a hand-written Cholesky, and the active set keeps its factor by
+triangular solves and Givens rotations written out (the first factor of a warm start's
+support comes from LAPACK, in the stage). ``fastmath`` stays off (the duality gap is a
+difference of nearly equal numbers).
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import carray, cfunc, njit, types
+import numpy as np
+from numba import njit
 
-from ._cd_kernels import ANDERSON_K
-from ._cd_stages import gram_gap_loop as _gram_gap_py
+__all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "active_set_run", "ANDERSON_K", "AS_TOP"]
 
-__all__ = ["cd_epoch", "gram_gap", "cmin_sqrt_array", "compile_entry_points"]
+#: iterates combined by one Anderson extrapolation (as in skglm)
+ANDERSON_K = 5
+#: violators the active set adds at most at once (the size of its list of the worst)
+AS_TOP = 64
 
-# No numba cache: the C entry points below are compiled once and their machine code is kept
-# by solvers._cd_kernels. ``error_model="numpy"``: no division can be by zero here (every
-# divisor is tested first), so the ZeroDivisionError branches would only be dead code that
-# references numba's exception helpers. The jitted functions are called only from the entry
-# points, never from Python: no CPython or C wrappers for them (a sixth of the compile time).
-_OPTS = dict(cache=False, fastmath=False, error_model="numpy")
-_JIT = dict(_OPTS, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+# ``error_model="numpy"``: every divisor is tested first, so the ZeroDivisionError branches
+# would only be dead code. The helpers are called only from the entry points, never from
+# Python: no wrappers for them, and no cache of their own (their code is in the entry's).
+_ENTRY = dict(cache=True, error_model="numpy")
+_JIT = dict(error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
+@njit(**_JIT)
+def _check_gram(G, Atb, diag, lam, p):
+    """The Gram statistics match ``p`` coordinates (the kernels index them without checks)."""
+    if G.shape[0] != p or G.shape[1] != p:
+        raise ValueError("G must be the p × p Gram matrix of the p coordinates of w")
+    if Atb.shape[0] != p or diag.shape[0] != p or lam.shape[0] != p:
+        raise ValueError("Atb, diag and lam must have the size of w")
+
+
+@njit(**_JIT)
+def _check_indices(ix, m, p):
+    """``ix[:m]`` is a list of coordinates ``0..p−1``."""
+    if m < 0 or m > ix.shape[0]:
+        raise ValueError("m must be between 0 and the size of the index array")
+    for k in range(m):
+        if ix[k] < 0 or ix[k] >= p:
+            raise ValueError("the indices must be coordinates 0..p-1 of w")
 
 
 @njit(**_JIT)
@@ -75,15 +100,49 @@ def _cmin_sqrt(D, beta, g, lam):
     return r if g > 0.0 else -r
 
 
-@njit(**_JIT)
+@njit(**_ENTRY)
 def cmin_sqrt_array(alpha, beta, g, lam, out):
     """Element-wise coordinate minimizer from (α, β, g, λ) (α = ‖b̃‖², β = ‖c‖², g = cᵀb̃)."""
     for k in range(out.shape[0]):
         out[k] = _cmin_sqrt(alpha[k] * beta[k] - g[k] * g[k], beta[k], g[k], lam[k])
 
 
-#: the Gram duality gap of :func:`solvers._cd_stages.gram_gap_loop`, compiled
-gram_gap = njit(**_JIT)(_gram_gap_py)
+@njit(**_ENTRY)
+def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
+    """Duality gap from the Gram statistics on the coordinates ``idx[:m]`` (all: the problem's gap).
+
+    Returns ``(gap, primal)`` of the smoothed problem (``μ² = mu2``; 0 is the problem itself)
+    from ``η = ‖b − Aw‖²`` and ``ζ = Aᵀ(b − Aw)``. Square-root kinds: dual point
+    ``[r; μ]/s`` with ``s = max(√(η+μ²), maxᵢ |ζᵢ|/λᵢ)`` and ``bᵀr = η + wᵀζ``. Squared loss:
+    ``θ = 2r·min(1, minᵢ λᵢ/|2ζᵢ|)``. The dual points of :func:`solvers.certificate` (which
+    evaluates them on ``A``); coordinates with ``λᵢ = 0`` are left out of the scaling.
+
+    :func:`solvers._cd_stages.gram_gap` is the same formula in numpy (for the stages).
+    """
+    pen = 0.0
+    btr = eta
+    ratio = 0.0
+    for k in range(m):
+        i = idx[k]
+        wi = w[i]
+        if wi != 0.0:
+            pen += lam[i] * abs(wi)
+            btr += wi * zeta[i]
+        if lam[i] > 0.0:
+            q = abs(zeta[i]) / lam[i]
+            if q > ratio:
+                ratio = q
+    if sqrt_loss:
+        loss = math.sqrt(eta + mu2)
+        s = loss if loss > ratio else ratio
+        primal = loss + pen
+        dual = (btr + mu2) / s if s > 0.0 else 0.0
+    else:
+        primal = eta + pen
+        sc = 1.0 / (2.0 * ratio) if 2.0 * ratio > 1.0 else 1.0
+        dual = 2.0 * sc * btr - sc * sc * eta
+    gap = primal - dual
+    return (gap if gap > 0.0 else 0.0), primal
 
 
 @njit(**_JIT)
@@ -198,30 +257,35 @@ def _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbu
     return eta_x
 
 
-@njit(**_JIT)
-def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_sweeps, target, hist, x, zbuf, M, c):
-    """Up to ``max_sweeps`` cyclic sweeps over the working set ``ws[:m]``.
-
-    ``hist`` (K+1 × m), ``x`` (p), ``zbuf`` (m), ``M`` (K × K) and ``c`` (K) are work arrays
-    (K = ``ANDERSON_K``); their content on entry does not matter.
+@njit(**_ENTRY)
+def cd_epoch(G, Atb, bb, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, max_sweeps, target):
+    """Up to ``max_sweeps`` cyclic sweeps over the working set ``ws[:m]``, in place.
 
     ``ζ`` and ``η`` must be exact on entry (the driver recomputes them between epochs);
-    only ``ζ`` on the working set is kept up to date. Every ``ANDERSON_K + 1`` sweeps an
-    Anderson extrapolation of the iterates is tried and kept only if it lowers the
-    objective; every 5 sweeps the working set's own gap is compared with ``target``.
+    ``w`` and ``ζ`` on the working set are updated in place (``ζ`` off it is left alone).
+    Every ``ANDERSON_K + 1`` sweeps an Anderson extrapolation of the iterates is tried and
+    kept only if it lowers the objective; every 5 sweeps the working set's own gap is
+    compared with ``target``.
 
     Returns
     -------
     sweeps, eta : int, float
     """
+    p = w.shape[0]
+    _check_gram(G, Atb, diag, lam, p)
+    if zeta.shape[0] != p:
+        raise ValueError("zeta must have the size of w")
+    _check_indices(ws, m, p)
+    K = ANDERSON_K
+    hist, x, zbuf, M, c = np.empty((K + 1, m)), np.empty(p), np.empty(m), np.empty((K, K)), np.empty(K)  # work
     sweeps = 0
     while sweeps < max_sweeps:
         eta = _sweep(G, diag, lam, w, zeta, eta, mu2, sqrt_loss, ws, m)
-        slot = sweeps % (ANDERSON_K + 1)
+        slot = sweeps % (K + 1)
         sweeps += 1
         for k in range(m):
             hist[slot, k] = w[ws[k]]
-        if slot == ANDERSON_K:
+        if slot == K:
             eta = _anderson(G, Atb, bb, lam, w, zeta, eta, mu2, sqrt_loss, ws, m, hist, x, zbuf, M, c)
         if sweeps % 5 == 0:
             gap, _ = gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, ws, m)
@@ -352,7 +416,7 @@ def _drop(L, yu, yv, S, sgn, in_s, m, k, cs, sn):
         yu[j], yu[j + 1] = c * t1 + s * t2, c * t2 - s * t1
         t1, t2 = yv[j], yv[j + 1]
         yv[j], yv[j + 1] = c * t1 + s * t2, c * t2 - s * t1
-    in_s[S[k]] = 0
+    in_s[S[k]] = False
     for t in range(k, m - 1):
         S[t] = S[t + 1]
         sgn[t] = sgn[t + 1]
@@ -453,46 +517,70 @@ def _sign(x):
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(**_JIT)
-def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, state, budget, sqrt_loss, add0,
-                   x, y, yu, yv, zeta, gw, cs, sn, zc, topv, topi, zi):
-    """Up to ``budget`` steps of the primal active set of ``_cd_stages.active_set``, in place.
+@njit(**_ENTRY)
+def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, m, at_min, n_new, k_add, budget, sqrt_loss,
+                   add0):
+    """Up to ``budget`` steps of the primal active set on the Gram, in place.
 
-    ``state = [m, at_min, n_new, k_add, steps]``: the support ``S[:m]`` with signs
-    ``sgn[:m]`` (0 on unpenalized coordinates) and factor ``L[:m, :m]`` (``Rᵀ``), whether ``w`` is
-    the minimum of that face, the coordinates that joined last, the violators to add next;
-    ``steps`` is set to the steps taken. ``banned``, ``in_s`` (rebuilt here) and
-    ``zero_col`` are 0/1 per coordinate. ``x, y, yu, yv, zeta, gw, cs, sn, zc`` (p),
-    ``topv``, ``topi`` (64) and ``zi`` (p, int64) are work arrays; ``gw[:m]`` keeps
-    ``G_SS w_S`` for the projected arc (:func:`_arc_objective`), formed at the start and
-    from ``ζ`` at each KKT check, updated along each cut step.
+    The face is the support ``S[:m]`` with signs ``sgn[:m]`` (0 on unpenalized coordinates)
+    and its factor ``L[:m, :m]`` (``Rᵀ``, lower, row-major; ``S``, ``sgn`` of size p and ``L``
+    p × p hold the face as it grows); ``at_min`` says whether ``w`` is the minimum of that
+    face, ``n_new`` how many coordinates joined last, ``k_add`` how many violators to add
+    next (``add0`` after a cut step). ``banned`` marks the columns set aside, ``zero_col``
+    the zero columns (both bool per coordinate).
 
-    Returns 0 (budget spent), 1 (no KKT violator: ``w`` is the minimum of its face and
-    satisfies the optimality conditions on the Gram), 2 or 3 (the face's minimum is
-    unbounded or interpolates: left to the Python stage, with that step not taken), −1 if
-    ``S[:m]`` repeats an index (nothing but ``in_s`` is touched then).
+    Returns
+    -------
+    code : int
+        0 (budget spent), 1 (no KKT violator: ``w`` is the minimum of its face and satisfies
+        the optimality conditions on the Gram), 2 or 3 (the face's minimum is unbounded or
+        interpolates: left to the stage, with that step not taken).
+    m, at_min, n_new, k_add : int, bool, int, int
+        The face after the steps.
+    steps : int
+        The steps taken.
+    zeta : ndarray of shape (p,)
+        With code 1, ``ζ = Aᵀb − Gw`` of that last KKT check.
+
+    Notes
+    -----
+    The work arrays: ``x``, ``y`` (the face's minimum and the step's end point), ``yu``,
+    ``yv`` (``R⁻ᵀA_Sᵀb`` and ``R⁻ᵀ(λ_S ⊙ s)``), ``zeta``, ``gw`` (``G_SS w_S`` for the
+    projected arc, :func:`_arc_objective`: formed at the start and from ``ζ`` at each KKT
+    check, updated along each cut step), ``cs``, ``sn`` (Givens rotations), ``zc``, ``zi``
+    (the arc's zeroed coordinates), ``topv``, ``topi`` (the worst violators), ``in_s``.
     """
     p = w.shape[0]
-    m, at_min, n_new, k_add = state[0], state[1], state[2], state[3]
-    for i in range(p):
-        in_s[i] = 0
+    _check_gram(G, Atb, diag, lam, p)
+    if zero_col.shape[0] != p or banned.shape[0] != p or S.shape[0] != p or sgn.shape[0] != p:
+        raise ValueError("zero_col, banned, S and sgn must have the size of w")
+    if L.shape[0] != p or L.shape[1] != p:
+        raise ValueError("L must be p × p")
+    if k_add < 1 or add0 < 1:
+        raise ValueError("k_add and add0 must be >= 1")
+    _check_indices(S, m, p)
+    x, y, yu, yv, zeta = np.empty(p), np.empty(p), np.empty(p), np.empty(p), np.empty(p)
+    gw, cs, sn, zc = np.empty(p), np.empty(p), np.empty(p), np.empty(p)
+    topv, topi, zi = np.empty(AS_TOP), np.empty(AS_TOP, dtype=np.int64), np.empty(p, dtype=np.int64)
+    in_s = np.zeros(p, dtype=np.bool_)
+    face_min = 1 if at_min else 0  # (an int, as the steps set it)
     for t in range(m):
         if in_s[S[t]]:
-            return -1
-        in_s[S[t]] = 1
+            raise ValueError("S[:m] must be distinct coordinates")
+        in_s[S[t]] = True
     for t in range(m):
         i = S[t]
         yu[t] = Atb[i]
         yv[t] = lam[i] * sgn[t]
     _forward(L, m, yu)
     _forward(L, m, yv)
-    if at_min == 0:
+    if face_min == 0:
         _face_gw(G, S, m, w, gw)
     spent = 0
     code = 0
     while spent < budget:
         spent += 1
-        if at_min == 0:
+        if face_min == 0:
             if sqrt_loss:
                 beta2 = bb
                 nu2 = 0.0
@@ -517,16 +605,16 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
             leaving = False
             for t in range(m - 1, -1, -1):
                 if sgn[t] != 0.0 and w[S[t]] == 0.0 and x[t] * sgn[t] <= 0.0:
-                    banned[S[t]] = 1
+                    banned[S[t]] = True
                     _remove_at(gw, t, m)
                     m = _drop(L, yu, yv, S, sgn, in_s, m, t, cs, sn)
                     leaving = True
             if leaving:
                 k_add = 1
-                at_min = 1
+                face_min = 1
                 for t in range(m):
                     if sgn[t] != 0.0 and w[S[t]] == 0.0:
-                        at_min = 0
+                        face_min = 0
                         break
                 continue
             # the step towards x, cut at the first sign change (_cd_stages._truncate)
@@ -540,7 +628,7 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
             if tcut == math.inf:
                 for t in range(m):
                     w[S[t]] = x[t]
-                at_min = 1
+                face_min = 1
                 for i in range(p):
                     banned[i] = zero_col[i]
                 k_add = min(2 * k_add, 64)
@@ -660,100 +748,13 @@ def active_set_run(G, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned, in_s, 
             if m < p and _join(L, yu, yv, m, G, Atb, lam, S, j, sj, diag):
                 S[m] = j
                 sgn[m] = sj
-                in_s[j] = 1
+                in_s[j] = True
                 m += 1
                 n_new += 1
             else:
-                banned[j] = 1  # (numerically) in the span of the support
+                banned[j] = True  # (numerically) in the span of the support
         if n_new:
-            at_min = 0
+            face_min = 0
             for t in range(m):
                 gw[t] = Atb[S[t]] - zeta[S[t]]  # G_SS w_S (w is 0 off S)
-    state[0], state[1], state[2], state[3], state[4] = m, at_min, n_new, k_add, spent
-    return code
-
-
-# -- C entry points ------------------------------------------------------------------------
-# Plain C signatures (pointers and scalars): solvers._cd_kernels calls them through ctypes,
-# from the machine code kept on disk, so a later process needs neither numba nor its typing
-# and target contexts (most of the time numba takes to load a cached function).
-_f8p = types.CPointer(types.float64)
-_i8p = types.CPointer(types.int64)
-_i8, _f8 = types.int64, types.float64
-
-#: the C signatures of the entry points (:data:`solvers._cd_kernels.C_SIGNATURES` mirrors them for ctypes)
-CD_EPOCH_SIG = _i8(_f8p, _f8p, _f8p, _f8p, _f8p, _f8p, _i8p, _f8p, _f8p, _f8p, _f8p, _f8p, _f8p,
-                   _i8, _i8, _i8, _i8, _f8, _f8, _f8, _f8)
-GRAM_GAP_SIG = _f8(_f8p, _f8p, _f8p, _i8p, _f8p, _i8, _i8, _i8, _f8, _f8)
-CMIN_SQRT_ARRAY_SIG = types.void(_f8p, _f8p, _f8p, _f8p, _f8p, _i8)
-ACTIVE_SET_SIG = _i8(_f8p, _f8p, _f8p, _f8p, _i8p, _f8p, _i8p, _f8p, _f8p, _i8p, _i8p, _i8p, _f8p, _i8p,
-                     _i8, _i8, _i8, _i8, _f8)
-
-
-@njit(**_JIT)
-def _indices_ok(ix, m, p):
-    for k in range(m):
-        if ix[k] < 0 or ix[k] >= p:
-            return False
-    return True
-
-
-def _cd_epoch_c(G_, Atb_, diag_, lam_, w_, zeta_, ws_, hist_, x_, zbuf_, M_, c_, eta_out_,
-                p, m, max_sweeps, sqrt_loss, bb, eta, mu2, target):
-    """:func:`cd_epoch` on raw arrays; returns the sweeps (``η`` in ``eta_out_[0]``), −1 if
-    ``ws[:m]`` is not a list of indices 0..p−1 (nothing is touched then)."""
-    K = ANDERSON_K
-    ws = carray(ws_, m)
-    if not _indices_ok(ws, m, p):
-        return -1
-    sw, eta = cd_epoch(carray(G_, (p, p)), carray(Atb_, p), bb, carray(diag_, p), carray(lam_, p),
-                       carray(w_, p), carray(zeta_, p), eta, mu2, sqrt_loss != 0, ws, m,
-                       max_sweeps, target, carray(hist_, (K + 1, m)), carray(x_, p), carray(zbuf_, m),
-                       carray(M_, (K, K)), carray(c_, K))
-    eta_out = carray(eta_out_, 1)
-    eta_out[0] = eta
-    return sw
-
-
-def _gram_gap_c(zeta_, w_, lam_, idx_, primal_out_, p, m, sqrt_loss, eta, mu2):
-    """:func:`gram_gap` on raw arrays; returns the gap (the primal in ``primal_out_[0]``),
-    −1 if ``idx[:m]`` is not a list of indices 0..p−1."""
-    idx = carray(idx_, m)
-    if not _indices_ok(idx, m, p):
-        return -1.0
-    gap, primal = gram_gap(eta, carray(zeta_, p), carray(w_, p), carray(lam_, p), mu2, sqrt_loss != 0, idx, m)
-    out = carray(primal_out_, 1)
-    out[0] = primal
-    return gap
-
-
-def _active_set_c(G_, Atb_, diag_, lam_, zero_col_, w_, S_, sgn_, L_, banned_, in_s_, state_, work_, topi_,
-                  p, budget, sqrt_loss, add0, bb):
-    """:func:`active_set_run` on raw arrays (``work``: 9p + 64 float64, ``topi``: 64 + p int64);
-    −1 if ``state`` or ``S[:m]`` is not valid (nothing but ``in_s``, which
-    :func:`active_set_run` rebuilds from ``S[:m]``, is touched then)."""
-    state = carray(state_, 5)
-    m = state[0]
-    if m < 0 or m > p or state[3] < 1 or add0 < 1:
-        return -1
-    S = carray(S_, p)
-    if not _indices_ok(S, m, p):
-        return -1
-    work = carray(work_, 9 * p + 64)
-    ints = carray(topi_, 64 + p)
-    return active_set_run(carray(G_, (p, p)), carray(Atb_, p), bb, carray(diag_, p), carray(lam_, p),
-                          carray(zero_col_, p), carray(w_, p), S, carray(sgn_, p), carray(L_, (p, p)),
-                          carray(banned_, p), carray(in_s_, p), state, budget, sqrt_loss != 0, add0, work[:p], work[p:2 * p],
-                          work[2 * p:3 * p], work[3 * p:4 * p], work[4 * p:5 * p], work[5 * p:6 * p],
-                          work[6 * p:7 * p], work[7 * p:8 * p], work[8 * p:9 * p], work[9 * p:], ints[:64], ints[64:])
-
-
-def _cmin_sqrt_array_c(alpha_, beta_, g_, lam_, out_, n):
-    cmin_sqrt_array(carray(alpha_, n), carray(beta_, n), carray(g_, n), carray(lam_, n), carray(out_, n))
-
-
-def compile_entry_points() -> dict:
-    """Compile the C entry points (a few seconds); ``{name: numba CFunc}``."""
-    sigs = dict(cd_epoch=(_cd_epoch_c, CD_EPOCH_SIG), gram_gap=(_gram_gap_c, GRAM_GAP_SIG),
-                cmin_sqrt_array=(_cmin_sqrt_array_c, CMIN_SQRT_ARRAY_SIG), active_set=(_active_set_c, ACTIVE_SET_SIG))
-    return {name: cfunc(sig, **_OPTS)(fn) for name, (fn, sig) in sigs.items()}
+    return code, m, face_min != 0, n_new, k_add, spent, zeta

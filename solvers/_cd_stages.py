@@ -17,11 +17,11 @@ Stages
     Primal active-set (feature-sign) iterations on the Gram: the exact minimizer on a
     support and sign pattern in closed form, from an incrementally updated Cholesky factor.
     Finite, and independent of the conditioning that makes cyclic CD crawl. The steps run
-    compiled (:func:`solvers._cd_kernels.active_set`); the same iteration in numpy and
+    compiled (:func:`solvers._cd_jit.active_set_run`); the same iteration in numpy and
     LAPACK (:func:`_python_step`) takes the faces the kernel leaves to it.
 :func:`kernel_cd`
-    Working-set coordinate descent with Anderson extrapolation (the compiled kernel of
-    :mod:`solvers._cd_kernels`, celer/skglm style), stopped on the duality gap, with the
+    Working-set coordinate descent with Anderson extrapolation (the compiled kernel
+    :func:`solvers._cd_jit.cd_epoch`, celer/skglm style), stopped on the duality gap, with the
     support finish after each accuracy level.
 :func:`basis_pursuit`
     The zero-residual regime of the square-root kinds (``b ∈ range(A)``; plain CD stalls
@@ -48,7 +48,7 @@ from ._certificate import evaluate
 from ._problems import Problem, column_squares
 
 __all__ = [
-    "State", "gram_gap", "gram_gap_loop", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
+    "State", "gram_gap", "active_set", "kernel_cd", "plain_cd", "basis_pursuit", "smoothing", "support_finish",
     "gram_finish",
 ]
 
@@ -58,46 +58,24 @@ _COLSTATS = "_solvers_colstats"  # (Aᵀb, bᵀb, column norms²) cached on a pr
 CONVERGED, MAX_SWEEPS, STALLED = 0, 1, 2
 
 
-def gram_gap_loop(eta, zeta, w, lam, mu2, sqrt_loss, idx, m):
-    """Duality gap from the Gram statistics on the coordinates ``idx[:m]`` (all: the problem's gap).
+def _kernels():
+    """The compiled kernels (:mod:`solvers._cd_jit`), imported on first use: ``import solvers``
+    imports no numba."""
+    from . import _cd_jit
 
-    Returns ``(gap, primal)`` of the smoothed problem (``μ² = mu2``; 0 is the problem itself)
-    from ``η = ‖b − Aw‖²`` and ``ζ = Aᵀ(b − Aw)``. Square-root kinds: dual point
-    ``[r; μ]/s`` with ``s = max(√(η+μ²), maxᵢ |ζᵢ|/λᵢ)`` and ``bᵀr = η + wᵀζ``. Squared loss:
-    ``θ = 2r·min(1, minᵢ λᵢ/|2ζᵢ|)``. The dual points of :func:`solvers.certificate` (which
-    evaluates them on ``A``); coordinates with ``λᵢ = 0`` are left out of the scaling.
+    return _cd_jit
 
-    Written as a loop for numba, which compiles it for the kernel of
-    :mod:`solvers._cd_kernels`; :func:`gram_gap` is the same formula in numpy.
-    """
-    pen = 0.0
-    btr = eta
-    ratio = 0.0
-    for k in range(m):  # a loop, not array expressions: numba compiles it in a fraction of the time
-        i = idx[k]
-        wi = w[i]
-        if wi != 0.0:
-            pen += lam[i] * abs(wi)
-            btr += wi * zeta[i]
-        if lam[i] > 0.0:
-            q = abs(zeta[i]) / lam[i]
-            if q > ratio:
-                ratio = q
-    if sqrt_loss:  # (the tail of _gap_from, inline: numba compiles this function alone)
-        loss = math.sqrt(eta + mu2)
-        s = loss if loss > ratio else ratio
-        primal = loss + pen
-        dual = (btr + mu2) / s if s > 0.0 else 0.0
-    else:
-        primal = eta + pen
-        sc = 1.0 / (2.0 * ratio) if 2.0 * ratio > 1.0 else 1.0
-        dual = 2.0 * sc * btr - sc * sc * eta
-    gap = primal - dual
-    return (gap if gap > 0.0 else 0.0), primal
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a``: the kernels get the Gram statistics with one type (numba
+    compiles a function again for each new argument type, writable or not)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def _gap_from(eta, pen, btr, ratio, mu2, sqrt_loss):
-    """The gap from its four aggregates (the tail of :func:`gram_gap_loop`)."""
+    """The gap from its four aggregates (the tail of :func:`solvers._cd_jit.gram_gap`)."""
     if sqrt_loss:
         loss = math.sqrt(eta + mu2)
         s = loss if loss > ratio else ratio
@@ -112,7 +90,7 @@ def _gap_from(eta, pen, btr, ratio, mu2, sqrt_loss):
 
 
 def gram_gap(eta, zeta, w, lam, mu2, sqrt_loss, idx=None, m=None):
-    """:func:`gram_gap_loop` in numpy (for the stages; ``idx=None``: every coordinate)."""
+    """:func:`solvers._cd_jit.gram_gap` in numpy (for the stages; ``idx=None``: every coordinate)."""
     if idx is not None:
         sel = idx[: (len(idx) if m is None else m)]
         w, zeta, lam = w[sel], zeta[sel], lam[sel]
@@ -154,15 +132,17 @@ class State:
                 A, b = problem.A, problem.b
                 stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(column_squares(problem)))
                 object.__setattr__(problem, _COLSTATS, stats)
-            self.Atb, self.bb, self.diag = stats
+            Atb, self.bb, diag = stats
         else:
             g = problem.gram
-            self._G = g.G if g.G.flags.c_contiguous else np.ascontiguousarray(g.G)
-            self.Atb = np.ascontiguousarray(g.Atb, dtype=np.float64)
+            self._G = _readonly(np.ascontiguousarray(g.G, dtype=np.float64))
+            Atb = np.ascontiguousarray(g.Atb, dtype=np.float64)
             self.bb = float(g.bb)
-            self.diag = np.ascontiguousarray(np.diag(self._G), dtype=np.float64)
-        self.lam = np.ascontiguousarray(problem.weights, dtype=np.float64)
-        self.zero_col = self.diag <= 0.0
+            diag = np.ascontiguousarray(np.diag(self._G), dtype=np.float64)
+        # read-only views: the kernels only read them (and are compiled for that one type)
+        self.Atb, self.diag = _readonly(Atb), _readonly(diag)
+        self.lam = _readonly(np.ascontiguousarray(problem.weights, dtype=np.float64))
+        self.zero_col = _readonly(self.diag <= 0.0)
         self.free = (self.lam <= 0.0) & ~self.zero_col  # unpenalized columns
         p = problem.p
         w = np.zeros(p) if warm_start is None else np.array(warm_start, dtype=np.float64)
@@ -193,8 +173,7 @@ class State:
     def G(self) -> np.ndarray:
         """The whole Gram matrix (formed on first use in residual mode)."""
         if self._G is None:
-            G = self.problem.gram.G
-            self._G = G if G.flags.c_contiguous else np.ascontiguousarray(G)
+            self._G = _readonly(np.ascontiguousarray(self.problem.gram.G, dtype=np.float64))
         return self._G
 
     def block(self, S, T) -> np.ndarray:
@@ -622,9 +601,8 @@ def _finish_and_consider(st: State, stage: str, u_mu=None) -> bool:
 
 # -- stage: active set -------------------------------------------------------------------
 #: violators added at once after a cut step (doubling, up to 64, after each exact minimum);
-#: 4 rather than 1 took a third fewer steps on the warm-started policy-iteration sequences
-#: of solvers.bench (with the projected arc: Cart-Pole 802 features 542 against 859 steps
-#: over 8 solves, LQR sqrt-LASSO 1052 against 1655 over 6)
+#: a few rather than one: a warm start's face changes by several coordinates at once, and
+#: each addition costs a step (the step counts are in the benchmark, ``cvxlspi bench solvers``)
 _ADD0 = 4
 
 
@@ -673,7 +651,7 @@ def active_set(st: State, budget: int) -> bool:
     sign, is set aside. When no violator is left, the support finish refines on ``A`` and
     certifies. One step = one unit of budget. Returns True when certified optimal.
 
-    The steps run compiled (:func:`solvers._cd_kernels.active_set`, the same steps with the
+    The steps run compiled (:func:`solvers._cd_jit.active_set_run`, the same steps with the
     factor updated by a column at a time and by Givens rotations) whenever the whole Gram
     is at hand; a face whose minimum is unbounded or interpolates (rare) is handled by one
     step of :func:`_python_step`, the same iteration in numpy and LAPACK, which also runs
@@ -703,7 +681,7 @@ def active_set(st: State, budget: int) -> bool:
     return False
 
 
-#: outcome codes of the compiled steps (:func:`solvers._cd_kernels.active_set`) that end
+#: outcome codes of the compiled steps (:func:`solvers._cd_jit.active_set_run`) that end
 #: the stage's loop; the others leave one step to :func:`_python_step`
 _KERNEL_BUDGET, _KERNEL_KKT = 0, 1
 
@@ -756,18 +734,12 @@ class _CompiledSteps:
     :class:`_Face` (at the start and around a step the kernel leaves to Python)."""
 
     def __init__(self, st: State):
-        from . import _cd_kernels as K  # compiled on first use only
-
-        self.K, self.st = K, st
+        self.K, self.st = _kernels(), st  # compiled on first use only
         p = st.p
         self.L = np.empty((p, p))  # the factor's transpose, row-major (the kernel's layout)
         self.S = np.empty(p, dtype=np.int64)
         self.sgn = np.empty(p)
-        self.banned = np.empty(p, dtype=np.int64)
-        self.in_s = np.empty(p, dtype=np.int64)
-        self.zero_col = st.zero_col.astype(np.int64)
-        self.state = np.empty(5, dtype=np.int64)
-        self.zeta = np.empty(p)  # ζ of the KKT check that ends the steps
+        self.banned = np.empty(p, dtype=bool)
 
     def run(self, f: _Face, budget: int):
         """Compiled steps from ``f`` (updated in place): ``(code, steps)``."""
@@ -777,18 +749,17 @@ class _CompiledSteps:
         self.S[:m] = f.S
         self.sgn[:m] = f.sgn
         self.banned[:] = f.banned
-        self.state[:] = (m, f.at_min, f.n_new, f.k_add, 0)
-        code = self.K.active_set(st.G, st.Atb, st.bb, st.diag, st.lam, self.zero_col, f.w, self.S, self.sgn, self.L,
-                                 self.banned, self.in_s, self.state, budget, st.sqrt, _ADD0, self.zeta)
+        code, m, at_min, n_new, k_add, used, zeta = self.K.active_set_run(
+            st.G, st.Atb, st.bb, st.diag, st.lam, st.zero_col, f.w, self.S, self.sgn, self.L, self.banned, int(m),
+            bool(f.at_min), int(f.n_new), int(f.k_add), int(budget), st.sqrt, _ADD0)
         if code == _KERNEL_KKT:
-            f.kkt_zeta = (self.zeta, None)
-        m, at_min, n_new, k_add, used = (int(v) for v in self.state)
+            f.kkt_zeta = (zeta, None)
         f.S = self.S[:m].astype(np.intp)
         f.sgn = self.sgn[:m].copy()
         f._R, f._L = None, (self.L, m)
-        f.banned = self.banned.astype(bool)
-        f.at_min, f.n_new, f.k_add = bool(at_min), n_new, k_add
-        return code, used
+        f.banned = self.banned.copy()
+        f.at_min, f.n_new, f.k_add = bool(at_min), int(n_new), int(k_add)
+        return code, int(used)
 
 
 def _python_step(st: State, f: _Face):
@@ -884,8 +855,7 @@ def _cd_level(st: State, rel: float, budget: int, mu: float = 0.0, use_ws: bool 
     by less than ``stall_rel``·F over 3 gap checks while the gap is above tolerance — what
     happens at a zero residual) ends the level. Returns ``(code, eta)``.
     """
-    from . import _cd_kernels as K  # compiled on first use only
-
+    K = _kernels()  # compiled on first use only
     p = st.p
     idx = np.arange(p, dtype=np.int64)
     mu2 = mu * mu
@@ -895,7 +865,7 @@ def _cd_level(st: State, rel: float, budget: int, mu: float = 0.0, use_ws: bool 
     score = np.empty(p)
     while True:
         zeta, eta = st.zeta_eta(w)
-        gap, F = K.gram_gap(eta, zeta, w, st.lam, mu2, st.sqrt, idx, p)
+        gap, F = K.gram_gap(float(eta), zeta, w, st.lam, float(mu2), st.sqrt, idx, p)
         rec = dict(stage="cd", mu=mu, gram_gap=float(gap), objective=float(F), sweeps=st.steps - start)
         if gap <= rel * F:
             st.history.append(rec)
@@ -926,7 +896,8 @@ def _cd_level(st: State, rel: float, budget: int, mu: float = 0.0, use_ws: bool 
             inner = min(200, budget - (st.steps - start))
         else:
             ws, m, target, inner = idx, p, 0.0, 1
-        sw, _ = K.cd_epoch(st.G, st.Atb, st.bb, st.diag, st.lam, w, zeta, eta, mu2, st.sqrt, ws, m, inner, target)
+        sw, _ = K.cd_epoch(st.G, st.Atb, st.bb, st.diag, st.lam, w, zeta, float(eta), float(mu2), st.sqrt, ws, int(m),
+                           int(inner), float(target))
         st.steps += int(sw)
 
 
@@ -985,10 +956,9 @@ def basis_pursuit(st: State, budget: int) -> bool:
     st.steps += 1
     if not st.interpolates and pr.n >= pr.p:
         # CD stalled on a tall or square system: the LP is feasible only if b ∈ range(A), and
-        # HiGHS does not fail fast otherwise (Cart-Pole BRPI, 4477 × 802, least-squares
-        # residual 1.6e-6·‖b‖: still running after 300 s; LSPI's square 802 × 802 of rank 667,
-        # 9e-9·‖b‖: 30 s for a vertex 15× above the optimum), so the least-squares residual
-        # decides (a few Gram times)
+        # HiGHS does not fail fast otherwise (it can run for minutes on a nearly consistent
+        # system, or return a vertex far above the optimum on a rank-deficient one), so the
+        # least-squares residual decides (a few Gram times)
         x, *_ = np.linalg.lstsq(A, b, rcond=None)
         rel = float(np.linalg.norm(b - A @ x)) / math.sqrt(st.bb)
         if not rel <= _BP_RESIDUAL:
@@ -999,9 +969,9 @@ def basis_pursuit(st: State, budget: int) -> bool:
     Ak = A[:, keep]
     ck = lam[keep]
     # w = u − v, u, v ≥ 0
-    # at most _BP_ITERATIONS simplex iterations (or two per equality, if more; a random
-    # 400 × 1000 system takes 799): HiGHS's simplex took 4213 iterations and 325 s on a
-    # rank-deficient 802 × 802 LSTD-Q system
+    # at most _BP_ITERATIONS simplex iterations (or two per equality, if more: a random
+    # system needs about two per equality), as HiGHS's simplex can wander for thousands of
+    # iterations on a rank-deficient LSTD-Q system
     res = linprog(np.concatenate([ck, ck]), A_eq=np.hstack([Ak, -Ak]), b_eq=b, bounds=(0, None), method="highs",
                   options={"maxiter": max(_BP_ITERATIONS, 2 * pr.n)})
     st.history.append(dict(stage="basis-pursuit", status=int(res.status), message=str(res.message),

@@ -107,6 +107,10 @@ def rescale(problem: Problem) -> Rescaled | None:
             lam = math.ldexp(problem.lam, e)
         except OverflowError:
             lam = math.inf
+        if isinstance(problem, Ridge) and not math.isfinite(lam) and in_range:
+            # λ dominates AᵀA beyond float64's range: (AᵀA + λI)⁻¹Aᵀb = Aᵀb/λ to full precision,
+            # which the problem as stated gives (AᵀA underflows to 0 next to λ)
+            return None
         if problem.lam > 0 and (lam == 0 or not math.isfinite(lam)):
             raise ValueError(f"lam={problem.lam:g} becomes {lam:g} at unit scale ({why}); rescale A and b")
         scaled = type(problem)(A, b, lam=lam)

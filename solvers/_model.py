@@ -187,7 +187,8 @@ class Loss:
     def kkt(self, Atr: np.ndarray, r: np.ndarray, norms: np.ndarray) -> float:
         """``maxᵢ |∂L/∂wᵢ| / ‖aᵢ‖`` from ``Aᵀr``, ``r`` and the column norms (zero columns skipped).
 
-        The certificate when there is no duality gap; dividing by ``‖aᵢ‖`` makes it
+        A stationarity diagnostic: the certificate of the kinds without a duality gap is the
+        excess objective (:func:`solvers.certificate`). Dividing by ``‖aᵢ‖`` makes it
         invariant to column scaling (a column scaled by 1e-8 weighs as much as any other).
 
         Parameters

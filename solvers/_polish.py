@@ -2,8 +2,7 @@
 
 Interior-point methods stop at a duality gap ε; where the optimum is smooth in the
 active coordinates the objective grows quadratically away from it, so the iterate is
-only :math:`O(\\sqrt{\\varepsilon})` accurate in ``w`` (measured on the fixed instance
-of docs/errata.md: gap 1e-10 ⇒ ``w`` off by 1.5e-5). Polishing guesses the active set and the
+only :math:`O(\\sqrt{\\varepsilon})` accurate in ``w``. Polishing guesses the active set and the
 signs from the iterate, solves the reduced *smooth* problem by (a few steps of) Newton's
 method, and keeps the result only if it is verifiably better: sign-consistent, an
 objective no higher, and a strictly smaller :func:`~solvers.certificate` (or a strictly
@@ -17,6 +16,13 @@ For ``n > p`` all of the search runs on the compressed problem of
 reduced Hessian; the SVD least-squares solve only as a fallback for a numerically singular
 Hessian) instead of ``O(n|S|²)``. The point finally chosen is verified on the original
 problem (objective and certificate from ``A`` and ``b``) before it replaces ``w``.
+
+Without a penalty (least squares, all weights 0; the minimizers are the same for the
+squared and the norm loss) the candidate is not a Newton step on the normal equations,
+which square the conditioning, but the least-squares solution itself: an SVD solve of
+the compressed (or, for ``n ≤ p``, the original) system with columns equilibrated,
+followed by two steps of iterative refinement with the residual computed from ``A`` and
+``b``.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from ._certificate import certificate
+from ._certificate import RANK_RTOL, certificate, certificate_scale
 from ._compress import compress
 from ._problems import Problem
 
@@ -160,6 +166,44 @@ def _search(problem: Problem, w: np.ndarray, dual) -> tuple[np.ndarray, np.ndarr
     return best, best_support
 
 
+def _column_scale(M: np.ndarray) -> np.ndarray:
+    """Powers of two ``dᵢ ≈ 1/‖mᵢ‖`` (1 for zero columns): ``M·diag(d)`` has unit columns, exactly."""
+    norms = np.linalg.norm(M, axis=0)
+    pos = norms > 0
+    return np.where(pos, 2.0 ** -np.round(np.log2(np.where(pos, norms, 1.0))), 1.0)
+
+
+def _lstsq(M: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A least-squares solution of ``M x ≈ y`` (SVD, columns equilibrated, rank tolerance of the certificate)."""
+    d = _column_scale(M)
+    x, *_ = scipy.linalg.lstsq(M * d, y, cond=RANK_RTOL * max(M.shape), lapack_driver="gelsd", check_finite=False)
+    return d * x
+
+
+def _least_squares(problem: Problem) -> np.ndarray | None:
+    """The minimizer of ``‖b − Aw‖`` (no penalty), refined twice with the residual of ``A`` and ``b``."""
+    A, b = problem.A, problem.b
+    comp = None
+    if problem.n > problem.p:
+        try:
+            comp = compress(problem)
+        except (np.linalg.LinAlgError, ValueError):
+            comp = None
+    try:
+        if comp is not None and comp.reduced:
+            R = np.asarray(comp.M)
+            w = _lstsq(R, np.asarray(comp.z))
+            for _ in range(2):
+                w = w + _lstsq(R, comp.from_original(b - A @ w)[0])
+        else:
+            w = _lstsq(A, b)
+            for _ in range(2):
+                w = w + _lstsq(A, b - A @ w)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return w if np.all(np.isfinite(w)) else None
+
+
 def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
     """Polish ``w``; return the better point and a small report.
 
@@ -183,6 +227,18 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
     d = dual if problem.penalty.has_gap else None
     f0 = problem.objective(w)
     g0 = certificate(problem, w, dual=d)
+    pen = problem.penalty
+    if not np.any(pen.l1 != 0) and not np.any(pen.ridge != 0):
+        # below 1e-12 of the status scale no solver's declared tolerance asks for more
+        if g0 > 1e-12 * certificate_scale(problem, f0):
+            with np.errstate(over="ignore", invalid="ignore"):
+                cand = _least_squares(problem)
+            if cand is not None:
+                fc = problem.objective(cand)
+                gc = certificate(problem, cand)
+                if gc < g0 and fc <= f0 + 1e-14 * max(abs(f0), 1.0) or fc < f0 - 1e-15 * abs(f0) and gc <= g0:
+                    return cand, {"polished": True, "gap_before": float(g0), "gap_after": float(gc), "support": problem.p}
+        return w, {"polished": False, "gap_before": float(g0), "gap_after": float(g0), "support": None}
     tries = []
     if problem.n > problem.p:
         try:

@@ -12,11 +12,10 @@ import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import ClassVar
-from numbers import Real
 
 import numpy as np
 
-from ._validation import as_real_array
+from ._validation import as_real_array, check_real
 from ._model import Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
 
 __all__ = [
@@ -101,12 +100,7 @@ def _as_vector(b, length: int, name: str, what: str, copy: bool = True) -> np.nd
 
 
 def _as_lam(lam, name: str = "lam") -> float:
-    if isinstance(lam, bool) or not isinstance(lam, (Real, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a non-negative real number, got {type(lam).__name__} {lam!r}")
-    lam = float(lam)
-    if not np.isfinite(lam) or lam < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {lam!r}")
-    return lam
+    return check_real(lam, name, low=0)
 
 
 def _ro(arr: np.ndarray) -> np.ndarray:
@@ -131,11 +125,21 @@ def spice_weights(A) -> np.ndarray:
     problem is then invariant to column scaling: ``A → A·diag(s)`` gives ``w → w/s``.
     """
     A = np.asarray(A, dtype=np.float64)
-    return _spice_from(_column_squares(A), A.shape[0])
+    return _spice_from(_column_squares(A), A.shape[0], A)
 
 
-def _spice_from(colsq: np.ndarray, n: int) -> np.ndarray:
-    return np.sqrt(colsq) / np.sqrt(n)
+def _spice_from(colsq: np.ndarray, n: int, A: np.ndarray) -> np.ndarray:
+    norms = np.sqrt(colsq)
+    # a sum of squares that overflowed (|aᵢⱼ| > 1e154) or lost its digits below the normal
+    # range: those columns' norms by scaling them to a largest entry of 1 first
+    bad = ~np.isfinite(norms) | (norms < 1e-150)
+    if bad.any():
+        sub = A[:, bad]
+        s = np.max(np.abs(sub), axis=0)
+        s = np.where(s > 0, s, 1.0)
+        norms = norms.copy()
+        norms[bad] = s * np.sqrt(_column_squares(sub / s))
+    return norms / np.sqrt(n)
 
 
 @dataclass(frozen=True, eq=False)
@@ -400,7 +404,7 @@ class WeightedSqrtLasso(Problem):
     def __post_init__(self):
         super().__post_init__()
         if self._weights is None:
-            wts = _spice_from(column_squares(self), self.n)  # = spice_weights(self.A)
+            wts = _spice_from(column_squares(self), self.n, self.A)  # = spice_weights(self.A)
         else:
             wts = _as_vector(self._weights, self.p, "weights", "the number of columns of A")
             if np.any(wts < 0):
@@ -429,6 +433,7 @@ class _ModelProblem(Problem):
     """
 
     kind = "model"
+    _loss_obj: Loss
 
     def __init__(self, A, b, loss: Loss, penalty: Penalty):
         object.__setattr__(self, "A", A)

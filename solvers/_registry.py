@@ -94,8 +94,8 @@ def get_solver(solver: str | Solver) -> Solver:
 
             return CvxpySolver(solver.split(":", 1)[1])
         raise ValueError(f"solver must be one of {available_solvers()} or 'cvxpy:NAME', got {solver!r}")
-    # BaseSolver first: 0.15 µs against 16 µs for the runtime-checkable protocol, paid at
-    # every level of a path (solve_path passes the same instance each time)
+    # BaseSolver first: the runtime-checkable protocol's isinstance is far slower, and it is
+    # paid at every level of a path (solve_path passes the same instance each time)
     if isinstance(solver, BaseSolver) or isinstance(solver, Solver):
         return solver
     raise TypeError(f"solver must be a registered name (str) or a Solver instance, got {type(solver).__name__}")
@@ -201,8 +201,8 @@ def solve(problem: Problem, solver: str | Solver = "clarabel", warm_start=None, 
     info = {**sol.info, "rescaled": {"A": rs.alpha, "b": rs.beta}}
     if info.get("dual") is not None:
         info["dual"] = rs.beta ** (rs.degree - 1) * np.asarray(info["dual"], dtype=np.float64)
-    # a duality gap scales like the objective (β^k), the column-normalized KKT residual like β^(k−1)
-    g = rs.f if problem.penalty.has_gap else rs.beta ** (rs.degree - 1)
+    # both certificates (a duality gap, an excess objective) scale like the objective (β^k)
+    g = rs.f
     if "certificate_scale" in info:
         info["certificate_scale"] = g * info["certificate_scale"]
     return dataclasses.replace(sol, w=rs.c * sol.w, objective=rs.f * sol.objective, gap=g * sol.gap, info=info)

@@ -51,9 +51,9 @@ class Solution:
     gap : float
         Optimality certificate computed by :func:`solvers.certificate` — the same
         formula for every solver: an absolute duality gap for the L1 and ridge kinds,
-        the column-normalized KKT residual ``maxᵢ 2|aᵢᵀ(b − Aw)|/‖aᵢ‖`` for plain least
-        squares. ``info["tol"]`` and ``info["certificate_scale"]`` give the status rule
-        it was judged by (see :func:`solvers.solve`).
+        the excess objective ``P(w) − P*`` (from the residual's part in the range of
+        ``A``, :func:`solvers._certificate.excess_objective`) for plain least squares.
+        ``info["tol"]`` and ``info["certificate_scale"]`` give the status rule it was judged by (see :func:`solvers.solve`).
     solve_time : float
         Wall time of the solve in seconds (backend set-up included).
     raw_status : str or None

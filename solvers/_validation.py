@@ -7,7 +7,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["as_real_array", "check_options"]
+__all__ = ["as_real_array", "check_options", "check_int", "check_real"]
 
 _REAL_KINDS = "biuf"  # bool, signed/unsigned int, float
 _KIND_NAMES = {"c": "complex", "U": "string", "S": "bytes", "M": "datetime64", "m": "timedelta64", "O": "object", "V": "structured"}
@@ -71,3 +71,41 @@ def _describe(kind: str, lo, hi) -> str:
     word = "an int" if kind == "int" else "a finite float"
     parts = [f"{op} {x:d}" if isinstance(x, int) else f"{op} {x:g}" for op, x in (b for b in (lo, hi) if b is not None) if x != math.inf]
     return word + (" " + " and ".join(parts) if parts else "")
+
+
+def check_int(value, name: str, *, minimum: int | None = None) -> int:
+    """Return ``value`` as an ``int``; reject bools, floats and values below ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
+    return value
+
+
+def check_real(value, name: str, *, low=None, high=None, low_open: bool = False, high_open: bool = False) -> float:
+    """Return ``value`` as a finite float in the interval given by ``low``/``high`` (closed unless ``*_open``).
+
+    Bools, strings, complex numbers and non-finite values are refused: ``TypeError`` for a
+    value that is not a real number, ``ValueError`` outside the interval, both naming
+    ``name``, the interval and the value received.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    bad = not math.isfinite(v)
+    if low is not None:
+        bad |= v <= low if low_open else v < low
+    if high is not None:
+        bad |= v >= high if high_open else v > high
+    if bad:
+        if low is not None and high is not None:
+            where = f" in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        elif low is not None:
+            where = f" {'>' if low_open else '>='} {low}"
+        elif high is not None:
+            where = f" {'<' if high_open else '<='} {high}"
+        else:
+            where = ""
+        raise ValueError(f"{name} must be a finite number{where}, got {value!r}")
+    return v

@@ -9,7 +9,7 @@ interface ``stage(state, budget) -> certified`` and run in the declared order of
    the exact minimizer on a support and sign pattern in closed form (below), from a
    Cholesky factor updated as columns join and leave, and the sign flips of a warm start
    dropped together along the projected arc. Finite, and blind to the conditioning that makes
-   cyclic CD crawl; its steps run compiled (the kernel of :mod:`solvers._cd_kernels`).
+   cyclic CD crawl; its steps run compiled (the numba kernels of :mod:`solvers._cd_jit`).
 2. ``cd`` — working-set coordinate descent with Anderson extrapolation (the compiled
    kernel, celer/skglm style), stopped on the duality gap, with the support finish after
    each accuracy level (``support``).
@@ -56,15 +56,15 @@ from __future__ import annotations
 
 import time
 import warnings
-from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
 
 from . import _cd_stages as stages
 from ._base import BaseSolver
-from ._certificate import evaluate
+from ._certificate import certificate_scale, evaluate
 from ._exceptions import ConvergenceWarning
+from ._validation import check_options, check_real
 from ._problems import Problem
 from ._solution import Solution, Status
 
@@ -74,10 +74,10 @@ _STRATEGIES = ("auto", "plain")
 
 
 def _kernels():
-    """The compiled kernels, imported on first use (their machine code loaded from disk, or compiled once)."""
-    from . import _cd_kernels
+    """The compiled kernels, imported on first use (numba's cache loads them, or compiles them once)."""
+    from . import _cd_jit
 
-    return _cd_kernels
+    return _cd_jit
 
 
 _BLAS = None
@@ -87,9 +87,8 @@ def _one_blas_thread():
     """Single-threaded BLAS/LAPACK for the stages (a context manager).
 
     The stages factor and solve many small support systems, where a threaded LAPACK
-    spends more on synchronisation than on arithmetic: on a loaded 2-core machine a
-    240 × 240 Cholesky takes 200 ms with 2 OpenBLAS threads and 1 ms with one. The Gram
-    itself is formed before, with the caller's threads.
+    spends more on synchronisation than on arithmetic (far more on a loaded machine). The
+    Gram itself is formed before, with the caller's threads.
     """
     global _BLAS
     if _BLAS is None:
@@ -103,9 +102,8 @@ def _as_budget(n: int, p: int) -> int:
     """Active-set steps per entry: a few per coordinate of the largest possible support.
 
     The stage is finite and exact, and one step costs about one CD sweep; on nearly
-    interpolating problems with large supports (a sqrt-LASSO at λmax/300 on 4477 × 802
-    Laplace features: 413 nonzeros) it needs ~8 steps per final nonzero from a cold start,
-    where CD makes no progress at all.
+    interpolating problems with large supports it needs several steps per final nonzero
+    from a cold start, where CD makes no progress at all.
     """
     return 8 * min(n, p) + 20
 
@@ -120,15 +118,6 @@ PLAN = (
     ("active-set", stages.active_set, _as_budget),
     ("cd", stages.kernel_cd, None),  # what is left of max_iter
 )
-
-
-def _real(x, name):
-    if isinstance(x, bool) or not isinstance(x, (Real, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a real number, got {type(x).__name__} {x!r}")
-    x = float(x)
-    if not np.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    return x
 
 
 def coordinate_minimizer(alpha, beta, g, lam):
@@ -171,10 +160,7 @@ def coordinate_minimizer(alpha, beta, g, lam):
     names = ("alpha", "beta", "g", "lam")
     vals = (alpha, beta, g, lam)
     if all(np.ndim(v) == 0 for v in vals):
-        a, b_, gg, l_ = (_real(v, n) for v, n in zip(vals, names))
-        for v, n in ((a, "alpha"), (b_, "beta"), (l_, "lam")):
-            if v < 0:
-                raise ValueError(f"{n} must be >= 0, got {v!r}")
+        a, b_, gg, l_ = (check_real(v, n, low=None if n == "g" else 0) for v, n in zip(vals, names))
         out = np.empty(1)
         _kernels().cmin_sqrt_array(np.array([a]), np.array([b_]), np.array([gg]), np.array([l_]), out)
         return float(out[0])
@@ -194,7 +180,7 @@ def coordinate_minimizer(alpha, beta, g, lam):
     except ValueError as exc:
         raise ValueError(f"alpha, beta, g, lam must broadcast together, got shapes {[a.shape for a in arrs]}") from exc
     shape = bc[0].shape
-    flat = [np.ascontiguousarray(x.ravel()) for x in bc]
+    flat = [np.array(x, dtype=np.float64).ravel() for x in bc]  # fresh writable copies: one kernel type
     out = np.empty(flat[0].size)
     _kernels().cmin_sqrt_array(*flat, out)
     return out.reshape(shape)
@@ -247,23 +233,20 @@ class CoordinateDescent(BaseSolver):
         """The declared tolerance (see :class:`solvers.Solver`)."""
         return self.options["tol"]
 
-    @staticmethod
-    def _validate(opts: dict[str, Any]) -> dict[str, Any]:
-        tol = opts["tol"]
-        if isinstance(tol, bool) or not isinstance(tol, (Real, np.floating)):
-            raise TypeError(f"tol must be a float, got {type(tol).__name__} {tol!r}")
-        if not (0 < float(tol) < 1):
-            raise ValueError(f"tol must be in (0, 1), got {tol!r}")
-        mi = opts["max_iter"]
-        if isinstance(mi, bool) or not isinstance(mi, (Integral, np.integer)):
-            raise TypeError(f"max_iter must be an int, got {type(mi).__name__} {mi!r}")
-        if mi < 1:
-            raise ValueError(f"max_iter must be >= 1, got {mi!r}")
+    #: the options' kinds and bounds, checked as OSQP's and Clarabel's are (:func:`check_options`)
+    SPEC: dict[str, tuple] = {
+        "tol": ("float", (">", 0.0), ("<", 1.0)),
+        "max_iter": ("int", (">=", 1), None),
+        "verbose": ("bool", None, None),
+    }
+
+    @classmethod
+    def _validate(cls, opts: dict[str, Any]) -> dict[str, Any]:
+        check_options(cls.name, opts, cls.SPEC)
         if opts["strategy"] not in _STRATEGIES:
-            raise ValueError(f"strategy must be one of {_STRATEGIES}, got {opts['strategy']!r}")
-        if not isinstance(opts["verbose"], (bool, np.bool_)):
-            raise TypeError(f"verbose must be a bool, got {type(opts['verbose']).__name__}")
-        return dict(tol=float(tol), max_iter=int(mi), strategy=opts["strategy"], verbose=bool(opts["verbose"]))
+            raise ValueError(f"[{cls.name}] option strategy must be one of {_STRATEGIES}, got {opts['strategy']!r}")
+        return dict(tol=float(opts["tol"]), max_iter=int(opts["max_iter"]), strategy=opts["strategy"],
+                    verbose=bool(opts["verbose"]))
 
     def __repr__(self) -> str:
         o = self.options
@@ -348,7 +331,7 @@ def _exact_zeros(st: stages.State) -> None:
     if np.any(tiny):
         w2 = np.where(tiny, 0.0, w)
         F2, gap2 = evaluate(st.problem, w2, dual)
-        if gap2 <= st.tol * F2:
+        if gap2 <= st.tol * certificate_scale(st.problem, F2):
             st.best = (F2, w2, dual, gap2, stage)
 
 
@@ -378,7 +361,7 @@ def _certificate_floor(st: stages.State, w, F) -> float:
 
 def _status(st: stages.State, certified: bool, opts) -> tuple[Status, str, float]:
     F, w, dual, gap, stage = st.best
-    if certified or gap <= st.tol * F:
+    if certified or gap <= st.tol * certificate_scale(st.problem, F):
         return Status.OPTIMAL, "converged", 0.0
     floor = _certificate_floor(st, w, F)
     if gap <= floor:

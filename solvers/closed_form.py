@@ -3,7 +3,8 @@ r"""Closed-form solutions of least squares and ridge regression (registry name `
 Least squares
     :math:`\hat w = A^+ b`, computed by ``scipy.linalg.lstsq`` (LAPACK ``gelsd``, SVD
     based). When ``A`` is rank deficient the minimizers form an affine set and this is
-    its **minimum-norm** element (unless that leaves a residual not orthogonal to a
+    its **minimum-norm** element, refined once by the same solve on the residual when the
+    excess objective misses the declared tolerance (``info["refined"]``) (unless that leaves a residual not orthogonal to a
     column, as when column norms span many orders: the columns are then equilibrated
     first and the element of minimum norm of ``diag(‖aᵢ‖)·w`` is returned); ``info["rank"]`` reports the numerical rank
     (singular values below ``max(n, p)·eps·σ_max`` count as zero). Square systems
@@ -30,7 +31,8 @@ import scipy.linalg
 from ._base import BaseSolver
 from ._exceptions import SolverError
 from ._model import Kind
-from ._problems import Problem
+from ._certificate import certificate_scale, evaluate
+from ._problems import LeastSquares, Problem
 from ._solution import Solution, Status
 
 __all__ = ["ClosedFormSolver"]
@@ -79,6 +81,7 @@ class ClosedFormSolver(BaseSolver):
                 w, rank = self._lstsq(problem)
                 method = "lstsq (minimum norm)"
                 info["rank"] = rank
+                w, info["refined"] = self._refine(problem, w)
         info["method"] = method
         if not np.all(np.isfinite(w)):
             raise SolverError("closed form produced non-finite values", solver=self.name, raw_status="non-finite")
@@ -114,6 +117,29 @@ class ClosedFormSolver(BaseSolver):
         except (np.linalg.LinAlgError, ValueError):
             return None
         return np.asarray(w, dtype=np.float64) if info == 0 else None
+
+    def _refine(self, problem: Problem, w: np.ndarray) -> tuple[np.ndarray, bool]:
+        """One step of iterative refinement when the excess objective misses the declared tolerance.
+
+        ``w + A⁺(b − Aw)`` (the same SVD solve on the residual) recovers the digits an
+        ill-conditioned ``A`` (near-collinear columns) costs the first solve; it is kept
+        only if it lowers the certificate.
+        """
+        F, gap = evaluate(problem, w)
+        if not gap > self.tol * certificate_scale(problem, F):
+            return w, False
+        try:
+            step, _ = self._lstsq(LeastSquares(problem.A, problem.residual(w), copy=False))
+        except SolverError:
+            return w, False
+        w2 = w + step
+        if not np.all(np.isfinite(w2)):
+            return w, False
+        F2, gap2 = evaluate(problem, w2)
+        if gap2 < gap:
+            return w2, True
+        evaluate(problem, w)  # the judge of solvers.solve reuses the last evaluation
+        return w, False
 
     @staticmethod
     def _lstsq(problem: Problem):

@@ -18,6 +18,7 @@ triangle, polishing is on, and ``eps_abs = eps_rel = 1e-9`` by default.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from typing import Any
@@ -28,6 +29,7 @@ import scipy.sparse as sp
 from ._base import BaseSolver
 from ._exceptions import ConvergenceWarning, SolverError
 from ._model import Kind
+from ._polish import polish as _polish
 from ._problems import Problem
 from ._solution import Solution, Status
 from ._validation import check_options
@@ -40,6 +42,10 @@ _STATUS = {
     "maximum iterations reached": Status.MAX_ITER,
     "run time limit reached": Status.MAX_ITER,
 }
+
+
+#: how a failure message names the backend (see solvers.reference._failure_hint)
+_BACKEND = "OSQP on the Gram matrix AᵀA (its conditioning squared)"
 
 
 def _raw(exc: Exception) -> str:
@@ -74,7 +80,10 @@ class OSQPSolver(BaseSolver):
     reached`` → max_iter (both with a :class:`~solvers.ConvergenceWarning`, the last
     iterate is returned); infeasible, non-convex, interrupted or unsolved →
     :class:`~solvers.SolverError` with OSQP's raw status. ``info["polish"]`` is OSQP's
-    polish status (1 = polished, 0 = not attempted, −1 = polishing failed).
+    polish status (1 = polished, 0 = not attempted, −1 = polishing failed). Without a
+    penalty (least squares, ``lam = 0``) the point is then polished by the least-squares
+    solve of :func:`solvers._polish.polish` (``info["ls_polished"]``): the Gram QP squares
+    the conditioning of ``A``.
     """
 
     name = "osqp"
@@ -116,13 +125,40 @@ class OSQPSolver(BaseSolver):
         check_options(self.name, self.settings, self.SPEC)
 
     def solve(self, problem: Problem, *, warm_start=None, **options: Any) -> Solution:
-        import osqp
-
         if not self.supports(problem):
             raise ValueError(f"osqp supports {sorted(self.kinds)}, got a {problem.kind!r} problem")
         settings = {**self.settings, **options}
         check_options(self.name, settings, self.SPEC)
-        t0 = time.perf_counter()
+        return self._solve(problem, settings, warm_start, time.perf_counter())
+
+    def _solve(self, problem: Problem, settings: dict, warm_start, t0: float) -> Solution:
+        """The exact reductions of :func:`solvers.reference._reduce` first, then OSQP on what is left."""
+        from .reference import _lifted, _reduce, _zero_solution
+
+        reduced = _reduce(problem)
+        if reduced is None:
+            return self._solve_osqp(problem, settings, warm_start, t0)
+        how, sub, lift = reduced
+        tol = self._tol(settings)
+        if sub is None:
+            return _zero_solution(problem, self.name, how, t0, tol=tol, warm_start=warm_start)
+        inner = self._solve(sub, dict(settings), None, t0)
+        sol = _lifted(problem, inner, how, lift, t0, warm_start)
+        if not problem.penalty.has_gap:
+            # w = Qy rounds y's digits away where y is huge: the least-squares polish on the original
+            w, report = _polish(problem, sol.w)
+            if report["polished"]:
+                sol = dataclasses.replace(sol, w=w, objective=problem.objective(w), info={**sol.info, "ls_polished": True})
+        return sol
+
+    def _tol(self, settings: dict) -> float:
+        return min(max(self.tol, 1e3 * max(float(settings["eps_abs"]), float(settings["eps_rel"]))), 0.5)
+
+    def _solve_osqp(self, problem: Problem, settings: dict, warm_start, t0: float) -> Solution:
+        import osqp
+
+        from .reference import _failure_hint
+
         g = problem.gram
         p = problem.p
         norms = np.sqrt(np.maximum(np.diag(g.G), 0.0))
@@ -156,7 +192,8 @@ class OSQPSolver(BaseSolver):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"OSQP rejected the settings {sorted(settings)}: {exc}") from exc
         except Exception as exc:  # osqp.OSQPException carries OSQP's integer error code
-            raise SolverError(f"OSQP setup failed: {exc!r}", solver=self.name, raw_status=_raw(exc)) from exc
+            raise SolverError(f"OSQP setup failed: {exc!r}{_failure_hint(_raw(exc), problem, pen, _BACKEND)}", solver=self.name,
+                              raw_status=_raw(exc)) from exc
         try:
             if warm_start is not None:
                 v0 = np.asarray(warm_start, dtype=np.float64) / (beta * d)
@@ -169,7 +206,8 @@ class OSQPSolver(BaseSolver):
         status = _STATUS.get(raw)
         x = None if res.x is None else np.asarray(res.x, dtype=np.float64)
         if status is None or x is None or not np.all(np.isfinite(x[:p])):
-            raise SolverError("OSQP returned no usable solution", solver=self.name, raw_status=raw)
+            raise SolverError(f"OSQP returned no usable solution{_failure_hint(raw, problem, pen, _BACKEND)}", solver=self.name,
+                              raw_status=raw)
         if status is not Status.OPTIMAL:
             warnings.warn(
                 f"[osqp] stopped with status {status.value!r} (OSQP status {raw!r}) after {res.info.iter} "
@@ -178,6 +216,17 @@ class OSQPSolver(BaseSolver):
                 stacklevel=3,
             )
         w = beta * d * x[:p]
+        info = {
+            "polish": int(res.info.status_polish),
+            "warm_start": warm_start is not None,
+            "tol": self._tol(settings),
+        }
+        if not pen.has_gap:
+            # no penalty: OSQP works on the normal equations (conditioning squared); the
+            # least-squares polish of solvers._polish solves the system itself and is kept
+            # only if it lowers the excess objective
+            w, report = _polish(problem, w)
+            info["ls_polished"] = report["polished"]
         return Solution(
             w=w,
             objective=problem.objective(w),
@@ -187,11 +236,7 @@ class OSQPSolver(BaseSolver):
             gap=float("nan"),
             solve_time=elapsed,
             raw_status=raw,
-            info={
-                "polish": int(res.info.status_polish),
-                "warm_start": warm_start is not None,
-                "tol": min(max(self.tol, 1e3 * max(float(settings["eps_abs"]), float(settings["eps_rel"]))), 0.5),
-            },
+            info=info,
         )
 
     def __repr__(self) -> str:

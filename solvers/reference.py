@@ -15,10 +15,9 @@ cross-validated against. Two exact formulations are offered:
     dimension ``p + 2`` for the square-root kinds; ``p`` equality rows ``Rw − y = z`` and
     the objective ``‖y‖² + c²`` for the QP kinds). For ``n ≤ p`` the factor is ``A`` itself.
     The QR factor (not the Gram matrix) is used so that the conditioning is not squared.
-    On a 4100 × 802 Laplace-basis Cart-Pole design (weighted square-root LASSO) this took
-    2.4 s against 41.9 s for the stated form on a quiet 2-core machine (``cvxlspi bench
-    solvers``; same optimum to 4e-16 relative), and the tests
-    (``tests/test_solvers_reference.py``) prove both forms give the same optimum.
+    On tall designs this is many times faster than the stated form (``cvxlspi bench
+    solvers`` measures both), and the tests (``tests/test_solvers_reference.py``) prove both
+    forms give the same optimum.
     It also returns Clarabel's dual point of the loss cone, which certifies optima with a
     zero residual (``b`` in the range of ``A``) where the residual-based dual point of
     :func:`solvers.certificate` is ``u = 0`` (docs/errata.md item 15).
@@ -26,6 +25,16 @@ cross-validated against. Two exact formulations are offered:
 Both are followed (``polish=True``, default) by an active-set Newton polish that is kept
 only if it lowers the certificate (see :mod:`solvers._polish`): the interior point stops
 at a duality gap ε and is then only :math:`O(\sqrt\varepsilon)` accurate in ``w``.
+
+Before Clarabel runs, three exact reductions (``info["reduction"]``, also used by
+:mod:`solvers.osqp_solver`) take out what interior points handle badly: ``λ ≥ λ_max``
+gives ``w = 0`` directly (the subgradient condition at 0, a zero duality gap); ``n < p``
+without L1 part is solved on ``range(Aᵀ)`` (``n`` variables, the minimum-norm
+minimizer); coordinates proven zero by a safe screening rule (``λᵢ > 2‖aᵢ‖‖b‖`` for the
+LASSO, ``λᵢ > ‖aᵢ‖`` for the square-root kinds) are left out, which is what keeps
+column-scaled LASSO problems (L1 weights over many orders after equilibration) from
+ending ``DualInfeasible``. Where Clarabel still reports infeasibility for these always
+feasible problems, the :class:`~solvers.SolverError` says so and names the solver to use.
 """
 
 from __future__ import annotations
@@ -244,6 +253,98 @@ def equilibration(problem: Problem) -> tuple[np.ndarray, float]:
     return d, beta
 
 
+def _clarabel_tol(settings: dict) -> float:
+    # Clarabel stops on the gap of its own conic form; measured on the original problem
+    # the certificate is up to ~30x that (conformance fixtures): declare 100x
+    return min(100.0 * max(float(settings["tol_gap_rel"]), float(settings["tol_gap_abs"])), 0.5)
+
+
+def _failure_hint(raw: str, problem: Problem, pen, backend: str = "the interior point") -> str:
+    """Why a backend failed on an always-feasible, bounded problem, and what to use instead."""
+    if "Infeasible" not in raw and "infeasible" not in raw and "non convex" not in raw:
+        return ""
+    lam = pen.l1[pen.l1 > 0]
+    spread = f"; its L1 weights span {float(lam.max() / lam.min()):.1e} after equilibration" if lam.size else ""
+    use = "solver='cd' or 'cd+clarabel'" if np.any(pen.l1 > 0) else "solver='closed-form'"
+    return (
+        f": {raw!r} on a problem that is always feasible and bounded is a numerical failure of {backend} "
+        f"(columns of A over many orders of magnitude, or a numerically rank-deficient A{spread}); use {use}"
+    )
+
+
+def _range_basis(problem: Problem):
+    """``(Q, R)`` with ``Aᵀ = QR`` (``Q`` of shape (p, n)): ``A = RᵀQᵀ``, ``range(Aᵀ) = range(Q)``."""
+    import scipy.linalg
+
+    Q, R = scipy.linalg.qr(problem.A.T, mode="economic", check_finite=False)
+    return Q, R
+
+
+def _reduce(problem: Problem):
+    r"""An exact reduction of ``problem``, or None: ``(how, sub, lift)`` with ``w = lift(v)`` for ``v`` solving ``sub``.
+
+    * ``λ ≥ λ_max`` (:func:`solvers._certificate.zero_is_optimal`): ``w = 0`` is a
+      minimizer (``sub`` is None) — interior points stall or fail on such problems, where
+      the penalty dwarfs the loss.
+    * ``n < p`` without L1 part and with a uniform ridge weight (least squares, ridge,
+      ``lam = 0``): with ``Aᵀ = QR`` (Householder, ``Q`` of shape (p, n)) every minimizer's
+      part in ``range(Aᵀ)`` is ``w = Qy`` with ``y`` minimizing
+      :math:`L(b - R^\top y) + \rho\|y\|^2` (``‖Qy‖ = ‖y‖``; the part orthogonal to
+      ``range(Aᵀ)`` only adds ``ρ‖·‖²``): ``n`` variables instead of ``p``, and the
+      minimum-norm minimizer.
+    * L1 weights that prove ``w*ᵢ = 0`` (:func:`solvers._certificate.screened_zeros`):
+      the problem on the other columns (columns far smaller than ``λ/‖b‖``, which give
+      Clarabel weights over many orders after equilibration).
+    """
+    from ._certificate import screened_zeros, zero_is_optimal
+    from ._model import L1Penalty, NoPenalty, RidgePenalty
+
+    pen = problem.penalty
+    n, p = problem.shape
+    if zero_is_optimal(problem):
+        return "w = 0 (lam >= lam_max)", None, None
+    rho = pen.ridge
+    if n < p and not np.any(pen.l1 != 0) and np.all(rho == rho[0]):
+        Q, R = _range_basis(problem)
+        sub_pen = RidgePenalty(n, float(rho[0])) if rho[0] > 0 else NoPenalty(n)
+        sub = _ModelProblem(np.ascontiguousarray(R.T), problem.b, problem.loss, sub_pen)
+        return "range(A^T)", sub, lambda v: Q @ v
+    zero = screened_zeros(problem)
+    if np.any(zero):
+        keep = np.flatnonzero(~zero)
+        if keep.size == 0:
+            return "w = 0 (every coordinate screened)", None, None
+        sub = _ModelProblem(np.ascontiguousarray(problem.A[:, keep]), problem.b, problem.loss, L1Penalty(keep.size, pen.l1[keep]))
+
+        def lift(v):
+            w = np.zeros(p)
+            w[keep] = v
+            return w
+
+        return f"screened {int(zero.sum())} of {p} coordinates (w_i = 0 proven)", sub, lift
+    return None
+
+
+def _zero_solution(problem: Problem, name: str, how: str, t0: float, *, tol: float, warm_start) -> Solution:
+    w = np.zeros(problem.p)
+    return Solution(
+        w=w, objective=problem.objective(w), status=Status.OPTIMAL, solver=name, iterations=0, gap=float("nan"),
+        solve_time=time.perf_counter() - t0, raw_status=how,
+        info={"tol": tol, "reduction": how, "polished": False, "warm_start": "ignored" if warm_start is not None else None},
+    )
+
+
+def _lifted(problem: Problem, inner: Solution, how: str, lift, t0: float, warm_start) -> Solution:
+    """``inner`` (a solution of the reduced problem) mapped back to ``problem``."""
+    import dataclasses
+
+    w = lift(inner.w)
+    info = {**inner.info, "reduction": how, "warm_start": "ignored" if warm_start is not None else None}
+    if "ipm_w" in info:
+        info["ipm_w"] = lift(info["ipm_w"])
+    return dataclasses.replace(inner, w=w, objective=problem.objective(w), solve_time=time.perf_counter() - t0, info=info)
+
+
 class ClarabelSolver(BaseSolver):
     """The reference solver: Clarabel at tight tolerances (registry name ``"clarabel"``).
 
@@ -321,7 +422,20 @@ class ClarabelSolver(BaseSolver):
             raise TypeError(f"polish must be a bool, got {type(polish).__name__}")
         settings = {**self.settings, **options}
         self._check_settings(settings)
-        t0 = time.perf_counter()
+        return self._solve(problem, formulation, polish, settings, warm_start, time.perf_counter())
+
+    def _solve(self, problem: Problem, formulation: str, polish: bool, settings: dict, warm_start, t0: float) -> Solution:
+        """The exact reductions of :func:`_reduce` first, then Clarabel on what is left."""
+        reduced = _reduce(problem)
+        if reduced is None:
+            return self._solve_clarabel(problem, formulation, polish, settings, warm_start, t0)
+        how, sub, lift = reduced
+        if sub is None:
+            return _zero_solution(problem, self.name, how, t0, tol=_clarabel_tol(settings), warm_start=warm_start)
+        inner = self._solve(sub, formulation, polish, settings, None, t0)
+        return _lifted(problem, inner, how, lift, t0, warm_start)
+
+    def _solve_clarabel(self, problem: Problem, formulation: str, polish: bool, settings: dict, warm_start, t0: float):
         d, beta = equilibration(problem)
         k = problem.loss.degree
         w, raw, iters, dual = self._run(problem, formulation, settings, d, beta)
@@ -353,7 +467,7 @@ class ClarabelSolver(BaseSolver):
         info: dict[str, Any] = {
             # Clarabel stops on the gap of its own conic form; measured on the original
             # problem the certificate is up to ~30x that (conformance fixtures): declare 100x
-            "tol": min(100.0 * max(float(settings["tol_gap_rel"]), float(settings["tol_gap_abs"])), 0.5),
+            "tol": _clarabel_tol(settings),
             "formulation": formulation,
             "equilibration": {"column_scale_range": (float(d.min()), float(d.max())), "b_scale": beta},
             "polished": report["polished"],
@@ -400,7 +514,8 @@ class ClarabelSolver(BaseSolver):
         if raw not in _CLARABEL_STATUS:
             raw = {cp.OPTIMAL: "Solved", cp.OPTIMAL_INACCURATE: "AlmostSolved", cp.USER_LIMIT: "MaxIterations"}.get(raw_cvx, raw or raw_cvx)
         if raw not in _CLARABEL_STATUS or w.value is None or not np.all(np.isfinite(w.value)):
-            raise SolverError("cvxpy + Clarabel returned no usable solution", solver=self.name, raw_status=raw or raw_cvx)
+            raise SolverError(f"cvxpy + Clarabel returned no usable solution{_failure_hint(raw or raw_cvx, problem, problem.penalty)}",
+                              solver=self.name, raw_status=raw or raw_cvx)
         iters = int(prob.solver_stats.num_iters or 0)
         return np.array(w.value, dtype=np.float64).reshape(problem.p), raw, iters, _cvxpy_dual(problem, prob)
 
@@ -472,7 +587,8 @@ class ClarabelSolver(BaseSolver):
         raw = str(res.status)
         x = np.asarray(res.x, dtype=np.float64)
         if raw not in _CLARABEL_STATUS or x.size != nx or not np.all(np.isfinite(x)):
-            raise SolverError("Clarabel returned no usable solution", solver=self.name, raw_status=raw)
+            raise SolverError(f"Clarabel returned no usable solution{_failure_hint(raw, problem, pen)}", solver=self.name,
+                              raw_status=raw)
         dual = None
         if norm_loss:
             zd = np.asarray(res.z, dtype=np.float64)[-(1 + k + (1 if c > 0 else 0)) :]

@@ -32,7 +32,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._certificate import certificate_scale
 from ._exceptions import ConvergenceWarning, SolverError
 from ._model import KINDS  # re-exported: the one vocabulary of problem kinds
 from ._problems import Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
@@ -41,6 +40,7 @@ from ._solution import Solution, Status
 
 __all__ = [
     "Fixture",
+    "dual_lower_bound",
     "CheckResult",
     "ConformanceReport",
     "fixtures",
@@ -366,10 +366,8 @@ def unique_optimum(problem: Problem, ref: Solution | None = None) -> bool:
 
 
 def _gap_scale(problem: Problem) -> float:
-    """Scale of the certificate: ``f(0)`` for duality gaps, :func:`solvers.certificate_scale` for KKT residuals."""
-    if problem.penalty.has_gap:
-        return max(_f0(problem), 1e-300)
-    return certificate_scale(problem, 0.0)
+    """Scale of the certificate: ``f(0)`` (duality gaps and excess objectives both bound ``f(w) − f*``)."""
+    return max(_f0(problem), 1e-300)
 
 
 # --------------------------------------------------------------------------------------
@@ -572,3 +570,127 @@ def check_solver(
     if raise_on_failure and not report.passed:
         raise AssertionError(report.summary())
     return report
+
+
+# --------------------------------------------------------------------------------------
+# an independent least-squares optimum, in doubled precision
+
+
+def _split(a: np.ndarray):
+    """Dekker's split of float64 ``a`` into two 26-bit halves, ``a = hi + lo`` exactly."""
+    c = 134217729.0 * a  # 2**27 + 1
+    hi = c - (c - a)
+    return hi, a - hi
+
+
+def _two_prod(a: np.ndarray, b: np.ndarray):
+    """``a·b = x + y`` exactly (Dekker's TwoProduct; no overflow at the magnitudes used here)."""
+    x = a * b
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return x, al * bl - (((x - ah * bh) - al * bh) - ah * bl)
+
+
+def _two_sum(a: np.ndarray, b: np.ndarray):
+    """``a + b = x + y`` exactly (Knuth's TwoSum)."""
+    x = a + b
+    z = x - a
+    return x, (a - (x - z)) + (b - z)
+
+
+def _exact_residual(A: np.ndarray, b: np.ndarray, *ws: np.ndarray, minus: tuple = ()) -> np.ndarray:
+    """``b − Σ minus − A(w₁ + w₂ + …)`` rounded once to float64 (compensated sums, Ogita–Rump–Oishi Dot2).
+
+    Error-free products and sums carry the residual to about ``eps·|r| + (p·eps)²·Σ|aᵢⱼwⱼ|``,
+    so it stays accurate where the float64 (and even the long-double) product is all
+    rounding: columns so nearly collinear that ``w`` has entries ``≫ ‖b‖/‖aⱼ‖``.
+    """
+    s = np.array(b, dtype=np.float64)
+    c = np.zeros_like(s)
+    for v in minus:
+        s, q = _two_sum(s, -np.asarray(v, dtype=np.float64))
+        c += q
+    for w in ws:
+        for j in range(A.shape[1]):
+            p, e = _two_prod(A[:, j], np.full(A.shape[0], -float(w[j])))
+            s, q = _two_sum(s, p)
+            c += q + e
+    return s + c
+
+
+def _least_squares_optimum(A: np.ndarray, b: np.ndarray, steps: int = 8) -> float:
+    """``min ‖b − Aw‖²`` by iterative refinement with doubled-precision residuals.
+
+    For ``n > p``, Björck's refinement of the augmented system ``r + Aw = b``, ``Aᵀr = 0``
+    (corrections from one float64 QR of ``A``; ``r`` and ``w`` kept as sums of float64
+    vectors, both residuals from :func:`_exact_residual`), which converges to the solution
+    of the float64 data whenever ``cond(A)·eps < 1`` — unlike refining ``w`` alone, whose
+    float64 corrections keep an error of order ``eps·cond(A)²·‖r*‖``. For ``n ≤ p``
+    (``r* = 0`` when ``A`` has full row rank) ``w`` alone is refined. The value returned is
+    the smallest ``‖b − Aw‖²`` over the iterates, each evaluated to rounding: independent of
+    every solver and certificate.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    n, p = A.shape
+    ws: list[np.ndarray] = []
+    best = float(b @ b)
+    if n <= p:
+        for _ in range(steps):
+            r = _exact_residual(A, b, *ws)
+            best = min(best, float(r @ r))
+            d, *_ = np.linalg.lstsq(A, r, rcond=None)
+            ws.append(d)
+        r = _exact_residual(A, b, *ws)
+        return min(best, float(r @ r))
+    import scipy.linalg
+
+    Q, R = scipy.linalg.qr(A, mode="economic")
+    rs: list[np.ndarray] = []
+    zero = np.zeros(p)
+    for _ in range(steps):
+        f = _exact_residual(A, b, *ws, minus=tuple(rs))  # b − r − Aw
+        g = _exact_residual(A.T, zero, *rs)  # −Aᵀr
+        h = scipy.linalg.solve_triangular(R, g, trans="T")
+        Qf = Q.T @ f
+        ws.append(scipy.linalg.solve_triangular(R, Qf - h))
+        rs.append(Q @ h + (f - Q @ Qf))
+        r = _exact_residual(A, b, *ws)
+        best = min(best, float(r @ r))
+    return best
+
+
+def dual_lower_bound(problem, residuals) -> float:
+    """``max D(u)`` of a lasso or square-root lasso over dual points scaled from ``residuals``.
+
+    Each residual ``r`` (any vector of length n, e.g. ``b − Aw`` of a candidate, or a
+    solver's dual point) is scaled into the dual feasible set, ``θ = 2r·min(1, λ/(2‖Aᵀr‖∞))``
+    for the lasso and ``u = r / max(‖r‖, ‖Aᵀr‖∞/λ)`` for the square-root lasso, and the dual
+    objective is evaluated in long double. By weak duality the result is a lower bound on
+    the optimum, independent of any solver.
+
+    Parameters
+    ----------
+    problem : Lasso or SqrtLasso
+        The problem.
+    residuals : iterable of array_like
+        Vectors of length n.
+
+    Returns
+    -------
+    float
+        The best lower bound found.
+    """
+    LD = np.longdouble
+    A, b, lam = np.asarray(problem.A, LD), np.asarray(problem.b, LD), LD(problem.lam)
+    best = -np.inf
+    for r in residuals:
+        r = np.asarray(r, LD)
+        corr = np.max(np.abs(A.T @ r))
+        if problem.kind == "lasso":
+            th = 2 * r * min(LD(1), lam / max(2 * corr, LD(1e-300)))
+            best = max(best, float(b @ th - th @ th / 4))
+        else:
+            u = r / max(np.sqrt(r @ r), corr / lam, LD(1e-300))
+            best = max(best, float(b @ u))
+    return best

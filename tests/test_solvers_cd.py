@@ -1,4 +1,4 @@
-"""Tests of the Gram coordinate-descent solver ``"cd"`` (solvers/cd.py, solvers/_cd_kernels.py).
+"""Tests of the Gram coordinate-descent solver ``"cd"`` (solvers/cd.py, solvers/_cd_jit.py).
 
 Expected values come from independent routes: the reference cases of docs/errata.md, bounded
 ``scipy.optimize.minimize_scalar`` for the coordinate minimizer, and cvxpy + Clarabel at
@@ -114,8 +114,8 @@ def test_coordinate_minimizer_edge_cases():
 
 @pytest.mark.parametrize(
     "args, exc, msg",
-    [(("a", 1, 1, 1), TypeError, "alpha"), ((1, -1, 1, 1), ValueError, "beta must be >= 0"),
-     ((1, 1, 1, -0.1), ValueError, "lam must be >= 0"), ((np.nan, 1, 1, 1), ValueError, "alpha must be finite")],
+    [(("a", 1, 1, 1), TypeError, "alpha"), ((1, -1, 1, 1), ValueError, "beta must be a finite number >= 0"),
+     ((1, 1, 1, -0.1), ValueError, "lam must be a finite number >= 0"), ((np.nan, 1, 1, 1), ValueError, "alpha must be a finite number")],
 )
 def test_coordinate_minimizer_bad_input(args, exc, msg):
     with pytest.raises(exc, match=msg):
@@ -252,7 +252,7 @@ def test_loose_tol_and_options():
     p = rng_problem(100, 20, seed=8, kind="lasso", lam=1.0)
     sol = solve_cd(p, tol=1e-6)
     assert sol.status == "optimal" and sol.gap <= 1e-6 * sol.objective
-    with pytest.raises(ValueError, match="tol must be in"):
+    with pytest.raises(ValueError, match=r"\[cd\] option tol must be a finite float > 0 and < 1, got 0"):
         solvers.solve(p, solver="cd", tol=0)
     with pytest.raises(TypeError, match="max_iter must be an int"):
         solvers.solve(p, solver="cd", max_iter=1.5)

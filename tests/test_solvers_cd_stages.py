@@ -1,4 +1,4 @@
-"""Invariants of the stages of ``"cd"`` (solvers/_cd_stages.py, solvers/_cd_kernels.py),
+"""Invariants of the stages of ``"cd"`` (solvers/_cd_stages.py, solvers/_cd_jit.py),
 the composite ``"cd+clarabel"``, and the cold start (``import solvers`` compiles nothing).
 
 Expected values come from independent routes: :func:`solvers.certificate` on ``A`` for the
@@ -42,12 +42,10 @@ KINDS = ["lasso", "sqrt-lasso", "wsqrt-lasso"]
 def test_gram_gap_equals_the_certificate_at_random_points(kind, compiled):
     pr = _problem(kind, seed=1)
     gap_fn = stages.gram_gap
-    if compiled is None:
-        gap_fn = stages.gram_gap_loop
-    if compiled:
-        from solvers import _cd_kernels
+    if compiled is not False:
+        from solvers import _cd_jit
 
-        gap_fn = _cd_kernels.gram_gap
+        gap_fn = _cd_jit.gram_gap if compiled else getattr(_cd_jit.gram_gap, "py_func", _cd_jit.gram_gap)
     st = stages.State(pr, None, 1e-10, 100)
     rng = np.random.default_rng(2)
     idx = np.arange(pr.p)
@@ -398,7 +396,7 @@ def test_import_solvers_imports_no_numba_and_compiles_nothing():
     code = (
         "import sys, solvers, solvers.cd, solvers.path\n"
         "solvers.get_solver('cd')\n"
-        "bad = [m for m in ('numba', 'llvmlite', 'solvers._cd_kernels', 'cvxpy', 'osqp') if m in sys.modules]\n"
+        "bad = [m for m in ('numba', 'llvmlite', 'solvers._cd_jit', 'cvxpy', 'osqp') if m in sys.modules]\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

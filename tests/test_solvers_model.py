@@ -74,9 +74,9 @@ def test_one_gap_equals_the_closed_forms():
     th = 2 * r
     gap = r @ r + lam * w @ w - (B @ th - th @ th / 4 - (A.T @ th) @ (A.T @ th) / (4 * lam))
     assert solvers.certificate(solvers.Ridge(A, B, lam=lam), w) == pytest.approx(gap, rel=1e-12)
-    # least squares: the column-normalized KKT residual
-    kkt = np.max(np.abs(2 * A.T @ r) / np.linalg.norm(A, axis=0))
-    assert solvers.certificate(solvers.LeastSquares(A, B), w) == pytest.approx(kkt, rel=1e-14)
+    # least squares: the excess objective over the least-squares optimum (independent route: lstsq)
+    r_star = B - A @ np.linalg.lstsq(A, B, rcond=None)[0]
+    assert solvers.certificate(solvers.LeastSquares(A, B), w) == pytest.approx(r @ r - r_star @ r_star, rel=1e-12)
 
 
 @pytest.mark.parametrize("make", [

@@ -90,9 +90,9 @@ def test_lambda_validation(cls):
         cls(A, B, lam=-0.1)
     with pytest.raises(ValueError, match=r"lam must be a finite number >= 0, got inf"):
         cls(A, B, lam=float("inf"))
-    with pytest.raises(TypeError, match=r"lam must be a non-negative real number, got str '0\.1'"):
+    with pytest.raises(TypeError, match=r"lam must be a real number, got str '0\.1'"):
         cls(A, B, lam="0.1")
-    with pytest.raises(TypeError, match=r"lam must be a non-negative real number, got bool True"):
+    with pytest.raises(TypeError, match=r"lam must be a real number, got bool True"):
         cls(A, B, lam=True)
     assert cls(A, B, lam=np.float32(0.5)).lam == 0.5
     assert cls(A, B, lam=0).lam == 0.0
@@ -265,3 +265,24 @@ def test_gram_is_exactly_symmetric_and_equals_the_products_from_a(shape):
     np.testing.assert_allclose(g.G, np.einsum("ki,kj->ij", A_, A_), rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(g.Atb, np.einsum("ki,k->i", A_, b_), rtol=1e-13, atol=1e-13)
     assert g.bb == pytest.approx(float(np.sum(b_ * b_)), rel=1e-14)
+
+
+@pytest.mark.parametrize("scale", [1e155, 1e-160])
+def test_spice_weights_of_extreme_columns_are_their_scaled_norms(scale):
+    # the sums of squares overflow (1e155² > 1e308) or lose their digits (1e-160² < 1e-308)
+    rng = np.random.default_rng(0)
+    A, b = rng.standard_normal((20, 5)), rng.standard_normal(20)
+    ref = np.sqrt((A**2).sum(axis=0)) / np.sqrt(20) * scale  # independent route: the unit-scale norms, scaled
+    p = solvers.WeightedSqrtLasso(A * scale, b)
+    np.testing.assert_allclose(p.weights, ref, rtol=1e-14)
+    np.testing.assert_allclose(solvers.spice_weights(A * scale), ref, rtol=1e-14)
+    assert solvers.solve(p, solver="cd").status == "optimal"
+
+
+def test_ridge_whose_lambda_dwarfs_the_gram_is_solved():
+    # λ / ‖A‖² = 0.1 / 1e-400 overflows at unit scale; the answer Aᵀb/λ (to 1e-399 relative) is representable
+    rng = np.random.default_rng(1)
+    A, b = rng.standard_normal((20, 5)) * 1e-200, rng.standard_normal(20)
+    sol = solvers.solve(solvers.Ridge(A, b, lam=0.1), solver="closed-form")
+    assert str(sol.status) == "optimal"
+    np.testing.assert_allclose(sol.w, A.T @ b / 0.1, rtol=1e-13)
