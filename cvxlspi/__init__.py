@@ -28,7 +28,6 @@ _LAZY = {
     "evaluation": "cvxlspi.evaluation",
     "greedy": "cvxlspi.greedy",
     "policies": "cvxlspi.policies",
-    "experiments": "cvxlspi.experiments",
     "LinearPolicy": "cvxlspi.policies",
     "GreedyPolicy": "cvxlspi.policies",
     "RandomPolicy": "cvxlspi.policies",

@@ -8,8 +8,11 @@ with a message that names the argument, what was expected and what was received,
 from __future__ import annotations
 
 import numbers
+import os
 
 import numpy as np
+
+from solvers._validation import check_int, check_real
 
 __all__ = [
     "as_array",
@@ -23,21 +26,15 @@ __all__ = [
     "check_matrix",
     "check_vector",
     "check_finite",
+    "check_fit_size",
+    "check_seed",
+    "check_action_indices",
+    "memory_bytes",
 ]
 
 
 def _shape(x) -> str:
     return str(tuple(np.shape(x)))
-
-
-def check_int(value, name: str, *, minimum: int | None = None) -> int:
-    """Return ``value`` as an ``int``; reject bools, floats and values below ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    value = int(value)
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
-    return value
 
 
 def check_choice(value, name: str, choices) -> str:
@@ -49,25 +46,37 @@ def check_choice(value, name: str, choices) -> str:
     return value
 
 
-def check_real(value, name: str, *, low=None, high=None, low_open: bool = False, high_open: bool = False) -> float:
-    """Return ``value`` as a finite float in the interval given by ``low``/``high`` (closed unless ``*_open``).
+def check_seed(seed, name: str = "seed"):
+    """Return ``seed`` if it is None or an int >= 0 (what numpy's generators take); named errors otherwise."""
+    return None if seed is None else check_int(seed, name, minimum=0)
 
-    Bools, strings, complex numbers and non-finite values are refused.
+
+def check_action_indices(x, name: str, n_actions: int, n: int | None = None) -> np.ndarray:
+    """Discrete actions as int64 indices in ``[0, n_actions)``, shape ``(n,)`` (a column ``(n, 1)`` too).
+
+    Integer-valued floats are accepted; NaN, fractions, other dtypes, another length and
+    indices out of range are named errors.
     """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    bad = not np.isfinite(v)
-    if low is not None:
-        bad |= v <= low if low_open else v < low
-    if high is not None:
-        bad |= v >= high if high_open else v > high
-    if bad:
-        lo = "-inf" if low is None else low
-        hi = "inf" if high is None else high
-        brackets = ("(" if low_open or low is None else "[", ")" if high_open or high is None else "]")
-        raise ValueError(f"{name} must be a finite number in {brackets[0]}{lo}, {hi}{brackets[1]}, got {value!r}")
-    return v
+    try:
+        a = np.asarray(x)
+    except Exception as exc:
+        raise TypeError(f"{name} must be an integer array, got {type(x).__name__}: {exc}") from None
+    if a.ndim == 2 and a.shape[1] == 1:
+        a = a[:, 0]
+    if a.ndim != 1:
+        raise ValueError(f"{name} must have shape (n,) (discrete action indices), got shape {a.shape}")
+    if n is not None and a.shape[0] != n:
+        raise ValueError(f"{name} must have {n} entries (one per state), got shape {a.shape}")
+    if np.issubdtype(a.dtype, np.floating):
+        bad = ~np.isfinite(a) | (a != np.round(a))
+        if bad.any():
+            raise ValueError(f"{name} must be integer action indices, got {float(a[bad][0])!r}")
+    elif not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
+        raise TypeError(f"{name} must be an integer array, got dtype {a.dtype}")
+    bad = (a < 0) | (a >= n_actions)
+    if bad.any():
+        raise ValueError(f"{name} must be in [0, {n_actions}) (n_actions={n_actions}), got {a[bad][0].item()!r}")
+    return a.astype(np.int64, copy=False)
 
 
 def check_gamma(gamma) -> float:
@@ -194,6 +203,9 @@ def as_array(x, name: str) -> np.ndarray:
     """``np.asarray`` with a named error for ragged nested sequences and the like."""
     if isinstance(x, (str, bytes)) or x is None:
         raise TypeError(f"{name} must be an array, got {type(x).__name__}")
+    if isinstance(x, np.ma.MaskedArray):  # np.asarray would drop the mask and use the masked values
+        raise TypeError(f"{name} must not be a masked array (its mask would be dropped): fill it explicitly, "
+                        f"{name}.filled(value), or leave the masked rows out")
     try:
         return np.asarray(x)
     except (ValueError, TypeError) as exc:  # "setting an array element with a sequence"
@@ -215,6 +227,8 @@ def check_rows(x, name: str, n: int | None = None, dim: int | None = None) -> np
         arr = arr.reshape(-1, 1)
     if arr.ndim != 2:
         raise ValueError(f"{name} must have shape (n, dim) or (n,), got shape {np.shape(x)}")
+    if arr.shape[1] == 0:
+        raise ValueError(f"{name} must have at least one column, got shape {arr.shape}")
     if n is not None and arr.shape[0] != n:
         raise ValueError(f"{name} must have {n} rows (len(states)), got shape {arr.shape}")
     if dim is not None and arr.shape[1] != dim:
@@ -250,3 +264,28 @@ def check_max_steps(max_episode_steps) -> int | None:
     if max_episode_steps < 1:
         raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps}")
     return int(max_episode_steps)
+
+
+def memory_bytes() -> int | None:
+    """The machine's physical memory in bytes (None where the system does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def check_fit_size(n_samples: int, n_features: int, what: str) -> None:
+    """Refuse a fit whose arrays cannot fit in memory, before building any of them.
+
+    The estimate counts 8 bytes per float for the feature matrices Φ and Φ' and one more
+    n × p array (the evaluation problem), plus two p × p arrays (Gram and a copy):
+    ``8 (3 n p + 2 p²)``. It must stay below half of the machine's memory.
+    """
+    need = 8.0 * (3.0 * n_samples * n_features + 2.0 * float(n_features) ** 2)
+    total = memory_bytes()
+    if total is not None and need > total / 2:
+        raise ValueError(
+            f"{what} gives {n_features} features for about {n_samples} samples: the fit needs about "
+            f"{need / 2**30:.3g} GiB (8·(3np + 2p²) bytes), more than half of this machine's "
+            f"{total / 2**30:.3g} GiB; choose a smaller basis"
+        )

@@ -109,7 +109,7 @@ import numpy as np
 
 import solvers
 
-from cvxlspi._validation import check_choice, check_gamma, check_int, check_matrix, check_real
+from cvxlspi._validation import check_action_indices, check_choice, check_gamma, check_int, check_matrix, check_real
 from cvxlspi.vocabulary import EVALUATIONS, NEEDS_LAM, PSD_MODES, REGULARIZERS, SCALES, TERMINALS, problem_class
 
 __all__ = [
@@ -435,7 +435,7 @@ class EvaluationData:
         else:
             mask2 = np.ones(bt.n) if bt.terminated2 is not None else self.mask
         self.masks = [self.mask] + ([mask2] if bt.next_states2 is not None else [])
-        self._sf = {}
+        self._sf: dict = {}
         self._gram = None
         self._Phi_r = None
 
@@ -489,25 +489,7 @@ class EvaluationData:
         if callable(next_actions):
             next_actions = next_actions(self.next_states(which))
         if self.batch.discrete:
-            try:
-                a = np.asarray(next_actions)
-            except Exception as exc:
-                raise TypeError(f"{name} must be an integer array, got {type(next_actions).__name__}: {exc}") from None
-            if a.ndim == 2 and a.shape[1] == 1:
-                a = a[:, 0]
-            if a.shape != (self.n_samples,):
-                raise ValueError(f"{name} must have shape ({self.n_samples},), got shape {a.shape}")
-            if np.issubdtype(a.dtype, np.floating):
-                bad = ~np.isfinite(a) | (a != np.round(a))
-                if bad.any():
-                    raise ValueError(f"{name} must be integer action indices, got {float(a[bad][0])!r}")
-            elif not (np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_):
-                raise TypeError(f"{name} must be an integer array, got dtype {a.dtype}")
-            na = self.basis.n_actions
-            bad = (a < 0) | (a >= na)
-            if bad.any():
-                raise ValueError(f"{name} must be in [0, {na}) (n_actions={na}), got {a[bad][0].item()!r}")
-            return a.astype(np.int64, copy=False)
+            return check_action_indices(next_actions, name, self.basis.n_actions, self.n_samples)
         return check_matrix(next_actions, name, n_rows=self.n_samples, n_cols=self.batch.action_dim,
                             cols_label="action_dim")
 
@@ -768,10 +750,10 @@ class Evaluator:
                     f"when any transition is terminated ({int(bt.terminated.sum())} of {bt.n} are), got None: "
                     "record it (collect(..., double_sample=True) does) or use 'lstdq'/'brm'"
                 )
-        self._actions = None  # last actions per next-state set
+        self._actions: list | None = None  # last actions per next-state set
         self._F = None  # in-memory route: last masked Φ' per set
         self._C = None  # in-memory "brm": the rows of C
-        self._stats = None
+        self._stats: dict | None = None
         self.rows_updated = 1.0
 
     # -- one evaluation step
@@ -787,10 +769,10 @@ class Evaluator:
         if len(next_actions) != self.n_sets:
             raise ValueError(f"next_actions must hold {self.n_sets} action array(s) for evaluation="
                              f"{self.evaluation!r}, got {len(next_actions)}")
-        rows = None
+        rows: np.ndarray | None = None
         if self.incremental and self._actions is not None:
-            rows = [_changed_rows(a, old) for a, old in zip(next_actions, self._actions)]
-            rows = rows[0] if len(rows) == 1 else np.union1d(*rows)
+            per_set = [_changed_rows(a, old) for a, old in zip(next_actions, self._actions)]
+            rows = per_set[0] if len(per_set) == 1 else np.union1d(*per_set)
             if rows.size > self.rebuild_share * self.data.n_samples:
                 rows = None
         if rows is None:
@@ -847,6 +829,7 @@ class Evaluator:
 
     def _update_rows(self, next_actions, u):
         d, g, st = self.data, self.data.gamma, self._stats
+        assert st is not None  # built by system() first
         if self.chunked:  # recompute the statistics of the rows under both policies: nothing N x p is kept
             new = chunk_statistics(*self._chunk_args(u, next_actions))
             old = chunk_statistics(*self._chunk_args(u, self._actions))

@@ -11,19 +11,26 @@ Basis specifications (``make_basis``), built on the batch's own ranges:
   box of the data (seeded);
 - ``fourier:ORDER`` or ``fourier:ORDER:K`` — :class:`~cvxlspi.bases.Fourier` of that order,
   optionally with at most ``K`` non-zero frequencies per feature;
-- ``quadratic`` — :class:`~cvxlspi.bases.Quadratic` (continuous actions only).
+- ``quadratic`` — :class:`~cvxlspi.bases.Quadratic` (continuous actions only);
+- ``auto`` — chosen from the dimension of the basis' input (:func:`auto_basis_spec`): a Fourier
+  basis whose order falls as the dimension grows, as ``cvxlspi bench tasks`` uses.
 
 For integer (discrete) actions the state basis is repeated per action
 (:class:`~cvxlspi.bases.ActionBlocks`); for continuous ones it takes ``[s, a]``.
+
+The command line's output files go through :func:`check_output_path` (before the work: a
+temporary file is created and removed where the output will be written) and
+:func:`atomic_path` (written beside the target and renamed over it once complete).
 """
 
 from __future__ import annotations
 
 import contextlib
-import io as _io
+import difflib
 import json
 import math
 import os
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -31,14 +38,177 @@ from pathlib import Path
 import numpy as np
 
 from cvxlspi import bases as _bases
-from cvxlspi.io import load_batch
+from cvxlspi._files import atomic_path
+from cvxlspi._validation import check_fit_size
+from cvxlspi.io import jsonable, load_batch
 from cvxlspi.transitions import Transitions
+from cvxlspi.vocabulary import EVALUATIONS, REGULARIZERS, TERMINALS, default_solver
 
-__all__ = ["BASIS_SPECS", "make_basis", "fit_batch", "save_model", "load_model", "plot_history",
-           "evaluate_model", "check_env_id"]
+__all__ = ["AUTO_FEATURES", "BASIS_SPECS", "make_basis", "auto_basis_spec", "fit_batch", "save_model", "load_model",
+           "plot_history", "evaluate_model", "check_env_id", "check_name", "check_output_path", "atomic_path",
+           "env_action_grid"]
 
 #: the ``--basis`` forms accepted by :func:`make_basis`
-BASIS_SPECS = ("laplace:M", "rbf:N", "fourier:ORDER[:K]", "quadratic")
+BASIS_SPECS = ("laplace:M", "rbf:N", "fourier:ORDER[:K]", "quadratic", "auto")
+
+
+def check_name(value, choices, name: str) -> str:
+    """Return ``value`` if it is one of ``choices``; otherwise a ``ValueError`` with the close match.
+
+    Parameters
+    ----------
+    value : object
+        The name given.
+    choices : sequence of str
+        The accepted names.
+    name : str
+        The argument's name, for the message.
+
+    Returns
+    -------
+    str
+        ``value``.
+
+    Raises
+    ------
+    ValueError
+        ``"<name> must be one of ..., got 'rigde'; did you mean 'ridge'?"``.
+    """
+    choices = [str(c) for c in choices]
+    if isinstance(value, str) and value in choices:
+        return value
+    close = difflib.get_close_matches(str(value), choices, n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise ValueError(f"{name} must be one of {', '.join(choices)}, got {value!r}{hint}")
+
+
+def check_output_path(path, name: str = "out", *, directory: bool = False) -> Path:
+    """Check, before any work, that an output can be written where it will be: by writing there.
+
+    A temporary file is created (and removed) in the directory that will receive the output;
+    permission bits are not consulted, as they say nothing for root, read-only mounts or the
+    kernel's virtual filesystems.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file (or, with ``directory``, the output directory).
+    name : str, default "out"
+        The argument's name, for the message.
+    directory : bool, default False
+        ``path`` is a directory that may not exist yet: the probe goes to its nearest existing
+        ancestor (where it will be created, or its staging sibling written).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    TypeError
+        If ``path`` is not a str or path.
+    ValueError
+        If ``path`` is a directory (for a file) or a file (for a directory), its directory does
+        not exist (for a file), or no file can be created there.
+    """
+    if not isinstance(path, (str, os.PathLike)) or isinstance(path, bytes):
+        raise TypeError(f"{name} must be a str or Path, got {type(path).__name__}")
+    p = Path(path)
+    if directory:
+        if p.exists() and not p.is_dir():
+            raise ValueError(f"{name} must be a directory, got {str(p)!r}, which is a file")
+        probe = next((q for q in p.parents if q.exists()), Path("."))
+        if not probe.is_dir():
+            raise ValueError(f"{name} must be a directory, got {str(p)!r}, which is under the file {str(probe)!r}")
+    else:
+        if p.is_dir():
+            raise ValueError(f"{name} must be a file path, got the directory {str(p)!r}")
+        probe = p.parent
+        if not probe.is_dir():
+            raise ValueError(f"{name} must be in an existing directory, got {str(p)!r}: {str(probe)!r} "
+                             f"{'is not a directory' if probe.exists() else 'does not exist'}")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name or 'out'}.", suffix=".probe", dir=probe)
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as exc:
+        raise ValueError(f"{name} cannot be written: no file can be created in {str(probe)!r} "
+                         f"({exc.strerror or exc}), got {str(p)!r}") from None
+    return p
+
+
+#: the feature budget of ``--basis auto`` for inputs of up to 4 dimensions
+AUTO_FEATURES = 300
+
+
+def auto_basis_spec(state_dim: int, action_dim: int = 0, n_actions: int = 1) -> str:
+    """The ``--basis`` chosen when none is given: a Fourier basis for this input dimension.
+
+    The input is the state for discrete actions (``action_dim=0``, one block of features per
+    action) and ``[s, a]`` for continuous ones. Up to 4 inputs, the order is the largest (at most
+    7) whose ``(order + 1) ** d`` features per block times ``n_actions`` stay within
+    :data:`AUTO_FEATURES` (``cvxlspi bench tasks`` learns MountainCar's 2-D state at order 7 and
+    CartPole's 4-D one at order 2); 5–8 inputs get order 2 with at most 3 non-zero frequencies
+    per feature (Acrobot's 6-D observation), more get order 1 with at most 2.
+
+    Parameters
+    ----------
+    state_dim : int
+        Dimension of the states.
+    action_dim : int, default 0
+        Dimension of continuous actions (0 for discrete actions).
+    n_actions : int, default 1
+        Number of discrete actions (feature blocks).
+
+    Returns
+    -------
+    str
+        A specification for :func:`make_basis`, e.g. ``"fourier:2"``.
+    """
+    d = int(state_dim) + int(action_dim)
+    blocks = max(int(n_actions), 1)
+    if d <= 4:
+        order = 1
+        while order < 7 and (order + 2) ** d * blocks <= AUTO_FEATURES:
+            order += 1
+        return f"fourier:{order}"
+    return "fourier:2:3" if d <= 8 else "fourier:1:2"
+
+
+def env_action_grid(space, points: int | None = None) -> np.ndarray | None:
+    """Greedy candidates over a ``Box`` action space: a regular grid in its bounds.
+
+    Parameters
+    ----------
+    space : gymnasium.spaces.Space
+        The env's action space.
+    points : int, optional
+        Points per action dimension (default 201 for one dimension, 41 otherwise).
+
+    Returns
+    -------
+    ndarray (m, action_dim) or None
+        None for non-``Box`` spaces (discrete actions need no grid).
+
+    Raises
+    ------
+    ValueError
+        If the bounds are not finite (no grid can cover them).
+    """
+    from gymnasium import spaces
+
+    from cvxlspi.greedy import action_grid
+
+    if not isinstance(space, spaces.Box):
+        return None
+    low, high = space.low.astype(np.float64).ravel(), space.high.astype(np.float64).ravel()
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ValueError(f"the env's action space {space} has unbounded actions, so no grid covers it; "
+                         "bound the actions (e.g. gymnasium.wrappers.ClipAction) or pass the candidate actions")
+    da = low.size
+    n = points if points is not None else (201 if da == 1 else 41)
+    return action_grid(low, high, n=n, action_dim=da)
 
 
 def _spec_error(spec) -> ValueError:
@@ -64,13 +234,13 @@ def make_basis(spec: str, batch: Transitions, *, seed: int | None = 0) -> _bases
         For an unknown specification, ``quadratic`` on discrete actions, or a basis whose
         arrays would not fit in memory (estimated before anything is built).
     """
-    from cvxlspi.experiments.reproduce import check_fit_size
-
-    name, nums = _parse_spec(spec)
     ds = batch.n_states_dim
     discrete = batch.discrete
     da = 0 if discrete else batch.action_dim
     n_actions = int(batch.actions.max()) + 1 if discrete else None
+    if isinstance(spec, str) and spec.strip().lower() == "auto":
+        spec = auto_basis_spec(ds, da, n_actions or 1)
+    name, nums = _parse_spec(spec)
     Z = batch.states if discrete else np.hstack([batch.states, batch.actions])
     if name == "quadratic":
         if discrete:
@@ -80,6 +250,7 @@ def make_basis(spec: str, batch: Transitions, *, seed: int | None = 0) -> _bases
     n = nums[0]
     if n < 1 and not (name == "fourier" and n == 0):
         raise ValueError(f"basis {spec!r}: the number must be >= 1, got {n}")
+    state_like: _bases.Basis
     if name == "laplace":
         state_like = _bases.Laplace(n, state_dim=ds, action_dim=da)
     elif name == "fourier":
@@ -97,37 +268,26 @@ def make_basis(spec: str, batch: Transitions, *, seed: int | None = 0) -> _bases
     return _bases.ActionBlocks(state_like, n_actions) if discrete else state_like
 
 
-class _IterationBar(_io.TextIOBase):
-    """Advance a tqdm bar on each ``[LSPI] iter`` line that ``LSPI(verbose=True)`` prints.
+def _bar_callback(bar):
+    """An ``LSPI(callback=...)`` that advances a tqdm bar by one policy iteration."""
 
-    LSPI has no per-iteration callback; its verbose lines are the only signal, so they drive
-    the bar (and are not printed).
-    """
+    def update(record):
+        bar.update(1)
+        bar.set_postfix({"changed": f"{record.changed:.3%}", "dw": f"{record.weight_change:.3g}"}, refresh=False)
 
-    def __init__(self, bar):
-        self.bar, self._buf = bar, ""
-
-    def write(self, text):
-        self._buf += text
-        while "\n" in self._buf:
-            line, self._buf = self._buf.split("\n", 1)
-            if line.startswith("[LSPI] iter"):
-                self.bar.update(1)
-                fields = dict(f.split("=", 1) for f in line.split() if "=" in f and not f.startswith("t="))
-                self.bar.set_postfix({k: fields[k] for k in ("changed", "dw") if k in fields}, refresh=False)
-        return len(text)
+    return update
 
 
-def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge", lam="auto", gamma=0.99,
-              solver=None, max_iter=20, terminal="zero", seed=0, progress=False):
+def fit_batch(data, basis="auto", *, evaluation="lstdq", regularizer="ridge", lam="auto", gamma=0.99,
+              solver=None, max_iter=20, terminal="zero", seed=0, progress=False, actions=None):
     """Fit LSPI/BRPI on a batch; return ``(model, summary)``.
 
     Parameters
     ----------
     data : Transitions or str
         A batch, a ``.npz`` path (:meth:`Transitions.save`) or ``"minari:DATASET_ID"``.
-    basis : str or Basis
-        A specification for :func:`make_basis`, or a basis.
+    basis : str or Basis, default "auto"
+        A specification for :func:`make_basis` (``"auto"``: :func:`auto_basis_spec`), or a basis.
     evaluation, regularizer, lam, gamma, solver, max_iter, terminal
         As :class:`~cvxlspi.LSPI` (``solver=None``: closed form for none/ridge, ``cd`` otherwise;
         ``lam="auto"``, its default, and ``lam="cv"`` are passed through).
@@ -135,6 +295,9 @@ def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge
         RBF centers.
     progress : bool, default False
         A tqdm bar over the policy iterations.
+    actions : array_like, optional
+        Greedy candidates of continuous actions (e.g. :func:`env_action_grid` of the env's
+        ``Box``); default :class:`~cvxlspi.LSPI`'s.
 
     Returns
     -------
@@ -143,15 +306,23 @@ def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge
         JSON-able: data size, basis, features, iterations, ``converged``, ``stop_reason``,
         ``cycle``, and the time split (features, solve, greedy, total).
     """
-    from cvxlspi.experiments.config import default_solver
     from cvxlspi.policy_iteration import LSPI
 
+    # the names first: a typo is a named error, not a KeyError deep inside (with the close match)
+    check_name(evaluation, EVALUATIONS, "evaluation")
+    if isinstance(regularizer, str) or not hasattr(regularizer, "kind"):
+        check_name(regularizer, REGULARIZERS, "regularizer")
+    check_name(terminal, TERMINALS, "terminal")
+    if isinstance(solver, str) and not solver.startswith("cvxpy:"):
+        import solvers
+
+        check_name(solver, ["auto", *solvers.available_solvers()], "solver")
     batch = load_batch(data)
     basis_obj = make_basis(basis, batch, seed=seed) if isinstance(basis, str) else basis
     if solver is None:
         solver = default_solver(regularizer) if isinstance(regularizer, str) else "cd"
     model = LSPI(basis_obj, gamma=gamma, evaluation=evaluation, regularizer=regularizer, lam=lam, solver=solver,
-                 max_iter=max_iter, terminal=terminal, verbose=bool(progress))
+                 max_iter=max_iter, terminal=terminal, actions=actions)
     t0 = time.perf_counter()
     with contextlib.ExitStack() as stack:
         caught = stack.enter_context(warnings.catch_warnings(record=True))
@@ -159,9 +330,10 @@ def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge
         if progress:
             from tqdm.auto import tqdm
 
-            bar = stack.enter_context(tqdm(total=max_iter, desc="policy iteration", unit="it", leave=True))
-            stack.enter_context(contextlib.redirect_stdout(_IterationBar(bar)))
+            bar = stack.enter_context(tqdm(desc="policy iteration", unit="it", leave=True))
+            model.set_params(callback=_bar_callback(bar))
         model.fit(batch)
+    model.set_params(callback=None)  # the bar is closed: the fitted model does not keep it
     wall = time.perf_counter() - t0
     hist = model.history_
     split = {k: round(float(sum(getattr(r, f"time_{k}") for r in hist)), 4) for k in ("features", "solve", "greedy")}
@@ -170,7 +342,10 @@ def fit_batch(data, basis="fourier:3", *, evaluation="lstdq", regularizer="ridge
         "data": str(data) if not isinstance(data, Transitions) else "Transitions",
         "n_transitions": len(batch), "n_episodes": batch.n_episodes, "state_dim": batch.n_states_dim,
         "actions": "discrete" if batch.discrete else f"continuous({batch.action_dim})",
-        "basis": basis if isinstance(basis, str) else repr(basis), "n_features": int(model.n_features_),
+        "basis": (auto_basis_spec(batch.n_states_dim, 0 if batch.discrete else batch.action_dim,
+                                  int(batch.actions.max()) + 1 if batch.discrete else 1) + " (auto)"
+                  if isinstance(basis, str) and basis.strip().lower() == "auto"
+                  else basis if isinstance(basis, str) else repr(basis)), "n_features": int(model.n_features_),
         "evaluation": evaluation, "regularizer": regularizer, "lam": lam, "gamma": gamma,
         "solver": solver if isinstance(solver, str) else getattr(solver, "name", repr(solver)),
         "iterations": int(model.n_iter_), "converged": bool(model.converged_), "stop_reason": model.stop_reason_,
@@ -188,14 +363,10 @@ def save_model(model, path, summary: dict | None = None) -> Path:
     if summary is not None:
         d["fit_summary"] = summary
     path = Path(path)
-    path.write_text(json.dumps(_jsonable(d), indent=1, allow_nan=False), encoding="utf-8")
+    text = json.dumps(jsonable(d), indent=1, allow_nan=False)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path
-
-
-def _jsonable(x):
-    from cvxlspi.experiments.report import jsonable
-
-    return jsonable(x)
 
 
 def load_model(path):
@@ -210,10 +381,15 @@ def load_model(path):
         d = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:
         raise ValueError(f"model file {str(path)!r} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"model file {str(path)!r} is not a saved cvxlspi model: its JSON is nested too deeply "
+                         "to read") from None
     try:
         model = LSPI.from_dict(d)
-    except (TypeError, ValueError, KeyError) as exc:
+    except (TypeError, ValueError, KeyError, AttributeError) as exc:
         raise ValueError(f"model file {str(path)!r} is not a saved cvxlspi model: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"model file {str(path)!r} is not a saved cvxlspi model: it is nested too deeply") from None
     if not hasattr(model, "weights_"):
         raise ValueError(f"model file {str(path)!r} holds an unfitted model (no weights)")
     return model
@@ -221,26 +397,30 @@ def load_model(path):
 
 def plot_history(model, path) -> Path:
     """A PNG of the per-iteration history: greedy actions changed, weight change, objective."""
-    from cvxlspi.experiments.report import figure
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
 
     hist = model.history_
     k = [r.iteration for r in hist]
-    fig, axes = figure(1, 3, figsize=(11, 3.2))
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
     axes[0].plot(k, [100 * r.changed for r in hist], "o-")
     axes[0].set(title="greedy actions changed", xlabel="iteration", ylabel="% of next states")
     dw = [r.weight_change if math.isfinite(r.weight_change) else np.nan for r in hist]
     axes[1].semilogy(k, dw, "o-")
-    axes[1].set(title="relative weight change", xlabel="iteration", ylabel="‖w_k − w_{k−1}‖ / ‖w_k‖")
+    axes[1].set(title="relative weight change", xlabel="iteration", ylabel=r"$\Vert w_k - w_{k-1} \Vert \,/\, \Vert w_k \Vert$")
     axes[2].plot(k, [r.objective for r in hist], "o-")
     axes[2].set(title="evaluation objective", xlabel="iteration")
     fig.suptitle(f"{model.evaluation} + {model.regularizer}, {model.n_features_} features: "
                  f"{model.n_iter_} iterations, stop: {model.stop_reason_}", fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=100)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -46,11 +46,15 @@ __all__ = [
     "greedy_actions",
     "METHODS",
     "DEFAULT_GRID",
+    "THESIS_GRID",
+    "greedy_candidates",
 ]
 
 METHODS = GREEDY_METHODS
 #: the thesis' action grid (§6.1.2): 201 points in [-3, 3]
 DEFAULT_GRID = dict(low=-3.0, high=3.0, n=201)
+#: ``LSPI(actions="thesis")``: the thesis' grid, :data:`DEFAULT_GRID` per action dimension
+THESIS_GRID = "thesis"
 #: product grids larger than this are refused (pass an explicit grid instead)
 MAX_GRID_POINTS = 1_000_000
 # memory budgets (float64 entries) of one chunk
@@ -98,6 +102,40 @@ def action_grid(low=-3.0, high=3.0, n=201, action_dim: int = 1) -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, action_dim)
 
 
+def greedy_candidates(actions, basis, data_actions, method: str = "auto"):
+    """The candidate actions of ``LSPI(actions=...)`` for a fitted basis and a batch.
+
+    Parameters
+    ----------
+    actions : None, "thesis" or array_like
+        None: for continuous actions a grid of ``DEFAULT_GRID["n"]`` points per dimension
+        spanning the batch's action range (the greedy step then never leaves the actions the
+        data show); for discrete actions, and for the closed form of a quadratic basis, None.
+        ``"thesis"``: the thesis' grid on [−3, 3] (:data:`DEFAULT_GRID`). An array is
+        returned as is (:class:`GreedyStep` checks it).
+    basis : Basis
+        The fitted basis.
+    data_actions : ndarray
+        The batch's actions, ``(n,)`` or ``(n, action_dim)``.
+    method : str, default "auto"
+        The greedy method (``"auto"`` takes the closed form for a quadratic basis).
+
+    Returns
+    -------
+    ndarray or None
+        Candidates for :class:`GreedyStep`.
+    """
+    if isinstance(actions, str):
+        if actions != THESIS_GRID:
+            raise ValueError(f"actions must be None, {THESIS_GRID!r} or an array of candidate actions, got {actions!r}")
+        return action_grid(action_dim=basis.action_dim, **DEFAULT_GRID)
+    closed = method == "closed-form" or (method == "auto" and _is_quadratic(basis))
+    if actions is not None or getattr(basis, "discrete", False) or closed:
+        return actions
+    A = np.asarray(data_actions, dtype=np.float64).reshape(len(data_actions), -1)
+    return action_grid(A.min(axis=0), A.max(axis=0), DEFAULT_GRID["n"], action_dim=A.shape[1])
+
+
 def _is_quadratic(basis) -> bool:
     return callable(getattr(basis, "greedy_gain", None))
 
@@ -122,6 +160,8 @@ class GreedyStep:
         The resolved method.
     candidates : ndarray or None
         ``(m,)`` ints (discrete) or ``(m, action_dim)`` floats; None for closed form.
+    given_actions : ndarray or None
+        The candidates as given (validated); None when ``actions`` was None.
 
     Notes
     -----
@@ -153,6 +193,7 @@ class GreedyStep:
         self.method = method
         self.discrete = discrete
         self.candidates = None
+        self.given_actions = None
         self._af = None
         if method == "closed-form":
             return
@@ -176,6 +217,7 @@ class GreedyStep:
             else:
                 cand = check_matrix(actions, "actions", n_cols=da, cols_label="action_dim", allow_empty=False)
         self.candidates = cand
+        self.given_actions = None if actions is None else cand
         # a basis with its own (cheaper, e.g. low-rank Laplace) q_grid uses it even when the LSPI
         # loop offers a cached state factor; others use (state_factor * w) @ action_factor.T
         from cvxlspi.bases import Basis

@@ -23,7 +23,6 @@ environment).
 
 from __future__ import annotations
 
-import numbers
 import warnings
 from dataclasses import dataclass
 from typing import ClassVar
@@ -31,6 +30,7 @@ from typing import ClassVar
 import control
 import numpy as np
 
+from cvxlspi._validation import check_gamma, check_int, check_real
 from cvxlspi.bases import QuadraticForm
 
 __all__ = [
@@ -302,15 +302,6 @@ def _check_sym(X: np.ndarray, name: str, definite: bool) -> np.ndarray:
     return X
 
 
-def _check_gamma(gamma) -> float:
-    if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):
-        raise TypeError(f"gamma must be a real number, got {type(gamma).__name__}")
-    g = float(gamma)
-    if not (0.0 <= g < 1.0):
-        raise ValueError(f"gamma must be in [0, 1), got {gamma}")
-    return g
-
-
 def _undetectable_modes(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Eigenvalues of ``A`` with :math:`|\\lambda| \\ge 1` that ``Q`` does not see (PBH test).
 
@@ -419,7 +410,7 @@ class LQR:
         Q = _check_sym(Q, "Q", definite=False)
         R = _check_sym(R, "R", definite=True)
         S = as_cov(noise_cov, n, "noise_cov", np.zeros((n, n)), f"A.shape = {A.shape}")
-        self._gamma = _check_gamma(gamma)
+        self._gamma = check_gamma(gamma)
         self._A, self._B, self._Q, self._R, self._S = map(_frozen, (A, B, Q, R, S))
         self._noise_factor = _frozen(_psd_factor(S))
         self._optimal: PolicyValue | None = None
@@ -472,10 +463,7 @@ class LQR:
         S. Dean, H. Mania, N. Matni, B. Recht, S. Tu, "On the sample complexity
         of the linear quadratic regulator", Found. Comput. Math., 2019.
         """
-        if isinstance(noise_std, bool) or not isinstance(noise_std, numbers.Real):
-            raise TypeError(f"noise_std must be a real number, got {type(noise_std).__name__}")
-        if not (np.isfinite(noise_std) and noise_std >= 0):
-            raise ValueError(f"noise_std must be finite and >= 0, got {noise_std}")
+        noise_std = check_real(noise_std, "noise_std", low=0)
         A = np.array([[1.01, 0.01, 0.0], [0.01, 1.01, 0.01], [0.0, 0.01, 1.01]])
         eye = np.eye(3)
         return cls(A, eye, eye, eye, gamma=gamma, noise_cov=float(noise_std) ** 2 * eye)
@@ -715,14 +703,8 @@ class LQR:
         :math:`P_{K_i}` is non-increasing, converging quadratically to :math:`P^*`
         (Hewer 1971, applied to the :math:`\\sqrt\\gamma`-scaled system).
         """
-        if isinstance(n_iter, bool) or not isinstance(n_iter, numbers.Integral):
-            raise TypeError(f"n_iter must be an int, got {type(n_iter).__name__}")
-        if n_iter < 0:
-            raise ValueError(f"n_iter must be >= 0, got {n_iter}")
-        if isinstance(tol, bool) or not isinstance(tol, numbers.Real):
-            raise TypeError(f"tol must be a real number, got {type(tol).__name__}")
-        if not tol >= 0:
-            raise ValueError(f"tol must be >= 0, got {tol}")
+        n_iter = check_int(n_iter, "n_iter", minimum=0)
+        tol = check_real(tol, "tol", low=0.0)
         K = self._gain(K0, "K0")
         self.policy_value(K)  # raises InfiniteValueError for a bad start
         gains = [K]

@@ -7,7 +7,7 @@ K-fold cross-validation by episode of one evaluation step.
     (:class:`BatchModel`: next state and reward regressed on the LSPI features plus an
     affine term, residual bootstrap noise, termination by the nearest next state), chosen by
     :func:`choose_lambda` (of the runs within one paired standard error of the best, the λ
-    nearest the measured default 1e-6 per sample for ridge, the largest for L1). This
+    nearest the default 1e-6 per sample for ridge, the largest for L1). This
     scores what matters — the greedy policy of the whole iteration over many steps — and
     needs no interaction with the environment.
 
@@ -44,40 +44,22 @@ Criteria (``criterion``)
 
 Rule (``rule``)
     ``"min"`` (default): the λ of the lowest mean held-out error; ``"1se"``: the largest λ
-    within one standard error of it (more shrinkage; measured worse on the LQR).
+    within one standard error of it (more shrinkage).
 
 λ scale
     The folds are solved in the per-sample (``scale="mean"``) form, where λ means the
     same for any number of transitions; with ``scale="sum"`` the path and the chosen λ are
     converted to the unnormalised form of the full batch (:func:`lam_factor`).
 
-Measured
-    Cart-Pole protocol of ``cvxlspi bench control`` (10 datasets of 200 random episodes,
-    seeds 90001–90010; ``ActionBlocks(Laplace(M=10), 2)``, γ = 0.95, LSTD-Q, 20 iterations,
-    10 test episodes of up to 500 steps; datasets whose median test episode is 500):
-    ``"projected-bellman"`` 6/10, ``"bellman"`` 8/10, ``"fixed-point"`` 7/10, MSPBE with
-    the training Gram 0/1 (stopped). 1-D LQR, exact quadratic basis, 2000 steps, 20 seeds,
-    ``|K − K*| < 5e-3``: ``"projected-bellman"`` 20/20 (max 3.8e-3), ``"fixed-point"``
-    18/20 (max 0.012), ``"bellman"`` 8/20 (max 0.018), ``"projected-bellman"`` with
-    ``rule="1se"`` 15/20. Only ``"projected-bellman"`` meets the LQR target, hence the
-    default; on Cart-Pole the differences (6–8 of 10) are within the spread of
-    chattering policy iteration. Fixed ridge λ on the same Cart-Pole data (last iterate,
-    ``terminal="zero"``): none 3, 1e-8 6, 1e-7 8, 1e-6 8, 1e-5 7, 1e-4 2, 1e-3 1 of 10
-    (1e-6 with LSPI's stop at a detected cycle: 9/10, 8/10 on fresh seeds). So the held-out
-    error of one evaluation step does not track the quality of the greedy policy, and
-    :class:`~cvxlspi.LSPI` does not default to CV.
-
-    ``lam="auto"`` on the same protocol: 9/10 (88 % of test episodes), and 10/10 (95 %) on
-    10 fresh datasets (seeds 91001–91010) where the fixed λ = 1e-6 balances 8/10; the
-    chosen λ ranges over 1e-9…1e-3 from dataset to dataset. Taking the highest model
-    return instead of the tie rule of :func:`choose_lambda` gives the same figures there;
-    LASSO with ``lam="auto"`` 6/10. 1-D LQR as above: 20/20 (max 3.4e-3). The model return
-    of a linear LQR policy matches its exact value (Lyapunov equation) to < 1 % (tested).
-    Standard tasks of ``cvxlspi bench tasks`` (Fourier features, one-step samples), success
-    rate of ridge ``lam="auto"`` / fixed 1e-6 / unregularized: CartPole-v1 100/100/100 %,
-    MountainCar-v0 100/0/100 %, Acrobot-v1 85/85/100 %. Two choices were measured there:
-    λ = 0 on the grid (MountainCar needs it), and ties going to the default λ rather than
-    to the largest (Acrobot's model cannot separate the runs; the largest λ gave 0 %).
+Why these defaults
+    The criteria, rules and grids were compared on the Cart-Pole protocol of
+    ``cvxlspi bench control`` and on the 1-D LQR with the exact quadratic basis; the
+    figures are in the benchmark's JSON and the documentation's λ-selection page. In
+    short: the held-out error of one evaluation step does not track the quality of the
+    greedy policy, the model return of the policy does, so :class:`~cvxlspi.LSPI` defaults
+    to ``lam="auto"``; ``"projected-bellman"`` is the only criterion that recovers K* on
+    the LQR, hence the CV default; λ = 0 is on the ridge grid and ties go to the default
+    λ, because standard tasks need both.
 """
 
 from __future__ import annotations
@@ -89,6 +71,9 @@ from dataclasses import dataclass
 import numpy as np
 
 import solvers
+
+from cvxlspi import vocabulary as _vocabulary
+from cvxlspi._validation import check_seed
 
 __all__ = [
     "AUTO_RIDGE_LAMS",
@@ -222,7 +207,7 @@ def fold_ids(terminated, truncated, n_folds: int = 5, seed: int | None = None):
         what = "episodes" if split == "episode" else "transitions (the batch has no episode boundaries)"
         raise ValueError(f"cv={n_folds} folds need at least {n_folds} {what}, got {n_units}; use fewer folds "
                          "or more data")
-    order = np.arange(n_units) if seed is None else np.random.default_rng(seed).permutation(n_units)
+    order = np.arange(n_units) if seed is None else np.random.default_rng(check_seed(seed)).permutation(n_units)
     fold_of_unit = np.empty(n_units, dtype=np.int64)
     fold_of_unit[order] = np.arange(n_units) % n_folds
     return fold_of_unit[units], split
@@ -321,8 +306,10 @@ def check_lams(lam) -> np.ndarray | None:
         raise TypeError(f"lam must be a number >= 0, 'cv' or an array of λ, got {type(lam).__name__}") from None
     if arr.ndim != 1 or arr.size < 2:
         raise ValueError(f"an explicit λ path (lam=array) must be 1-D with at least 2 values, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"the λ path must hold finite values >= 0, got min {np.nanmin(arr)!r}")
+    bad = ~np.isfinite(arr) | (arr < 0)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"the λ path (lam) must hold finite values >= 0, got lam[{j}] = {float(arr[j])!r}")
     return np.sort(arr)[::-1].copy()
 
 
@@ -480,8 +467,7 @@ def cross_validate(Phi, C, rewards, folds, *, evaluation: str = "lstdq", regular
 
 # ----------------------------------------------------------------------------- LSPI glue
 #: λ of ``LSPI(regularizer="ridge")`` when none is given, per sample (``scale="mean"``): the best
-#: fixed λ measured on the Cart-Pole protocol (9/10 datasets; 8/10 on fresh seeds) and K* within
-#: 5e-3 on the LQR (20/20); cross-validation tracks control quality less well (6/10).
+#: fixed λ of the Cart-Pole protocol of ``cvxlspi bench control``, and exact on the LQR.
 DEFAULT_RIDGE_LAM = 1e-6
 
 
@@ -556,7 +542,7 @@ class LambdaCV:
 
 
 # ----------------------------------------------------------------------------- iterate selection
-SELECT = ("last", "average", "best-residual", "model-return")
+SELECT = _vocabulary.SELECT
 
 
 class BellmanOptimalityResidual:
@@ -633,8 +619,7 @@ def select_iterate(rule: str, weights: list, residuals: list, stop_reason: str, 
 
 
 # ----------------------------------------------------------------------------- λ by the policy's return
-#: per-sample ridge λ tried by ``lam="auto"`` (one decade apart; the measured useful range on
-#: Cart-Pole is 1e-7…1e-5, on the LQR anything <= 1e-4)
+#: per-sample ridge λ tried by ``lam="auto"``: 0, then one decade apart around the default
 AUTO_RIDGE_LAMS = (0.0, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3)
 #: number of λ and λ_min / λ_max of the ``lam="auto"`` grid of the L1 kinds
 AUTO_L1_LAMS, AUTO_L1_RATIO = 7, 1e-3
@@ -809,7 +794,7 @@ def choose_lambda(returns: list, reference: int = 0) -> int:
     difference over the start states (every policy is rolled out from the same starts with
     the same draws) — and of those the one nearest to position ``reference`` on the grid is
     chosen (ties: the earlier position). Returns that differ by less than the model's own
-    noise do not decide: the run nearest the reference is kept, e.g. the measured default
+    noise do not decide: the run nearest the reference is kept, e.g. the default
     λ = 1e-6 of ridge, or λ_max's side (the sparsest) of an L1 grid.
 
     Parameters

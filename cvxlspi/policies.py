@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxlspi._validation import check_int, check_matrix
+from cvxlspi._validation import check_int, check_matrix, check_seed
 
 __all__ = [
     "Policy",
@@ -237,7 +237,7 @@ class RandomPolicy(Policy):
     def __init__(self, n_actions=None, *, action_dim=None, scale=1.0, low=None, high=None, seed=None):
         if (n_actions is None) == (action_dim is None):
             raise ValueError("give exactly one of n_actions (discrete) and action_dim (continuous)")
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(check_seed(seed))
         if n_actions is not None:
             self.discrete = True
             self.n_actions = check_int(n_actions, "n_actions", minimum=1)

@@ -11,12 +11,29 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from cvxlspi._validation import as_array, check_flags, check_rows
+from cvxlspi._files import atomic_path
+from cvxlspi._validation import as_array, check_flags, check_rows, check_seed
 
-__all__ = ["Transitions", "collect", "FORMAT_VERSION"]
+__all__ = ["Transitions", "collect", "exploring_box", "FORMAT_VERSION", "EXPLORING_BOXES", "EXPLORING_HORIZONS"]
 
 #: Version of the ``.npz`` layout written by :meth:`Transitions.save`.
 FORMAT_VERSION = 1
+
+#: Start-state boxes of exploring starts for gymnasium's classic-control tasks, in the env's own
+#: state coordinates (``env.unwrapped.state``): positions over the whole track, angles over the
+#: circle, velocities well inside the limits (where the tasks' interesting motion happens).
+EXPLORING_BOXES = {
+    "CartPole-v0": ((-2.4, -2.0, -0.21, -2.5), (2.4, 2.0, 0.21, 2.5)),
+    "CartPole-v1": ((-2.4, -2.0, -0.21, -2.5), (2.4, 2.0, 0.21, 2.5)),
+    "MountainCar-v0": ((-1.2, -0.07), (0.6, 0.07)),
+    "MountainCarContinuous-v0": ((-1.2, -0.07), (0.6, 0.07)),
+    "Acrobot-v1": ((-np.pi, -np.pi, -np.pi, -2 * np.pi), (np.pi, np.pi, np.pi, 2 * np.pi)),
+    "Pendulum-v1": ((-np.pi, -8.0), (np.pi, 8.0)),
+}
+
+#: Steps per exploring start where one-step samples do not suffice (swinging the Acrobot up needs
+#: segments of several steps); 1 elsewhere.
+EXPLORING_HORIZONS = {"Acrobot-v1": 20}
 
 #: Default safety cap on the total number of steps of ``collect(..., n_episodes=...)``.
 DEFAULT_MAX_STEPS = 10**6
@@ -31,6 +48,23 @@ def _readonly(x: np.ndarray) -> np.ndarray:
     x = np.array(x, copy=True)
     x.setflags(write=False)
     return x
+
+
+def _check_declared_size(data, field: str, path: str) -> None:
+    """Refuse a member whose header declares more bytes than the member holds, before allocating them."""
+    name = field + ".npy"
+    try:
+        info = data.zip.getinfo(name)
+        with data.zip.open(name) as fh:
+            version = np.lib.format.read_magic(fh)
+            shape, _, dtype = (np.lib.format.read_array_header_1_0(fh) if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0(fh))
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile, zlib.error, EOFError):
+        return  # missing or unreadable: reading the field reports it
+    declared = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize if dtype.itemsize else 0
+    if declared > info.file_size:
+        raise ValueError(f"{path}: field {field!r} is truncated or corrupted: it declares shape {shape} ({declared} "
+                         f"bytes) but holds {info.file_size} bytes")
 
 
 class _hybridmethod:
@@ -189,7 +223,7 @@ class Transitions:
         """
         if isinstance(index, numbers.Integral) and not isinstance(index, (bool, np.bool_)):
             n = len(self)
-            if not -n <= index < n:
+            if not -n <= int(index) < n:
                 raise IndexError(f"index {index} is out of range for Transitions of length {n}")
             i = int(index) % n
             index = slice(i, i + 1)
@@ -230,7 +264,7 @@ class Transitions:
         cat = {f: np.concatenate([getattr(t, f) for t in items]) for f in _FIELDS}
         for f in _OPTIONAL_FIELDS:
             cat[f] = None if getattr(t0, f) is None else np.concatenate([getattr(t, f) for t in items])
-        return cls(**cat)
+        return cls(**cat)  # type: ignore[operator]  # cls is the class (mypy does not follow _hybridmethod)
 
     # ---------------------------------------------------------------- I/O
     def save(self, path) -> str:
@@ -245,7 +279,9 @@ class Transitions:
         for f in _OPTIONAL_FIELDS:
             if getattr(self, f) is not None:
                 arrays[f] = getattr(self, f)
-        np.savez(path, format_version=np.int64(FORMAT_VERSION), **arrays)
+        # written next to the target and renamed over it: an interrupted save leaves no truncated file
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, format_version=np.int64(FORMAT_VERSION), **arrays)
         return path
 
     @classmethod
@@ -266,9 +302,13 @@ class Transitions:
             holds object arrays (they would need pickle), or has a missing, non-scalar
             or unknown ``format_version``.
         """
+        if not isinstance(path, (str, os.PathLike)):
+            raise TypeError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
         path = os.fspath(path)
         if not path.endswith(".npz") and not os.path.exists(path) and os.path.exists(path + ".npz"):
             path = path + ".npz"
+        if os.path.isdir(path):
+            raise ValueError(f"path must be a Transitions .npz file, got the directory {path!r}")
         not_ours = f"{path} is not a cvxlspi Transitions .npz file (written by Transitions.save)"
         try:
             data = np.load(path, allow_pickle=False)
@@ -301,6 +341,7 @@ class Transitions:
 
     @staticmethod
     def _read(data, field: str, path: str) -> np.ndarray:
+        _check_declared_size(data, field, path)
         try:
             return data[field]
         except ValueError as exc:
@@ -345,7 +386,11 @@ def _positive_int(x, name: str) -> int:
     return int(x)
 
 
-def _random_policy(space, rng: np.random.Generator, seed) -> Callable:
+#: random actions of ``collect`` in a ``Box``: the thesis' clipped N(0, I), or uniform in the bounds
+ACTION_NOISE = ("normal", "uniform")
+
+
+def _random_policy(space, rng: np.random.Generator, seed, noise: str = "normal") -> Callable:
     from gymnasium import spaces
 
     if isinstance(space, spaces.Discrete):
@@ -353,6 +398,11 @@ def _random_policy(space, rng: np.random.Generator, seed) -> Callable:
         return lambda obs: start + int(rng.integers(n))
     if isinstance(space, spaces.Box):
         low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+        if noise == "uniform":
+            if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+                raise ValueError(f"action_noise='uniform' needs finite action bounds, got the action space {space}; "
+                                 "use action_noise='normal'")
+            return lambda obs: rng.uniform(low, high).astype(space.dtype)
         return lambda obs: np.clip(rng.standard_normal(space.shape), low, high).astype(space.dtype)
     space.seed(None if seed is None else int(rng.integers(2**31)))
     return lambda obs: space.sample()
@@ -374,6 +424,53 @@ def _second_outcome(env_unwrapped) -> Callable | None:
     return None
 
 
+def exploring_box(env) -> tuple[np.ndarray, np.ndarray]:
+    """The box of start states that exploring starts draw from, in ``env.unwrapped.state`` coordinates.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        The environment (its id decides for the tasks of :data:`EXPLORING_BOXES`).
+
+    Returns
+    -------
+    low, high : ndarray
+        :data:`EXPLORING_BOXES` for the classic-control tasks listed there; otherwise the
+        observation bounds, when the env's ``state`` is its observation and the bounds are finite.
+
+    Raises
+    ------
+    ValueError
+        Naming the env, when neither applies (its start state cannot be set from outside).
+    """
+    spec_id = getattr(getattr(env, "spec", None), "id", None)
+    unwrapped = env.unwrapped
+    state = getattr(unwrapped, "state", None)
+    name = spec_id or type(unwrapped).__name__
+    if spec_id in EXPLORING_BOXES:
+        low, high = (np.asarray(b, dtype=np.float64) for b in EXPLORING_BOXES[spec_id])
+        return low, high
+    obs = env.observation_space
+    low, high = (np.asarray(getattr(obs, b, np.nan), dtype=np.float64) for b in ("low", "high"))
+    if (isinstance(state, np.ndarray) and state.shape == getattr(obs, "shape", None)
+            and np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        return low, high
+    why = ("it has no settable state array env.unwrapped.state" if not isinstance(state, np.ndarray) else
+           f"its state (shape {state.shape}) is not its observation ({obs})" if state.shape != getattr(obs, "shape", None)
+           else f"its observation bounds are not finite ({obs})")
+    raise ValueError(f"exploring starts are not supported for env {name!r}: {why}; the supported ids are "
+                     f"{', '.join(EXPLORING_BOXES)} and envs whose state is their bounded observation. "
+                     "Collect without exploring starts")
+
+
+def _observe(unwrapped) -> np.ndarray:
+    """The observation of a classic-control env's current ``state``."""
+    for hook in ("_get_obs", "_get_ob"):  # Pendulum: cos/sin; Acrobot: cos/sin of both angles
+        if callable(getattr(unwrapped, hook, None)):
+            return np.asarray(getattr(unwrapped, hook)(), dtype=np.float64)
+    return np.asarray(unwrapped.state, dtype=np.float64)
+
+
 def collect(
     env,
     n_steps: int | None = None,
@@ -383,6 +480,9 @@ def collect(
     double_sample: bool = False,
     *,
     max_steps: int = DEFAULT_MAX_STEPS,
+    exploring_starts: bool = False,
+    horizon: int | None = None,
+    action_noise: str = "normal",
 ) -> Transitions:
     """Run a policy in a gymnasium environment and record the transitions.
 
@@ -420,6 +520,18 @@ def collect(
         episodes do end (``InvertedPendulum(max_episode_steps=None)`` under a
         random policy) are fine.  The default keeps the recorded batch to a few
         hundred MB.
+    exploring_starts : bool, default False
+        After every reset, put the env in a start state drawn uniformly from
+        :func:`exploring_box` (its own stream of ``seed``), so that the batch covers the
+        state space and not only the task's start distribution. An "episode" is then one
+        such segment.
+    horizon : int, optional
+        Steps per exploring start (1: independent one-step samples); a segment cut by the
+        horizon is marked ``truncated`` (it bootstraps). Default: until the episode ends.
+        Only with ``exploring_starts``.
+    action_noise : {"normal", "uniform"}, default "normal"
+        Random actions of a ``Box`` action space: clipped :math:`\\mathcal N(0, I)`, or
+        uniform in the (finite) bounds.
 
     Returns
     -------
@@ -434,7 +546,8 @@ def collect(
         If not exactly one of ``n_steps``/``n_episodes`` is given, if
         ``n_episodes`` episodes did not end within ``max_steps`` steps, or if
         ``double_sample`` is asked of an env without ``sample_next`` (or without a way
-        to get the second sample's reward and termination, see ``double_sample``).
+        to get the second sample's reward and termination, see ``double_sample``), or
+        exploring starts of an env whose start state cannot be set (:func:`exploring_box`).
 
     Examples
     --------
@@ -462,6 +575,15 @@ def collect(
         raise TypeError(f"seed must be an int or None, got {type(seed).__name__}")
     if policy is not None and not callable(policy):
         raise TypeError(f"policy must be callable, got {type(policy).__name__}")
+    if not isinstance(exploring_starts, (bool, np.bool_)):
+        raise TypeError(f"exploring_starts must be a bool, got {type(exploring_starts).__name__}")
+    if horizon is not None:
+        horizon = _positive_int(horizon, "horizon")
+        if not exploring_starts:
+            raise ValueError(f"horizon is the length of an exploring start's segment; it needs "
+                             f"exploring_starts=True, got horizon={horizon} with exploring_starts=False")
+    if action_noise not in ACTION_NOISE:
+        raise ValueError(f"action_noise must be one of {ACTION_NOISE}, got {action_noise!r}")
     owned = isinstance(env, str)
     if owned:
         env = gym.make(env)
@@ -481,22 +603,36 @@ def collect(
                 f"{type(env.unwrapped).__name__} has sample_next but no outcome(state, action, next_state) "
                 "-> (reward, terminated) method"
             )
-        ss = np.random.SeedSequence(seed)
-        env_ss, pol_ss, ds_ss = ss.spawn(3)
+        ss = np.random.SeedSequence(check_seed(seed))
+        env_ss, pol_ss, ds_ss, start_ss = ss.spawn(4)  # the first three as before the fourth existed
         env_seed = int(env_ss.generate_state(1)[0])
         pol_rng, ds_rng = np.random.default_rng(pol_ss), np.random.default_rng(ds_ss)
         if policy is None:
-            policy = _random_policy(env.action_space, pol_rng, seed)
+            policy = _random_policy(env.action_space, pol_rng, seed, action_noise)
+        start_rng = np.random.default_rng(start_ss)
+        box: list = []
+
+        def begin(obs):
+            if not exploring_starts:
+                return obs
+            if not box:  # after the first reset: some envs create their state there
+                box.extend(exploring_box(env))
+            env.unwrapped.state = start_rng.uniform(*box)
+            return _observe(env.unwrapped).astype(np.asarray(obs).dtype, copy=False)
         discrete = isinstance(env.action_space, gym.spaces.Discrete)
         # Discrete(n, start=s): record 0-based indices a - s, as Transitions/ActionBlocks expect
         start = int(env.action_space.start) if discrete else 0
 
         S, A, R, Sn, Sn2, TE, TR, R2, TE2 = [], [], [], [], [], [], [], [], []
         obs, _ = env.reset(seed=env_seed)
-        episodes = 0
+        obs = begin(obs)
+        episodes, segment = 0, 0
         while True:
             a = policy(obs)
             obs_next, r, terminated, truncated, _ = env.step(a)
+            segment += 1
+            if horizon is not None and segment >= horizon and not terminated:
+                truncated = True  # the exploring start's segment ends here; it bootstraps
             S.append(np.asarray(obs, dtype=np.float64).reshape(-1))
             A.append(int(a) - start if discrete else np.asarray(a, dtype=np.float64).reshape(-1))
             R.append(float(r))
@@ -515,6 +651,7 @@ def collect(
                 if n_episodes is not None and episodes >= n_episodes:
                     break
                 obs, _ = env.reset()
+                obs, segment = begin(obs), 0
             if n_steps is not None and len(S) >= n_steps:
                 break
             if n_episodes is not None and len(S) >= max_steps:

@@ -19,6 +19,8 @@ __all__ = [
     "GREEDY_METHODS",
     "ON_CYCLE",
     "STOP_REASONS",
+    "SELECT",
+    "SCHEDULER_TIMEOUT",
     "problem_class",
     "problem_kind",
     "default_solver",
@@ -43,6 +45,10 @@ PSD_MODES = ("clip", "raise")
 GREEDY_METHODS = ("auto", "discrete", "grid", "closed-form", "naive")
 #: what policy iteration does when the greedy policy repeats an earlier one
 ON_CYCLE = ("stop", "continue")
+#: the iterate policy iteration returns when it does not converge (``LSPI(select=...)``)
+SELECT = ("last", "average", "best-residual", "model-return")
+#: seconds a dask scheduler address has to answer before it counts as unreachable
+SCHEDULER_TIMEOUT = 10.0
 #: why policy iteration stopped
 STOP_REASONS = ("policy-stable", "weights-stable", "cycle", "max_iter", "solver-failure")
 

@@ -559,3 +559,9 @@ def test_action_blocks_repr_hides_inner_action_dim():
     assert "action_dim" not in repr(ActionBlocks(Polynomial(2, state_dim=2), 3))
     assert "state_dim=2" in repr(ActionBlocks(Polynomial(2, state_dim=2), 3))
     assert repr(ActionBlocks(Laplace(M=10), 2)) == "ActionBlocks(Laplace(M=10, bounds=None, constant=True), n_actions=2) [unfitted]"
+
+
+@pytest.mark.parametrize("basis", [Quadratic(1, 1), Polynomial(2, state_dim=1, action_dim=1)])
+def test_features_that_overflow_are_a_named_error(basis):
+    with np.errstate(over="ignore"), pytest.raises(ValueError, match=r"features of the states \(and actions\) overflow: row 1"):
+        basis(np.array([[1.0], [1e160]]), np.ones((2, 1)))

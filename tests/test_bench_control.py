@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from cvxlspi import bench_control as bc
+from cvxlspi_bench import control as bc
 
 
 def test_quick_run_writes_json(tmp_path):
@@ -20,6 +20,9 @@ def test_quick_run_writes_json(tmp_path):
         assert steps.shape == (3,) and 1 <= steps.min() and steps.max() <= 100
         assert s["share_episodes_at_limit"] == pytest.approx(np.mean(steps >= 100))
         assert s["datasets_at_limit"] == int(np.median(steps) >= 100)
+        assert s["median_of_medians"] == pytest.approx(np.median(steps)) and s["data_seeds"] == [90001]
+        lo, hi = s["share_datasets_wilson95"]
+        assert 0.0 <= lo <= s["share_datasets_at_limit"] <= hi <= 1.0
     lams = d["settings"][1]["runs"][0]["lam"]
     assert lams is not None and all(v > 0 for v in lams)  # the chosen λ of every iteration
 
@@ -33,3 +36,10 @@ def test_test_episodes_are_seeded():
     a = bc.test_episodes(lambda s: (s[:, 1] > 0).astype(int), 3, 50, seed=5)
     b = bc.test_episodes(lambda s: (s[:, 1] > 0).astype(int), 3, 50, seed=5)
     assert np.array_equal(a, b) and a.max() <= 50
+
+
+@pytest.mark.parametrize("k, n", [(9, 10), (0, 10), (10, 10), (22, 30), (27, 30)])
+def test_wilson_interval_matches_scipy(k, n):
+    stats = pytest.importorskip("scipy.stats")
+    ref = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")  # independent route
+    assert bc.wilson_interval(k, n) == pytest.approx((ref.low, ref.high), abs=1e-12)

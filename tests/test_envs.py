@@ -389,9 +389,9 @@ def test_pendulum_noise_and_random_episodes():
 
 
 def test_pendulum_errors():
-    with pytest.raises(ValueError, match="init_scale must be finite and >= 0.0, got -0.1"):
+    with pytest.raises(ValueError, match="init_scale must be a finite number >= 0.0, got -0.1"):
         InvertedPendulum(init_scale=-0.1)
-    with pytest.raises(ValueError, match="dt must be finite and > 0.0, got 0.0"):
+    with pytest.raises(ValueError, match="dt must be a finite number > 0.0, got 0.0"):
         InvertedPendulum(dt=0.0)
     with pytest.raises(ValueError, match="n_substeps must be >= 1, got 0"):
         InvertedPendulum(n_substeps=0)

@@ -1,4 +1,4 @@
-"""Tests of cvxlspi.experiments: seeds, sweeps (serial = loky = dask), configs, reproduce, run_one.
+"""Tests of cvxlspi_reproduction: seeds, sweeps (serial = loky = dask), configs, reproduce, run_one.
 
 Expected values come from independent routes: the seed derivation is recomputed here from
 hashlib + SeedSequence, serial results are the reference for parallel ones, and the headline LQR
@@ -13,8 +13,8 @@ import sys
 import numpy as np
 import pytest
 
-from cvxlspi.experiments import CartPoleConfig, LQRConfig, Task, derive_seed, reproduce, run_one, run_sweep
-from cvxlspi.experiments.config import config_from_dict, config_to_dict
+from cvxlspi_reproduction import CartPoleConfig, LQRConfig, Task, derive_seed, reproduce, run_one, run_sweep
+from cvxlspi_reproduction.config import config_from_dict, config_to_dict
 from cvxlspi.lqr import LQR
 
 K_STAR = float(LQR.thesis_1d().optimal_gain()[0, 0])
@@ -31,7 +31,7 @@ def _boom(config, index, seeds):
 
 
 def _lqr_tasks():
-    from cvxlspi.experiments.lqr import lqr_task
+    from cvxlspi_reproduction.lqr import lqr_task
 
     cfgs = [LQRConfig(evaluation="lstdq"), LQRConfig(evaluation="brm", max_iter=5)]
     return [Task(lqr_task, c, c.key, i, base_seed=3) for c in cfgs for i in range(2)]
@@ -218,8 +218,8 @@ def test_reproduce_quick_lqr_files_manifest_and_headline(tmp_path):
 
 
 def test_cartpole_outputs_on_a_tiny_budget(tmp_path):
-    from cvxlspi.experiments.cartpole import BEYOND, CartPoleBudget, run_cartpole
-    from cvxlspi.experiments.report import OutputDir
+    from cvxlspi_reproduction.cartpole import BEYOND, CartPoleBudget, run_cartpole
+    from cvxlspi_reproduction.report import OutputDir
 
     budget = CartPoleBudget(n_screen=1, n_fig66=1, regs=(("none", None), ("ridge", 0.01)), bases=(("laplace", 202),),
                             n_episodes=30, max_iter=2, n_test=2, test_steps=250,
@@ -248,7 +248,7 @@ def test_cartpole_outputs_on_a_tiny_budget(tmp_path):
     assert len(screen_keys) == len(set(screen_keys)) == 3  # None once, L2-0.01 at mean and at sum
     # the counts of the table are those of the runs' episodes, by each criterion
     by_key = {r["result"]["key"]: r["result"]["steps"] for r in runs if r["index"] == 0}
-    from cvxlspi.experiments.cartpole import table61_plan
+    from cvxlspi_reproduction.cartpole import table61_plan
 
     cfg = next(c for c in table61_plan(budget, "sum") if c.regularizer == "ridge" and c.evaluation == "brm")
     row = next(r for r in rows if r["scale"] == "sum" and r["method"] == "BRPI" and r["regularizer"] == "L2-0.01")
@@ -269,14 +269,14 @@ def test_cartpole_outputs_on_a_tiny_budget(tmp_path):
     ([500], {"any": True, "first": True, "median": True}),
 ])
 def test_completion_criteria_by_hand(steps, expected):
-    from cvxlspi.experiments.cartpole import CRITERIA, completed
+    from cvxlspi_reproduction.cartpole import CRITERIA, completed
 
     assert {c: completed(np.array(steps), c) for c in CRITERIA} == expected
     assert completed(steps, "any", threshold=501) is False
 
 
 def test_completion_criteria_bad_input():
-    from cvxlspi.experiments.cartpole import completed
+    from cvxlspi_reproduction.cartpole import completed
 
     with pytest.raises(ValueError, match=r"criterion must be one of \['any', 'first', 'median'\], got 'mean'"):
         completed([1, 2], "mean")
@@ -287,8 +287,8 @@ def test_completion_criteria_bad_input():
 @pytest.fixture(scope="module")
 def small_cartpole():
     """A Cart-Pole data set of the reproduction (30 episodes) and a 20-feature Laplace basis."""
-    from cvxlspi.experiments.cartpole import DATA_KEY, cartpole_dataset
-    from cvxlspi.experiments.sweep import TaskSeeds
+    from cvxlspi_reproduction.cartpole import DATA_KEY, cartpole_dataset
+    from cvxlspi_reproduction.sweep import TaskSeeds
 
     seeds = TaskSeeds(0, "k", 0)
     return seeds, cartpole_dataset(30, seeds.named(DATA_KEY))
@@ -298,7 +298,7 @@ def small_cartpole():
 def test_scale_sum_is_lambda_on_the_unnormalised_system(small_cartpole, evaluation, power):
     """A ``scale="sum"`` configuration fits the ridge of the thesis' sums: λ_sum = N^power · λ_mean."""
     from cvxlspi import LSPI
-    from cvxlspi.experiments.cartpole import cartpole_fit, make_basis
+    from cvxlspi_reproduction.cartpole import cartpole_fit, make_basis
 
     seeds, data = small_cartpole
     N = len(data)
@@ -326,7 +326,7 @@ def test_scale_sum_is_lambda_on_the_unnormalised_system(small_cartpole, evaluati
 
 
 def test_scale_free_rows_run_once_for_both_tables():
-    from cvxlspi.experiments.cartpole import CartPoleBudget, table61_plan
+    from cvxlspi_reproduction.cartpole import CartPoleBudget, table61_plan
 
     budget = CartPoleBudget()
     mean, total = table61_plan(budget, "mean"), table61_plan(budget, "sum")
@@ -344,7 +344,7 @@ def test_scale_free_rows_run_once_for_both_tables():
 
 def test_beyond_defaults_row_is_lspi_with_nothing_else_given(small_cartpole):
     from cvxlspi import LSPI
-    from cvxlspi.experiments.cartpole import CartPoleBudget, beyond_plan, cartpole_fit, make_basis
+    from cvxlspi_reproduction.cartpole import CartPoleBudget, beyond_plan, cartpole_fit, make_basis
 
     seeds, data = small_cartpole
     budget = CartPoleBudget(n_episodes=30, beyond_bases=(("laplace", 20),), beyond_max_iter=None)
@@ -364,7 +364,7 @@ def test_beyond_defaults_row_is_lspi_with_nothing_else_given(small_cartpole):
 
 
 def test_samples_are_counted_once_per_data_set():
-    from cvxlspi.experiments.cartpole import _samples
+    from cvxlspi_reproduction.cartpole import _samples
 
     results = {("a", 0): {"n_samples": 100}, ("b", 0): {"n_samples": 100}, ("c", 0): {"n_samples": 100},
                ("a", 1): {"n_samples": 300}, ("a", 2): None}
@@ -372,8 +372,8 @@ def test_samples_are_counted_once_per_data_set():
 
 
 def test_scale_verdict_counts_cells_and_fig66_deviation():
-    from cvxlspi.experiments.report import THESIS
-    from cvxlspi.experiments.reproduce import _scale_verdict
+    from cvxlspi_reproduction.report import THESIS
+    from cvxlspi_reproduction.reproduce import _scale_verdict
 
     crit = ("any", "first", "median")
     names = list(THESIS["fig66"])  # completed 8, 8, 6, 7 in the thesis
@@ -389,7 +389,7 @@ def test_scale_verdict_counts_cells_and_fig66_deviation():
 
 
 def test_cd_sweeps_auto_caps_cd_at_the_sum_scale_only():
-    from cvxlspi.experiments.config import AUTO_SUM_CD_SWEEPS, _solver_options, resolved_cd_sweeps
+    from cvxlspi_reproduction.config import AUTO_SUM_CD_SWEEPS, _solver_options, resolved_cd_sweeps
 
     mean = CartPoleConfig(evaluation="brm", regularizer="sqrt-lasso", lam=0.001, solver="cd")
     assert mean.cd_sweeps == "auto" and resolved_cd_sweeps(mean) is None and _solver_options(mean) is None

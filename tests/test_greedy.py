@@ -176,7 +176,7 @@ def test_policy_evaluate_on_envs():
 
 
 def test_bench_quick_greedy_ratio_is_marked_unrepresentative():
-    from cvxlspi.bench import _greedy_ratio
+    from cvxlspi_bench.pi import _greedy_ratio
 
     g = _greedy_ratio(quick=True)
     assert g["n_states"] == 200 and g["representative"] is False and "NOT representative" in g["note"]

@@ -1,5 +1,6 @@
 """cvxlspi.io: Minari datasets in and out, batch files; datasets are made locally by DataCollector."""
 
+import os
 import warnings
 
 import gymnasium as gym
@@ -21,7 +22,9 @@ def _local_minari(tmp_path, monkeypatch):
 
 def _collected(env_id, n_episodes, max_steps, seed=0, unfinished_steps=0):
     """A dataset written by minari.DataCollector with random actions, and the steps it saw."""
-    pytest.importorskip("jax", reason="minari.DataCollector needs jax: pip install 'minari[create]'")
+    if os.environ.get("CVXLSPI_REQUIRE_MINARI_CREATE"):  # .ci/run's step after installing the extra: no skip
+        import jax  # noqa: F401
+    pytest.importorskip("jax", reason="minari.DataCollector needs jax: pip install 'cvxlspi[minari-create]'")
     env = minari.DataCollector(gym.make(env_id, max_episode_steps=max_steps))
     env.action_space.seed(seed)
     seen = []
@@ -116,3 +119,59 @@ def test_load_batch_reads_npz_and_minari(tmp_path):
     np.testing.assert_array_equal(load_batch(path).states, t.states)
     to_minari(t, "test/cp-v0")
     np.testing.assert_array_equal(load_batch("minari:test/cp-v0").next_states, t.next_states)
+
+
+def test_a_bad_id_touches_nothing_and_breaks_no_other_dataset(tmp_path):
+    t = collect("cvxlspi/CartPoleBalance-v0", n_episodes=3, seed=0)
+    to_minari(t, "test/good-v0")
+    root = tmp_path / "minari"
+    before = sorted(p.relative_to(root).as_posix() for p in root.rglob("*"))
+    for bad in ("bad id", "no-version", "x/y/"):
+        with pytest.raises(ValueError, match=r"dataset_id must have Minari's form"):
+            to_minari(t, bad)
+    assert sorted(p.relative_to(root).as_posix() for p in root.rglob("*")) == before  # nothing written
+    # a stray folder that Minari itself cannot parse does not stop reading the good dataset
+    (root / "bad id" / "data").mkdir(parents=True)
+    np.testing.assert_array_equal(from_minari("test/good-v0").states, t.states)
+    with pytest.raises(ValueError, match="exists already"):
+        to_minari(t, "test/good-v0")
+
+
+def test_a_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
+    t = collect("cvxlspi/CartPoleBalance-v0", n_episodes=2, seed=0)
+
+    def boom(dataset_id, *args, **kwargs):  # fails after minari made the folder
+        from minari.storage.datasets_root_dir import get_dataset_path
+
+        (get_dataset_path(dataset_id) / "data").mkdir(parents=True)
+        raise OSError("disk full")
+
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", boom)
+    with pytest.raises(OSError, match="disk full"):
+        to_minari(t, "test/failed-v0")
+    assert not (tmp_path / "minari" / "test" / "failed-v0").exists()
+
+
+def test_spaces_are_checked_against_the_data():
+    lqr = collect("cvxlspi/LQR-v0", n_steps=20, seed=0)
+    with pytest.raises(ValueError, match=r"observation_space must be a Box of shape \(1,\)"):
+        to_minari(lqr, "test/lqr-as-cartpole-v0", env="CartPole-v1")
+    cp = collect("cvxlspi/CartPoleBalance-v0", n_episodes=2, seed=0)
+    with pytest.raises(ValueError, match=r"action_space must be a Discrete space holding the batch's actions 0..1"):
+        to_minari(cp, "test/few-actions-v0", action_space=gym.spaces.Discrete(1))
+    with pytest.raises(ValueError, match="the batch's states leave the state space"):
+        to_minari(cp, "test/small-box-v0", observation_space=gym.spaces.Box(-1e-3, 1e-3, shape=(cp.n_states_dim,)))
+    ds = to_minari(cp, "test/spaces-v0", env="cvxlspi/CartPoleBalance-v0")  # the env's own spaces fit
+    assert ds.observation_space.shape == (cp.n_states_dim,)
+
+
+@pytest.mark.parametrize("indices, err, match", [
+    ([999], ValueError, r"episode_indices must be in \[0, 2\)"),
+    ([-1], ValueError, r"episode_indices must be in \[0, 2\)"),
+    ("a", TypeError, "episode_indices must be a sequence of ints, got str"),
+    ([0.5], TypeError, "episode_indices must hold ints, got float"),
+])
+def test_episode_indices_are_checked(indices, err, match):
+    ds = to_minari(collect("cvxlspi/CartPoleBalance-v0", n_episodes=2, seed=0), "test/two-v0")
+    with pytest.raises(err, match=match):
+        from_minari(ds, episode_indices=indices)

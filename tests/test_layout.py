@@ -34,6 +34,40 @@ def test_solvers_never_imports_cvxlspi_at_runtime():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
+#: the packages beside the library: the thesis' reproduction and the benchmarks
+APPLICATIONS = ("cvxlspi_reproduction", "cvxlspi_bench")
+#: library files that may name them: the CLI dispatches to them, the deprecated alias re-exports one
+DISPATCH = ("cvxlspi/cli.py", "cvxlspi/experiments.py")
+
+
+def test_the_library_imports_neither_the_reproduction_nor_a_benchmark():
+    library = [p for pkg in ("cvxlspi", "solvers") for p in (ROOT / pkg).rglob("*.py")]
+    offenders = [str(p.relative_to(ROOT)) for p in library
+                 if str(p.relative_to(ROOT)) not in DISPATCH and _imported_modules(p) & set(APPLICATIONS)]
+    assert offenders == []
+    # nor by name through importlib (the CLI's table of benchmarks is the one such place)
+    named = [str(p.relative_to(ROOT)) for p in library if str(p.relative_to(ROOT)) not in DISPATCH
+             and any(app in p.read_text(encoding="utf-8") for app in APPLICATIONS)]
+    assert named == []
+
+
+def test_importing_the_library_loads_no_application_module():
+    code = (
+        "import sys, cvxlspi, solvers\n"
+        "from cvxlspi import LSPI, bases, evaluation, fitting, io, lqr, policies, transitions\n"
+        f"bad = [m for m in sys.modules if m.split('.')[0] in {APPLICATIONS!r}]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_the_applications_are_packaged():
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    assert 'include = ["cvxlspi*", "solvers*"]' in text  # the globs take cvxlspi_bench and cvxlspi_reproduction too
+    for app in APPLICATIONS:
+        assert (ROOT / app / "__init__.py").exists(), app
+
+
 def test_no_tests_package_shadowing():
     assert not (ROOT / "tests" / "__init__.py").exists()
     assert not (ROOT / "tests" / "solvers").exists()
@@ -72,3 +106,11 @@ def test_errata_references_point_at_existing_items():
         for m in re.finditer(r"docs/errata\.md items? (\d+(?:\s*[,–-]\s*\d+)*)", p.read_text(encoding="utf-8")):
             cited.update(re.findall(r"\d+", m.group(1)))
     assert cited and cited <= items, sorted(cited - items, key=int)
+
+
+def test_the_old_experiments_name_still_works_and_warns():
+    ok = subprocess.run([sys.executable, "-W", "always::DeprecationWarning", "-c",
+                         "from cvxlspi.experiments import reproduce, LQRConfig; import cvxlspi_reproduction as r; "
+                         "assert reproduce is r.reproduce"], cwd=ROOT, capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert "cvxlspi.experiments is deprecated: import cvxlspi_reproduction instead" in ok.stderr

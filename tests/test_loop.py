@@ -342,7 +342,7 @@ def test_dask_statistics_on_a_local_cluster_equal_in_memory():
 
 def test_one_rollout_loop_lockstep_pool_equals_one_env_in_turn():
     from cvxlspi.envs.cartpole import CartPoleBalance
-    from cvxlspi.experiments.cartpole import rollouts
+    from cvxlspi_reproduction.cartpole import rollouts
     from cvxlspi.policies import CallablePolicy, run_episodes
 
     def push(S):  # a deterministic feedback policy on [theta, theta_dot]

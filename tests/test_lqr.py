@@ -333,7 +333,7 @@ def test_gamma_validation():
         LQR(1, 1, 1, 1, gamma=1.5)
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\), got 1"):
         LQR(1, 1, 1, 1, gamma=1)
-    with pytest.raises(TypeError, match="gamma must be a real number, got str"):
+    with pytest.raises(TypeError, match=r"gamma must be a real number in \[0, 1\), got str"):
         LQR(1, 1, 1, 1, gamma="0.9")
     m = LQR(0.9, 1, 1, 1, gamma=0.0)  # gamma = 0: P = Q + K^T R K
     assert m.policy_value(0.5).P[0, 0] == pytest.approx(1.25)
@@ -380,9 +380,9 @@ def test_value_validation():
         LQR(1, None, 1, 1)
     with pytest.raises(ValueError, match="K must be finite"):
         LQR.thesis_1d().policy_value(np.inf)
-    with pytest.raises(ValueError, match="n_iter must be >= 0, got -1"):
+    with pytest.raises(ValueError, match="n_iter must be an int >= 0, got -1"):
         LQR.thesis_1d().policy_iteration(0.0, n_iter=-1)
-    with pytest.raises(ValueError, match="noise_std must be finite and >= 0, got -1"):
+    with pytest.raises(ValueError, match="noise_std must be a finite number >= 0, got -1"):
         LQR.dean_3d(noise_std=-1)
 
 

@@ -7,6 +7,7 @@ reference values, never from the code under test.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 
@@ -107,6 +108,40 @@ def test_history_records_and_fitted_attributes(lqr1, lqr_batches):
     np.testing.assert_allclose(m.q_values(s, -s * 0.5), m.basis_(s, -s * 0.5) @ w)
 
 
+def test_callback_sees_every_iteration_as_it_ends(lqr_batches):
+    t = lqr_batches[0]
+    seen = []
+    m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form", tol=1e-8, callback=seen.append).fit(t)
+    assert [r.iteration for r in seen] == [r.iteration for r in m.history_]
+    for a, b in zip(seen, m.history_):  # the records themselves (the last may gain its stop reason)
+        np.testing.assert_array_equal(a.weights, b.weights)
+    # lam="auto": every run of the search reports, told apart by its λ
+    seen.clear()
+    m = LSPI(Quadratic(1, 1), regularizer="ridge", lam="auto", callback=seen.append).fit(t)
+    lams = sorted({r.lam for r in seen})
+    assert len(lams) == len(m.lam_search_.lams) and len(seen) == int(m.lam_search_.n_iter.sum())
+    # the callback is code: not saved, and the loaded model has none
+    assert LSPI.from_dict(json.loads(json.dumps(m.to_dict()))).callback is None
+    with pytest.raises(TypeError, match="callback must be a callable"):
+        LSPI(Quadratic(1, 1), callback="print").fit(t)
+
+
+def test_default_greedy_grid_spans_the_data_action_range(lqr_batches):
+    t = lqr_batches[0]
+    a = t.actions.ravel()
+    m = LSPI(Polynomial(2), regularizer="none", solver="closed-form", max_iter=3).fit(t)
+    # independent route: 201 evenly spaced points from the smallest to the largest action of the batch
+    np.testing.assert_allclose(m.actions_.ravel(), np.linspace(a.min(), a.max(), 201))
+    s = np.linspace(-5, 5, 11)[:, None]
+    assert np.all(np.isin(m.predict(s), m.actions_.ravel()))
+    assert a.min() <= m.predict(s).min() and m.predict(s).max() <= a.max()
+    loaded = LSPI.from_dict(json.loads(json.dumps(m.to_dict())))
+    np.testing.assert_array_equal(loaded.actions_, m.actions_)
+    np.testing.assert_array_equal(loaded.predict(s), m.predict(s))
+    with pytest.raises(ValueError, match="actions must be None, 'thesis' or an array"):
+        LSPI(Polynomial(2), actions="grid").fit(t)
+
+
 def _fitted_gain(model, s):
     """Least-squares slope K of the greedy actions a(s) ~ -K s on a state grid."""
     a = model.predict(s)[:, 0]
@@ -119,10 +154,11 @@ def test_lspi_with_general_basis_on_lqr_grid_greedy(lqr1, lqr_batches):
     s = np.linspace(-2, 2, 41)[:, None]
     opt = lqr1.optimal_value()
     for t in lqr_batches[1:4]:
-        m = LSPI(Polynomial(2), regularizer="none", solver="closed-form", max_iter=15).fit(t)
+        m = LSPI(Polynomial(2), regularizer="none", solver="closed-form", max_iter=15, actions="thesis").fit(t)
         assert m.converged_ and m.stop_reason_ == "policy-stable"
         K, a = _fitted_gain(m, s)
         assert np.all(np.isin(a, np.linspace(-3, 3, 201)))
+        np.testing.assert_array_equal(m.actions_, np.linspace(-3, 3, 201)[:, None])
         # measured: |K - K*| <= 4.7e-3, max |a + K* s| <= 0.027; a 10 % gain error gives 0.107 at |s| = 2
         assert abs(K - K_STAR) < 0.01, K
         assert np.max(np.abs(a + K_STAR * s[:, 0])) < 0.05
@@ -141,7 +177,7 @@ def test_lspi_laplace_grid_smoke(lqr_batches):
         m = LSPI(Laplace(M=5), regularizer="wsqrt-lasso", solver="cd", max_iter=15).fit(t)
     s = np.linspace(-2, 2, 41)[:, None]
     K, a = _fitted_gain(m, s)
-    assert a.shape == (41,) and np.all(np.isin(a, np.linspace(-3, 3, 201)))
+    assert a.shape == (41,) and np.all(np.isin(a, m.actions_.ravel()))
     assert 0.35 < K < 0.65, K
 
 
@@ -208,10 +244,12 @@ def test_cd_matches_clarabel_policy_on_grid_basis(lqr_batches):
         cd = LSPI(basis, solver="cd", **kw).fit(t)
     np.testing.assert_allclose(cd.weights_, ref.weights_, atol=1e-5 * max(1, np.abs(ref.weights_).max()))
     s = np.linspace(-4, 4, 81)[:, None]
-    grid = np.linspace(-3, 3, 201)[:, None]
+    grid = ref.actions_
+    np.testing.assert_array_equal(cd.actions_, grid)
     Q = ref.basis_.q_grid(ref.weights_, s, grid)
     a_cd = cd.predict(s)
-    j_cd = np.rint((a_cd[:, 0] + 3) / 0.03).astype(int)
+    j_cd = np.argmin(np.abs(a_cd[:, 0][:, None] - grid[:, 0][None, :]), axis=1)  # the grid index of each action
+    np.testing.assert_array_equal(grid[j_cd, 0], a_cd[:, 0])
     # the action chosen with CD's weights is optimal for Clarabel's Q up to a tie tolerance
     assert np.all(Q[np.arange(len(s)), j_cd] >= Q.max(axis=1) - 1e-6 * np.abs(Q).max())
 
@@ -550,14 +588,20 @@ def test_tol_type_errors_and_weight_tol_values(lqr_batches):
 
 def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
     m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(lqr_batches[0])
-    m.weights_ = m.weights_ * np.nan
+    m.history_[0] = dataclasses.replace(m.history_[0], gap=float("nan"))  # weight_change is inf already
     path = tmp_path / "nan.json"
     m.save(path)
     text = path.read_text()
-    assert "NaN" not in text
+    assert "NaN" not in text and "Infinity" not in text
     json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
     m2 = LSPI.load(path)
-    assert np.all(np.isnan(m2.weights_)) and m2.stop_reason_ == m.stop_reason_
+    assert np.isinf(m2.history_[0].weight_change) and np.isnan(m2.history_[0].gap)
+    assert m2.stop_reason_ == m.stop_reason_
+    # non-finite weights are refused at load, naming the key, unless a solver failure stopped the fit
+    m.weights_ = m.weights_ * np.nan
+    m.save(path)
+    with pytest.raises(ValueError, match=r"fitted.weights_ must be finite"):
+        LSPI.load(path)
 
 
 @pytest.mark.parametrize("edit, match", [
@@ -573,6 +617,14 @@ def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
     (lambda d: d.update(params=[1]), r"'params' must be a dict"),
     (lambda d: d["fitted"]["history_"][0].update(iteration="x"), r"record 'x'.*iteration must be an int >= 1"),
     (lambda d: d["fitted"]["history_"][0].update(status=5), r"status must be a string, got 5"),
+    (lambda d: d["fitted"]["history_"][0].update(status="bogus"), r"status must be one of \['optimal'"),
+    (lambda d: d.update(fitted={}), r"'fitted' lacks the key"),
+    (lambda d: d.update(fitted=0), r"'fitted' must be a dict or null, got int"),
+    (lambda d: d.update(fitted=[]), r"'fitted' must be a dict or null, got list"),
+    (lambda d: d["fitted"].update(history_=[], n_iter_=0), r"history_ must hold at least one record"),
+    (lambda d: d["fitted"].update(weights_=["nan"] * 4), r"fitted.weights_ must be finite"),
+    (lambda d: d["fitted"].update(basis_={"type": "Polynomial", "degree": 2, "state_dim": 1, "action_dim": 1,
+                                          "constant": True}), r"fitted.basis_ is a Polynomial, but params.basis is a Quadratic"),
     (lambda d: d["fitted"]["history_"][0].update(stop_reason="bogus"), r"stop_reason must be None or one of"),
     (lambda d: d["fitted"]["history_"][0].update(cycle="two"), r"cycle must be an int >= 1, got 'two'"),
     (lambda d: d["fitted"]["history_"][0].update(rows_updated="x"), r"rows_updated: expected a number"),
@@ -593,6 +645,26 @@ def test_malformed_saved_models_raise_named_errors(lqr_batches, edit, match):
     edit(d)
     with pytest.raises(ValueError, match=match):
         LSPI.from_dict(d)
+
+
+def test_loading_a_file_that_is_not_a_model_names_the_file(tmp_path):
+    with pytest.raises(ValueError, match="must be a file, got the directory"):
+        LSPI.load(tmp_path)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ValueError, match=r"deep.json is not a saved cvxlspi.LSPI model"):
+        LSPI.load(deep)
+    digits = tmp_path / "digits.json"
+    digits.write_text('{"format": "cvxlspi.LSPI", "version": ' + "9" * 5000 + "}")
+    with pytest.raises(ValueError, match=r"digits.json is not a saved cvxlspi.LSPI model"):
+        LSPI.load(digits)
+    nested = tmp_path / "nested.json"
+    x = 1
+    for _ in range(40):
+        x = [x]
+    nested.write_text(json.dumps({"format": "cvxlspi.LSPI", "version": 1, "params": {"x": x}}))
+    with pytest.raises(ValueError, match="nested deeper than 32 levels"):
+        LSPI.load(nested)
 
 
 def test_policy_evaluate_gamma_type_error():
@@ -663,3 +735,50 @@ def test_stop_rule_keeps_signatures_not_the_batch_policies():
     gc.collect()
     assert all(r() is None for r in refs)
     assert change.cycle == 2 and change.reason == "cycle"
+
+
+def test_chunk_size_auto_stays_in_memory_for_small_batches_and_chunks_beyond_the_limit(lqr_batches):
+    t = lqr_batches[0]
+    kw = dict(basis=Laplace(M=4), regularizer="ridge", lam=1e-6, solver="closed-form", max_iter=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        mem = LSPI(**kw).fit(t)
+        assert mem.chunk_size_ is None  # the default on a small batch
+        # a limit below the in-memory estimate 5 · 8 · N · p: chunks of CHUNK_BYTES / (5 · 8 · p) rows
+        import cvxlspi.policy_iteration as pi
+
+        p = mem.n_features_
+        tight = LSPI(**kw, memory_limit=5 * 8 * len(t) * p - 1).fit(t)
+        assert tight.chunk_size_ == min(len(t), pi.CHUNK_BYTES // (5 * 8 * p))
+        roomy = LSPI(**kw, memory_limit=5 * 8 * len(t) * p).fit(t)
+        assert roomy.chunk_size_ is None
+        small = LSPI(**kw, memory_limit=1.0).fit(t)
+        explicit = LSPI(**kw, chunk_size=small.chunk_size_).fit(t)
+    assert small.chunk_size_ == explicit.chunk_size_ >= 1
+    np.testing.assert_array_equal(small.weights_, explicit.weights_)  # the same route
+    np.testing.assert_allclose(small.weights_, mem.weights_, rtol=1e-6, atol=1e-9 * np.abs(mem.weights_).max())
+    with pytest.raises(ValueError, match=r"lam='cv' needs the in-memory features.*memory_limit"):
+        LSPI(**{**kw, "lam": "cv"}, memory_limit=1.0).fit(t)
+    with pytest.raises(ValueError, match="memory_limit must be"):
+        LSPI(**kw, memory_limit=0).fit(t)
+    with pytest.raises(TypeError, match="chunk_size must be an int"):
+        LSPI(**kw, chunk_size="big").fit(t)
+
+
+def test_bad_lam_paths_and_option_names_are_named(lqr_batches):
+    t = lqr_batches[0]
+    with pytest.raises(ValueError, match=r"λ path \(lam\) must hold finite values >= 0, got lam\[0\] = nan"):
+        LSPI(Laplace(M=3), regularizer="ridge", lam=[np.nan, 1.0]).fit(t)
+    with pytest.raises(ValueError, match=r"got lam\[1\] = -1.0"):
+        LSPI(Laplace(M=3), regularizer="ridge", lam=[1.0, -1.0]).fit(t)
+    with pytest.raises(TypeError, match=r"solver_options must be a dict of option names \(str\)"):
+        LSPI(Quadratic(1, 1), regularizer="none", solver_options={1: 2}).fit(t)
+
+
+@pytest.mark.parametrize("basis", [ActionBlocks(Laplace(M=2), 2), ActionBlocks(GaussianRBF.uniform(4, [-1], [1], seed=0), 2)])
+def test_predict_on_no_states_returns_no_actions(basis):
+    m = LSPI(basis, regularizer="ridge", lam=1e-6, solver="closed-form", max_iter=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        m.fit(_toy_discrete_batch())
+    assert m.predict(np.zeros((0, 1))).shape == (0,)

@@ -1,11 +1,11 @@
-"""Smoke tests of the in-loop helpers of solvers/bench.py (no timing is asserted)."""
+"""Smoke tests of the in-loop helpers of cvxlspi_bench/solve.py (no timing is asserted)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 import solvers
-from solvers import bench
+from cvxlspi_bench import solve as bench
 
 
 def test_policy_iteration_sequences_and_the_in_loop_table(tmp_path):

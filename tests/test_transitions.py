@@ -408,3 +408,92 @@ def test_load_accepts_the_path_given_to_save(tmp_path):
     back = Transitions.load(tmp_path / "batch")  # same path as save: .npz appended
     np.testing.assert_array_equal(back.states, t.states)
     np.testing.assert_array_equal(Transitions.load(written).actions, t.actions)
+
+
+# ------------------------------------------------------------------ exploring starts (issue 22)
+def test_exploring_starts_cover_the_box_and_keep_the_seeded_streams():
+    from cvxlspi.transitions import EXPLORING_BOXES
+
+    t = collect("CartPole-v1", n_steps=1500, seed=0, exploring_starts=True, horizon=1)
+    lo, hi = (np.asarray(b) for b in EXPLORING_BOXES["CartPole-v1"])
+    assert np.all(t.states >= lo) and np.all(t.states <= hi)
+    assert t.states[:, 0].min() < -2.0 and t.states[:, 0].max() > 2.0  # the env's own starts stay within ±0.05
+    assert np.all(t.terminated | t.truncated)  # one-step segments
+    assert not np.any(t.terminated & t.truncated)
+    again = collect("CartPole-v1", n_steps=1500, seed=0, exploring_starts=True, horizon=1)
+    np.testing.assert_array_equal(again.states, t.states)
+    # the plain batch of a seed is the one it was before exploring starts existed (streams 0-2 unchanged)
+    plain = collect("CartPole-v1", n_steps=50, seed=0)
+    np.testing.assert_array_equal(plain.states[0], gym.make("CartPole-v1").reset(
+        seed=int(np.random.SeedSequence(0).spawn(3)[0].generate_state(1)[0]))[0])
+
+
+def test_exploring_starts_follow_the_next_state_dynamics():
+    """Each recorded start is a state the env really steps from: s' = env.step from s (independent route)."""
+    t = collect("MountainCar-v0", n_steps=200, seed=1, exploring_starts=True, horizon=5)
+    env = gym.make("MountainCar-v0").unwrapped
+    env.reset(seed=0)
+    for i in range(0, 200, 37):
+        env.state = t.states[i].copy()
+        nxt, *_ = env.step(int(t.actions[i]))
+        np.testing.assert_allclose(nxt, t.next_states[i], rtol=1e-6)
+    ends = t.terminated | t.truncated
+    assert ends.sum() >= 200 // 5
+
+
+def test_exploring_starts_refuse_an_env_whose_state_cannot_be_set():
+    with pytest.raises(ValueError, match="exploring starts are not supported for env 'cvxlspi/CartPoleBalance-v0'"):
+        collect("cvxlspi/CartPoleBalance-v0", n_steps=10, exploring_starts=True)
+    with pytest.raises(ValueError, match="it needs exploring_starts=True"):
+        collect("CartPole-v1", n_steps=10, horizon=3)
+
+
+def test_uniform_action_noise_spans_the_box():
+    t = collect("Pendulum-v1", n_steps=2000, seed=0, action_noise="uniform")
+    counts, _ = np.histogram(t.actions, bins=4, range=(-2.0, 2.0))
+    assert counts.min() > 400  # N(0, 1) clipped to ±2 would put about 14 % in each outer quarter
+    normal = collect("Pendulum-v1", n_steps=2000, seed=0)
+    assert np.mean(np.abs(normal.actions) > 1.0) < 0.4 < np.mean(np.abs(t.actions) > 1.0)
+    with pytest.raises(ValueError, match="action_noise must be one of"):
+        collect("Pendulum-v1", n_steps=5, action_noise="gauss")
+
+
+def test_a_negative_seed_is_a_named_error():
+    from cvxlspi.policies import RandomPolicy
+
+    with pytest.raises(ValueError, match="seed must be an int >= 0, got -1"):
+        collect("cvxlspi/LQR-v0", n_steps=5, seed=-1)
+    with pytest.raises(ValueError, match="seed must be an int >= 0, got -1"):
+        RandomPolicy(2, seed=-1)
+
+
+def test_load_refuses_a_member_larger_than_the_file_before_allocating(tmp_path):
+    import io
+    import zipfile
+
+    good = collect("cvxlspi/CartPoleBalance-v0", n_episodes=2, seed=0).save(tmp_path / "good.npz")
+    with zipfile.ZipFile(good) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)})
+    members["rewards.npy"] = header.getvalue() + b"\0" * 64  # 8 TB declared, 64 bytes held
+    bad = tmp_path / "bad.npz"
+    with zipfile.ZipFile(bad, "w") as z:
+        for name, raw in members.items():
+            z.writestr(name, raw)
+    with pytest.raises(ValueError, match=r"bad.npz: field 'rewards' is truncated or corrupted: it declares shape \(1000000000000,\)"):
+        Transitions.load(bad)
+    with pytest.raises(ValueError, match="path must be a Transitions .npz file, got the directory"):
+        Transitions.load(tmp_path)
+    with pytest.raises(TypeError, match=r"path must be a file path \(str or os.PathLike\), got NoneType"):
+        Transitions.load(None)
+
+
+def test_states_without_columns_and_masked_arrays_are_refused():
+    n = 4
+    rest = (np.zeros(n, dtype=int), np.zeros(n), np.zeros((n, 1)), np.zeros(n, bool), np.zeros(n, bool))
+    with pytest.raises(ValueError, match=r"states must have at least one column, got shape \(4, 0\)"):
+        Transitions(np.zeros((n, 0)), rest[0], rest[1], np.zeros((n, 0)), *rest[3:])
+    masked = np.ma.masked_array(np.ones((n, 1)), mask=[[True]] + [[False]] * (n - 1))
+    with pytest.raises(TypeError, match="states must not be a masked array"):
+        Transitions(masked, *rest)

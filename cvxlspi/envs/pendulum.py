@@ -8,19 +8,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import logger, spaces
 
-from cvxlspi._validation import check_max_steps
+from cvxlspi._validation import check_max_steps, check_real
 
 __all__ = ["InvertedPendulum"]
-
-
-def _real(x, name: str, lo: float | None = None, strict: bool = False) -> float:
-    if isinstance(x, bool) or not isinstance(x, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(x).__name__}")
-    x = float(x)
-    if not np.isfinite(x) or (lo is not None and (x <= lo if strict else x < lo)):
-        op = ">" if strict else ">="
-        raise ValueError(f"{name} must be finite and {op} {lo}, got {x}")
-    return x
 
 
 class InvertedPendulum(gym.Env):
@@ -91,9 +81,9 @@ class InvertedPendulum(gym.Env):
         render_mode: str | None = None,
     ):
         self.max_episode_steps = check_max_steps(max_episode_steps)
-        self.init_scale = _real(init_scale, "init_scale", 0.0)
-        self.noise = _real(noise, "noise", 0.0)
-        self.dt = _real(dt, "dt", 0.0, strict=True)
+        self.init_scale = check_real(init_scale, "init_scale", low=0.0)
+        self.noise = check_real(noise, "noise", low=0.0)
+        self.dt = check_real(dt, "dt", low=0.0, low_open=True)
         if isinstance(n_substeps, bool) or not isinstance(n_substeps, numbers.Integral):
             raise TypeError(f"n_substeps must be an int, got {type(n_substeps).__name__}")
         if n_substeps < 1:

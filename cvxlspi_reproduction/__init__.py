@@ -8,9 +8,9 @@
 - :class:`LQRConfig`, :class:`CartPoleConfig` — frozen configurations of one learning run.
 """
 
-from cvxlspi.experiments.config import CartPoleConfig, LQRConfig
-from cvxlspi.experiments.reproduce import reproduce, run_one
-from cvxlspi.experiments.sweep import Task, TaskResult, TaskSeeds, derive_seed, run_sweep
+from cvxlspi_reproduction.config import CartPoleConfig, LQRConfig
+from cvxlspi_reproduction.reproduce import reproduce, run_one
+from cvxlspi_reproduction.sweep import Task, TaskResult, TaskSeeds, derive_seed, run_sweep
 
 __all__ = ["reproduce", "run_one", "run_sweep", "Task", "TaskResult", "TaskSeeds", "derive_seed", "LQRConfig",
            "CartPoleConfig"]

@@ -16,7 +16,9 @@ The protocol, read top to bottom:
    ``gymnasium.make("cvxlspi/CartPoleBalance-v0", max_episode_steps=500)``, reset with
    seeds ``test_seed + k`` (the same for every setting and dataset).
 5. **Figures.** Per setting: the share of datasets whose *median* test episode reaches
-   500 steps, and the share of all test episodes that reach 500.
+   500 steps with its Wilson 95 % interval, the median and the 10th percentile of the
+   datasets' medians, the share of all test episodes that reach 500, and the data seeds
+   (``--data-seed``: choose on some seeds, report on others).
 
 MushroomRL's LSPI is reported as skipped, with the reason (:func:`run_mushroom`): the
 package cannot be installed next to numpy 2; its algorithm is the ``"none"`` setting.
@@ -27,7 +29,6 @@ Run ``cvxlspi bench control [--quick] [--out FILE.json] [--n-datasets N] [--sett
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import json
@@ -36,7 +37,8 @@ import warnings
 
 import numpy as np
 
-__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "main", "run", "run_setting", "test_episodes"]
+__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "main", "run", "run_setting", "test_episodes",
+           "wilson_interval"]
 
 ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
@@ -129,14 +131,31 @@ def test_episodes(predict, n_test: int, max_steps: int, seed: int) -> np.ndarray
     return steps
 
 
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial share ``k/n`` (95 % by default): the share of data sets."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p, z2 = k / n, z * z
+    denom = 1.0 + z2 / n
+    center = (p + z2 / (2 * n)) / denom
+    half = z * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / denom
+    return (float(max(0.0, center - half)), float(min(1.0, center + half)))
+
+
 def _summary(name, description, per_dataset, protocol) -> dict:
     steps = np.array([d["steps"] for d in per_dataset])
     medians = np.median(steps, axis=1)
+    at_limit = int(np.sum(medians >= protocol.test_steps))
     return {
         "setting": name,
         "description": description,
-        "datasets_at_limit": int(np.sum(medians >= protocol.test_steps)),
+        "datasets_at_limit": at_limit,
         "n_datasets": len(per_dataset),
+        # robustness over data sets, not one draw: the spread of the medians and an interval on the share
+        "median_of_medians": float(np.median(medians)),
+        "p10_of_medians": float(np.percentile(medians, 10)),
+        "share_datasets_wilson95": list(wilson_interval(at_limit, len(per_dataset))),
+        "data_seeds": [protocol.data_seed + i for i in range(len(per_dataset))],
         "share_datasets_at_limit": float(np.mean(medians >= protocol.test_steps)),
         "share_episodes_at_limit": float(np.mean(steps >= protocol.test_steps)),
         "medians": medians.tolist(),
@@ -199,9 +218,11 @@ def run(protocol: ControlProtocol, settings=None, mushroom: bool = True, progres
         res["time"] = round(time.perf_counter() - t0, 2)
         out["settings"].append(res)
         if progress:
+            lo, hi = res["share_datasets_wilson95"]
             progress(f"{name:18s} datasets at {protocol.test_steps}: {res['datasets_at_limit']}/{res['n_datasets']}"
-                     f"  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}  "
-                     f"medians {[int(m) for m in res['medians']]}  ({res['time']:.0f} s)")
+                     f" (95 % {lo:.0%}-{hi:.0%})  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}"
+                     f"  median of medians {res['median_of_medians']:.0f}, 10th pct {res['p10_of_medians']:.0f}"
+                     f"  ({res['time']:.0f} s)")
     if mushroom:
         res = run_mushroom(protocol)
         out["settings"].append(res)
@@ -215,11 +236,17 @@ def run(protocol: ControlProtocol, settings=None, mushroom: bool = True, progres
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="cvxlspi bench control", description=__doc__.split("\n\n")[0])
+    from cvxlspi.cli import bench_parser
+    from cvxlspi.fitting import atomic_path, check_output_path
+
+    parser = bench_parser("control", __doc__)
     parser.add_argument("--quick", action="store_true", help="smoke run: 2 datasets, short episodes")
     parser.add_argument("--out", default="bench_control.json", help="JSON output (default: bench_control.json)")
     parser.add_argument("--n-datasets", type=int, default=None, help="number of datasets (default 10; quick 2)")
     parser.add_argument("--settings", default=None, help=f"comma-separated subset of {','.join(SETTINGS)}")
+    parser.add_argument("--data-seed", type=int, default=None,
+                        help="seed of the first data set (default 90001); choose settings on some seeds, report "
+                             "on others")
     parser.add_argument("--no-mushroom", action="store_true", help="do not run MushroomRL even when installed")
     args = parser.parse_args(argv)
     protocol = ControlProtocol.quick() if args.quick else ControlProtocol()
@@ -227,12 +254,20 @@ def main(argv=None) -> int:
         if args.n_datasets < 1:
             parser.error(f"--n-datasets must be >= 1, got {args.n_datasets}")
         protocol = dataclasses.replace(protocol, n_datasets=args.n_datasets)
+    if args.data_seed is not None:
+        if args.data_seed < 0:
+            parser.error(f"--data-seed must be >= 0, got {args.data_seed}")
+        protocol = dataclasses.replace(protocol, data_seed=args.data_seed)
     names = None if args.settings is None else [s.strip() for s in args.settings.split(",") if s.strip()]
+    try:
+        check_output_path(args.out, "--out")
+    except ValueError as exc:
+        parser.error(str(exc))
     try:
         out = run(protocol, names, mushroom=not args.no_mushroom)
     except ValueError as exc:
         parser.error(str(exc))
-    with open(args.out, "w", encoding="utf-8") as fh:
+    with atomic_path(args.out) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         json.dump(out, fh, indent=1)
     print(f"wrote {args.out}")
     return 0

@@ -41,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxlspi.experiments.config import SCALE_FREE, CartPoleConfig, regularizer_label
-from cvxlspi.experiments.sweep import Task, TaskSeeds, run_sweep
+from cvxlspi_reproduction.config import SCALE_FREE, CartPoleConfig, regularizer_label
+from cvxlspi_reproduction.sweep import Task, TaskSeeds, run_sweep
 
 __all__ = [
     "CartPoleBudget",
@@ -246,7 +246,7 @@ def cartpole_fit(cfg: CartPoleConfig, index: int, seeds: TaskSeeds):
         t_fit = time.perf_counter() - t1
         steps = rollouts(model.predict, cfg.n_test, cfg.test_steps, seeds.named(TEST_KEY))
     t_test = time.perf_counter() - t1 - t_fit
-    from cvxlspi.experiments.lqr import history_summary
+    from cvxlspi_reproduction.lqr import history_summary
 
     out = {"key": cfg.key, "label": cfg.label, "index": index, "n_samples": len(data), **history_summary(model)}
     out["warnings"] = sorted({f"{w.category.__name__}: {str(w.message)[:160]}" for w in caught})[:5]
@@ -360,7 +360,7 @@ def _counts(rs, test_steps) -> dict:
 
 
 def _table61(out, stage, budget, plans, results) -> dict:
-    from cvxlspi.experiments.report import THESIS, markdown_table
+    from cvxlspi_reproduction.report import THESIS, markdown_table
 
     cols = [f"{'RBF' if b == 'rbf' else 'Laplace'}{n}" for b, n in budget.bases]
     thesis_cols = THESIS["table61_columns"]
@@ -432,7 +432,7 @@ def _table61(out, stage, budget, plans, results) -> dict:
 
 
 def _fig66_figure(budget, scale, data):
-    from cvxlspi.experiments.report import figure
+    from cvxlspi_reproduction.report import figure
 
     if not data:
         fig, ax = figure(figsize=(6, 2))
@@ -473,7 +473,7 @@ def _fig66_row(cfg, rs, budget) -> dict:
 
 
 def _fig66(out, stage, budget, winners, results) -> dict:
-    from cvxlspi.experiments.report import THESIS, markdown_table
+    from cvxlspi_reproduction.report import THESIS, markdown_table
 
     idx = list(range(budget.n_screen, budget.n_screen + budget.n_fig66))
     rows, by_scale = [], {}
@@ -514,7 +514,7 @@ def _fig66(out, stage, budget, winners, results) -> dict:
 
 
 def _beyond(out, stage, budget, plan, results) -> dict:
-    from cvxlspi.experiments.report import markdown_table
+    from cvxlspi_reproduction.report import markdown_table
 
     idx = range(budget.n_screen, budget.n_screen + budget.n_fig66)
     rows = []
@@ -538,7 +538,7 @@ def _beyond(out, stage, budget, plan, results) -> dict:
 
 
 def _ablation(out, stage, budget, configs, results) -> dict:
-    from cvxlspi.experiments.report import markdown_table
+    from cvxlspi_reproduction.report import markdown_table
 
     rows = []
     for cfg in configs:
@@ -581,7 +581,7 @@ def select_fig66(screen, results, budget: CartPoleBudget) -> list[CartPoleConfig
     re-ran every successful setting; the any-criterion lets about 30 of 80 settings through,
     so the cap keeps the budget.
     """
-    from cvxlspi.experiments.report import THESIS
+    from cvxlspi_reproduction.report import THESIS
 
     def score(c):
         rs = _runs(c, results, range(budget.n_screen))
@@ -653,7 +653,7 @@ def run_cartpole(out, budget: CartPoleBudget, seed: int = 0, n_jobs: int = 1, ba
             by_basis[lab] = by_basis.get(lab, 0.0) + r.cpu_time
             fit_time += r.value["time"]["fit"]
             test_time += r.value["time"]["test"]
-    from cvxlspi.experiments.lqr import time_split
+    from cvxlspi_reproduction.lqr import time_split
 
     split = time_split(allres)
     out.stage("cartpole", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(allres), time_split_s=split,

@@ -1,11 +1,11 @@
 r"""``cvxlspi reproduce`` and ``cvxlspi run``: thesis chapter 6 in one call, or one configuration.
 
->>> from cvxlspi.experiments import reproduce
+>>> from cvxlspi_reproduction import reproduce
 >>> info = reproduce("lqr", quick=True, out="results", progress=False)    # doctest: +SKIP
 >>> info["files"]                                                         # doctest: +SKIP
 
 :func:`reproduce` runs the §6.1 (LQR) and/or §6.2 (Cart-Pole) sweeps
-(:mod:`cvxlspi.experiments.lqr`, :mod:`cvxlspi.experiments.cartpole`), writes their figures and
+(:mod:`cvxlspi_reproduction.lqr`, :mod:`cvxlspi_reproduction.cartpole`), writes their figures and
 tables, ``comparison.md`` (our numbers next to the thesis') and ``manifest.json`` (configuration,
 seeds, package versions and wall time of every file). :func:`run_one` fits a single configuration
 and returns a JSON-able summary.
@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from cvxlspi.experiments.config import CartPoleConfig, LQRConfig, config_to_dict
-from cvxlspi.experiments.report import THESIS, OutputDir, jsonable, markdown_table
-from cvxlspi.experiments.sweep import TaskSeeds, check_parallel_options
+from cvxlspi_reproduction.config import CartPoleConfig, LQRConfig, config_to_dict
+from cvxlspi._validation import check_fit_size
+from cvxlspi_reproduction.report import THESIS, OutputDir, markdown_table
+from cvxlspi.io import jsonable
+from cvxlspi_reproduction.sweep import TaskSeeds, check_parallel_options
 
 __all__ = ["check_out_dir", "check_reproduce_options", "reproduce", "run_one", "write_comparison"]
 
@@ -57,11 +59,15 @@ def _cpu_count() -> int:
 
 
 def check_out_dir(out, name: str = "out") -> Path:
-    """Return ``out`` as a Path after checking it can be a directory.
+    """Return ``out`` as a Path after checking it can be a directory and can be written.
 
-    Raises ``ValueError`` if ``out`` or one of its parents is an existing file, and if it is
-    the current directory or holds it (the run is written beside ``out`` and swapped in).
+    Raises ``ValueError`` if ``out`` or one of its parents is an existing file, if no file can be
+    created where the run will be staged (tried, not inferred from permission bits:
+    :func:`cvxlspi.fitting.check_output_path`), and if it is the current directory or holds it
+    (the run is written beside ``out`` and swapped in).
     """
+    from cvxlspi.fitting import check_output_path
+
     if not isinstance(out, (str, os.PathLike)):
         raise TypeError(f"{name} must be a str or Path, got {type(out).__name__}")
     path = Path(out)
@@ -75,17 +81,20 @@ def check_out_dir(out, name: str = "out") -> Path:
             f"{name} must not be the current directory or one holding it, got {str(path)!r}; "
             "pass a subdirectory such as 'results'"
         )
+    check_output_path(path, name, directory=True)
     return path
 
 
 def check_reproduce_options(which="all", quick=False, out="results", n_jobs=1, backend="loky", scheduler=None,
-                            seed=0, scale=None) -> None:
+                            seed=0, scale=None, scheduler_timeout: float | None = None) -> None:
     """Validate the arguments of :func:`reproduce` before anything runs (the CLI's usage errors).
 
     ``n_jobs`` is bounded by the number of CPUs this process may use (unless the work goes to
     a dask ``scheduler`` elsewhere): more local workers than cores only oversubscribe the machine,
     and very large values exhaust its semaphores. ``scale`` applies to the Cart-Pole part, so
-    ``which="lqr"`` with ``scale="sum"`` or ``"both"`` is refused rather than ignored.
+    ``which="lqr"`` with ``scale="sum"`` or ``"both"`` is refused rather than ignored. With
+    ``scheduler_timeout`` (seconds), a dask scheduler address is also contacted: one that does not
+    answer in time is a ``ValueError`` now rather than an ``OSError`` once the run has started.
     """
     if not isinstance(which, str) or which not in WHICH:
         raise ValueError(f"which must be one of {WHICH}, got {which!r}")
@@ -106,9 +115,11 @@ def check_reproduce_options(which="all", quick=False, out="results", n_jobs=1, b
     _check_int(seed, "seed", 0)
     check_out_dir(out)
     if backend == "dask":
-        from cvxlspi.experiments.sweep import import_dask
+        from cvxlspi_reproduction.sweep import check_scheduler, import_dask
 
         import_dask()
+        if scheduler is not None and scheduler_timeout is not None:
+            check_scheduler(scheduler, timeout=scheduler_timeout)
 
 
 @contextlib.contextmanager
@@ -145,7 +156,7 @@ def _scheduler(backend: str, scheduler, n_jobs: int):
     if backend != "dask":
         yield None
         return
-    from cvxlspi.experiments.sweep import import_dask
+    from cvxlspi_reproduction.sweep import import_dask
 
     distributed = import_dask()
     if isinstance(scheduler, distributed.Client):
@@ -157,7 +168,9 @@ def _scheduler(backend: str, scheduler, n_jobs: int):
                 n_workers=max(n_jobs, 1), threads_per_worker=1, processes=True, dashboard_address=None))
             client = stack.enter_context(distributed.Client(cluster))
         else:
-            client = stack.enter_context(distributed.Client(scheduler))
+            from cvxlspi_reproduction.sweep import SCHEDULER_TIMEOUT, _connect
+
+            client = stack.enter_context(_connect(distributed, scheduler, SCHEDULER_TIMEOUT))
         yield client
 
 
@@ -183,7 +196,7 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
         dask scheduler address (``tcp://host:8786``); default a local cluster of ``n_jobs`` workers.
     seed : int, default 0
         Base seed; every data set, RBF placement and test episode derives from it
-        (:func:`cvxlspi.experiments.sweep.derive_seed`), independently of ``n_jobs``.
+        (:func:`cvxlspi_reproduction.sweep.derive_seed`), independently of ``n_jobs``.
     progress : bool, default True
         tqdm progress bars.
     scale : {"both", "mean", "sum"}, optional
@@ -216,8 +229,8 @@ def reproduce(which: str = "all", quick: bool = False, out="results", n_jobs: in
 
 
 def _reproduce_into(out: Path, which, quick, n_jobs, backend, scheduler, seed, progress, scales=("mean", "sum")) -> dict:
-    from cvxlspi.experiments.cartpole import CartPoleBudget, run_cartpole
-    from cvxlspi.experiments.lqr import LQRBudget, run_lqr
+    from cvxlspi_reproduction.cartpole import CartPoleBudget, run_cartpole
+    from cvxlspi_reproduction.lqr import LQRBudget, run_lqr
 
     t0 = time.perf_counter()
     run_info = {"which": which, "quick": bool(quick), "seed": seed, "n_jobs": int(n_jobs), "backend": backend,
@@ -300,7 +313,7 @@ def _lqr_comparison(s: dict) -> str:
     return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"])
 
 
-_CRIT = ("any", "first", "median")  # the completion criteria of cvxlspi.experiments.cartpole.CRITERIA
+_CRIT = ("any", "first", "median")  # the completion criteria of cvxlspi_reproduction.cartpole.CRITERIA
 
 
 def _fig66_deviation(by_scale_rows: list, crit: str) -> tuple[int, int]:
@@ -453,49 +466,14 @@ def _config_from_options(opts: dict):
 
 
 def check_save_path(save, name: str = "save") -> Path:
-    """Check, before any work, that ``save`` can be written: its directory exists and it is no directory."""
-    if not isinstance(save, (str, os.PathLike)):
-        raise TypeError(f"{name} must be a str or Path, got {type(save).__name__}")
-    path = Path(save)
-    if path.is_dir():
-        raise ValueError(f"{name} must be a file path, got the directory {str(path)!r}")
-    parent = path.parent
-    if not parent.is_dir():
-        raise ValueError(
-            f"{name} must be in an existing directory, got {str(path)!r}: "
-            f"{str(parent)!r} {'is not a directory' if parent.exists() else 'does not exist'}"
-        )
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{name} must be in a writable directory, got {str(path)!r}")
-    return path
+    """Check, before any work, that ``save`` can be written (:func:`cvxlspi.fitting.check_output_path`)."""
+    from cvxlspi.fitting import check_output_path
 
-
-def _memory_bytes() -> int | None:
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        return None
+    return check_output_path(save, name)
 
 
 #: samples per random Cart-Pole episode, an upper estimate (4583 in 200 episodes are measured)
 _CARTPOLE_STEPS_PER_EPISODE = 25
-
-
-def check_fit_size(n_samples: int, n_features: int, what: str) -> None:
-    """Refuse a fit whose arrays cannot fit in memory, before building any of them.
-
-    The estimate counts 8 bytes per float for the feature matrices Φ and Φ' and one more
-    n × p array (the evaluation problem), plus two p × p arrays (Gram and a copy):
-    ``8 (3 n p + 2 p²)``. It must stay below half of the machine's memory.
-    """
-    need = 8.0 * (3.0 * n_samples * n_features + 2.0 * float(n_features) ** 2)
-    total = _memory_bytes()
-    if total is not None and need > total / 2:
-        raise ValueError(
-            f"{what} gives {n_features} features for about {n_samples} samples: the fit needs about "
-            f"{need / 2**30:.3g} GiB (8·(3np + 2p²) bytes), more than half of this machine's "
-            f"{total / 2**30:.3g} GiB; choose a smaller basis"
-        )
 
 
 def _check_config_size(config) -> None:
@@ -533,8 +511,8 @@ def run_one(config, save=None, seed: int | None = None, index: int = 0) -> dict:
         episodes, ``success200``/``success500``; and ``time`` (data / fit / test and the fit's split
         into features / solve / greedy).
     """
-    from cvxlspi.experiments.cartpole import cartpole_fit
-    from cvxlspi.experiments.lqr import lqr_fit
+    from cvxlspi_reproduction.cartpole import cartpole_fit
+    from cvxlspi_reproduction.lqr import lqr_fit
 
     if isinstance(config, dict):
         config, opt_seed = _config_from_options(config)
@@ -562,6 +540,9 @@ def run_one(config, save=None, seed: int | None = None, index: int = 0) -> dict:
             payload["model"] = jsonable(model.to_dict())
         except (AttributeError, TypeError) as exc:  # pragma: no cover - depends on the estimator
             payload["model_error"] = str(exc)
-        Path(save).write_text(json.dumps(payload, indent=1), encoding="utf-8")
+        from cvxlspi.fitting import atomic_path
+
+        with atomic_path(save) as tmp:
+            tmp.write_text(json.dumps(payload, indent=1), encoding="utf-8")
         summary["saved"] = str(save)
     return summary

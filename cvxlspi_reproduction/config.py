@@ -2,7 +2,7 @@ r"""Frozen configurations of the thesis' experiments (chapter 6), one object per
 
 A configuration says *what* is learned (environment, evaluation method, basis, regularizer,
 solver, budgets); *which data* is a separate choice, the dataset index of a sweep task
-(:mod:`cvxlspi.experiments.sweep`). Every field has the value used by ``cvxlspi reproduce``
+(:mod:`cvxlspi_reproduction.sweep`). Every field has the value used by ``cvxlspi reproduce``
 unless a grid overrides it, so a reader can follow one run from the defaults below.
 
 Labels follow the thesis' figures and Table 6.1: ``None``, ``WL1`` (weighted square-root

@@ -1,7 +1,7 @@
 """The ``pi`` benchmark: policy-iteration fit times on the thesis' configurations and the
 separable-vs-naive greedy speed-up, measured side by side in one run, written as JSON.
 
-Run as ``cvxlspi bench pi [--quick] [--out FILE]`` or ``python -m cvxlspi.bench``.
+Run as ``cvxlspi bench pi [--quick] [--out FILE]`` or ``python -m cvxlspi_bench.pi``.
 
 Configurations (thesis §6.1.2 and §6.2):
 
@@ -17,6 +17,9 @@ Configurations (thesis §6.1.2 and §6.2):
   against the incremental update over the rows whose next action changed.
 - Scaling with N: fit time and peak memory of the chunked route for N = 10⁴, 10⁵ (and 10⁶
   with ``--max-n 1000000``), Cart-Pole data repeated to N, 802 features.
+- The chunked route of ``chunk_size="auto"`` against the in-memory one, side by side
+  (N = 10⁵; 2·10⁴ with ``--quick``), and with ``--max-n 1000000`` the peak memory of the
+  defaults on 10⁶ LQR transitions × 401 features in a fresh process.
 - Greedy step, n = 2000 states, 201 actions, p = 401 (Laplace M = 20 on (s, a)): the
   separable route (``basis.q_grid``, and the LSPI path with the cached state factor)
   against building every feature vector (``method="naive"``).
@@ -27,7 +30,6 @@ from :attr:`cvxlspi.LSPI.history_`.
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import time
@@ -247,6 +249,82 @@ def _scale_with_n(base, sizes, chunk_size: int = 10_000, max_iter: int = 3):
     return rows
 
 
+def _chunked_vs_in_memory(base, n: int, repeat: int = 2, max_iter: int = 3) -> dict:
+    """The chunked route ``chunk_size="auto"`` takes beyond its memory limit against the in-memory one.
+
+    Measured side by side, alternating A B A B on the same :func:`_tiled_batch` data (Cart-Pole,
+    ``ActionBlocks(Laplace(M=20), 2)``, LSTD-Q ridge λ = 0.1, γ = 0.95): ``memory_limit=1``
+    forces the chunked route with the default chunks, ``chunk_size=None`` the in-memory one.
+    The ratio is of the time per iteration (the two routes round differently, so their
+    iteration counts may differ).
+    """
+    from cvxlspi.bases import ActionBlocks, Laplace
+    from cvxlspi.policy_iteration import LSPI
+
+    data = _tiled_batch(base, n)
+    per_it = {"in_memory": [], "chunked": []}
+    weights, chunk, p = {}, None, None
+    for _ in range(repeat):
+        for route, kw in (("in_memory", {"chunk_size": None}), ("chunked", {"memory_limit": 1.0})):
+            model = LSPI(ActionBlocks(Laplace(M=20), 2), gamma=0.95, regularizer="ridge", lam=0.1, max_iter=max_iter,
+                         **kw)
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                model.fit(data)
+            per_it[route].append((time.perf_counter() - t0) / model.n_iter_)
+            weights[route], p = model.weights_, model.n_features_
+            if route == "chunked":
+                chunk = model.chunk_size_
+    ratios = [c / m for c, m in zip(per_it["chunked"], per_it["in_memory"])]
+    w_m, w_c = weights["in_memory"], weights["chunked"]
+    return {"n_samples": n, "n_features": int(p), "chunk_size": chunk, "repeat": repeat,
+            "time_per_iteration_in_memory": per_it["in_memory"], "time_per_iteration_chunked": per_it["chunked"],
+            "ratio_chunked_over_in_memory": float(np.median(ratios)), "target_ratio": 1.3,
+            "max_rel_weight_diff": float(np.max(np.abs(w_c - w_m)) / max(float(np.max(np.abs(w_m))), 1e-300))}
+
+
+_DEFAULTS_CHILD = """
+import json, sys, time, warnings
+import numpy as np
+from cvxlspi import LSPI, Transitions
+from cvxlspi.bases import Laplace
+n = int(sys.argv[1])
+rng = np.random.default_rng(0)
+s = 2 * rng.standard_normal((n, 1)); a = rng.standard_normal((n, 1))
+t = Transitions(s, a, -(s**2 + a**2).ravel(), 0.9 * s + a + 0.1 * rng.standard_normal((n, 1)),
+                np.zeros(n, bool), np.zeros(n, bool))
+def peak_mib():  # VmHWM: this process's own peak resident set (ru_maxrss would carry the parent's over exec)
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM")) / 1024
+before = peak_mib()
+t0 = time.perf_counter()
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    m = LSPI(Laplace(M=20), gamma=0.99, regularizer="ridge", lam=1e-6, solver="closed-form", max_iter=3).fit(t)
+print(json.dumps({"fit_time": time.perf_counter() - t0, "chunk_size": m.chunk_size_, "n_features": m.n_features_,
+                  "peak_rss_mib_before_fit": before, "peak_rss_mib": peak_mib()}))
+"""
+
+
+def _defaults_at_scale(n: int) -> dict:
+    """Peak memory of ``LSPI(Laplace(M=20), ...)`` with no argument about memory, in a fresh process.
+
+    1-D LQR transitions (z = [s, a], 401 features), LSTD-Q ridge, closed form, 3 iterations;
+    the peak is the child process's own high-water resident set (Linux ``VmHWM``), the batch
+    included.
+    """
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _DEFAULTS_CHILD, str(n)], capture_output=True, text=True, check=True)
+    return {"n_samples": n, **json.loads(out.stdout.strip().splitlines()[-1]), "target_peak_mib": 2048}
+
+
+#: the smallest N of the scaling section (``--max-n`` below it leaves nothing to scale)
+MIN_SCALE_N = 10**4
+
+
 def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dict:
     """Run the ``pi`` benchmark; return the results and write them as JSON to ``out`` (if given).
 
@@ -263,7 +341,9 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dic
     Returns
     -------
     dict
-        ``{"meta": ..., "fits": [...], "greedy": {...}}``.
+        ``{"meta": ..., "fits": [...], "greedy": {...}, "incremental": [...], "scale_with_n": [...],
+        "chunked_vs_in_memory": {...}, "defaults_at_scale": {...} or None}`` (the last with
+        ``max_n >= 10**6``).
     """
     import cvxlspi
 
@@ -274,6 +354,8 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dic
     incremental = _incremental_routes(data["cartpole"], quick)
     max_n = (10**4 if quick else 10**5) if max_n is None else int(max_n)
     scale = _scale_with_n(data["cartpole"], [n for n in (10**4, 10**5, 10**6) if n <= max_n] or [max_n])
+    routes = _chunked_vs_in_memory(data["cartpole"], 2 * 10**4 if quick else 10**5)
+    defaults = _defaults_at_scale(10**6) if max_n >= 10**6 else None
     result = {
         "meta": {
             "benchmark": "pi",
@@ -288,6 +370,8 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dic
         "greedy": greedy,
         "incremental": incremental,
         "scale_with_n": scale,
+        "chunked_vs_in_memory": routes,
+        "defaults_at_scale": defaults,
     }
     if out is not None:
         with open(out, "w", encoding="utf-8") as fh:
@@ -317,6 +401,15 @@ def _print(result: dict) -> None:
         print(f"  N={r['n_samples']:8d}  p={r['n_features']}  chunk={str(r['chunk_size']):>6s}  it={r['iterations']}  "
               f"fit {r['fit_time']:7.2f} s (features {r['time_features']:.2f}, solve {r['time_solve']:.2f}, "
               f"greedy {r['time_greedy']:.2f})  peak {r['peak_memory_mib']:8.1f} MiB")
+    r = result.get("chunked_vs_in_memory")
+    if r:
+        print(f"\nchunked (chunk_size='auto' beyond its limit, {r['chunk_size']} rows) vs in memory, N={r['n_samples']}, "
+              f"p={r['n_features']}: time per iteration {r['ratio_chunked_over_in_memory']:.2f}x (target <= "
+              f"{r['target_ratio']}), weights agree to {r['max_rel_weight_diff']:.1e}")
+    d = result.get("defaults_at_scale")
+    if d:
+        print(f"defaults at N={d['n_samples']}, p={d['n_features']}: chunk_size_={d['chunk_size']}, peak "
+              f"{d['peak_rss_mib']:.0f} MiB (target < {d['target_peak_mib']}), fit {d['fit_time']:.1f} s")
     for inc in result.get("incremental", []):
         print(f"\nlinear system per iteration, Cart-Pole {inc['evaluation']}, p={inc['n_features']}, "
               f"N={inc['n_samples']}: fresh build vs update over the changed rows")
@@ -328,14 +421,27 @@ def _print(result: dict) -> None:
 
 def main(argv=None) -> int:
     """Command-line entry: ``cvxlspi bench pi [--quick] [--out FILE]``; returns 0."""
-    parser = argparse.ArgumentParser(prog="cvxlspi bench pi", description=__doc__.splitlines()[0])
+    from cvxlspi.cli import bench_parser
+    from cvxlspi.fitting import atomic_path, check_output_path
+
+    parser = bench_parser("pi", __doc__)
     parser.add_argument("--quick", action="store_true", help="small sizes")
-    parser.add_argument("--out", default=None, help="JSON output path (default: bench_pi.json)")
+    parser.add_argument("--out", default=None, help="JSON output path (default: bench_pi.json, bench_pi_quick.json "
+                                                     "with --quick)")
     parser.add_argument("--max-n", type=int, default=None,
-                        help="largest N of the scaling section (default 1e5, 1e4 with --quick; 1000000 for 1e6)")
+                        help=f"largest N of the scaling section, >= {MIN_SCALE_N} (default 1e5, 1e4 with --quick; "
+                             "1000000 for 1e6)")
     args = parser.parse_args(argv)
+    if args.max_n is not None and args.max_n < MIN_SCALE_N:
+        parser.error(f"--max-n must be >= {MIN_SCALE_N} (the smallest N of the scaling section), got {args.max_n}")
     out = args.out or ("bench_pi_quick.json" if args.quick else "bench_pi.json")
-    result = run_pi_bench(quick=args.quick, out=out, max_n=args.max_n)
+    try:
+        check_output_path(out, "--out")
+    except ValueError as exc:
+        parser.error(str(exc))
+    result = run_pi_bench(quick=args.quick, out=None, max_n=args.max_n)
+    with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=1)
     _print(result)
     print(f"\nwrote {out}")
     return 0

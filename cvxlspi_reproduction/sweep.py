@@ -17,7 +17,7 @@ the scheduler address (``"tcp://host:8786"``) or an existing ``distributed.Clien
 
 Examples
 --------
->>> from cvxlspi.experiments.sweep import Task, run_sweep
+>>> from cvxlspi_reproduction.sweep import Task, run_sweep
 >>> def draw(config, index, seeds):
 ...     return {"x": float(seeds.rng().standard_normal())}
 >>> tasks = [Task(draw, config=None, key="demo", index=i, base_seed=0) for i in range(4)]
@@ -40,7 +40,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["Task", "TaskSeeds", "TaskResult", "derive_seed", "run_sweep", "BACKENDS"]
+from cvxlspi.vocabulary import SCHEDULER_TIMEOUT
+
+__all__ = ["Task", "TaskSeeds", "TaskResult", "derive_seed", "run_sweep", "check_scheduler", "BACKENDS",
+           "SCHEDULER_TIMEOUT"]
 
 BACKENDS = ("loky", "dask")
 
@@ -243,7 +246,9 @@ def _backend_context(backend: str, n_jobs: int, scheduler):
                                          dashboard_address=None)
             )
             client = stack.enter_context(distributed.Client(cluster))
-        elif isinstance(scheduler, (str, distributed.LocalCluster)) or hasattr(scheduler, "scheduler_address"):
+        elif isinstance(scheduler, str):
+            client = stack.enter_context(_connect(distributed, scheduler, SCHEDULER_TIMEOUT))
+        elif isinstance(scheduler, distributed.LocalCluster) or hasattr(scheduler, "scheduler_address"):
             client = stack.enter_context(distributed.Client(scheduler))
         else:
             raise TypeError(
@@ -254,6 +259,27 @@ def _backend_context(backend: str, n_jobs: int, scheduler):
         stack.enter_context(joblib.parallel_config(backend="dask", n_jobs=-1, wait_for_workers_timeout=60))
         del client
         yield
+
+
+def _connect(distributed, address: str, timeout: float):
+    """``distributed.Client(address)``, or a ``ValueError`` naming the address if it does not answer in time."""
+    try:
+        return distributed.Client(address, timeout=timeout)
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"scheduler {address!r} did not answer within {timeout:g} s ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())[:200]}); start one with `dask scheduler` or omit "
+                         "--scheduler for a local cluster") from None
+
+
+def check_scheduler(scheduler, timeout: float = SCHEDULER_TIMEOUT) -> None:
+    """Contact a dask scheduler address once; a ``ValueError`` if it does not answer within ``timeout`` s.
+
+    Clients and clusters (not addresses) are accepted as they are.
+    """
+    if not isinstance(scheduler, str):
+        return
+    distributed = import_dask()
+    _connect(distributed, scheduler, timeout).close()
 
 
 def check_parallel_options(n_jobs, backend, scheduler) -> None:

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxlspi.experiments.config import LQRConfig, regularizer_label
-from cvxlspi.experiments.sweep import Task, TaskSeeds, run_sweep
+from cvxlspi_reproduction.config import LQRConfig, regularizer_label
+from cvxlspi_reproduction.sweep import Task, TaskSeeds, run_sweep
 
 __all__ = [
     "LQRBudget",
@@ -320,7 +320,7 @@ _FAMILY_COLORS = {"None": "tab:blue", "L2": "tab:green", "L1": "tab:red", "WL1":
 
 def _policy_figures(out, stage, prefix, title, configs, groups, K_star, meta):
     """Best / mean / worst learned policy of the best configuration per family (Fig 6.3/6.4)."""
-    from cvxlspi.experiments.report import figure
+    from cvxlspi_reproduction.report import figure
 
     best = _best_per_family(configs, groups)
     files = []
@@ -347,7 +347,7 @@ def _policy_figures(out, stage, prefix, title, configs, groups, K_star, meta):
 
 def lqr_report(out, stage: str, plan: dict, results: dict, budget: LQRBudget, seed: int = 0) -> dict:
     """Write every §6.1 figure and table from the run results; returns the headline numbers."""
-    from cvxlspi.experiments.report import figure, markdown_table
+    from cvxlspi_reproduction.report import figure, markdown_table
 
     model_lqr, K_star = oracle()
     configs = {cfg.key: cfg for runs in plan.values() for cfg, _ in runs}
@@ -530,7 +530,7 @@ def run_lqr(out, budget: LQRBudget, seed: int = 0, n_jobs: int = 1, backend: str
     split = time_split(res)
     out.stage("lqr", budget=dataclasses.asdict(budget), base_seed=seed, n_tasks=len(tasks), time_split_s=split,
               seeds=("data set i: collect(seed=derive_seed(base_seed, 'data:lqr', i)); RBF centers: "
-                     "derive_seed(base_seed, 'rbf-centers:<n>', i); see cvxlspi.experiments.sweep"),
+                     "derive_seed(base_seed, 'rbf-centers:<n>', i); see cvxlspi_reproduction.sweep"),
               configs=sorted({cfg.key for cfg in unique.values()}),
               sweep_wall_time_s=round(t_sweep, 2), task_time_s=round(task_time, 2), task_cpu_s=round(task_cpu, 2),
               task_cpu_by_basis_s={k: round(v, 2) for k, v in sorted(by_basis.items(), key=lambda kv: -kv[1])},

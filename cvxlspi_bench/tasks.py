@@ -5,17 +5,26 @@ Tasks (their own observations, rewards, termination and time limits):
 - ``CartPole-v1``: 4-D observation, +1 per step, 500-step limit; success = 500 steps balanced;
 - ``MountainCar-v0``: 2-D observation, −1 per step, 200-step limit; success = goal reached;
 - ``Acrobot-v1``: 6-D observation (cos/sin of both angles, both velocities), −1 per step,
-  500-step limit; success = tip above the bar before the limit.
+  500-step limit; success = tip above the bar before the limit;
+- ``Pendulum-v1`` (continuous torque in [−2, 2]): 3-D observation (cos θ, sin θ, θ̇), reward
+  −(θ² + 0.1 θ̇² + 0.001 u²) per step, 200-step limit, no termination; success = an episode
+  return ≥ −250 (the target: mean return ≥ −250 over the 20 test episodes; random actions
+  reach about −1200);
+- ``MountainCarContinuous-v0`` (continuous force in [−1, 1]): 2-D observation, −0.1 u² per step
+  and +100 at the goal, 999-step limit; success = goal reached (target: ≥ 90 % of the episodes).
 
 Protocol (the same for every method compared):
 
-1. **Data**: an exploratory batch of uniformly random actions, from start states drawn uniformly
-   in a box that covers the task's state space (``explore_box``), ``horizon`` steps per start
-   (1 = independent one-step samples). Truncated rows bootstrap, terminated rows do not.
-2. **Features**: ``ActionBlocks(Fourier(order, max_nonzero), n_actions)`` on the observation, the
-   box taken from the batch.
+1. **Data**: an exploratory batch of uniformly random actions (uniform in the ``Box`` bounds for
+   continuous actions), from start states drawn uniformly in a box that covers the task's state
+   space (``explore_box``), ``horizon`` steps per start (1 = independent one-step samples).
+   Truncated rows bootstrap, terminated rows do not.
+2. **Features**: ``ActionBlocks(Fourier(order, max_nonzero), n_actions)`` on the observation for
+   discrete actions, ``Fourier(order, max_nonzero)`` on ``[observation, action]`` for continuous
+   ones; the box taken from the batch.
 3. **Fit**: policy iteration with the task's γ and the listed evaluation/regularizer, at most
-   ``max_iter`` iterations (the last policy is kept if it does not converge).
+   ``max_iter`` iterations (the last policy is kept if it does not converge). Continuous
+   actions are maximised over ``action_points`` evenly spaced actions spanning the ``Box``.
 4. **Test**: ``test_episodes`` episodes from the task's own start distribution
    (``reset(seed=test_seed + k)``), within the task's own time limit.
 
@@ -24,18 +33,19 @@ installed; otherwise its row says why it was skipped.
 
 Usage::
 
-    cvxlspi bench tasks [--quick] [--tasks CartPole-v1,MountainCar-v0] [--out bench_tasks.json]
+    cvxlspi bench tasks [--quick] [--tasks CartPole-v1,Pendulum-v1] [--out bench_tasks.json]
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import time
 import warnings
 
 import numpy as np
+
+from cvxlspi.transitions import EXPLORING_HORIZONS
 
 __all__ = ["TaskProtocol", "TASKS", "explore", "run_task", "main"]
 
@@ -45,8 +55,6 @@ class TaskProtocol:
     """One standard task and the settings it is learned with (see the module docstring)."""
 
     env_id: str
-    explore_low: tuple
-    explore_high: tuple
     n_samples: int
     horizon: int
     order: int
@@ -57,23 +65,35 @@ class TaskProtocol:
     lam: float | None = None
     max_iter: int = 20
     test_episodes: int = 20
-    success: str = "limit"  # "limit": reach the time limit (balance); "goal": end by termination
+    success: str = "limit"  # "limit": reach the time limit (balance); "goal": end by termination;
+    # "return": an episode return >= target_return
+    target_return: float | None = None
+    action_points: int = 201  # greedy candidates per action dimension (continuous actions)
 
     def explore_box(self):
-        return np.asarray(self.explore_low, dtype=float), np.asarray(self.explore_high, dtype=float)
+        """The start-state box of the exploring starts (:data:`cvxlspi.transitions.EXPLORING_BOXES`)."""
+        from cvxlspi.transitions import EXPLORING_BOXES
+
+        return tuple(np.asarray(b, dtype=float) for b in EXPLORING_BOXES[self.env_id])
 
 
 #: the standard tasks with the settings we learn them with (one-step samples from uniform states)
 TASKS = {
     # starts span the track: over 500 steps the cart position has to be controlled too
-    "CartPole-v1": TaskProtocol("CartPole-v1", (-2.4, -2.0, -0.21, -2.5), (2.4, 2.0, 0.21, 2.5),
-                                n_samples=30000, horizon=1, order=2, max_nonzero=None, gamma=0.95, success="limit"),
-    "MountainCar-v0": TaskProtocol("MountainCar-v0", (-1.2, -0.07), (0.6, 0.07), n_samples=30000, horizon=1,
+    "CartPole-v1": TaskProtocol("CartPole-v1", n_samples=30000, horizon=1, order=2, max_nonzero=None, gamma=0.95,
+                                success="limit"),
+    "MountainCar-v0": TaskProtocol("MountainCar-v0", n_samples=30000, horizon=1,
                                    order=7, max_nonzero=None, gamma=0.99, success="goal"),
     # both angles, and velocities well inside the limits (±4π, ±9π) where swinging up happens
-    "Acrobot-v1": TaskProtocol("Acrobot-v1", (-np.pi, -np.pi, -np.pi, -2 * np.pi),
-                               (np.pi, np.pi, np.pi, 2 * np.pi), n_samples=30000, horizon=20, order=2,
+    "Acrobot-v1": TaskProtocol("Acrobot-v1", n_samples=30000, horizon=EXPLORING_HORIZONS["Acrobot-v1"], order=2,
                                max_nonzero=3, gamma=0.99, success="goal"),
+    # continuous torque: Q on [cos θ, sin θ, θ̇, u], starts over the circle and the speed limits
+    "Pendulum-v1": TaskProtocol("Pendulum-v1", n_samples=30000, horizon=1, order=3,
+                                max_nonzero=None, gamma=0.95, success="return", target_return=-250.0,
+                                action_points=41),
+    "MountainCarContinuous-v0": TaskProtocol("MountainCarContinuous-v0", n_samples=30000, horizon=1, order=5,
+                                             max_nonzero=None, gamma=0.99,
+                                             success="goal", action_points=21),
 }
 
 
@@ -81,7 +101,13 @@ def _observe(env) -> np.ndarray:
     """The observation of the unwrapped classic-control env's current ``state``."""
     if hasattr(env, "_get_ob"):  # Acrobot: cos/sin of the angles
         return np.asarray(env._get_ob(), dtype=np.float64)
+    if hasattr(env, "_get_obs"):  # Pendulum: cos/sin of the angle
+        return np.asarray(env._get_obs(), dtype=np.float64)
     return np.asarray(env.state, dtype=np.float64)
+
+
+def _box(space):
+    return space.low.astype(np.float64), space.high.astype(np.float64)
 
 
 def explore(protocol: TaskProtocol, n_samples: int | None = None, seed: int = 0):
@@ -102,13 +128,14 @@ def explore(protocol: TaskProtocol, n_samples: int | None = None, seed: int = 0)
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     lo, hi = protocol.explore_box()
+    discrete = hasattr(env.action_space, "n")
     rows = {k: [] for k in ("states", "actions", "rewards", "next_states", "terminated", "truncated")}
     while len(rows["states"]) < n:
         env.reset()
         env.state = rng.uniform(lo, hi)
         obs = _observe(env)
         for h in range(protocol.horizon):
-            a = int(rng.integers(env.action_space.n))
+            a = int(rng.integers(env.action_space.n)) if discrete else rng.uniform(*_box(env.action_space))
             nxt, r, term, _, _ = env.step(a)
             for k, v in zip(rows, (obs, a, r, nxt, term, (h == protocol.horizon - 1) and not term)):
                 rows[k].append(v)
@@ -122,14 +149,32 @@ def explore(protocol: TaskProtocol, n_samples: int | None = None, seed: int = 0)
 def _features(protocol: TaskProtocol, batch):
     from cvxlspi.bases import ActionBlocks, Fourier
 
+    if not batch.discrete:  # Q on [s, a]; LSPI fits the box on the batch
+        return Fourier(protocol.order, max_nonzero=protocol.max_nonzero)
     n_actions = int(batch.actions.max()) + 1
     return ActionBlocks(Fourier(protocol.order, max_nonzero=protocol.max_nonzero), n_actions).fit(
         np.vstack([batch.states, batch.next_states]))
 
 
+def _candidates(protocol: TaskProtocol, env_id: str):
+    """Greedy candidates of a continuous task: ``action_points`` per dimension over the ``Box``."""
+    import gymnasium as gym
+
+    from cvxlspi.greedy import action_grid
+
+    space = gym.make(env_id).action_space
+    if hasattr(space, "n"):
+        return None
+    lo, hi = _box(space)
+    return action_grid(lo, hi, n=protocol.action_points, action_dim=lo.size)
+
+
 def _score(protocol: TaskProtocol, lengths, returns, terminated, limit) -> dict:
     lengths, returns = np.asarray(lengths), np.asarray(returns)
-    ok = lengths >= limit if protocol.success == "limit" else np.asarray(terminated, dtype=bool)
+    if protocol.success == "return":
+        ok = returns >= protocol.target_return
+    else:
+        ok = lengths >= limit if protocol.success == "limit" else np.asarray(terminated, dtype=bool)
     return {"success_rate": float(ok.mean()), "mean_return": float(returns.mean()),
             "mean_steps": float(lengths.mean()), "median_steps": float(np.median(lengths))}
 
@@ -154,20 +199,24 @@ def _rollout(env_id, act, episodes, seed):
 
 
 def _ours(protocol, batch, test_seed):
-    from cvxlspi.experiments.config import default_solver
+    from cvxlspi_reproduction.config import default_solver
     from cvxlspi.policy_iteration import LSPI
 
     basis = _features(protocol, batch)
     model = LSPI(basis, gamma=protocol.gamma, evaluation=protocol.evaluation, regularizer=protocol.regularizer,
-                 lam=protocol.lam, solver=default_solver(protocol.regularizer), max_iter=protocol.max_iter)
+                 lam=protocol.lam, solver=default_solver(protocol.regularizer), max_iter=protocol.max_iter,
+                 actions=_candidates(protocol, protocol.env_id))
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model.fit(batch)
     fit_time = time.perf_counter() - t0
     policy = model.policy()
-    L, R, T, limit = _rollout(protocol.env_id, lambda o: int(policy(np.asarray(o, dtype=np.float64)[None])[0]),
-                              protocol.test_episodes, test_seed)
+    if batch.discrete:
+        act = lambda o: int(policy(np.asarray(o, dtype=np.float64)[None])[0])  # noqa: E731
+    else:
+        act = lambda o: np.asarray(policy(np.asarray(o, dtype=np.float64)[None])[0], dtype=np.float32)  # noqa: E731
+    L, R, T, limit = _rollout(protocol.env_id, act, protocol.test_episodes, test_seed)
     return {"method": f"cvxlspi LSPI ({protocol.evaluation}, {protocol.regularizer})", "iterations": model.n_iter_,
             "stop_reason": model.stop_reason_, "fit_time_s": round(fit_time, 3),
             **_score(protocol, L, R, T, limit)}
@@ -177,9 +226,13 @@ def _random(protocol, test_seed):
     """The uniformly random policy on the same test starts: the floor to beat."""
     import gymnasium as gym
 
-    n = gym.make(protocol.env_id).action_space.n
+    space = gym.make(protocol.env_id).action_space
     rng = np.random.default_rng(test_seed)
-    L, R, T, limit = _rollout(protocol.env_id, lambda o: int(rng.integers(n)), protocol.test_episodes, test_seed)
+    if hasattr(space, "n"):
+        act = lambda o: int(rng.integers(space.n))  # noqa: E731
+    else:
+        act = lambda o: rng.uniform(*_box(space)).astype(np.float32)  # noqa: E731
+    L, R, T, limit = _rollout(protocol.env_id, act, protocol.test_episodes, test_seed)
     return {"method": "uniformly random actions", **_score(protocol, L, R, T, limit)}
 
 
@@ -201,39 +254,49 @@ def run_task(protocol: TaskProtocol, *, seed: int = 0, test_seed: int = 1000, qu
     t0 = time.perf_counter()
     batch = explore(protocol, seed=seed)
     rows = [_ours(protocol, batch, test_seed), _random(protocol, test_seed), _mushroom(protocol, batch, test_seed)]
-    return {"task": protocol.env_id, "protocol": {**dataclasses.asdict(protocol),
-                                                  "features": f"ActionBlocks(Fourier(order={protocol.order}, "
-                                                              f"max_nonzero={protocol.max_nonzero}))",
+    fourier = f"Fourier(order={protocol.order}, max_nonzero={protocol.max_nonzero})"
+    features = (f"ActionBlocks({fourier}) on the observation" if batch.discrete else
+                f"{fourier} on [observation, action]; greedy over {protocol.action_points} actions per dimension "
+                "spanning the action Box")
+    lo, hi = protocol.explore_box()
+    return {"task": protocol.env_id, "protocol": {**dataclasses.asdict(protocol), "explore_low": lo.tolist(),
+                                                  "explore_high": hi.tolist(), "features": features,
                                                   "data_seed": seed, "test_seed": test_seed},
             "n_transitions": len(batch), "results": rows, "wall_time_s": round(time.perf_counter() - t0, 2)}
 
 
 def main(argv=None) -> int:
     """``cvxlspi bench tasks``: print per task the success rate and mean return of each method."""
-    parser = argparse.ArgumentParser(prog="cvxlspi bench tasks", description=__doc__.split("\n\n")[0])
+    from cvxlspi.cli import bench_parser, seed_type
+    from cvxlspi.fitting import atomic_path, check_output_path
+
+    parser = bench_parser("tasks", __doc__)
     parser.add_argument("--quick", action="store_true", help="5 test episodes per task instead of 20")
     parser.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated, from {', '.join(TASKS)}")
-    parser.add_argument("--seed", type=int, default=0, help="data seed (default: 0)")
+    parser.add_argument("--seed", type=seed_type, default=0, help="data seed, >= 0 (default: 0)")
     parser.add_argument("--out", default="bench_tasks.json", help="JSON output (default: bench_tasks.json)")
     args = parser.parse_args(argv)
     names = [t.strip() for t in args.tasks.split(",") if t.strip()]
     unknown = [t for t in names if t not in TASKS]
     if unknown:
         parser.error(f"--tasks must be some of {', '.join(TASKS)}, got {unknown}")
-    if args.seed < 0:
-        parser.error(f"--seed must be a non-negative int, got {args.seed}")
+    try:
+        check_output_path(args.out, "--out")
+    except ValueError as exc:
+        parser.error(str(exc))
     out = []
-    print(f"{'task':16}{'method':34}{'success':>9}{'mean return':>13}{'mean steps':>12}")
+    w = max(16, *(len(n) + 2 for n in names))
+    print(f"{'task':{w}}{'method':34}{'success':>9}{'mean return':>13}{'mean steps':>12}")
     for name in names:
         res = run_task(TASKS[name], seed=args.seed, quick=args.quick)
         out.append(res)
         for row in res["results"]:
             if "skipped" in row:
-                print(f"{name:16}{row['method']:34}  skipped: {row['skipped']}")
+                print(f"{name:{w}}{row['method']:34}  skipped: {row['skipped']}")
             else:
-                print(f"{name:16}{row['method']:34}{row['success_rate']:9.0%}{row['mean_return']:13.1f}"
+                print(f"{name:{w}}{row['method']:34}{row['success_rate']:9.0%}{row['mean_return']:13.1f}"
                       f"{row['mean_steps']:12.1f}")
-    with open(args.out, "w", encoding="utf-8") as fh:
+    with atomic_path(args.out) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         json.dump({"benchmark": "tasks", "quick": args.quick, "tasks": out}, fh, indent=1)
     print(f"wrote {args.out}")
     return 0
