@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from cvxlspi import cli
@@ -52,9 +53,11 @@ def test_run_lqr_exact_basis_reaches_the_oracle_gain(tmp_path, capsys):
         (["reproduce", "lqr", "--scale", "sum"], "--scale applies to the Cart-Pole part (Table 6.1, Fig 6.6) and the "
                                                  "LQR part runs at 'mean': expected scale='mean' or no scale with "
                                                  "which='lqr', got scale='sum'"),
-        (["run", "--scale", "both"], "--scale must be one of ['mean', 'sum'], got 'both'"),
-        (["run", "--select", "best"], "--select must be one of ['last', 'average', 'best-residual', 'model-return'], got 'best'"),
-        (["run", "--regularizer", "ridge", "--lam", "soon"], "argument --lam: must be a number >= 0 or 'cv', got 'soon'"),
+        (["run", "--scale", "both"], "argument --scale: must be one of mean, sum, got 'both'"),
+        (["run", "--select", "best"], "argument --select: must be one of last, average, best-residual, model-return, "
+                                      "got 'best'"),
+        (["run", "--regularizer", "ridge", "--lam", "soon"],
+         "argument --lam: must be a finite number >= 0, 'auto' or 'cv', got 'soon'"),
     ],
 )
 def test_bad_input_exits_with_a_named_error(argv, message, capsys):
@@ -67,7 +70,7 @@ def test_bad_input_exits_with_a_named_error(argv, message, capsys):
 def test_reproduce_scale_reaches_the_run(monkeypatch, tmp_path, capsys):
     import importlib
 
-    rep = importlib.import_module("cvxlspi.experiments.reproduce")
+    rep = importlib.import_module("cvxlspi_reproduction.reproduce")
     seen = []
 
     def fake(**options):
@@ -99,9 +102,9 @@ def test_bench_forwards_options(monkeypatch):
         seen["argv"] = argv
         return 0
 
-    import solvers.bench
+    import cvxlspi_bench.solve
 
-    monkeypatch.setattr(solvers.bench, "main", fake_main)
+    monkeypatch.setattr(cvxlspi_bench.solve, "main", fake_main)
     assert cli.main(["bench", "solvers", "--quick", "--out", "x.json"]) == 0
     assert seen["argv"] == ["--quick", "--out", "x.json"]
 
@@ -120,7 +123,7 @@ def test_seed_must_be_non_negative(capsys):
 
 
 def test_n_jobs_is_bounded_by_the_cpu_count(capsys):
-    from cvxlspi.experiments.reproduce import _cpu_count
+    from cvxlspi_reproduction.reproduce import _cpu_count
 
     err = _usage_error(["reproduce", "lqr", "--quick", "--n-jobs", "100000"], capsys)
     assert f"--n-jobs must be <= the number of CPUs ({_cpu_count()}) or -1 (all of them), got 100000" in err
@@ -130,7 +133,7 @@ def test_scheduler_needs_dask(monkeypatch, capsys):
     err = _usage_error(["reproduce", "--scheduler", "tcp://127.0.0.1:1"], capsys)
     assert "--scheduler is only used with backend='dask'" in err
 
-    import cvxlspi.experiments.sweep as sweep
+    import cvxlspi_reproduction.sweep as sweep
 
     def no_dask():
         raise ImportError("backend='dask' needs dask.distributed; install the optional extra: pip install 'cvxlspi[dask]'")
@@ -151,7 +154,7 @@ def test_out_must_be_a_directory(tmp_path, capsys):
 
 
 def test_run_save_is_checked_before_fitting(tmp_path, monkeypatch, capsys):
-    import cvxlspi.experiments.lqr as lqr_mod
+    import cvxlspi_reproduction.lqr as lqr_mod
 
     def no_fit(*args, **kwargs):  # pragma: no cover - the point is that it is not reached
         raise AssertionError("the fit ran before --save was checked")
@@ -174,9 +177,9 @@ def test_interrupted_rerun_leaves_the_finished_run_untouched(tmp_path, monkeypat
     """A re-run interrupted over a finished run leaves the finished run, and nothing else."""
     import importlib
 
-    import cvxlspi.experiments.lqr as lqr_mod
+    import cvxlspi_reproduction.lqr as lqr_mod
 
-    rep = importlib.import_module("cvxlspi.experiments.reproduce")  # the package re-exports the function
+    rep = importlib.import_module("cvxlspi_reproduction.reproduce")  # the package re-exports the function
 
     def fake_run_lqr(od, budget, seed=0, **kw):
         for k in range(3):
@@ -202,7 +205,7 @@ def test_interrupted_rerun_leaves_the_finished_run_untouched(tmp_path, monkeypat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R"]  # no partial directory left behind
 
     # a cartpole run into the same directory keeps the lqr part in comparison.md and summary.json
-    import cvxlspi.experiments.cartpole as cp_mod
+    import cvxlspi_reproduction.cartpole as cp_mod
 
     monkeypatch.setattr(cp_mod, "run_cartpole", lambda od, budget, **kw: {"wall_time_s": 0.0})
     monkeypatch.setattr(rep, "_cartpole_comparison", lambda s: "cartpole table\n")
@@ -265,7 +268,7 @@ def test_fit_then_evaluate_balances_the_pole(cartpole_batch, tmp_path, capsys):
         (["evaluate", "{model}", "--env", "CartPole-v1"], "the model's basis takes states of dimension 2"),
         (["evaluate", "{model}", "--env", "Acrobot-v1"], "the model's basis takes states of dimension 2"),
         (["evaluate", "{notbatch}", "--env", "CartPole-v1"], "is not valid JSON"),
-        (["evaluate", "nowhere.json", "--env", "CartPole-v1"], "--model must be an existing JSON file"),
+        (["evaluate", "nowhere.json", "--env", "CartPole-v1"], "error: model must be an existing JSON file"),
     ],
 )
 def test_fit_and_evaluate_usage_errors(argv, message, cartpole_batch, tmp_path, capsys):
@@ -309,3 +312,87 @@ def test_fit_and_evaluate_a_continuous_action_batch(tmp_path, capsys):
     assert "has no time limit" in _usage_error(["evaluate", str(out), "--env", "cvxlspi/LQR-v0"], capsys)
     assert cli.main(["evaluate", str(out), "--env", "cvxlspi/LQR-v0", "--episodes", "3", "--max-steps", "50"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[0])["mean_steps"] == 50
+
+
+# ----------------------------------------------------------------------- any gymnasium task
+def test_collect_fit_evaluate_on_cartpole_v1(tmp_path, capsys):
+    """The new user's path on a standard task, at small budgets: collect -> fit -> evaluate."""
+    from cvxlspi.transitions import Transitions
+
+    data = tmp_path / "batch.npz"
+    assert cli.main(["collect", "--env", "CartPole-v1", "--steps", "3000", "--exploring-starts", "--horizon", "1",
+                     "--seed", "0", "--out", str(data)]) == 0
+    assert "3000 transitions of CartPole-v1" in capsys.readouterr().out
+    batch = Transitions.load(data)
+    assert len(batch) == 3000 and batch.truncated.sum() + batch.terminated.sum() == 3000  # one-step samples
+    assert batch.states[:, 0].min() < -2.0 < 2.0 < batch.states[:, 0].max()  # starts over the whole track
+    model = tmp_path / "model.json"
+    assert cli.main(["fit", "--data", str(data), "--regularizer", "none", "--gamma", "0.95", "--out", str(model),
+                     "--no-progress"]) == 0
+    assert "fourier:2 (auto)" in capsys.readouterr().out  # the basis chosen from the 4-D observation
+    saved = json.loads(model.read_text())
+    assert saved["fit_summary"]["n_features"] == 2 * 3**4 and saved["params"]["terminal"] == "zero"
+    assert cli.main(["evaluate", str(model), "--env", "CartPole-v1", "--episodes", "3", "--seed", "1000"]) == 0
+    result = json.loads(capsys.readouterr().out.splitlines()[0])
+    assert result["episodes"] == 3 and result["env"] == "CartPole-v1"
+    assert result["mean_steps"] > 100  # random actions last about 22 steps
+
+
+def test_collect_matches_the_library_call(tmp_path, capsys):
+    from cvxlspi import collect
+    from cvxlspi.transitions import Transitions
+
+    out = tmp_path / "b"
+    assert cli.main(["collect", "--env", "MountainCar-v0", "--episodes", "2", "--seed", "3", "--out", str(out)]) == 0
+    capsys.readouterr()
+    direct = collect("MountainCar-v0", n_episodes=2, seed=3)
+    np.testing.assert_array_equal(Transitions.load(tmp_path / "b.npz").states, direct.states)
+
+
+def test_fit_env_uses_the_box_bounds_as_greedy_candidates(tmp_path, capsys):
+    """Continuous actions from the CLI: the greedy grid spans the env's Box, not the thesis' [-3, 3]."""
+    model = tmp_path / "p.json"
+    assert cli.main(["fit", "--env", "Pendulum-v1", "--steps", "300", "--max-iter", "2", "--regularizer", "ridge",
+                     "--lam", "1e-3", "--out", str(model), "--no-progress"]) == 0
+    capsys.readouterr()
+    actions = np.asarray(json.loads(model.read_text())["params"]["actions"])
+    assert actions.shape == (201, 1) and actions.min() == -2.0 and actions.max() == 2.0
+    saved = json.loads(model.read_text())["fit_summary"]["data"]["collected"]
+    assert saved["exploring_starts"] is True and saved["horizon"] == 1 and saved["n_transitions"] == 300
+
+
+def test_run_any_gymnasium_id(tmp_path, capsys):
+    save = tmp_path / "run.json"
+    assert cli.main(["run", "--env", "MountainCar-v0", "--steps", "2000", "--regularizer", "none", "--max-iter", "3",
+                     "--test-episodes", "2", "--save", str(save)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["data"]["n_transitions"] == 2000 and out["data"]["exploring_starts"] is True
+    assert out["fit"]["basis"] == "fourier:7 (auto)" and out["test"]["episodes"] == 2
+    assert json.loads(save.read_text())["fit_summary"]["test"]["episodes"] == 2
+
+
+def test_run_terminal_default_is_zero_for_every_env(capsys):
+    """One terminal default: run passes terminal='zero' unless told (the reproduction's configs keep theirs)."""
+    from cvxlspi_reproduction.cartpole import CartPoleBudget
+
+    argv = ["run", "--env", "cartpole", "--basis", "laplace:2", "--max-iter", "1"]
+    assert cli.main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["config"]["terminal"] == "zero"
+    assert cli.main(argv + ["--terminal", "bootstrap"]) == 0
+    assert json.loads(capsys.readouterr().out)["config"]["terminal"] == "bootstrap"
+    assert CartPoleBudget.quick(("mean",)).terminal == "bootstrap"  # the thesis' reproduction is unchanged
+
+
+def test_fit_defaults_follow_the_source_of_the_batch():
+    """--data: LSPI's ridge with lam='auto'; --env: no penalty on the batch collected here (as bench tasks).
+    The terminal default is 'zero' either way."""
+    import gymnasium as gym
+
+    parser = cli._parser()
+    given = cli._fit_options(parser.parse_args(["fit", "--data", "x.npz"]))
+    assert (given["regularizer"], given["lam"], given["terminal"], given["basis"]) == ("ridge", "auto", "zero", "auto")
+    assert given["actions"] is None  # LSPI's own default on a batch
+    env = cli._fit_options(parser.parse_args(["fit", "--env", "Pendulum-v1"]), gym.make("Pendulum-v1"))
+    assert (env["regularizer"], env["terminal"]) == ("none", "zero")
+    np.testing.assert_allclose(env["actions"][[0, 100, 200], 0], [-2.0, 0.0, 2.0])
+    assert parser.parse_args(["run"]).terminal == "zero"
