@@ -543,7 +543,7 @@ print(f"cvxpy + Clarabel optimum: {prob.value:.10f}")
 kinds, docs/errata.md item 15) from the returned `w` the same way for every solver, so the numbers below are
 comparable. Times are wall-clock of one solve on this machine, first-call overheads included
 (cvxpy's problem compilation, loading numba's compiled kernels); they are for orientation, not a
-benchmark (`python -m solvers.bench`).
+benchmark (`python -m cvxlspi_bench.solve`).
 """),
     ("code", r"""
 SOLVERS = ["clarabel", "cd", "osqp", "cvxpy:SCS"]
@@ -676,7 +676,7 @@ NB05 = [
 `cvxlspi.io.to_minari` writes a batch back. Then `cvxlspi.fitting.fit_batch` (what `cvxlspi fit`
 runs) learns a policy and `evaluate_model` (what `cvxlspi evaluate` runs) rolls it out.
 
-1. Record a dataset of random episodes with `minari.DataCollector`, read it back, fit, evaluate.
+1. Record random episodes, store them as a Minari dataset, read it back, fit, evaluate.
 2. Gymnasium's own `CartPole-v1` (4-D observation, +1 per step, 500 steps): an exploratory batch
    written as a Minari dataset, read back, LSPI with a Fourier basis, balanced for 500 steps.
 
@@ -691,32 +691,29 @@ os.environ["MINARI_DATASETS_PATH"] = tempfile.mkdtemp(prefix="minari-")
 
 import gymnasium as gym
 import matplotlib.pyplot as plt
-import minari
 import numpy as np
 
 import cvxlspi  # noqa: F401  (registers the cvxlspi/ environments)
-from cvxlspi.bench_tasks import TASKS, explore
+from cvxlspi_bench.tasks import TASKS, explore
 from cvxlspi.fitting import evaluate_model, fit_batch
 from cvxlspi.io import from_minari, to_minari
 
 warnings.filterwarnings("ignore", module="minari")
 """),
     ("md", r"""
-## 1. A dataset recorded with `minari.DataCollector`
+## 1. Random episodes stored as a Minari dataset
 
 200 episodes of uniformly random actions on the thesis' Cart-Pole (`cvxlspi/CartPoleBalance-v0`:
-observation $(\theta, \dot\theta)$, reward $-\theta^2$, 200 steps).
+observation $(\theta, \dot\theta)$, reward $-\theta^2$, 200 steps), recorded by `cvxlspi.collect`
+and stored with `to_minari`. A dataset recorded with `minari.DataCollector` (extra
+`minari[create]`, which brings jax) reads the same way: `from_minari(dataset_or_id)`.
 """),
     ("code", r"""
-env = minari.DataCollector(gym.make("cvxlspi/CartPoleBalance-v0"))
-env.reset(seed=0)
-env.action_space.seed(0)
-for _ in range(200):
-    env.reset()
-    while not any(env.step(env.action_space.sample())[2:4]):
-        pass
-dataset = env.create_dataset("cartpole-balance/random-v0", algorithm_name="uniformly random actions")
+recorded = cvxlspi.collect("cvxlspi/CartPoleBalance-v0", n_episodes=200, seed=0)
+dataset = to_minari(recorded, "cartpole-balance/random-v0", env="cvxlspi/CartPoleBalance-v0",
+                    algorithm_name="uniformly random actions")
 batch = from_minari(dataset)
+assert all(np.array_equal(getattr(batch, f), getattr(recorded, f)) for f in ("states", "actions", "terminated"))
 print(batch, f"{dataset.total_episodes} episodes;", int(batch.terminated.sum()), "terminated,",
       int(batch.truncated.sum()), "truncated")
 ep = next(iter(dataset.iterate_episodes([0])))
@@ -738,7 +735,7 @@ print("test episodes:", balance["lengths"])
 Random episodes from CartPole's start state fall within ~20 steps and never show the cart far
 from the centre, but a 500-step episode needs the cart position under control too. The batch is
 therefore *exploratory*: one random action from each of 30 000 states drawn uniformly over the
-track and the angles (`cvxlspi.bench_tasks.explore`, the protocol of `cvxlspi bench tasks`).
+track and the angles (`cvxlspi_bench.tasks.explore`, the protocol of `cvxlspi bench tasks`).
 (As a Minari dataset these would be 30 000 one-step episodes, which HDF5 writes slowly; the
 batch goes to `fit_batch` directly.)
 """),

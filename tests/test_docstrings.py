@@ -26,6 +26,10 @@ PUBLIC_MODULES = [
     "cvxlspi.greedy",
     "cvxlspi.io",
     "cvxlspi.model_selection",
+    "cvxlspi.loop",
+    "cvxlspi.lam_selection",
+    "cvxlspi.persistence",
+    "cvxlspi.policy_iteration",
 ]
 EVERYWHERE = {"GL08", "SS01", "PR02"}  # no docstring, no summary, a documented parameter that does not exist
 FUNCTIONS = EVERYWHERE | {"PR01"}  # plus: every parameter documented
