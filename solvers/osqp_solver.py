@@ -70,7 +70,7 @@ class OSQPSolver(BaseSolver):
     tol : float
         The declared certificate tolerance at the default settings (see
         :class:`~solvers.Solver`); per solve it is ``max(tol, 1e3·max(eps_abs, eps_rel))``
-        (``info["tol"]``).
+        (``info["tol"]``), and :attr:`LS_TOL` without a penalty.
 
     Notes
     -----
@@ -90,6 +90,9 @@ class OSQPSolver(BaseSolver):
     kinds = frozenset({Kind.LEAST_SQUARES.value, Kind.RIDGE.value, Kind.LASSO.value})
     tolerance = 1e-6
     tol = 1e-6
+    #: The declared tolerance without a penalty (least squares, all weights 0), where the
+    #: certificate is the exact excess objective of the least-squares polish's point
+    LS_TOL = 1e-8
     DEFAULTS: dict[str, Any] = {
         "eps_abs": 1e-9,
         "eps_rel": 1e-9,
@@ -224,9 +227,11 @@ class OSQPSolver(BaseSolver):
         if not pen.has_gap:
             # no penalty: OSQP works on the normal equations (conditioning squared); the
             # least-squares polish of solvers._polish solves the system itself and is kept
-            # only if it lowers the excess objective
+            # only if it lowers the excess objective. The excess objective is exact here,
+            # not a bound, so the point is judged at the least-squares tolerance LS_TOL
             w, report = _polish(problem, w)
             info["ls_polished"] = report["polished"]
+            info["tol"] = min(info["tol"], self.LS_TOL)
         return Solution(
             w=w,
             objective=problem.objective(w),

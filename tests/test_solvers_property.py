@@ -244,6 +244,9 @@ def check_collinear(case):
                 _count("collinear", name, "optimal > 1e-7 above the minimum")
             # the promise: F − F* ≤ tol·max(F, 1e-4·f(0)), up to the long-double evaluation
             assert excess <= sol.info["tol"] * max(f, floor) / max(f_star, floor) + 1e-9, (name, problem.kind, case, f, f_star)
+            # and the target, for every solver (OSQP's looser 1e-6 included): the excess
+            # objective is exact, so no "optimal" least-squares answer is > 1e-7 above F*
+            assert excess <= 1e-7, (name, problem.kind, case, f, f_star, sol.info["tol"])
 
 
 @st.composite

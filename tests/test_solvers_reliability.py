@@ -392,3 +392,22 @@ def test_closed_form_linalg_failure_becomes_solver_error(monkeypatch):
     with pytest.raises(solvers.SolverError, match=r"\[closed-form\] ridge factorization failed: injected") as info:
         solvers.solve(PROBLEMS[1], "closed-form")
     assert info.value.raw_status == "LinAlgError"
+
+
+def test_osqp_least_squares_is_judged_at_the_least_squares_tolerance():
+    # without a penalty the certificate is the exact excess objective of the polished
+    # least-squares point: OSQP's ADMM tolerance (1e-6, or 1e-2 at eps 1e-5) does not apply
+    from solvers.osqp_solver import OSQPSolver
+
+    rng = np.random.default_rng(7)
+    A0 = rng.standard_normal((30, 6))
+    A = np.hstack([A0, A0[:, :3] + 1e-9 * rng.standard_normal((30, 3))])  # near-collinear
+    b = rng.standard_normal(30)
+    f_star = float(np.sum((b - A @ np.linalg.lstsq(A, b, rcond=None)[0]) ** 2))  # independent: LAPACK's lstsq
+    for p in (solvers.LeastSquares(A, b), solvers.Lasso(A, b, lam=0.0), solvers.Ridge(A, b, lam=0.0)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", solvers.ConvergenceWarning)
+            sol = solvers.solve(p, "osqp", eps_abs=1e-5, eps_rel=1e-5)
+        assert sol.info["tol"] == OSQPSolver.LS_TOL == 1e-8
+        if sol.status is solvers.Status.OPTIMAL:
+            assert p.objective(sol.w) - f_star <= 1e-8 * sol.info["certificate_scale"] + 1e-12
