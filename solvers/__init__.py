@@ -20,7 +20,8 @@ from ._base import DEFAULT_TOL, BaseSolver, Solver
 from ._certificate import certificate, certificate_scale, dual_point
 from ._exceptions import ConvergenceWarning, SolverError
 from ._model import KINDS, Kind, L1Penalty, Loss, NoPenalty, NormLoss, Penalty, RidgePenalty, SquaredLoss
-from ._problems import Gram, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, spice_weights
+from ._problems import (Gram, Lasso, LeastSquares, Precomputed, Problem, Ridge, SqrtLasso, WeightedSqrtLasso, precompute,
+                        spice_weights)
 from ._registry import available_solvers, get_solver, register_solver, solve
 from ._solution import Solution, Status
 from .path import solve_path
@@ -43,6 +44,7 @@ __all__ = [
     "Gram",
     "Lasso",
     "LeastSquares",
+    "Precomputed",
     "Problem",
     "Ridge",
     "Solution",
@@ -56,6 +58,7 @@ __all__ = [
     "certificate_scale",
     "dual_point",
     "get_solver",
+    "precompute",
     "register_solver",
     "solve",
     "solve_path",

@@ -52,7 +52,6 @@ __all__ = [
     "gram_finish",
 ]
 
-_COLSTATS = "_solvers_colstats"  # (Aᵀb, bᵀb, column norms²) cached on a problem without a Gram
 
 #: outcome codes of :func:`kernel_cd`'s inner runs
 CONVERGED, MAX_SWEEPS, STALLED = 0, 1, 2
@@ -124,14 +123,15 @@ class State:
         # p >> n: no Gram (p² memory, n·p² flops) unless it is cached already; its blocks come
         # from columns of A on demand, ζ from the residual (a stage that needs the whole Gram,
         # the compiled CD kernel, forms it through :attr:`G`)
-        self.residual_mode = "gram" not in problem.__dict__ and problem.p > 2 * problem.n
+        pre = problem.precomputed
+        self.residual_mode = "gram" not in pre.computed() and problem.p > 2 * problem.n
         self._G = None
         if self.residual_mode:
-            stats = problem.__dict__.get(_COLSTATS)
-            if stats is None:  # cached on the (immutable) problem like the Gram: a path shares it
+            def colstats():  # kept in the problem's Precomputed like the Gram: a path shares it
                 A, b = problem.A, problem.b
-                stats = (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(column_squares(problem)))
-                object.__setattr__(problem, _COLSTATS, stats)
+                return (np.ascontiguousarray(A.T @ b), float(b @ b), np.ascontiguousarray(column_squares(problem)))
+
+            stats = pre.get("cd_column_stats", colstats)
             Atb, self.bb, diag = stats
         else:
             g = problem.gram

@@ -12,6 +12,8 @@ upper bounds on ``P(w) − P(w*)``. This is the only implementation of the gap i
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 import scipy.linalg
@@ -227,22 +229,19 @@ def evaluate(problem: Problem, w, dual=None, *, refine: bool = False) -> tuple[f
     penalties; least-squares solves on the support), which :func:`solvers.solve` does
     before it declares a point not optimal.
 
-    The last result is kept on the (immutable) problem with its exact inputs, so that
-    :func:`solvers.solve`, judging the point a solver has just certified by this very
-    formula, does not repeat the two products with ``A``.
+    The last result is kept in the problem's :class:`~solvers.Precomputed` with its exact
+    inputs (the problem itself among them), so that :func:`solvers.solve`, judging the point
+    a solver has just certified by this very formula, does not repeat the two products with ``A``.
     """
     w = problem._check_w(w)
     d = None if dual is None else np.asarray(dual)
     key = (w.tobytes(), None if d is None else (d.dtype.str, d.shape, d.tobytes()), bool(refine))
-    last = problem.__dict__.get(_LAST)
-    if last is not None and last[0] == key:
-        return last[1]
+    memo = problem.precomputed.get("_last_evaluation", lambda: [None, None, None])
+    if memo[0] is not None and memo[0]() is problem and memo[1] == key:
+        return memo[2]
     out = _evaluate(problem, w, dual, refine)
-    object.__setattr__(problem, _LAST, (key, out))
+    memo[:] = [weakref.ref(problem), key, out]
     return out
-
-
-_LAST = "_solvers_last_evaluation"
 
 
 def _evaluate(problem: Problem, w: np.ndarray, dual, refine: bool) -> tuple[float, float]:

@@ -17,8 +17,8 @@ condition number: the compressed problem is the original one up to a backward er
 order ``ε‖A‖``, whatever ``cond(A)`` (the 4100 × 802 Laplace BRPI design has
 ``cond(A) ≈ 6e12``, where ``AᵀA`` is numerically singular).
 
-The factorization is cached on the (immutable) problem, so a second solve, the polish
-of the stated formulation, or a cross-validation run pays for it once.
+The factorization is kept in the problem's :class:`~solvers.Precomputed`, so a second solve,
+the polish of the stated formulation, or every level of a path pays for it once.
 """
 
 from __future__ import annotations
@@ -31,8 +31,6 @@ import scipy.linalg.lapack as lapack
 from ._problems import Problem, _ModelProblem
 
 __all__ = ["Compressed", "compress"]
-
-_CACHE_ATTR = "_solvers_compressed"
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,8 +92,7 @@ def _ormqr(qr: np.ndarray, tau: np.ndarray, C: np.ndarray, trans: bytes) -> np.n
     return out
 
 
-def _factor(problem: Problem) -> Compressed:
-    A, b = problem.A, problem.b
+def _factor(A: np.ndarray, b: np.ndarray) -> Compressed:
     n, p = A.shape
     if n <= p:
         return Compressed(M=A, z=b, c=0.0, reduced=False)
@@ -118,9 +115,5 @@ def _factor(problem: Problem) -> Compressed:
 
 
 def compress(problem: Problem) -> Compressed:
-    """The cached :class:`Compressed` form of ``problem``'s loss (computed once per problem)."""
-    cached = problem.__dict__.get(_CACHE_ATTR)
-    if cached is None:
-        cached = _factor(problem)
-        object.__setattr__(problem, _CACHE_ATTR, cached)
-    return cached
+    """The :class:`Compressed` form of ``problem``'s loss, from its :attr:`~solvers.Problem.precomputed` (once per ``(A, b)``)."""
+    return problem.precomputed.get("compressed", lambda: _factor(problem.A, problem.b))

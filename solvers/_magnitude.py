@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._problems import SUMSQ, Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso
+from ._problems import Lasso, LeastSquares, Problem, Ridge, SqrtLasso, WeightedSqrtLasso
 
 __all__ = ["Rescaled", "rescale"]
 
@@ -70,7 +70,7 @@ def rescale(problem: Problem) -> Rescaled | None:
         return None
     # screen without a pass over A: ‖A‖_F² taken at validation bounds the largest column
     # norm a by a² ∈ [‖A‖_F²/p, ‖A‖_F²] wherever it is a normal number (no overflow or underflow)
-    f2 = problem.__dict__.get(SUMSQ, math.nan)
+    f2 = problem.precomputed.sumsq
     with np.errstate(over="ignore", under="ignore"):  # an extreme ‖b‖ is taken exactly below
         bb = float(problem.b @ problem.b)
     nb = math.sqrt(bb) if _LO**2 <= bb <= _HI**2 else vector_norm(problem.b)

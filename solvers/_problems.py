@@ -9,8 +9,8 @@ float64 input is used as it is and made read-only instead).
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -26,14 +26,10 @@ __all__ = [
     "SqrtLasso",
     "WeightedSqrtLasso",
     "Gram",
+    "Precomputed",
+    "precompute",
     "spice_weights",
 ]
-
-
-#: ``‖A‖_F²`` (one BLAS pass over ``A``), kept at validation for :func:`solvers._magnitude.rescale`'s screen
-SUMSQ = "_solvers_sumsq"
-#: the column sums of squares ``Σᵢ aᵢⱼ²`` of ``A``, cached on first use (:func:`column_squares`)
-COLSQ = "_solvers_colsq"
 
 
 def _column_squares(arr: np.ndarray) -> np.ndarray:
@@ -42,13 +38,8 @@ def _column_squares(arr: np.ndarray) -> np.ndarray:
 
 
 def column_squares(problem: Problem) -> np.ndarray:
-    """The column sums of squares of ``problem.A``, computed once per problem (read-only)."""
-    cs = problem.__dict__.get(COLSQ)
-    if cs is None:
-        cs = _column_squares(problem.A)
-        cs.flags.writeable = False
-        object.__setattr__(problem, COLSQ, cs)
-    return cs
+    """The column sums of squares of ``problem.A`` (read-only), from its :class:`Precomputed`."""
+    return problem.precomputed.column_squares
 
 
 def _as_matrix(A, name: str = "A", copy: bool = True) -> tuple[np.ndarray, float]:
@@ -155,6 +146,121 @@ class Gram:
     n: int
 
 
+class Precomputed:
+    """The statistics of one pair ``(A, b)``, shared by every problem built on it.
+
+    Create it with :func:`precompute` and hand it to the problems that share ``A`` and
+    ``b`` (``solvers.Lasso(A, b, lam=λ, precomputed=pre)`` for every λ of a grid); a
+    problem built without one makes its own. Each statistic is computed on first use and
+    then kept here, nowhere else: the problems stay immutable, and what has been computed
+    is visible (:meth:`computed`) and freed with this object. :func:`solvers.solve_path`
+    shares the first problem's object along the path. Besides the Gram and the column norms,
+    the solvers keep their own statistics here through :meth:`get` (the QR of
+    :mod:`solvers._compress`, the column statistics of ``cd``).
+
+    Attributes
+    ----------
+    A : ndarray of shape (n, p)
+        Read-only float64 (validated once, here).
+    b : ndarray of shape (n,)
+        Read-only float64.
+    sumsq : float
+        ``‖A‖_F²``, from the validation pass.
+    """
+
+    def __init__(self, A, b, *, copy: bool = True):
+        if not isinstance(copy, (bool, np.bool_)):
+            raise TypeError(f"copy must be a bool, got {type(copy).__name__} {copy!r}")
+        # a problem built on the caller's own arrays (not only on .A and .b) shares this object;
+        # weak references, so that a copied input is not kept alive beside its copy
+        self._given = (_weak(A), _weak(b))
+        self.A, self.sumsq = _as_matrix(A, "A", bool(copy))
+        self.b = _as_vector(b, self.A.shape[0], "b", "the number of rows of A", bool(copy))
+        self._store: dict = {}
+
+    def _is_for(self, A, b) -> bool:
+        given_A, given_b = (None if r is None else r() for r in self._given)
+        return (A is self.A or (given_A is not None and A is given_A)) and \
+            (b is self.b or (given_b is not None and b is given_b))
+
+    def computed(self) -> tuple[str, ...]:
+        """Names of the statistics computed so far (e.g. ``("gram",)``; private memos left out)."""
+        return tuple(k for k in self._store if not k.startswith("_"))
+
+    def get(self, name: str, factory):
+        """The statistic ``name``, computed by ``factory()`` on first use (for the solvers' own statistics)."""
+        try:
+            return self._store[name]
+        except KeyError:
+            value = self._store[name] = factory()
+            return value
+
+    @property
+    def gram(self) -> Gram:
+        """:class:`Gram` statistics ``AᵀA``, ``Aᵀb``, ``bᵀb``."""
+        return self.get("gram", self._gram)
+
+    @property
+    def column_squares(self) -> np.ndarray:
+        """``Σᵢ aᵢⱼ²`` per column, read-only."""
+        return self.get("column_squares", lambda: _ro(_column_squares(self.A)))
+
+    def _gram(self) -> Gram:
+        A, b = self.A, self.b
+        G = A.T @ A
+        # numpy computes AᵀA by BLAS syrk and copies one triangle into the other, so G is
+        # exactly symmetric; a product by gemm instead (another numpy) would differ from its
+        # transpose in rounding almost everywhere, which three rows and columns reveal at
+        # O(p) cost instead of the O(p²) of comparing G with Gᵀ
+        p = G.shape[0]
+        if not all(np.array_equal(G[i], G[:, i]) for i in {0, p // 2, p - 1}):
+            G = 0.5 * (G + G.T)
+        G.flags.writeable = False
+        Atb = A.T @ b
+        Atb.flags.writeable = False
+        return Gram(G=G, Atb=Atb, bb=float(b @ b), n=A.shape[0])
+
+    def __repr__(self) -> str:
+        n, p = self.A.shape
+        return f"Precomputed(n={n}, p={p}, computed={list(self.computed())})"
+
+
+def _weak(x):
+    try:
+        return weakref.ref(x)
+    except TypeError:  # lists and scalars: no identity to share by
+        return None
+
+
+def precompute(A, b, *, copy: bool = True) -> Precomputed:
+    """The shared statistics object of ``(A, b)``: validate once, compute on first use.
+
+    Parameters
+    ----------
+    A : array_like of shape (n, p)
+    b : array_like of shape (n,)
+    copy : bool, default True
+        As for the problems: with False, C-contiguous float64 arrays are used as they are
+        (and made read-only).
+
+    Returns
+    -------
+    Precomputed
+        Pass it as ``precomputed=`` to every problem on ``(A, b)``.
+
+    Examples
+    --------
+    >>> import numpy as np, solvers
+    >>> rng = np.random.default_rng(0)
+    >>> A, b = rng.standard_normal((50, 5)), rng.standard_normal(50)
+    >>> pre = solvers.precompute(A, b)
+    >>> sols = [solvers.solve(solvers.Lasso(A, b, lam=lam, precomputed=pre), "cd") for lam in (1.0, 0.1)]
+    >>> "gram" in pre.computed()
+    True
+    """
+    return Precomputed(A, b, copy=copy)
+
+
 @dataclass(frozen=True, eq=False)
 class Problem:
     """Base class of all regression problems on ``(A, b)``.
@@ -173,6 +279,9 @@ class Problem:
     #: they were when they were C-contiguous float64 arrays (and made read-only: the caller
     #: must not write to them afterwards); other inputs are copied either way
     copy: bool = field(default=True, kw_only=True, repr=False)
+    #: The statistics of ``(A, b)`` (:class:`Precomputed`): given (shared with other
+    #: problems on the same arrays, see :func:`precompute`) or made here
+    precomputed: Precomputed | None = field(default=None, kw_only=True, repr=False)
 
     kind = "abstract"
     #: The loss of the model (:mod:`solvers._model`); set by each subclass.
@@ -183,10 +292,10 @@ class Problem:
         """The loss ``L`` of ``L(b − Aw) + R(w)`` (:class:`~solvers.SquaredLoss` or :class:`~solvers.NormLoss`)."""
         return self._loss
 
-    @cached_property
+    @property
     def penalty(self) -> Penalty:
         """The penalty ``R`` (callable: ``problem.penalty(w)`` is its value at ``w``)."""
-        return self._make_penalty()
+        return self._penalty
 
     def _make_penalty(self) -> Penalty:
         return NoPenalty(self.p)
@@ -202,15 +311,27 @@ class Problem:
         return isinstance(self.penalty, L1Penalty)
 
     def __post_init__(self):
+        self._validate()
+        object.__setattr__(self, "_penalty", self._make_penalty())
+
+    def _validate(self):
+        """Check and store the fields (each subclass extends it); the penalty is built after."""
         copy = self.copy
         if not isinstance(copy, (bool, np.bool_)):
             raise TypeError(f"copy must be a bool, got {type(copy).__name__} {copy!r}")
         object.__setattr__(self, "copy", bool(copy))
-        A, sumsq = _as_matrix(self.A, "A", copy)
-        object.__setattr__(self, "A", A)
-        b = _as_vector(self.b, A.shape[0], "b", "the number of rows of A", copy)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, SUMSQ, sumsq)
+        pre = self.precomputed
+        if pre is None:
+            pre = Precomputed(self.A, self.b, copy=bool(copy))
+        elif not isinstance(pre, Precomputed):
+            raise TypeError(f"precomputed must be a solvers.Precomputed (solvers.precompute(A, b)) or None, "
+                            f"got {type(pre).__name__}")
+        elif not pre._is_for(self.A, self.b):
+            raise ValueError("precomputed must be solvers.precompute(A, b) of this problem's own A and b (the same "
+                             "array objects, or its .A and .b); got statistics of other arrays")
+        object.__setattr__(self, "precomputed", pre)
+        object.__setattr__(self, "A", pre.A)
+        object.__setattr__(self, "b", pre.b)
 
     # -- shape -----------------------------------------------------------------------
     @property
@@ -239,22 +360,10 @@ class Problem:
         rho = self.penalty.ridge
         return float(rho[0]) if rho.size and np.all(rho == rho[0]) else float("nan")
 
-    @cached_property
+    @property
     def gram(self) -> Gram:
-        """Cached :class:`Gram` statistics (computed once per problem)."""
-        A, b = self.A, self.b
-        G = A.T @ A
-        # numpy computes AᵀA by BLAS syrk and copies one triangle into the other, so G is
-        # exactly symmetric; a product by gemm instead (another numpy) would differ from its
-        # transpose in rounding almost everywhere, which three rows and columns reveal at
-        # O(p) cost instead of the O(p²) of comparing G with Gᵀ
-        p = G.shape[0]
-        if not all(np.array_equal(G[i], G[:, i]) for i in {0, p // 2, p - 1}):
-            G = 0.5 * (G + G.T)
-        G.flags.writeable = False
-        Atb = A.T @ b
-        Atb.flags.writeable = False
-        return Gram(G=G, Atb=Atb, bb=float(b @ b), n=self.n)
+        """:class:`Gram` statistics, from :attr:`precomputed` (computed once per ``(A, b)``)."""
+        return self.precomputed.gram
 
     # -- evaluation ------------------------------------------------------------------
     def residual(self, w) -> np.ndarray:
@@ -323,8 +432,8 @@ class _ScalarPenalty(Problem):
 
     lam: float
 
-    def __post_init__(self):
-        super().__post_init__()
+    def _validate(self):
+        super()._validate()
         object.__setattr__(self, "lam", _as_lam(self.lam))
 
     def _repr_extra(self) -> str:
@@ -394,15 +503,16 @@ class WeightedSqrtLasso(Problem):
     kind = Kind.WSQRT_LASSO.value
     _loss = NormLoss()
 
-    def __init__(self, A, b, weights=None, *, copy: bool = True):
+    def __init__(self, A, b, weights=None, *, copy: bool = True, precomputed: Precomputed | None = None):
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "b", b)
         object.__setattr__(self, "_weights", weights)
         object.__setattr__(self, "copy", copy)
+        object.__setattr__(self, "precomputed", precomputed)
         self.__post_init__()
 
-    def __post_init__(self):
-        super().__post_init__()
+    def _validate(self):
+        super()._validate()
         if self._weights is None:
             wts = _spice_from(column_squares(self), self.n, self.A)  # = spice_weights(self.A)
         else:
@@ -438,11 +548,12 @@ class _ModelProblem(Problem):
     def __init__(self, A, b, loss: Loss, penalty: Penalty):
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "b", b)
+        object.__setattr__(self, "precomputed", None)
         self.__post_init__()
         if not isinstance(loss, Loss) or not isinstance(penalty, Penalty) or penalty.p != self.p:
             raise TypeError("loss must be a solvers Loss and penalty a Penalty with p = A.shape[1]")
         object.__setattr__(self, "_loss_obj", loss)
-        object.__setattr__(self, "penalty", penalty)
+        object.__setattr__(self, "_penalty", penalty)
 
     @property
     def loss(self) -> Loss:

@@ -21,8 +21,6 @@ Examples
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 import time
 from dataclasses import dataclass
 from numbers import Real
@@ -31,14 +29,11 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ._problems import COLSQ, SUMSQ, Problem
+from ._problems import Problem
 from ._registry import get_solver, solve
 from ._solution import Solution
 
 __all__ = ["SolutionPath", "lam_max", "lam_grid", "solve_path"]
-
-#: caches of a problem that depend on ``(A, b)`` only, shared along a path
-_SHARED_CACHES = frozenset({"gram", "_solvers_compressed", "_solvers_colstats", COLSQ, SUMSQ})
 
 #: kinds whose penalty level is the scalar attribute ``lam``
 _SCALAR_LAM_KINDS = ("ridge", "lasso", "sqrt-lasso")
@@ -130,7 +125,7 @@ def lam_max(problem: Problem) -> float:
     _check_problem(problem)
     if problem.kind == "ridge":
         raise ValueError("lam_max is defined for the L1 kinds (lasso, sqrt-lasso, wsqrt-lasso), got a 'ridge' problem")
-    g = problem.gram.Atb if "gram" in problem.__dict__ else problem.A.T @ problem.b
+    g = problem.gram.Atb if "gram" in problem.precomputed.computed() else problem.A.T @ problem.b
     corr = np.abs(np.asarray(g, dtype=np.float64))
     nb = float(np.linalg.norm(problem.b))
     if nb == 0.0:
@@ -195,25 +190,19 @@ def _check_lams(lams) -> np.ndarray:
 
 
 def _at_level(problem: Problem, lam: float, base: Problem | None = None) -> Problem:
-    """``problem`` at penalty level ``lam``, sharing ``A``, ``b`` and the cached Gram / QR.
+    """``problem`` at penalty level ``lam``, on the same ``A``, ``b`` and :attr:`~solvers.Problem.precomputed`.
 
-    A shallow copy keeps the read-only arrays and the instance's caches (the cached
-    :attr:`~solvers.Problem.gram` lives in ``__dict__``) instead of copying ``A`` again.
-    Weighted kinds scale the weights of ``base`` (default ``problem``).
+    Nothing is copied or validated again: the new problem shares the read-only arrays and
+    their statistics (the Gram, the QR). Weighted kinds scale the weights of ``base``
+    (default ``problem``).
     """
-    new = copy.copy(problem)
-    # keep the fields and the caches that depend on (A, b) only; drop the rest (e.g. the
-    # cached penalty object), which the new level rebuilds from its own λ
-    keep = {f.name for f in dataclasses.fields(problem)} | _SHARED_CACHES
-    for key in [k for k in new.__dict__ if k not in keep]:
-        del new.__dict__[key]
+    shared = dict(copy=False, precomputed=problem.precomputed)
     if problem.kind == "wsqrt-lasso":
         wts = np.asarray((base if base is not None else problem).weights, dtype=np.float64) * lam
-        wts.flags.writeable = False
-        object.__setattr__(new, "_weights", wts)
-    else:
-        object.__setattr__(new, "lam", float(lam))
-    if new.kind != problem.kind or new.p != problem.p:  # pragma: no cover - defensive
+        new = type(problem)(problem.A, problem.b, weights=wts, **shared)
+    elif problem.kind in _SCALAR_LAM_KINDS:
+        new = type(problem)(problem.A, problem.b, lam=float(lam), **shared)
+    else:  # pragma: no cover - defensive: _check_problem admits the kinds above only
         raise TypeError(f"cannot change the penalty level of a {type(problem).__name__}")
     return new
 
