@@ -1,4 +1,5 @@
-"""Invariants of the stages of ``"cd"`` (solvers/_cd_stages.py, solvers/_cd_jit.py),
+"""Invariants of the stages of ``"cd"`` (solvers/_cd_stages.py and the modules it draws on:
+_cd_state.py, _cd_support.py, _cd_active.py, with the compiled steps of _cd_jit_active.py),
 the composite ``"cd+clarabel"``, and the cold start (``import solvers`` compiles nothing).
 
 Expected values come from independent routes: :func:`solvers.certificate` on ``A`` for the
@@ -17,7 +18,9 @@ import numpy as np
 import pytest
 
 import solvers
+from solvers import _cd_active as active
 from solvers import _cd_stages as stages
+from solvers import _cd_support as support
 from solvers.cd import PLAN
 from solvers.testing import reference_solution
 
@@ -85,6 +88,23 @@ def test_active_set_alone_is_exact_sparse_and_within_budget(kind):
     assert np.all(np.abs(pr.A[:, off].T @ r) <= rho * pr.weights[off] * (1 + 1e-7))
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_residual_mode_ends_where_the_gram_does(kind):
+    """p > 2n without a cached Gram: the active set runs on the columns of ``A`` (no Gram is
+    formed) and ends as it does on the Gram of the same problem (same steps, support and
+    signs, objective to 1e-12), at the reference optimum."""
+    pr, same = _problem(kind, n=30, p=90, seed=15, lam=0.1), _problem(kind, n=30, p=90, seed=15, lam=0.1)
+    _ = same.gram
+    st, st_gram = stages.State(pr, None, 1e-10, 10_000), stages.State(same, None, 1e-10, 10_000)
+    assert st.residual_mode and not st_gram.residual_mode
+    assert stages.active_set(st, 1000) and stages.active_set(st_gram, 1000)
+    assert "gram" not in pr.__dict__ and st._G is None
+    assert st.steps == st_gram.steps
+    np.testing.assert_array_equal(np.sign(st.best[1]), np.sign(st_gram.best[1]))
+    assert st.best[0] == pytest.approx(st_gram.best[0], rel=1e-12)
+    assert st.best[0] == pytest.approx(reference_solution(pr).objective, rel=1e-8)
+
+
 def _badly_scaled(seed, n=300, p=60):
     """Columns well conditioned once normalized, with norms over 10 orders (RBF features
     far from the data look like this under SPICE weights)."""
@@ -95,26 +115,13 @@ def _badly_scaled(seed, n=300, p=60):
 def test_support_factor_is_invariant_to_column_scaling():
     A, _ = _badly_scaled(0)
     G = A.T @ A
-    R = stages._factor(G)  # a test on R_kk / max R_jj rejects this Gram for its scaling alone
+    R = support._factor(G)  # a test on R_kk / max R_jj rejects this Gram for its scaling alone
     assert R is not None
     d = 1.0 / np.sqrt(np.diag(G))
     np.testing.assert_allclose(d[:, None] * (R.T @ R) * d, d[:, None] * G * d, atol=1e-12)
     # a column (numerically) in the span of the others is still singular
     B = np.column_stack([A, A[:, :3] @ np.array([1.0, -2.0, 0.5])])
-    assert stages._factor(B.T @ B) is None
-
-
-@pytest.mark.parametrize("drop", [[0], [7], [11], [0, 5, 11], [2, 3]])
-def test_deleted_columns_leave_the_factor_of_the_rest(drop):
-    A, _ = _badly_scaled(4, n=100, p=12)
-    R = stages._factor(A.T @ A)
-    mask = np.zeros(12, dtype=bool)
-    mask[drop] = True
-    R2 = stages._delete(R, mask)
-    G = A[:, ~mask].T @ A[:, ~mask]  # from A: an independent route
-    d = 1.0 / np.sqrt(np.diag(G))
-    np.testing.assert_allclose(d[:, None] * (R2.T @ R2) * d, d[:, None] * G * d, atol=1e-12)
-    assert R2.shape == (12 - len(drop),) * 2 and np.allclose(np.tril(R2, -1), 0.0)
+    assert support._factor(B.T @ B) is None
 
 
 def test_appended_columns_factor_the_gram_and_skip_dependent_ones():
@@ -123,9 +130,9 @@ def test_appended_columns_factor_the_gram_and_skip_dependent_ones():
     A = np.column_stack([A, A[:, :3] @ np.array([1.0, -2.0, 0.5]), A[:, 10] + A[:, 11], A[:, 10] + A[:, 11]])
     st = stages.State(solvers.WeightedSqrtLasso(A, b), None, 1e-10, 100)
     S = np.array([0, 1, 2])
-    R = stages._factor(st.block(S, S))
+    R = support._factor(st.block(S, S))
     J = np.array([5, 30, 31, 32, 7])
-    R2, ok = stages._append(st, R, S, J)
+    R2, ok = support._append(st, R, S, J)
     assert ok.tolist() == [True, False, True, False, True]
     T = np.concatenate([S, J[ok]])
     G = A[:, T].T @ A[:, T]  # the Gram of the accepted columns, from A
@@ -133,7 +140,7 @@ def test_appended_columns_factor_the_gram_and_skip_dependent_ones():
     np.testing.assert_allclose(d[:, None] * (R2.T @ R2) * d, d[:, None] * G * d, atol=1e-12)
     assert np.allclose(np.tril(R2, -1), 0.0)
     # from an empty support
-    R3, ok3 = stages._append(st, np.zeros((0, 0), order="F"), np.zeros(0, dtype=np.intp), np.array([31, 32, 4]))
+    R3, ok3 = support._append(st, np.zeros((0, 0), order="F"), np.zeros(0, dtype=np.intp), np.array([31, 32, 4]))
     assert ok3.tolist() == [True, False, True] and R3.shape == (2, 2)
 
 
@@ -159,20 +166,32 @@ def _unbounded_warm_start(seed):
     return solvers.SqrtLasso(A, b, lam=0.5 * lmax), w0
 
 
+def _one_step(st, face):
+    """One compiled active-set step from ``face`` (in place): the new ``w``."""
+    run = active.run_steps(st, face, 1)
+    assert run.steps == 1 and run.code == active.BUDGET
+    return face.w
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_active_set_leaves_an_unbounded_warm_face(seed):
     pr, w0 = _unbounded_warm_start(seed)
     st = stages.State(pr, w0, 1e-10, 10_000)
     S = np.flatnonzero(w0)
     c = st.lam[S] * np.sign(w0[S])
-    R = stages._factor(st.block(S, S))
-    assert stages._restricted(st, R, S, c, why=True)[1] == "unbounded"
+    R = support._factor(st.block(S, S))
+    assert support._restricted(st, R, S, c, why=True)[1] == "unbounded"
     # one descent step: the objective decreases and the crossing coordinates are exact zeros
-    w = w0.copy()
-    drop = stages._unbounded_descent(R, c, w, S, np.sign(w0[S]))
-    assert drop is not None and np.any(drop)
-    assert np.all(w[S[drop]] == 0) and np.all(np.sign(w[S[~drop]]) == np.sign(w0[S[~drop]]))
+    face = active._Face.start(st)
+    assert face.m == S.size and not face.at_min
+    w = _one_step(st, face)
+    drop = w[S] == 0
+    assert np.any(drop) and face.m == S.size - np.count_nonzero(drop)
+    assert set(face.support) == set(S[~drop]) and np.all(np.sign(w[S[~drop]]) == np.sign(w0[S[~drop]]))
     assert pr.objective(w) < pr.objective(w0)
+    Lm = np.tril(face.L[:face.m, :face.m])  # the factor of the face left, from A
+    AS = pr.A[:, face.support]
+    np.testing.assert_allclose(Lm @ Lm.T, AS.T @ AS, rtol=1e-10, atol=1e-10)
     # the stage alone then certifies (it used to stop at once and leave the solve to CD)
     st = stages.State(pr, w0, 1e-10, 10_000)
     assert stages.active_set(st, 200)
@@ -201,48 +220,74 @@ def _wrong_sign_face(n, p):
     w_star = solvers.solve(pr, "cd").w
     S = np.flatnonzero(w_star)
     st = stages.State(pr, -w_star, 1e-10, 10_000)
-    return pr, w_star, S, st, stages._factor(st.block(S, S))
+    return pr, w_star, S, st, support._factor(st.block(S, S))
+
+
+def _objective_on(pr, S, z):
+    """The objective on ``A`` (an independent route from the Gram's) of ``z`` on support ``S``."""
+    full = np.zeros(pr.p)
+    full[S] = z
+    return pr.objective(full)
 
 
 def test_projected_step_descends_at_least_as_far_as_the_cut_step():
     pr, w_star, S, st, R = _wrong_sign_face(200, 60)
     wS, sgn = -w_star[S], -np.sign(w_star[S])
     c = st.lam[S] * sgn
-    x = stages._restricted(st, R, S, c)
+    x = support._restricted(st, R, S, c)
     pen = np.ones(S.size, dtype=bool)
-    y, crossed = stages._truncate(wS, x, pen)
+    y, crossed = support._truncate(wS, x, pen)  # the cut step, in numpy
     assert crossed and np.count_nonzero(y == 0) == 1
-    v = stages._projected_step(st, R, S, c, wS, x, y, pen)
-
-    def objective(z):
-        full = np.zeros(pr.p)
-        full[S] = z
-        return pr.objective(full)  # on A: an independent route from the Gram's
-
+    face = active._Face.start(st)
+    assert np.array_equal(face.support, S)
+    v = _one_step(st, face)[S]  # the kernel's step: the projected arc
     assert np.all(v * sgn >= 0)  # in the closed orthant of the face: the penalty is c·v
-    assert np.count_nonzero(v == 0) > 1 and objective(v) <= objective(y) * (1 + 1e-12)
-    assert objective(y) < objective(wS)
-    # a single crossing: the cut step itself
-    one = np.where(np.arange(S.size) == 0, -wS, wS)  # x crosses on the first coordinate only
-    assert stages._projected_step(st, R, S, c, wS, one, y, pen) is y
+    assert np.count_nonzero(v == 0) > 1 and _objective_on(pr, S, v) <= _objective_on(pr, S, y) * (1 + 1e-12)
+    assert _objective_on(pr, S, y) < _objective_on(pr, S, wS)
+
+
+def test_a_single_crossing_takes_the_cut_step():
+    """When one sign alone would flip (the optimum's signs with one of them reversed), the
+    kernel's step is the cut step, computed in numpy: one new zero, the rest on the segment."""
+    pr, w_star, S, st, R = _wrong_sign_face(200, 60)
+    pen = np.ones(S.size, dtype=bool)
+    checked = 0
+    for j in range(S.size):
+        wS = w_star[S].copy()
+        wS[j] = -wS[j]
+        sgn = np.sign(wS)
+        x = support._restricted(st, R, S, st.lam[S] * sgn)
+        if np.count_nonzero(x * sgn <= 0) != 1:
+            continue
+        y, crossed = support._truncate(wS, x, pen)
+        w0 = np.zeros(pr.p)
+        w0[S] = wS
+        st_j = stages.State(pr, w0, 1e-10, 10_000)
+        v = _one_step(st_j, active._Face.start(st_j))[S]
+        assert crossed and np.count_nonzero(v == 0) == 1 and np.array_equal(v == 0, y == 0)
+        np.testing.assert_allclose(v, y, rtol=1e-8, atol=1e-12 * np.abs(wS).max())
+        checked += 1
+    assert checked >= 3
 
 
 def test_projected_step_keeps_a_joining_coordinate():
     # a coordinate that joins the face (w_j = 0, the sign of its violation) and moves the
     # right way is not a sign change: the projection keeps it
-    _, w_star, S, st, R = _wrong_sign_face(400, 80)
+    pr, w_star, S, st, R = _wrong_sign_face(400, 80)
     pen = np.ones(S.size, dtype=bool)
     checked = 0
     for j in range(S.size):
         wS, sgn = -w_star[S], -np.sign(w_star[S])
         wS[j], sgn[j] = 0.0, -sgn[j]
-        c = st.lam[S] * sgn
-        x = stages._restricted(st, R, S, c)
+        x = support._restricted(st, R, S, st.lam[S] * sgn)
         if x[j] * sgn[j] <= 0:
             continue
-        y, crossed = stages._truncate(wS, x, pen)
-        v = stages._projected_step(st, R, S, c, wS, x, y, pen)
-        if crossed and v is not y:
+        y, crossed = support._truncate(wS, x, pen)
+        face = active._Face.start(st)  # the face of −w*, with coordinate j joining
+        face.w[S[j]], face.sgn[j] = 0.0, sgn[j]
+        v = _one_step(st, face)[S]
+        arc = not np.allclose(v, y, rtol=1e-8, atol=0.0)  # (else the cut step)
+        if crossed and arc:
             assert v[j] * sgn[j] > 0
             checked += 1
     assert checked >= 5
@@ -448,9 +493,10 @@ def test_active_set_starts_from_a_singular_warm_support(kind):
     w0 = np.zeros(20)
     w0[[3, 7, 12]] = [0.5, 0.5, -0.2]
     st = stages.State(pr, w0, 1e-10, 1000)
-    f = stages._Face.start(st)
-    assert list(f.S) == [3, 12] and f.w[7] == 0.0 and f.R.shape == (2, 2)
-    np.testing.assert_allclose(f.R.T @ f.R, A[:, [3, 12]].T @ A[:, [3, 12]], rtol=1e-12)
+    f = active._Face.start(st)
+    assert list(f.support) == [3, 12] and f.w[7] == 0.0 and f.m == 2
+    L = np.tril(f.L[:2, :2])
+    np.testing.assert_allclose(L @ L.T, A[:, [3, 12]].T @ A[:, [3, 12]], rtol=1e-12)
     assert stages.active_set(st, 1000)
     ref = reference_solution(pr)
     assert st.best[0] == pytest.approx(ref.objective, rel=1e-9)

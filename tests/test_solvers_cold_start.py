@@ -1,9 +1,10 @@
-"""The compiled kernels of ``"cd"`` (solvers/_cd_jit.py) and their cold start.
+"""The compiled kernels of ``"cd"`` (solvers/_cd_jit.py, solvers/_cd_jit_active.py) and their cold start.
 
 The kernels are numba ``@njit(cache=True)`` functions. Checked here: the compiled code gives
 bit for bit what the same functions' Python source gives when run by the interpreter (their
 ``py_func``, the independent route; and a whole solve under ``NUMBA_DISABLE_JIT=1``), the
-active set keeps its factor and ends on the KKT conditions computed from ``A``, bad shapes
+active set keeps its factor and ends on the KKT conditions computed from ``A`` (on the Gram
+and, in residual mode, on the columns of ``A``), bad shapes
 and indices are refused before any array is touched, a process with an empty cache compiles
 each kernel once and a later one loads them from numba's cache, and the stages call each
 kernel with one set of argument types (one compiled version each).
@@ -24,15 +25,16 @@ import numpy as np
 import pytest
 
 from solvers import _cd_jit as J
+from solvers import _cd_jit_active as JA
 
 
-def _python_kernels():
+def _python_kernels(module=J):
     """The kernels' Python source, run by the interpreter (numba's ``py_func``s re-bound so
     that they call each other in Python, not the compiled dispatchers)."""
-    ns = dict(vars(J))
-    for name, f in vars(J).items():
+    ns = dict(vars(module))
+    for name, f in vars(module).items():
         f = getattr(f, "py_func", f)  # (with NUMBA_DISABLE_JIT numba leaves the functions as they are)
-        if isinstance(f, types.FunctionType) and f.__module__ == J.__name__:
+        if isinstance(f, types.FunctionType) and f.__module__ == module.__name__:
             ns[name] = types.FunctionType(f.__code__, ns, name)
     return ns
 
@@ -44,11 +46,22 @@ def _ro(a):
     return v
 
 
-def _gram_problem(rng, n, p):
+def _gram_problem(rng, n, p, data=False):
     A = rng.standard_normal((n, p))
     b = rng.standard_normal(n)
     G = A.T @ A
-    return _ro(G), _ro(A.T @ b), float(b @ b), _ro(np.diag(G))
+    stats = (_ro(G), _ro(A.T @ b), float(b @ b), _ro(np.diag(G)))
+    return stats + (A, b) if data else stats
+
+
+#: the arrays of the mode a kernel call does not read (as :meth:`solvers._cd_state.State.source`)
+_NO_G, _NO_B = _ro(np.empty((0, 0))), _ro(np.empty(0))
+
+
+def _source(G, A, b, residual):
+    """``(G, At, b)`` of :func:`solvers._cd_jit.active_set_run`: the Gram, or (residual mode) the
+    columns of ``A`` and ``b``."""
+    return (_NO_G, _ro(A.T), _ro(b)) if residual else (G, _NO_G, _NO_B)
 
 
 @pytest.mark.parametrize("sqrt_loss", [True, False])
@@ -85,12 +98,17 @@ def test_compiled_kernels_are_bit_identical_to_their_python_source(sqrt_loss, mu
     assert np.array_equal(out1, out2) and out1[50] == 0.0 and out1[52] == 3.0
 
 
-def _active_set_inputs(rng, sqrt_loss, n=80, p=30):
+#: positions of the face in the arguments of :func:`solvers._cd_jit.active_set_run`
+W, S_, SGN, L_, BANNED, M, K_ADD = 8, 9, 10, 11, 12, 13, 16
+
+
+def _active_set_inputs(rng, sqrt_loss, n=80, p=30, residual=False):
     """A warm start with wrong signs and a support to leave and to enter, as the stage gives it:
-    the arguments of :func:`solvers._cd_jit.active_set_run` before ``budget``."""
+    the arguments of :func:`solvers._cd_jit.active_set_run` before ``budget`` (``residual``:
+    ``G`` left out, the kernel reads the columns of ``A``)."""
     import scipy.linalg as sla
 
-    G, Atb, bb, diag = _gram_problem(rng, n, p)
+    G, Atb, bb, diag, A, b = _gram_problem(rng, n, p, data=True)
     lam = _ro(rng.uniform(0.02, 0.2, p) * (1.0 if sqrt_loss else np.sqrt(bb)))
     w = np.zeros(p)
     S = np.sort(rng.choice(p, 9, replace=False)).astype(np.int64)
@@ -102,65 +120,111 @@ def _active_set_inputs(rng, sqrt_loss, n=80, p=30):
     S_full = np.zeros(p, dtype=np.int64)
     S_full[:S.size] = S
     zero_col = _ro(np.zeros(p, dtype=bool))
-    return [G, Atb, bb, diag, lam, zero_col, w, S_full, sgn, L, np.zeros(p, dtype=bool), S.size, False, 0, 4]
+    return [*_source(G, A, b, residual), Atb, bb, diag, lam, zero_col, w, S_full, sgn, L, np.zeros(p, dtype=bool), S.size,
+            False, 0, 4]
 
 
 def _copy(args):
     return [a.copy() if isinstance(a, np.ndarray) and a.flags.writeable else a for a in args]
 
 
+def _stage_inputs(problem, warm_start):
+    """The arguments the active-set stage gives :func:`solvers._cd_jit.active_set_run` from
+    ``warm_start`` (before ``budget``), built by the stage's own :class:`_Face`."""
+    from solvers import _cd_active, _cd_stages
+
+    st = _cd_stages.State(problem, warm_start, 1e-10, 1000)
+    f = _cd_active._Face.start(st)
+    return [*st.source(), st.Atb, st.bb, st.diag, st.lam, st.zero_col, f.w, f.S, f.sgn, f.L, f.banned, f.m, f.at_min,
+            f.n_new, f.k_add]
+
+
+def _unbounded_face(seed):
+    """A sqrt-LASSO at λ = λmax/2 and its solution at λmax/20, on whose support and signs the
+    restricted objective is unbounded below (ν² > 1)."""
+    import solvers
+
+    rng = np.random.default_rng(seed)
+    A, b = rng.standard_normal((100, 60)), rng.standard_normal(100)
+    lmax = float(np.max(np.abs(A.T @ b))) / float(np.linalg.norm(b))
+    w0 = solvers.solve(solvers.SqrtLasso(A, b, lam=0.05 * lmax), "cd").w
+    return solvers.SqrtLasso(A, b, lam=0.5 * lmax), w0
+
+
+def _assert_same_run(args1, args2, out1, out2):
+    """Two runs of the active set from the same inputs ended on the same bits."""
+    code, m = out1[0], out1[1]
+    assert code == out2[0] and tuple(out1[1:6]) == tuple(out2[1:6])
+    assert np.array_equal(args1[W], args2[W])
+    for a1, a2 in zip(args1[S_:SGN + 1], args2[S_:SGN + 1]):  # S, sgn
+        assert np.array_equal(a1[:m], a2[:m])
+    assert np.array_equal(np.tril(args1[L_][:m, :m]), np.tril(args2[L_][:m, :m]))
+    assert np.array_equal(args1[BANNED], args2[BANNED])
+    if code == 1:
+        assert np.array_equal(out1[6], out2[6]) and out1[7] == out2[7]  # ζ and η of the last KKT check
+
+
+@pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("sqrt_loss", [True, False])
-def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss):
-    py = _python_kernels()
+def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss, residual):
+    py = _python_kernels(JA)
     for seed in range(3):
         for budget in (7, 400):  # stopped on the budget, and run to the KKT conditions
-            args1 = _active_set_inputs(np.random.default_rng(seed), sqrt_loss)
+            args1 = _active_set_inputs(np.random.default_rng(seed), sqrt_loss, residual=residual)
             args2 = _copy(args1)
             out1 = J.active_set_run(*args1, budget, sqrt_loss, 4)
             out2 = py["active_set_run"](*args2, budget, sqrt_loss, 4)
-            code, m, at_min, n_new, k_add, steps, zeta = out1
-            assert code == out2[0] == (0 if budget == 7 else 1)
-            assert tuple(out1[1:6]) == tuple(out2[1:6]) and steps == (7 if budget == 7 else steps)
-            assert np.array_equal(args1[6], args2[6])  # w
-            for a1, a2 in zip(args1[7:9], args2[7:9]):  # S, sgn
-                assert np.array_equal(a1[:m], a2[:m])
-            assert np.array_equal(np.tril(args1[9][:m, :m]), np.tril(args2[9][:m, :m]))
-            assert np.array_equal(args1[10], args2[10])  # banned
-            if code == 1:
-                assert np.array_equal(zeta, out2[6])
+            assert out1[0] == (0 if budget == 7 else 1) and out1[5] <= budget
+            _assert_same_run(args1, args2, out1, out2)
 
 
-def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions():
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_active_set_leaves_an_unbounded_face_as_its_python_source_does(seed):
+    """From a face on which the objective is unbounded below (the descent to the first zero
+    crossing, then the KKT steps), compiled and interpreted runs end on the same bits."""
+    py = _python_kernels(JA)
+    pr, w0 = _unbounded_face(seed)
+    for budget in (1, 3, 400):
+        args1 = _stage_inputs(pr, w0)
+        args2 = _copy(args1)
+        out1 = J.active_set_run(*args1, budget, True, 4)
+        out2 = py["active_set_run"](*args2, budget, True, 4)
+        assert out1[1] < args2[M] or budget > 1  # the first step drops coordinates
+        _assert_same_run(args1, args2, out1, out2)
+    assert out1[0] == 1
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_compiled_active_set_keeps_its_factor_and_ends_on_the_kkt_conditions(residual):
     """After appends and Givens deletions, LLᵀ (= RᵀR) is G on the support, computed afresh from A;
     at the end no coordinate violates |ζᵢ| ≤ ρλᵢ, with ζ and ρ from A, and w is the exact
     minimum on its support and signs (the closed form solved with numpy)."""
     rng = np.random.default_rng(7)
     n, p = 80, 30
-    A, b = rng.standard_normal((n, p)), rng.standard_normal(n)
-    G = A.T @ A
-    args = _active_set_inputs(np.random.default_rng(7), True, n, p)
-    args[:4] = _ro(G), _ro(A.T @ b), float(b @ b), _ro(np.diag(G))
-    w, S_full, sgn, L = args[6], args[7], args[8], args[9]
+    args = _active_set_inputs(rng, True, n, p, residual=residual)
+    A, b = _gram_problem(np.random.default_rng(7), n, p, data=True)[4:]  # the same draw
+    w, S_full, sgn, L = args[W], args[S_], args[SGN], args[L_]
     mid = _copy(args)
     code, m, *_ = J.active_set_run(*mid, 3, True, 4)  # mid-way: the factor after a few updates
     assert code == 0
-    Lm, Sm = np.tril(mid[9][:m, :m]), mid[7][:m]
+    Lm, Sm = np.tril(mid[L_][:m, :m]), mid[S_][:m]
     np.testing.assert_allclose(Lm @ Lm.T, A[:, Sm].T @ A[:, Sm], rtol=1e-12, atol=1e-10)
-    code, m, *_, zeta = J.active_set_run(*args, 400, True, 4)
+    code, m, *_, zeta, eta = J.active_set_run(*args, 400, True, 4)
     assert code == 1
     S = S_full[:m]
     assert set(np.flatnonzero(w)) == set(S) and np.array_equal(np.sign(w[S]), sgn[:m])
     Lm = np.tril(L[:m, :m])
     np.testing.assert_allclose(Lm @ Lm.T, A[:, S].T @ A[:, S], rtol=1e-12, atol=1e-10)
-    lam = args[4]
+    lam = args[6]
     r = b - A @ w
     rho = np.linalg.norm(r)
     off = np.setdiff1d(np.arange(p), S)
     assert np.all(np.abs(A[:, off].T @ r) <= rho * lam[off] * (1 + 1e-8))
     # on its face, the gradient of ‖b − A_S x‖ + cᵀx vanishes: A_Sᵀr/‖r‖ = λ_S ⊙ s
     np.testing.assert_allclose(A[:, S].T @ r / rho, lam[S] * sgn[:m], rtol=1e-9, atol=1e-12)
-    # the ζ of the last KKT check is Aᵀ(b − Aw) at the returned w (computed from A)
+    # the ζ and η of the last KKT check are Aᵀ(b − Aw) and ‖b − Aw‖² at the returned w (from A)
     np.testing.assert_allclose(zeta, A.T @ r, rtol=1e-10, atol=1e-10)
+    assert eta == pytest.approx(r @ r, rel=1e-10)
 
 
 def _drop_one_row_at_a_time(L, m, k, cs, sn):
@@ -183,7 +247,7 @@ def _drop_one_row_at_a_time(L, m, k, cs, sn):
 def test_a_deletion_rotates_grouped_rows_to_the_same_bits_and_keeps_the_factor(m):
     """The kernel's deletion (four rows at a time) gives the row-by-row result to the bit, and
     LLᵀ is G of the remaining columns (computed afresh from A)."""
-    py = _python_kernels()
+    py = _python_kernels(JA)
     rng = np.random.default_rng(m)
     p = 16
     A = rng.standard_normal((40, m))
@@ -203,16 +267,40 @@ def test_a_deletion_rotates_grouped_rows_to_the_same_bits_and_keeps_the_factor(m
         assert np.array_equal(S[:m - 1], keep) and in_s[k] == 0
 
 
+@pytest.mark.parametrize("drop", [[0], [7], [11], [0, 5, 11], [2, 3]])
+def test_deleted_columns_leave_the_factor_of_the_rest_whatever_their_scaling(drop):
+    """Columns with norms over 10 orders (RBF features far from the data under SPICE weights):
+    after the kernel's deletions, LLᵀ is the Gram of the remaining columns computed from A, to
+    1e-12 once the columns are normalized (the accuracy of the factor is scale-free)."""
+    py = _python_kernels(JA)
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((100, 12)) * 10.0 ** rng.uniform(-10, 0, 12)
+    p, m = 12, 12
+    L = np.linalg.cholesky(A.T @ A)
+    S, sgn, in_s, cs, sn = np.arange(p), np.ones(p), np.ones(p, dtype=np.int64), np.zeros(p), np.zeros(p)
+    for k in sorted(drop, reverse=True):
+        m = py["_drop"](L, np.ones(p), np.ones(p), S, sgn, in_s, m, k, cs, sn)
+    keep = np.delete(np.arange(p), drop)
+    assert m == keep.size and np.array_equal(S[:m], keep)
+    G = A[:, keep].T @ A[:, keep]
+    d = 1.0 / np.sqrt(np.diag(G))
+    Lm = np.tril(L[:m, :m])
+    np.testing.assert_allclose(d[:, None] * (Lm @ Lm.T) * d, d[:, None] * G * d, atol=1e-12)
+
+
+@pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("sqrt_loss", [True, False])
-def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss):
+def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss, residual):
     """The O(m + |Z|²) objective of a point of the projected arc, from ``G_SS w`` and the face
     minimum's ``G_SS x = A_Sᵀb − f·c``, against ``bᵀb − 2A_Sᵀb·v + vᵀG_SS v`` formed from ``v``
     itself, with none, one, three and half of the coordinates zeroed (fails if a term of the
-    expansion or the corrections ``e`` on ``Z`` is wrong)."""
-    py = _python_kernels()
+    expansion or the corrections ``e`` on ``Z`` is wrong), from the Gram or from the columns."""
+    py = _python_kernels(JA)
     rng = np.random.default_rng(7)
     n, p = 70, 24
-    G, Atb, bb, _ = _gram_problem(rng, n, p)
+    G, Atb, bb, _, A, b = _gram_problem(rng, n, p, data=True)
+    G_, At, _ = _source(G, A, b, residual)
+    rbuf = np.full(At.shape[1], np.nan)
     lam = rng.uniform(0.05, 0.3, p)
     m = 11
     S = rng.choice(p, m, replace=False).astype(np.int64)
@@ -235,16 +323,18 @@ def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss)
             v[zeros] = 0.0
             eta = bb - 2.0 * Atb[S] @ v + v @ G_SS @ v
             want = (np.sqrt(eta) if sqrt_loss else eta) + c @ v
-            got = py["_arc_objective"](G, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb, sqrt_loss, zc, zi)
+            got = py["_arc_objective"](G_, At, residual, rbuf, S, m, w, x, v, s, f, gw, quad0, Atb, lam, sgn, bb,
+                                       sqrt_loss, zc, zi)
             assert got == pytest.approx(want, rel=1e-12, abs=0.0)
 
 
+@pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("sqrt_loss", [True, False])
-def test_the_active_set_keeps_g_equal_to_the_gram_times_w_along_its_steps(sqrt_loss):
+def test_the_active_set_keeps_g_equal_to_the_gram_times_w_along_its_steps(sqrt_loss, residual):
     """``gw[:m]``, which the projected arc reads, equals ``G_SS w_S`` computed afresh after every
     step that leaves a face to solve (cut steps, set-aside steps, KKT checks that add): fails if
     an update along a cut step, a shift at a deletion or the reset from ζ is wrong."""
-    py = _python_kernels()
+    py = _python_kernels(JA)
     made = []  # the kernel's work arrays, as it allocates them (in the interpreter)
 
     def empty(shape, dtype=np.float64):
@@ -255,14 +345,15 @@ def test_the_active_set_keeps_g_equal_to_the_gram_times_w_along_its_steps(sqrt_l
     py["np"] = types.SimpleNamespace(empty=empty, zeros=np.zeros, int64=np.int64, bool_=np.bool_)
     checked = 0
     for seed in range(3):
+        G = _gram_problem(np.random.default_rng(seed), 80, 30)[0]
         for budget in range(1, 40):
-            args = _active_set_inputs(np.random.default_rng(seed), sqrt_loss)
+            args = _active_set_inputs(np.random.default_rng(seed), sqrt_loss, residual=residual)
             made.clear()
             code, m, at_min, *_ = py["active_set_run"](*args, budget, sqrt_loss, 4)
             if code != 0 or at_min:
                 continue  # at a face's minimum g is not needed (the next step recomputes ζ)
             gw = made[5]  # x, y, yu, yv, zeta, gw: the order of the kernel's allocations
-            G, w, S = args[0], args[6], args[7][:m]
+            w, S = args[W], args[S_][:m]
             np.testing.assert_allclose(gw[:m], G[np.ix_(S, S)] @ w[S], rtol=1e-9, atol=1e-12 * np.abs(G).max())
             checked += 1
     assert checked >= 20
@@ -272,24 +363,33 @@ def test_kernels_refuse_shapes_and_indices_they_cannot_trust():
     """The kernels index their arrays without bounds checks: a wrong shape, an index off
     0..p−1, a repeated support index or an invalid face is refused before anything is touched."""
     args = _active_set_inputs(np.random.default_rng(1), True)
-    p = args[6].size
-    w0 = args[6].copy()
-    for i, bad in ((11, p + 1), (11, -1), (14, 0)):  # m > p; m < 0; k_add < 1
+    p = args[W].size
+    w0 = args[W].copy()
+    for i, bad in ((M, p + 1), (M, -1), (K_ADD, 0)):  # m > p; m < 0; k_add < 1
         with pytest.raises(ValueError, match="m must be between|k_add and add0"):
             J.active_set_run(*args[:i], bad, *args[i + 1:], 10, True, 4)
     with pytest.raises(ValueError, match="add0 must be >= 1"):
         J.active_set_run(*args, 10, True, 0)
     dup = _copy(args)
-    dup[7][1] = dup[7][0]  # a repeated support index
+    dup[S_][1] = dup[S_][0]  # a repeated support index
     with pytest.raises(ValueError, match="distinct coordinates"):
         J.active_set_run(*dup, 10, True, 4)
     out = _copy(args)
-    out[7][0] = p  # out of range
+    out[S_][0] = p  # out of range
     with pytest.raises(ValueError, match="coordinates 0..p-1"):
         J.active_set_run(*out, 10, True, 4)
-    with pytest.raises(ValueError, match="L must be p × p"):
-        J.active_set_run(*args[:9], np.zeros((p, p - 1)), *args[10:], 10, True, 4)
-    assert np.array_equal(args[6], w0)  # refused calls touched nothing
+    with pytest.raises(ValueError, match="L must be c × c"):
+        J.active_set_run(*args[:L_], np.zeros((p, p - 1)), *args[L_ + 1:], 10, True, 4)
+    with pytest.raises(ValueError, match="m must be at most the size of L"):
+        J.active_set_run(*args[:L_], np.zeros((5, 5)), *args[L_ + 1:], 10, True, 4)
+    with pytest.raises(ValueError, match="G must be the p × p Gram matrix"):
+        J.active_set_run(_ro(np.eye(p + 1)), *args[1:], 10, True, 4)
+    res = _active_set_inputs(np.random.default_rng(1), True, residual=True)  # no G: At and b are read
+    with pytest.raises(ValueError, match="At must be the p × n transpose of A"):
+        J.active_set_run(res[0], res[1][:-1], *res[2:], 10, True, 4)
+    with pytest.raises(ValueError, match="b must have n entries"):
+        J.active_set_run(*res[:2], res[2][:-1], *res[3:], 10, True, 4)
+    assert np.array_equal(args[W], w0) and np.array_equal(res[W], w0)  # refused calls touched nothing
     rng = np.random.default_rng(2)
     G, Atb, bb, diag = _gram_problem(rng, 20, 8)
     lam, w, zeta, ws = _ro(np.full(8, 0.1)), np.zeros(8), Atb.copy(), np.arange(8)
@@ -419,15 +519,18 @@ def test_bench_cold_start_measures_a_fresh_cache_and_later_processes():
 
 
 def test_the_cd_modules_import_each_other_without_a_cycle():
-    """``cd`` → ``_cd_stages`` → ``_cd_jit`` (and ``cd`` → ``_cd_jit``), which imports nothing
-    from the package (every import counted, those inside functions included)."""
+    """The modules of ``"cd"`` form a layered graph (every import counted, those inside
+    functions included): ``cd`` → ``_cd_stages`` → the active set, the support finish and the
+    state → ``_cd_jit`` → ``_cd_jit_active``, which imports nothing from the package; and the
+    kernels' modules import no module of the stages (numba's cache keys a kernel by its file:
+    its helpers stay beside it)."""
     import ast
     import pathlib
 
     import solvers
 
     root = pathlib.Path(solvers.__file__).parent
-    names = ("cd", "_cd_stages", "_cd_jit")
+    names = ("cd", "_cd_stages", "_cd_active", "_cd_support", "_cd_state", "_cd_jit", "_cd_jit_active")
     graph = {}
     for name in names:
         tree = ast.parse((root / f"{name}.py").read_text())
@@ -438,5 +541,15 @@ def test_the_cd_modules_import_each_other_without_a_cycle():
             elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("solvers"):
                 deps.add((node.module.split(".") + [""])[1])
         graph[name] = {d for d in deps if d in names}
-    assert graph == {"cd": {"_cd_stages", "_cd_jit"}, "_cd_stages": {"_cd_jit"}, "_cd_jit": set()}
+    assert graph == {
+        "cd": {"_cd_stages", "_cd_jit"},
+        "_cd_stages": {"_cd_active", "_cd_state", "_cd_support"},
+        "_cd_active": {"_cd_state", "_cd_support"},
+        "_cd_support": {"_cd_state"},
+        "_cd_state": {"_cd_jit"},
+        "_cd_jit": {"_cd_jit_active"},
+        "_cd_jit_active": set(),
+    }
+    # the graph is acyclic: each module imports only modules later in ``names``
+    assert all(names.index(d) > names.index(n) for n, ds in graph.items() for d in ds)
     assert not (root / "_cd_kernels.py").exists()  # the loader is gone
