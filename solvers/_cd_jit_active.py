@@ -222,6 +222,13 @@ def _join(L, yu, yv, m, G, At, res, Atb, lam, S, j, sj, diag):
 
 
 @njit(**_JIT)
+def _zero(a):
+    """``a[:] = 0`` (a loop: numba's slice assignment costs far more to compile)."""
+    for k in range(a.shape[0]):
+        a[k] = 0.0
+
+
+@njit(**_JIT)
 def _add_col(out, At, i, c):
     """``out += c·aᵢ`` (residual mode: ``aᵢ = At[i]``, column ``i`` of ``A``)."""
     Ai = At[i]
@@ -268,7 +275,7 @@ def _arc_objective(G, At, res, rbuf, S, m, w, x, v, s, f, gw, quad0, Atb, lam, s
             eh += et * (gw[t] + s * _gd(Atb, lam, sgn, gw, f, i, t))  # eᵀ(g + s·G_SS d)
     quad = quad0[0] + s * (2.0 * quad0[1] + s * quad0[2]) + 2.0 * eh
     if res:
-        rbuf[:] = 0.0
+        _zero(rbuf)
         for a in range(nz):
             _add_col(rbuf, At, S[zi[a]], zc[a])
         quad += _dot_from(rbuf, rbuf, 0, rbuf.shape[0])
@@ -290,7 +297,7 @@ def _face_gw(G, At, res, rbuf, S, m, w, gw):
     """``gw[:m] = G_SS w_S``: ``m²`` reads of the Gram, or ``A_Sᵀ(A_S w_S)`` in residual mode
     (at the start of a run, and after a descent along an unbounded face)."""
     if res:
-        rbuf[:] = 0.0
+        _zero(rbuf)
         for q in range(m):
             if w[S[q]] != 0.0:
                 _add_col(rbuf, At, S[q], w[S[q]])
@@ -608,7 +615,7 @@ def active_set_run(G, At, b, Atb, bb, diag, lam, zero_col, w, S, sgn, L, banned,
                 zc[t] = et
                 gw[t] += sy * _gd(Atb, lam, sgn, gw, f, i, t)
             if res:
-                rbuf[:] = 0.0
+                _zero(rbuf)
                 for a in range(m):
                     if zc[a] != 0.0:
                         _add_col(rbuf, At, S[a], zc[a])
