@@ -77,8 +77,11 @@ class _Face:
             w[S[~ok]] = 0.0
             S = S[ok]
         p, m = st.p, S.size
-        cap = p if not st.residual_mode or st._G is not None else min(p, max(st.problem.n, m))
-        L = np.empty((max(cap, 1), max(cap, 1)))
+        G, _, _ = st.source()
+        # without the Gram (p > 2n), a p × p factor would cost the memory the residual mode
+        # saves: a support has at most rank(A) ≤ n independent columns
+        cap = p if G.size else min(p, max(st.problem.n, m))
+        L = np.empty((cap, cap))
         L[:m, :m] = R.T
         S_full, sgn = np.zeros(p, dtype=np.int64), np.zeros(p)
         S_full[:m] = S

@@ -9,7 +9,8 @@ interface ``stage(state, budget) -> certified`` and run in the declared order of
    the exact minimizer on a support and sign pattern in closed form (below), from a
    Cholesky factor updated as columns join and leave, and the sign flips of a warm start
    dropped together along the projected arc. Finite, and blind to the conditioning that makes
-   cyclic CD crawl; its steps run compiled (the numba kernels of :mod:`solvers._cd_jit`).
+   cyclic CD crawl; its steps run compiled (:func:`solvers._cd_jit.active_set_run`, on the
+   columns of ``A`` when ``p > 2n`` and the Gram is not cached).
 2. ``cd`` — working-set coordinate descent with Anderson extrapolation (the compiled
    kernel, celer/skglm style), stopped on the duality gap, with the support finish after
    each accuracy level (``support``).
@@ -212,7 +213,9 @@ class CoordinateDescent(BaseSolver):
     -----
     Square-root kinds: :math:`\min_w \|b - Aw\|_2 + \sum_i \lambda_i |w_i|`; LASSO:
     :math:`\min_w \|b - Aw\|_2^2 + \sum_i \lambda_i|w_i|`. The stages work on the cached
-    Gram statistics of :attr:`Problem.gram`; ``A`` itself is used a few times per solve
+    Gram statistics of :attr:`Problem.gram` (when ``p > 2n`` and the Gram is not cached, the
+    active set reads the columns of ``A`` instead, and cyclic CD forms the Gram only if it
+    runs); ``A`` itself is used a few times per solve
     (matrix-vector products) for the support finish and the certificates, where the Gram's
     cancellation ``bb − 2wᵀAtb + wᵀGw`` would limit the accuracy to about √eps·‖b‖.
 
