@@ -102,15 +102,19 @@ R. Parr, "Least-squares policy iteration", JMLR 4 (2003).
 from __future__ import annotations
 
 import dataclasses
-import numbers
-from dataclasses import dataclass
 
 import numpy as np
 
 import solvers
 
+from cvxlspi._batch import BatchArrays, check_basis_matches
+from cvxlspi._chunks import (Parts, batch_summary, check_scheduler, part_greedy, part_masks, part_statistics,
+                             part_statistics_change)
+from cvxlspi._linear_system import LinearSystem, check_regularizer, double_sampled_system, make_problem, spice
+from cvxlspi._statistics import chunk_statistics, masked_next_features
 from cvxlspi._validation import check_action_indices, check_choice, check_gamma, check_int, check_matrix, check_real
-from cvxlspi.vocabulary import EVALUATIONS, NEEDS_LAM, PSD_MODES, REGULARIZERS, SCALES, TERMINALS, problem_class
+from cvxlspi.transitions import ShardedTransitions
+from cvxlspi.vocabulary import EVALUATIONS, PSD_MODES, REGULARIZERS, SCALES, TERMINALS
 
 __all__ = [
     "EVALUATIONS",
@@ -125,257 +129,10 @@ __all__ = [
     "make_problem",
     "check_gamma",
     "check_regularizer",
+    "check_basis_matches",
+    "chunk_statistics",
+    "masked_next_features",
 ]
-
-
-def check_regularizer(regularizer, lam):
-    """Validate a (regularizer, lam) pair; return ``(regularizer, lam_as_float_or_None)``.
-
-    ``"ridge"``, ``"lasso"`` and ``"sqrt-lasso"`` need ``lam >= 0``; ``"none"`` and
-    ``"wsqrt-lasso"`` (SPICE weights, no hyper-parameter, docs/errata.md item 8) refuse one.
-
-    Parameters
-    ----------
-    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}
-        The regularizer.
-    lam : float or None
-        The penalty level.
-
-    Returns
-    -------
-    tuple of (str, float or None)
-        ``regularizer`` and ``lam`` as a float (None for ``"none"`` and ``"wsqrt-lasso"``).
-
-    Raises
-    ------
-    ValueError
-        An unknown ``regularizer``, a missing, superfluous, negative or non-finite ``lam``.
-    TypeError
-        A ``lam`` that is not a real number.
-    """
-    check_choice(regularizer, "regularizer", REGULARIZERS)
-    if regularizer in NEEDS_LAM:
-        if lam is None:
-            raise ValueError(f"lam is required for regularizer={regularizer!r} (a number >= 0), got None")
-        if isinstance(lam, (bool, np.bool_)) or not isinstance(lam, numbers.Real):
-            raise TypeError(f"lam must be a real number >= 0, got {type(lam).__name__} {lam!r}")
-        lam = float(lam)
-        if not (np.isfinite(lam) and lam >= 0):
-            raise ValueError(f"lam must be a finite number >= 0, got {lam!r}")
-        return regularizer, lam
-    if lam is not None:
-        why = ("it has no hyper-parameter (SPICE weights, docs/errata.md item 8)" if regularizer == "wsqrt-lasso"
-               else "it is unregularized")
-        raise ValueError(f"lam must be None for regularizer={regularizer!r} ({why}), got {lam!r}")
-    return regularizer, None
-
-
-@dataclass(frozen=True, eq=False)
-class BatchArrays:
-    """Validated arrays of a batch of transitions (read from a ``Transitions`` or a duck-typed object).
-
-    Attributes
-    ----------
-    next_state_sets : list of ndarray
-        ``[next_states]``, or ``[next_states, next_states2]`` for a double-sampled batch.
-    """
-
-    states: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    next_states: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    next_states2: np.ndarray | None
-    discrete: bool
-    rewards2: np.ndarray | None = None
-    terminated2: np.ndarray | None = None
-
-    @property
-    def n(self) -> int:
-        return self.states.shape[0]
-
-    @property
-    def state_dim(self) -> int:
-        return self.states.shape[1]
-
-    @property
-    def action_dim(self) -> int:
-        return 1 if self.actions.ndim == 1 else self.actions.shape[1]
-
-    @property
-    def next_state_sets(self) -> list:
-        return [self.next_states] + ([] if self.next_states2 is None else [self.next_states2])
-
-    @classmethod
-    def from_transitions(cls, transitions) -> BatchArrays:
-        """Read a ``cvxlspi.Transitions``, or any object with the same attributes.
-
-        A duck-typed batch goes through the validation of :class:`~cvxlspi.transitions.Transitions`
-        (boolean flags, finite real arrays, integer discrete actions); missing ``terminated`` /
-        ``truncated`` mean False. An attribute ``discrete`` is honoured: ``discrete=True`` needs
-        integer actions, ``discrete=False`` reads integer actions as real numbers.
-        """
-        from cvxlspi.transitions import Transitions
-
-        if isinstance(transitions, BatchArrays):
-            return transitions
-        if not isinstance(transitions, Transitions):
-            transitions = _as_transitions(transitions, Transitions)
-        t = transitions
-        return cls(t.states, t.actions, t.rewards, t.next_states, t.terminated, t.truncated, t.next_states2,
-                   t.discrete, t.rewards2, t.terminated2)
-
-
-def _as_transitions(obj, Transitions):
-    """A duck-typed batch as a validated ``Transitions`` (named errors prefixed ``transitions.``)."""
-    missing = [k for k in ("states", "actions", "rewards", "next_states") if not hasattr(obj, k)]
-    if missing:
-        raise TypeError(
-            "transitions must be a cvxlspi.Transitions (attributes states, actions, rewards, next_states, "
-            f"terminated, truncated), got {type(obj).__name__} without {missing}"
-        )
-    actions = obj.actions
-    discrete = getattr(obj, "discrete", None)
-    if discrete is not None:
-        if not isinstance(discrete, (bool, np.bool_)):
-            raise TypeError(f"transitions.discrete must be a bool, got {type(discrete).__name__} {discrete!r}")
-        raw = np.asarray(actions)
-        if discrete and not (np.issubdtype(raw.dtype, np.integer) or raw.dtype == np.bool_):
-            raise TypeError(
-                f"transitions.actions must be integer action indices when transitions.discrete is True, got "
-                f"dtype {raw.dtype}"
-            )
-        if not discrete and np.issubdtype(raw.dtype, np.integer):
-            actions = raw.astype(np.float64)
-    n = np.shape(obj.states)[0] if np.ndim(obj.states) else 0
-    fields = {k: getattr(obj, k) for k in ("states", "rewards", "next_states")}
-    for k in ("terminated", "truncated"):
-        v = getattr(obj, k, None)
-        fields[k] = np.zeros(n, dtype=bool) if v is None else v
-    for k in ("next_states2", "rewards2", "terminated2"):
-        fields[k] = getattr(obj, k, None)
-    try:
-        return Transitions(actions=actions, **fields)
-    except (TypeError, ValueError) as exc:
-        raise type(exc)(f"transitions.{exc}") from None
-
-
-def check_basis_matches(basis, batch: BatchArrays) -> None:
-    """Raise ``ValueError`` if a (fitted) basis does not fit the batch's dimensions/action type."""
-    b_discrete = bool(getattr(basis, "discrete", False))
-    if b_discrete != batch.discrete:
-        if b_discrete:
-            raise ValueError(
-                f"basis {basis!r} is for discrete actions (integer indices) but the transitions have continuous "
-                f"actions of shape {batch.actions.shape}"
-            )
-        raise ValueError(
-            f"basis {basis!r} is for continuous actions but the transitions have discrete (integer) actions; "
-            "use ActionBlocks(state_basis, n_actions)"
-        )
-    ds = basis.state_dim
-    if ds is not None and ds != batch.state_dim:
-        raise ValueError(
-            f"basis state_dim={ds} does not match the transitions' state dimension {batch.state_dim} "
-            f"(states shape {batch.states.shape})"
-        )
-    if not b_discrete:
-        da = basis.action_dim
-        if da is not None and da != batch.action_dim:
-            raise ValueError(
-                f"basis action_dim={da} does not match the transitions' action dimension {batch.action_dim} "
-                f"(actions shape {batch.actions.shape})"
-            )
-    else:
-        na = basis.n_actions
-        if batch.actions.size and (batch.actions.min() < 0 or batch.actions.max() >= na):
-            raise ValueError(
-                f"transitions.actions must be in [0, {na}) for {basis!r}, got values in "
-                f"[{batch.actions.min()}, {batch.actions.max()}]"
-            )
-
-
-# ----------------------------------------------------------------------------- systems
-@dataclass(frozen=True, eq=False)
-class LinearSystem:
-    r"""The pair ``(A, b)`` of one policy-evaluation step: the problem is a regression on it.
-
-    Attributes
-    ----------
-    A : ndarray (rows, p)
-    b : ndarray (rows,)
-    evaluation : str
-        ``"lstdq"``, ``"brm"`` or ``"brm-double"``.
-    n_samples : int
-        N, the number of transitions.
-    scale : str
-        ``"mean"`` or ``"sum"``.
-    spice_weights : ndarray (p,)
-        The weights of ``"wsqrt-lasso"`` for this evaluation rule (see module notes).
-    n_clipped : int
-        ``"brm-double"`` only: eigenvalues of M (and δ) set to 0 by ``psd="clip"``.
-    min_eigenvalue : float or None
-        ``"brm-double"`` only: the smallest eigenvalue of M before clipping.
-    """
-
-    A: np.ndarray
-    b: np.ndarray
-    evaluation: str
-    n_samples: int
-    scale: str
-    spice_weights: np.ndarray
-    n_clipped: int = 0
-    min_eigenvalue: float | None = None
-
-    def solve_fixed_point(self) -> np.ndarray:
-        """Unregularized solution: ``A⁻¹b`` (LSTD-Q, square A) or least squares."""
-        if self.A.shape[0] == self.A.shape[1] and self.evaluation == "lstdq":
-            try:
-                return np.linalg.solve(self.A, self.b)
-            except np.linalg.LinAlgError:
-                pass
-        return np.linalg.lstsq(self.A, self.b, rcond=None)[0]
-
-
-def make_problem(system: LinearSystem, regularizer: str = "none", lam=None, *,
-                 check_input: bool = True, copy: bool = True) -> solvers.Problem:
-    """Wrap a :class:`LinearSystem` into the ``solvers`` problem of the chosen regularizer.
-
-    ``"none"`` → :class:`solvers.LeastSquares`, ``"ridge"`` → :class:`solvers.Ridge`,
-    ``"lasso"`` → :class:`solvers.Lasso`, ``"sqrt-lasso"`` → :class:`solvers.SqrtLasso`,
-    ``"wsqrt-lasso"`` → :class:`solvers.WeightedSqrtLasso` with ``system.spice_weights``.
-    ``check_input=False`` skips the validation of ``(regularizer, lam)`` (for an inner loop
-    that validated them once).
-
-    Parameters
-    ----------
-    system : LinearSystem
-        The pair ``(A, b)`` (and its SPICE weights).
-    regularizer : {"none", "ridge", "lasso", "sqrt-lasso", "wsqrt-lasso"}, default "none"
-        The regularizer.
-    lam : float, optional
-        Required for ridge/lasso/sqrt-lasso; must be None otherwise.
-    check_input : bool, default True
-        Validate ``(regularizer, lam)`` with :func:`check_regularizer`.
-    copy : bool, default True
-        False: the problem uses ``system.A`` and ``system.b`` as they are (and makes them
-        read-only) instead of copying them; for a caller that built the system for this
-        problem alone, as the policy-iteration loop does.
-
-    Returns
-    -------
-    solvers.Problem
-        The problem on ``(system.A, system.b)``.
-    """
-    if check_input:
-        regularizer, lam = check_regularizer(regularizer, lam)
-    cls = problem_class(regularizer)
-    if regularizer == "wsqrt-lasso":
-        return cls(system.A, system.b, weights=system.spice_weights, copy=copy)
-    if regularizer == "none":
-        return cls(system.A, system.b, copy=copy)
-    return cls(system.A, system.b, lam=lam, copy=copy)
 
 
 class EvaluationData:
@@ -383,9 +140,10 @@ class EvaluationData:
 
     Parameters
     ----------
-    transitions : Transitions
+    transitions : Transitions or ShardedTransitions
         The batch (any object with ``states, actions, rewards, next_states, terminated,
-        truncated`` and optionally ``next_states2``).
+        truncated`` and optionally ``next_states2``), or shards on disk
+        (:class:`~cvxlspi.transitions.ShardedTransitions`, which needs ``chunk_size``).
     basis : Basis
         A *fitted* basis (LSPI fits a copy on the batch).
     gamma : float in [0, 1)
@@ -393,59 +151,80 @@ class EvaluationData:
     scale : {"mean", "sum"}, default "mean"
     check_input : bool, default True
         False skips the validation of the arguments and of the basis against the batch
-        (``transitions`` must then be a :class:`BatchArrays`), for callers that did it.
+        (``transitions`` must then be a :class:`BatchArrays` or a ``ShardedTransitions``),
+        for callers that did it.
     chunk_size : int, optional
         Work in chunks of this many rows and keep no N × p matrix (``Phi`` is then None):
         memory O(chunk_size · p + p²). See :class:`Evaluator`.
+    scheduler : distributed.Client or str, optional
+        Chunked route only: the chunks' work runs as dask tasks (:mod:`cvxlspi._chunks`);
+        a ``ShardedTransitions`` is then read by the workers, never by this process.
 
     Attributes
     ----------
     Phi : ndarray (N, p)
-        Features of the batch, computed once.
+        Features of the batch, computed once (None when chunked).
     masks : list of ndarray (N,)
         Per next-state set: 1.0 where the next state bootstraps, 0.0 for terminated
-        transitions when ``terminal="zero"``.
+        transitions when ``terminal="zero"`` (None for shards).
     mask : ndarray (N,)
         ``masks[0]``.
+    parts : cvxlspi._chunks.Parts or None
+        The chunked route's parts of the batch.
     """
 
     def __init__(self, transitions, basis, gamma, *, terminal: str = "zero", scale: str = "mean",
-                 check_input: bool = True, chunk_size: int | None = None):
+                 check_input: bool = True, chunk_size: int | None = None, scheduler=None):
+        sharded = isinstance(transitions, ShardedTransitions)
         if chunk_size is not None:
             chunk_size = check_int(chunk_size, "chunk_size", minimum=1)
+        elif sharded:
+            raise ValueError("chunk_size must be an int >= 1 for a ShardedTransitions (its statistics are summed "
+                             "chunk by chunk), got None")
         self.chunk_size = chunk_size
+        self.scheduler = check_scheduler(scheduler)
         if check_input:
-            self.batch = BatchArrays.from_transitions(transitions)
+            self.batch = transitions if sharded else BatchArrays.from_transitions(transitions)
             self.gamma = check_gamma(gamma)
             self.terminal = check_choice(terminal, "terminal", TERMINALS)
             self.scale = check_choice(scale, "scale", SCALES)
-            check_basis_matches(basis, self.batch)
+            if not sharded:
+                check_basis_matches(basis, self.batch)
         else:
             self.batch, self.gamma, self.terminal, self.scale = transitions, float(gamma), terminal, scale
         self.basis = basis
+        self.sharded = sharded
         bt = self.batch
+        self.parts = None if chunk_size is None else Parts(bt, chunk_size, self.scheduler)
         self.Phi = None if chunk_size is not None else np.ascontiguousarray(basis(bt.states, bt.actions))
-        self.rewards = bt.rewards
-        zero = terminal == "zero"
-        self.mask = (~bt.terminated).astype(np.float64) if zero else np.ones(bt.n)
-        # second sample (brm-double): its own reward and termination when recorded
-        self.rewards2 = bt.rewards2 if bt.rewards2 is not None else bt.rewards
-        if bt.terminated2 is not None and zero:
-            mask2 = (~bt.terminated2).astype(np.float64)
+        if sharded:  # nothing per transition is held here
+            self.rewards = self.rewards2 = self.mask = self.masks = None
         else:
-            mask2 = np.ones(bt.n) if bt.terminated2 is not None else self.mask
-        self.masks = [self.mask] + ([mask2] if bt.next_states2 is not None else [])
+            self.rewards = bt.rewards
+            # second sample (brm-double): its own reward and termination when recorded
+            self.rewards2 = bt.rewards2 if bt.rewards2 is not None else bt.rewards
+            self.masks = part_masks(bt, terminal)
+            self.mask = self.masks[0]
         self._sf: dict = {}
         self._gram = None
         self._Phi_r = None
+        self._summary: dict | None = None
 
     @property
     def n_samples(self) -> int:
-        return self.batch.n
+        return len(self.batch) if self.sharded else self.batch.n
 
     @property
     def n_features(self) -> int:
         return self.basis.n_features
+
+    @property
+    def discrete(self) -> bool:
+        return bool(self.batch.discrete)
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.batch.action_dim)
 
     def chunks(self):
         """Row slices of at most ``chunk_size`` rows (one slice of all rows without chunking)."""
@@ -455,15 +234,42 @@ class EvaluationData:
 
     @property
     def has_second_sample(self) -> bool:
+        if self.sharded:
+            return "next_states2" in self.batch.optional_fields
         return self.batch.next_states2 is not None
+
+    @property
+    def has_terminated2(self) -> bool:
+        if self.sharded:
+            return "terminated2" in self.batch.optional_fields
+        return self.batch.terminated2 is not None
+
+    def summary(self) -> dict:
+        """Ranges of states and actions, discrete actions seen and terminations (:func:`cvxlspi._chunks.batch_summary`)."""
+        if self._summary is None:
+            self._summary = batch_summary(self.parts if self.parts is not None
+                                          else Parts(self.batch, max(1, self.n_samples), None))
+        return self._summary
+
+    def n_terminated(self) -> int:
+        """Terminated transitions of the batch."""
+        if self.sharded:
+            return int(self.summary()["n_terminated"])
+        return int(self.batch.terminated.sum())
 
     @property
     def divisor(self) -> float:
         """N for ``scale="mean"``, 1 for ``"sum"``."""
         return float(self.n_samples) if self.scale == "mean" else 1.0
 
+    def _in_memory(self, what: str) -> None:
+        if self.sharded:
+            raise ValueError(f"{what} needs the batch in memory, got a ShardedTransitions (its shards are read "
+                             "chunk by chunk); load it with Transitions.concatenate([...shard(i)...]) if it fits")
+
     def next_states(self, which: int = 1) -> np.ndarray:
         """The next states (``which=2``: the double sample)."""
+        self._in_memory("next_states")
         if which == 1:
             return self.batch.next_states
         if self.batch.next_states2 is None:
@@ -484,14 +290,54 @@ class EvaluationData:
 
         Discrete actions must be integer indices in ``[0, n_actions)``: the chunked route
         would otherwise give an out-of-range action a zero Q-value silently. ``name`` is the
-        argument named in the errors (e.g. ``"policy0"``).
+        argument named in the errors (e.g. ``"policy0"``). For shards a callable is applied
+        here, one shard after another (``policy0`` of LSPI; the greedy steps run on the parts).
         """
         if callable(next_actions):
-            next_actions = next_actions(self.next_states(which))
-        if self.batch.discrete:
+            if self.sharded:
+                if which == 2 and not self.has_second_sample:
+                    self.next_states(2)  # the named error
+                parts = self.parts
+                assert parts is not None  # a ShardedTransitions is always chunked
+                next_actions = np.concatenate([np.asarray(next_actions(parts.local(i).next_state_sets[which - 1]))
+                                               for i in range(parts.n_parts)])
+            else:
+                next_actions = next_actions(self.next_states(which))
+        if self.discrete:
             return check_action_indices(next_actions, name, self.basis.n_actions, self.n_samples)
-        return check_matrix(next_actions, name, n_rows=self.n_samples, n_cols=self.batch.action_dim,
+        return check_matrix(next_actions, name, n_rows=self.n_samples, n_cols=self.action_dim,
                             cols_label="action_dim")
+
+    def greedy_indices(self, step, w, n_sets: int) -> list:
+        """Candidate indices of the greedy ``step`` at each next-state set, part by part (chunked route)."""
+        parts = self.parts
+        assert parts is not None, "greedy_indices is the chunked route's"
+        out = parts.map(part_greedy, common=(step, w, n_sets, self.chunk_size))
+        return [np.concatenate([o[j] for o in out]) for j in range(n_sets)]
+
+    def statistics(self, next_actions, evaluation: str, gram: bool, parts=None) -> dict:
+        """The chunked route's statistics of the policy with these ``next_actions``, summed over the parts."""
+        parts = self.parts if parts is None else parts
+        assert parts is not None, "statistics is the chunked route's"
+        per_part = [list(x) for x in zip(*[parts.split(a) for a in next_actions])]
+        return parts.map(part_statistics, per_part=[per_part],
+                         common=(self.basis, self.gamma, evaluation, self.terminal, gram, self.chunk_size),
+                         reduce=True)
+
+    def statistics_change(self, rows, new_actions, old_actions, evaluation: str, parts=None) -> dict:
+        """What the chunked statistics gain when the next actions of ``rows`` (sorted) change from old to new."""
+        parts = self.parts if parts is None else parts
+        assert parts is not None, "statistics_change is the chunked route's"
+        cut = np.searchsorted(rows, parts.offsets)
+        which, per_part = [], []
+        for i in range(parts.n_parts):
+            r = rows[cut[i]: cut[i + 1]]
+            if r.size:
+                which.append(i)
+                per_part.append((r - parts.offsets[i], [a[r] for a in new_actions], [a[r] for a in old_actions]))
+        return parts.map(part_statistics_change, per_part=[per_part],
+                         common=(self.basis, self.gamma, evaluation, self.terminal, self.chunk_size),
+                         which=which, reduce=True)
 
     def next_features(self, next_actions, which: int = 1, rows=None) -> np.ndarray:
         r"""Masked :math:`\Phi'` with rows :math:`m_i\,\phi(s'_i, a'_i)` (only ``rows`` if given).
@@ -521,15 +367,15 @@ class EvaluationData:
         return F
 
     def gram(self):
-        """``(ΦᵀΦ, Φᵀr)``, computed once (in row chunks when chunked)."""
+        """``(ΦᵀΦ, Φᵀr)``, computed once (summed over the parts when chunked)."""
         if self._gram is None:
-            bt = self.batch
-            G, Pr = 0.0, 0.0
-            for c in self.chunks():
-                Phi = self.Phi[c] if self.Phi is not None else self.basis(bt.states[c], bt.actions[c])
-                G = G + Phi.T @ Phi
-                Pr = Pr + Phi.T @ self.rewards[c]
-            self._gram, self._Phi_r = G, Pr
+            if self.parts is not None:
+                n = self.n_samples
+                zeros = np.zeros(n, dtype=np.int64) if self.discrete else np.zeros((n, self.action_dim))
+                st = self.statistics([zeros], "lstdq", True)
+                self._gram, self._Phi_r = st["G"], st["Pr"]
+            else:
+                self._gram, self._Phi_r = self.Phi.T @ self.Phi, self.Phi.T @ self.rewards
         return self._gram, self._Phi_r
 
     def linear_system(self, next_actions, evaluation: str = "lstdq", next_actions2=None,
@@ -573,115 +419,10 @@ class EvaluationData:
         return make_problem(self.linear_system(next_actions, evaluation, next_actions2, psd), regularizer, lam)
 
 
-def _spice(A, rows) -> np.ndarray:
-    return np.linalg.norm(A, axis=0) / np.sqrt(rows)
-
-
 def _changed_rows(new, old) -> np.ndarray:
     """Indices of the rows where two action arrays differ (exact comparison)."""
     d = new != old
     return np.flatnonzero(d.any(axis=1) if d.ndim == 2 else d)
-
-
-def masked_next_features(basis, next_states, next_actions, mask) -> np.ndarray:
-    r"""Rows :math:`m_i\,\phi(s'_i, a'_i)` (separable product, or a direct evaluation for Quadratic)."""
-    if hasattr(basis, "greedy_gain"):  # cheap direct evaluation (Quadratic)
-        F = basis(next_states, next_actions)
-    else:
-        F = basis.state_factor(next_states) * basis.action_factor(next_actions)
-    return F if mask.all() else F * mask[:, None]
-
-
-def _block_cross(a, X, b, Y, n_actions: int) -> np.ndarray:
-    r"""ΦᵀΦ″ for block features :math:`\phi = e_a \otimes x`, :math:`\phi'' = e_b \otimes y` (ActionBlocks).
-
-    Only the rows with :math:`a_i = i` and :math:`b_i = j` contribute to block (i, j): the cost is
-    N k² instead of N p² for p = n_actions · k.
-    """
-    k = X.shape[1]
-    out = np.zeros((n_actions * k, n_actions * k))
-    for i in range(n_actions):
-        ri = a == i
-        for j in range(n_actions):
-            rows = ri & (b == j)
-            if rows.any():
-                out[i * k:(i + 1) * k, j * k:(j + 1) * k] = X[rows].T @ Y[rows]
-    return out
-
-
-def _block_vec(a, X, r, n_actions: int) -> np.ndarray:
-    k = X.shape[1]
-    out = np.zeros(n_actions * k)
-    for i in range(n_actions):
-        rows = a == i
-        if rows.any():
-            out[i * k:(i + 1) * k] = X[rows].T @ r[rows]
-    return out
-
-
-def chunk_statistics(basis, gamma, evaluation, states, actions, rewards, next_states, next_actions, masks,
-                     rewards2=None, gram: bool = True) -> dict:
-    r"""The p × p statistics of one chunk of rows: the unit of work of the chunked and dask routes.
-
-    Returns a dict of arrays to be summed over chunks: ``"lstdq"``: ``G`` = ΦᵀΦ, ``T`` = ΦᵀΦ′,
-    ``Pr`` = Φᵀr; ``"brm"``: ``CC`` = CᵀC, ``Cr`` = Cᵀr, ``rr`` = rᵀr; ``"brm-double"``:
-    ``C12`` = C₁ᵀC₂, ``m1`` = C₁ᵀr₂, ``m2`` = C₂ᵀr₁, ``rr`` = r₁ᵀr₂. ``next_states``,
-    ``next_actions`` and ``masks`` are lists with one entry per next-state set. ``gram=False``
-    leaves out ``G`` and ``Pr``, which do not depend on the policy.
-
-    For :class:`~cvxlspi.bases.ActionBlocks` the products are formed block by block from the
-    state features (n_actions² times fewer operations than on the dense features); C = Φ − γΦ′
-    then enters through its expansion, e.g. CᵀC = ΦᵀΦ − γ(ΦᵀΦ′ + Φ′ᵀΦ) + γ²Φ′ᵀΦ′.
-    """
-    if getattr(basis, "discrete", False):
-        return _block_statistics(basis, gamma, evaluation, states, actions, rewards, next_states, next_actions,
-                                 masks, rewards2, gram)
-    Phi = basis(states, actions)
-    F = [masked_next_features(basis, S2, a, m) for S2, a, m in zip(next_states, next_actions, masks)]
-    if evaluation == "lstdq":
-        out = {"T": Phi.T @ F[0]}
-        if gram:
-            out.update(G=Phi.T @ Phi, Pr=Phi.T @ rewards)
-        return out
-    if evaluation == "brm":
-        C = Phi - gamma * F[0]
-        return {"CC": C.T @ C, "Cr": C.T @ rewards, "rr": np.array(rewards @ rewards)}
-    C1, C2 = Phi - gamma * F[0], Phi - gamma * F[1]
-    return {"C12": C1.T @ C2, "m1": C1.T @ rewards2, "m2": C2.T @ rewards, "rr": np.array(rewards @ rewards2)}
-
-
-def _block_statistics(basis, g, evaluation, states, actions, rewards, next_states, next_actions, masks, rewards2,
-                      gram) -> dict:
-    na = basis.n_actions
-    a = np.asarray(actions)
-    psi = basis.state_features(states)
-    nxt = [basis.state_features(S2) * m[:, None] for S2, m in zip(next_states, masks)]
-    b = [np.asarray(x) for x in next_actions]
-    if evaluation == "lstdq":
-        out = {"T": _block_cross(a, psi, b[0], nxt[0], na)}
-        if gram:
-            out.update(G=_block_cross(a, psi, a, psi, na), Pr=_block_vec(a, psi, rewards, na))
-        return out
-    G = _block_cross(a, psi, a, psi, na)
-    if evaluation == "brm":
-        T = _block_cross(a, psi, b[0], nxt[0], na)
-        CC = G - g * (T + T.T) + g**2 * _block_cross(b[0], nxt[0], b[0], nxt[0], na)
-        Cr = _block_vec(a, psi, rewards, na) - g * _block_vec(b[0], nxt[0], rewards, na)
-        return {"CC": CC, "Cr": Cr, "rr": np.array(rewards @ rewards)}
-    T1 = _block_cross(a, psi, b[0], nxt[0], na)  # ΦᵀΦ′₁
-    T2 = _block_cross(a, psi, b[1], nxt[1], na)  # ΦᵀΦ′₂
-    C12 = G - g * T2 - g * T1.T + g**2 * _block_cross(b[0], nxt[0], b[1], nxt[1], na)
-    m1 = _block_vec(a, psi, rewards2, na) - g * _block_vec(b[0], nxt[0], rewards2, na)
-    m2 = _block_vec(a, psi, rewards, na) - g * _block_vec(b[1], nxt[1], rewards, na)
-    return {"C12": C12, "m1": m1, "m2": m2, "rr": np.array(rewards @ rewards2)}
-
-
-def _sum_statistics(parts) -> dict:
-    total = {k: np.array(v, dtype=np.float64, copy=True) for k, v in parts[0].items()}
-    for part in parts[1:]:
-        for k, v in part.items():
-            total[k] += v
-    return total
 
 
 class Evaluator:
@@ -707,8 +448,9 @@ class Evaluator:
     p × p statistics: ``"brm"`` becomes the exact (p + 1) × p factor of
     :math:`\|r - Cw\|^2 = w^\top C^\top C w - 2 r^\top C w + r^\top r` (as ``"brm-double"``
     does), which squares the condition number of C: prefer ``"lstdq"`` or a regularizer
-    with ill-conditioned features. With ``scheduler`` (a ``distributed.Client``, or a dask
-    scheduler name such as ``"threads"``), the chunks of a fresh build run as dask tasks.
+    with ill-conditioned features (:attr:`brm_route` says which). With a scheduler (a
+    ``distributed.Client``, or a dask scheduler name such as ``"threads"``), the parts' work
+    — fresh builds and updates — runs as dask tasks (:mod:`cvxlspi._chunks`).
 
     Parameters
     ----------
@@ -719,12 +461,15 @@ class Evaluator:
         False rebuilds the system from scratch at every call (the reference route).
     rebuild_share : float in [0, 1], default 0.5
     scheduler : distributed.Client or str, optional
-        Chunked route only: where the chunks of a fresh build are computed (dask).
+        Chunked route only: where the chunks are computed (dask); default: ``data.scheduler``.
 
     Attributes
     ----------
     rows_updated : float
         Share of the rows of Φ′ recomputed by the last :meth:`system` call (1.0 for a fresh build).
+    brm_route : {"rows", "gram"} or None
+        ``"brm"`` only: the system holds the rows of C (in memory), or the (p + 1) × p factor of
+        the Gram CᵀC (chunked: the condition number of C squared).
     """
 
     def __init__(self, data: EvaluationData, evaluation: str, *, psd: str = "clip", incremental: bool = True,
@@ -738,18 +483,23 @@ class Evaluator:
         self.psd = check_choice(psd, "psd", PSD_MODES)
         self.incremental = bool(incremental)
         self.rebuild_share = check_real(rebuild_share, "rebuild_share", low=0.0, high=1.0)
-        self.scheduler = scheduler
         self.chunked = data.chunk_size is not None
+        self.scheduler = check_scheduler(scheduler) if scheduler is not None else data.scheduler
+        # the parts the chunked statistics are summed over (a scheduler of the evaluator's own: its own map)
+        self._parts = data.parts if scheduler is None or not self.chunked else Parts(data.batch, data.chunk_size,
+                                                                                    self.scheduler)
         self.n_sets = 2 if evaluation == "brm-double" else 1
         if self.n_sets == 2:
-            data.next_states(2)  # a clear error when the second sample is missing
-            bt = data.batch
-            if bt.terminated2 is None and bt.terminated.any():
+            if not data.has_second_sample:
+                data.next_states(2)  # the named error
+            if not data.has_terminated2 and data.n_terminated():
                 raise ValueError(
                     f"evaluation='brm-double' needs transitions.terminated2 (termination of the second sample) "
-                    f"when any transition is terminated ({int(bt.terminated.sum())} of {bt.n} are), got None: "
+                    f"when any transition is terminated ({data.n_terminated()} of {data.n_samples} are), got None: "
                     "record it (collect(..., double_sample=True) does) or use 'lstdq'/'brm'"
                 )
+        #: "gram": the chunked "brm" system is formed from CᵀC (the condition number squared); "rows": from C
+        self.brm_route = "gram" if self.chunked and evaluation == "brm" else ("rows" if evaluation == "brm" else None)
         self._actions: list | None = None  # last actions per next-state set
         self._F = None  # in-memory route: last masked Φ' per set
         self._C = None  # in-memory "brm": the rows of C
@@ -786,21 +536,10 @@ class Evaluator:
             self._actions = [np.array(a, copy=True) for a in next_actions]
         return self._system()
 
-    def _chunk_args(self, rows, next_actions):
-        d = self.data
-        bt = d.batch
-        return (d.basis, d.gamma, self.evaluation, bt.states[rows], bt.actions[rows], d.rewards[rows],
-                [S[rows] for S in bt.next_state_sets[: self.n_sets]], [a[rows] for a in next_actions],
-                [m[rows] for m in d.masks[: self.n_sets]], d.rewards2[rows], d._gram is None)
-
     def _build(self, next_actions):
         d, g = self.data, self.data.gamma
         if self.chunked:
-            chunks = list(d.chunks())
-            if self.scheduler is not None:
-                self._stats = _dask_statistics([self._chunk_args(c, next_actions) for c in chunks], self.scheduler)
-            else:
-                self._stats = _sum_statistics([chunk_statistics(*self._chunk_args(c, next_actions)) for c in chunks])
+            self._stats = d.statistics(next_actions, self.evaluation, d._gram is None, parts=self._parts)
             if "G" in self._stats:  # ΦᵀΦ and Φᵀr came with the first build: keep them
                 d._gram, d._Phi_r = self._stats.pop("G"), self._stats.pop("Pr")
             return
@@ -822,20 +561,15 @@ class Evaluator:
         self._F = F if self.incremental and F is not None else None
 
     def _update(self, next_actions, rows):
-        """Replace the contribution of ``rows`` (in chunks on the chunked route)."""
-        step = self.data.chunk_size if self.chunked else rows.size
-        for i in range(0, rows.size, step):
-            self._update_rows(next_actions, rows[i: i + step])
-
-    def _update_rows(self, next_actions, u):
+        """Replace the contribution of ``rows`` (part by part on the chunked route)."""
         d, g, st = self.data, self.data.gamma, self._stats
-        assert st is not None  # built by system() first
+        assert st is not None and self._actions is not None  # built by system() first
         if self.chunked:  # recompute the statistics of the rows under both policies: nothing N x p is kept
-            new = chunk_statistics(*self._chunk_args(u, next_actions))
-            old = chunk_statistics(*self._chunk_args(u, self._actions))
-            for k in new:
-                st[k] += new[k] - old[k]
+            change = d.statistics_change(rows, next_actions, self._actions, self.evaluation, parts=self._parts)
+            for k in change:
+                st[k] += change[k]
             return
+        u = rows
         Phi = d.Phi[u]
         new = [d.next_features(a[u], j + 1, rows=u) for j, a in enumerate(next_actions)]
         if self.evaluation == "brm":
@@ -863,62 +597,18 @@ class Evaluator:
         if self.evaluation == "lstdq":
             G, Pr = d.gram()
             A = (G - g * st["T"]) / div
-            return LinearSystem(A, Pr / div, "lstdq", N, d.scale, _spice(A, A.shape[0]))
+            return LinearSystem(A, Pr / div, "lstdq", N, d.scale, spice(A, A.shape[0]))
         if self.evaluation == "brm" and not self.chunked:
             sq = np.sqrt(div)
-            spice = np.sqrt(np.maximum(st["colsq"], 0.0) / div) / np.sqrt(N)
-            return LinearSystem(self._C / sq, d.rewards / sq, "brm", N, d.scale, spice)
+            weights = np.sqrt(np.maximum(st["colsq"], 0.0) / div) / np.sqrt(N)
+            return LinearSystem(self._C / sq, d.rewards / sq, "brm", N, d.scale, weights)
         if self.evaluation == "brm":
-            system = _double_sampled_system(st["CC"] / div, st["Cr"] / div, float(st["rr"]) / div, N, d.scale, "clip")
+            system = double_sampled_system(st["CC"] / div, st["Cr"] / div, float(st["rr"]) / div, N, d.scale, "clip")
             return dataclasses.replace(system, evaluation="brm")
         M = 0.5 * (st["C12"] + st["C12"].T) / div
         m = 0.5 * (st["m1"] + st["m2"]) / div
-        return _double_sampled_system(M, m, float(d.rewards @ d.rewards2) / div, N, d.scale, self.psd)
-
-
-def _dask_statistics(args_per_chunk, scheduler) -> dict:
-    """:func:`chunk_statistics` of every chunk as dask tasks, summed by a tree of dask tasks."""
-    try:
-        import dask
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("scheduler= needs dask; install the optional extra: pip install 'cvxlspi[dask]'") from exc
-    parts = [dask.delayed(chunk_statistics)(*args) for args in args_per_chunk]
-    while len(parts) > 1:  # pairwise sums: a tree, so no single task holds every part
-        parts = [dask.delayed(_sum_statistics)(parts[i: i + 2]) for i in range(0, len(parts), 2)]
-    total = parts[0]
-    if hasattr(scheduler, "compute") and hasattr(scheduler, "gather"):  # a distributed.Client
-        return scheduler.compute(total).result()
-    return total.compute(scheduler=scheduler)
-
-
-def _double_sampled_system(M, m, kappa, N, scale, psd) -> LinearSystem:
-    r"""The exact factor :math:`(A, b)` of :math:`w^\top Mw - 2m^\top w + \kappa` (module notes)."""
-    lam, V = np.linalg.eigh(0.5 * (M + M.T))
-    thr = max(float(np.abs(lam).max()), 1e-300) * M.shape[0] * np.finfo(float).eps * 10
-    n_clipped = 0
-    min_eig = float(lam.min())
-    if min_eig < -thr:
-        n_neg = int(np.sum(lam < -thr))
-        if psd == "raise":
-            raise ValueError(
-                f"the double-sampled Gram matrix M is indefinite ({n_neg} negative eigenvalues, smallest "
-                f"{min_eig:.3g}, largest {lam.max():.3g}); use more samples, a regularizer, evaluation='lstdq', "
-                "or psd='clip'"
-            )
-        n_clipped += n_neg
-    pos = lam > thr
-    lam_p = np.where(pos, lam, 0.0)
-    Vm = V.T @ m
-    z = np.zeros_like(Vm)
-    z[pos] = Vm[pos] / np.sqrt(lam_p[pos])
-    delta = kappa - float(z @ z)
-    if delta < 0:
-        n_clipped += 1
-        delta = 0.0
-    A = np.vstack([np.sqrt(lam_p)[:, None] * V.T, np.zeros((1, V.shape[0]))])
-    b = np.concatenate([z, [np.sqrt(delta)]])
-    # SPICE analogue: ||a_i|| = sqrt(M_ii) (clipped), divided by sqrt(N) as for "brm"
-    return LinearSystem(A, b, "brm-double", N, scale, _spice(A, N), n_clipped, min_eig)
+        rr = float(st["rr"]) if self.chunked else float(d.rewards @ d.rewards2)
+        return double_sampled_system(M, m, rr / div, N, d.scale, self.psd)
 
 
 def _prepare(transitions, basis, policy_or_next_actions, gamma, evaluation, terminal, scale):

@@ -18,8 +18,10 @@ the search stay apart, as scikit-learn's ``Lasso`` and ``LassoCV`` do:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import threading
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,6 +51,10 @@ class FitContext:
     seed : int or None
     policy0 : callable
         ``policy0()`` makes a fresh π0 (a random π0 draws the same actions in every run).
+    n_jobs : int
+        Runs of a search at the same time (``LSPI(n_jobs=)``).
+    scheduler : distributed.Client, str or None
+        ``LSPI(scheduler=)``: with one, parallel runs are threads here (their tasks go to the workers).
     """
 
     data: EvaluationData
@@ -61,6 +67,8 @@ class FitContext:
     solver_options: dict
     seed: int | None
     policy0: Callable
+    n_jobs: int = 1
+    scheduler: object = None
 
     @functools.cached_property
     def model(self) -> _ms.BatchModel:
@@ -155,20 +163,17 @@ class ModelReturnLambda:
         return _ms.auto_lams(ctx.regularizer, ctx.evaluation, ctx.scale, ctx.data.n_samples, A, b)
 
     def select(self, run: Callable, ctx: FitContext):
-        """Every λ of the grid; returns ``(kept run, LambdaSearch)``."""
+        """Every λ of the grid (``ctx.n_jobs`` at a time); returns ``(kept run, LambdaSearch)``."""
         lams = self._grid(ctx)
-        runs, scores, caught, last_exc = [], [], [], None
-        for lam in lams:
-            with warnings.catch_warnings(record=True) as rec:  # only the chosen run's warnings are shown
-                warnings.simplefilter("always")
-                try:
-                    r = run(lambda next_actions, lam=float(lam): lam)
-                except GreedyStepUndefined as exc:
-                    r, last_exc = None, exc
-            caught.append(rec)
-            runs.append(r)
-            ok = r is not None and r.reason != "solver-failure"  # a failed run has no policy to score
-            scores.append(ctx.model_returns(r.weights) if ok else None)
+        if ctx.n_jobs == 1 or len(lams) == 1:
+            with _warnings_per_thread():
+                out = [_candidate(run, ctx, float(lam)) for lam in lams]
+        else:
+            out = _parallel_candidates(run, ctx, [float(lam) for lam in lams])
+        runs = [o.run for o in out]
+        scores = [o.score for o in out]
+        caught = [o.warnings for o in out]
+        last_exc = next((o.error for o in reversed(out) if o.error is not None), None)
         if all(s is None for s in scores):
             if last_exc is not None:
                 raise last_exc
@@ -185,6 +190,80 @@ class ModelReturnLambda:
         search = _ms.LambdaSearch(lam=float(lams[best]), lams=lams, scores=means, std_errors=std_errors,
                                   n_iter=np.array([0 if r is None else len(r.history) for r in runs]))
         return runs[best], search
+
+
+@dataclass(frozen=True, eq=False)
+class _Candidate:
+    """One run of a λ search: the run (None if its greedy step was undefined), its score, its warnings, records."""
+
+    run: object
+    score: np.ndarray | None
+    warnings: list
+    error: Exception | None
+    records: list | None
+
+
+_caught = threading.local()  # the warnings list of the candidate running in this thread
+
+
+@contextlib.contextmanager
+def _warnings_per_thread():
+    """Route every warning of a thread running a candidate to that candidate's list (thread-safe capture).
+
+    ``warnings.catch_warnings`` is process-wide, so one is entered here, around all candidates,
+    and a warning goes to the list of the thread that issued it (shown as usual otherwise).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            sink = getattr(_caught, "list", None)
+            if sink is None:
+                shown(message, category, filename, lineno, file, line)
+            else:
+                sink.append(warnings.WarningMessage(message, category, filename, lineno))
+
+        warnings.showwarning = show
+        yield
+
+
+def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False, own_warnings: bool = False):
+    """One λ of the search: its run and its model return (``record``: the records kept for a callback later)."""
+    with _warnings_per_thread() if own_warnings else contextlib.nullcontext():
+        _caught.list, records, error = [], ([] if record else None), None
+        try:
+            r = run(lambda next_actions: lam, **({"callback": records.append} if record else {}))
+        except GreedyStepUndefined as exc:
+            r, error = None, exc
+        caught, _caught.list = _caught.list, None
+    ok = r is not None and r.reason != "solver-failure"  # a failed run has no policy to score
+    score = ctx.model_returns(r.weights) if ok else None
+    return _Candidate(r, score, caught, error, records)
+
+
+#: ``LSPI(n_jobs=...)`` without a scheduler: the joblib backend of the λ candidates
+N_JOBS_BACKEND = "loky"
+
+
+def _parallel_candidates(run: Callable, ctx: FitContext, lams: list) -> list:
+    """:func:`_candidate` for every λ, ``ctx.n_jobs`` at a time; the records reach the callback in grid order."""
+    import joblib
+
+    ctx.model  # noqa: B018 - built once here, shared by the threads or sent to the processes
+    notify = getattr(run, "notify", None)
+    if ctx.scheduler is not None:  # threads here; their chunk tasks go to the scheduler's workers
+        with _warnings_per_thread():
+            out = joblib.Parallel(n_jobs=ctx.n_jobs, backend="threading")(
+                joblib.delayed(_candidate)(run, ctx, lam, True) for lam in lams)
+    else:
+        out = joblib.Parallel(n_jobs=ctx.n_jobs, backend=N_JOBS_BACKEND)(
+            joblib.delayed(_candidate)(run, ctx, lam, True, True) for lam in lams)
+    if notify is not None:
+        for o in out:
+            for rec in o.records:
+                notify(rec)
+    return out
 
 
 def best_iterate_by_model_return(run, ctx: FitContext):

@@ -207,15 +207,15 @@ class Improver:
         self.step, self.data, self.n_sets = step, data, n_sets
 
     def __call__(self, w) -> BatchPolicy:
-        sets = [self.data.next_states(j) for j in range(1, self.n_sets + 1)]
         if self.step.method == "closed-form":
             gain = self.step.gain(w)
+            sets = [self.data.next_states(j) for j in range(1, self.n_sets + 1)]
             return BatchPolicy([-S @ gain.T for S in sets], gain=gain)
         if self.data.chunk_size is None:  # the cached state factors of the next states
-            idx = [self.step.indices(w, S, state_factor=self.data.next_state_factor(j + 1))
-                   for j, S in enumerate(sets)]
-        else:  # chunk by chunk, from the states (no N x p factor is kept)
-            idx = [np.concatenate([self.step.indices(w, S[c]) for c in self.data.chunks()]) for S in sets]
+            idx = [self.step.indices(w, self.data.next_states(j + 1), state_factor=self.data.next_state_factor(j + 1))
+                   for j in range(self.n_sets)]
+        else:  # part by part (on the scheduler's workers, if any), from the states: no N x p factor is kept
+            idx = self.data.greedy_indices(self.step, w, self.n_sets)
         return BatchPolicy([self.step.candidates[i] for i in idx], indices=idx)
 
 
@@ -415,7 +415,7 @@ def policy_iteration(data: EvaluationData, step: GreedyStep, *, evaluation: str,
     improve = Improver(step, data, n_sets)
     if weight_tol is None and step.method == "closed-form":  # discrete/grid: only when weight_tol is given
         weight_tol = tol
-    stop = StopRule(tol, weight_tol, on_cycle, data.batch.discrete)
+    stop = StopRule(tol, weight_tol, on_cycle, data.discrete)
     rho = _ms.BellmanOptimalityResidual(data) if select == "best-residual" else None
     residuals = []
     # one π0 instance: independent random actions at s'1 and s'2

@@ -2,7 +2,7 @@
 
 A saved model is ``{"format": "cvxlspi.LSPI", "version": 1, "params": {...}, "fitted": {...}}``:
 the constructor parameters (the basis as its description, a callable ``policy0`` or a Solver
-instance by ``repr``/name, a callback not at all) and, for a fitted model, the fitted basis,
+instance by ``repr``/name, a callback and a scheduler as None) and, for a fitted model, the fitted basis,
 the weights, the history and the λ search. Non-finite floats are the strings ``"nan"``,
 ``"inf"`` and ``"-inf"`` (:mod:`cvxlspi._json`). Loading validates every field and names the
 one that is wrong.
@@ -107,7 +107,7 @@ def _param_to_json(k, v):
         return v if (v is None or isinstance(v, str)) else {"repr": repr(v)}
     if k == "solver":
         return v if isinstance(v, str) else getattr(v, "name", repr(v))
-    if k == "callback":  # code is not saved
+    if k in ("callback", "scheduler"):  # code and a cluster connection are not saved
         return None
     return v
 

@@ -23,7 +23,9 @@ Thesis §3.3 (eq. 3.27–3.28), §4.4, §6; docs/errata.md items 1–5, 24, 26. 
 from __future__ import annotations
 
 import copy
+import functools
 import json
+import os
 from collections.abc import Callable
 
 import numpy as np
@@ -38,11 +40,13 @@ from cvxlspi import model_selection as _ms
 from cvxlspi import persistence as _io
 from cvxlspi._validation import check_choice, check_gamma, check_int, check_real, check_seed, memory_bytes
 from cvxlspi.bases import Basis
+from cvxlspi._chunks import Parts, batch_summary, check_scheduler
 from cvxlspi.evaluation import BatchArrays, EvaluationData, check_basis_matches
 from cvxlspi.greedy import THESIS_GRID, GreedyStep, greedy_candidates
 from cvxlspi.lam_selection import LamSelector
 from cvxlspi.loop import BatchPolicy, Improver, IterationRecord, Run, StopRule, policy_iteration, print_record, warn_run
 from cvxlspi.policies import GreedyPolicy, RandomPolicy
+from cvxlspi.transitions import ShardedTransitions
 from cvxlspi.vocabulary import EVALUATIONS, GREEDY_METHODS, ON_CYCLE, PSD_MODES, SCALES, TERMINALS, default_solver, problem_kind
 
 __all__ = ["LSPI", "IterationRecord", "BatchPolicy", "Improver", "StopRule", "ConvergenceWarning",
@@ -57,6 +61,8 @@ IN_MEMORY_ARRAYS = 5
 MEMORY_SHARE = 0.25
 #: ``chunk_size="auto"``: bytes of one chunk's N × p arrays when the batch does not fit
 CHUNK_BYTES = 2**29
+#: ``chunk_size="auto"`` with a scheduler: at least this many parts of an in-memory batch, for the workers
+SCHEDULER_PARTS = 8
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -133,7 +139,20 @@ class LSPI(ParamsMixin):
         the batch model (:func:`cvxlspi.model_selection.select_iterate`).
     callback : callable or None, default None
         ``callback(record)`` with each :class:`IterationRecord` as its iteration ends (every run
-        of ``lam="auto"``; ``record.lam`` tells them apart). Not saved with the model.
+        of ``lam="auto"``; ``record.lam`` tells them apart; with ``n_jobs > 1`` each run's records
+        come when the run ends, in the grid's order). Not saved with the model.
+    scheduler : distributed.Client, str or None, default None
+        Where the chunked statistics and greedy steps run: a ``distributed.Client`` (its
+        workers), or a dask scheduler name (``"threads"``, ``"processes"``, ``"sync"``), as
+        :class:`~cvxlspi.evaluation.Evaluator` takes it. It needs the chunked route:
+        ``chunk_size="auto"`` then always chunks (at least :data:`SCHEDULER_PARTS` parts). With
+        a :class:`~cvxlspi.transitions.ShardedTransitions` the workers read the shards. Not
+        saved with the model (a saved model stores None).
+    n_jobs : int, default 1
+        ``lam="auto"``: λ candidates run at the same time (joblib; -1: one per core). Without
+        a scheduler they run in worker processes (:data:`cvxlspi.lam_selection.N_JOBS_BACKEND`), with one BLAS
+        thread each; with a scheduler, in threads of this process that submit their tasks to
+        the scheduler's workers. The selected run is the same as with ``n_jobs=1``.
 
     Attributes
     ----------
@@ -166,6 +185,10 @@ class LSPI(ParamsMixin):
     n_features_ : int
     chunk_size_ : int or None
         The rows per chunk of the statistics (None: in memory).
+    brm_route_ : {"rows", "gram"} or None
+        ``evaluation="brm"``: the evaluation problems were formed from the rows of C (in
+        memory) or from the Gram matrix CᵀC (chunked), which squares the condition number of
+        C; None for the other evaluations.
 
     Examples
     --------
@@ -190,7 +213,8 @@ class LSPI(ParamsMixin):
                  solver_options: dict | None = None, verbose: bool = False, greedy: str = "auto", scale: str = "mean",
                  psd: str = "clip", on_cycle: str = "stop", weight_tol: float | None = None,
                  chunk_size: int | str | None = "auto", memory_limit: float | None = None, cv: int = 5,
-                 select: str = "last", callback: Callable[[IterationRecord], None] | None = None) -> None:
+                 select: str = "last", callback: Callable[[IterationRecord], None] | None = None,
+                 scheduler=None, n_jobs: int = 1) -> None:
         self.basis = basis
         self.gamma = gamma
         self.evaluation = evaluation
@@ -215,6 +239,8 @@ class LSPI(ParamsMixin):
         self.cv = cv
         self.select = select
         self.callback = callback
+        self.scheduler = scheduler
+        self.n_jobs = n_jobs
 
     # ------------------------------------------------------------------ fitting
     def _validate(self, resolve_solver: bool = True):
@@ -222,7 +248,12 @@ class LSPI(ParamsMixin):
 
     _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
                "gain_", "_step_", "selected_iteration_", "cv_results_", "cv_split_", "lam_search_", "actions_",
-               "chunk_size_")
+               "chunk_size_", "brm_route_")
+
+    def __sklearn_clone__(self) -> LSPI:
+        """``sklearn.base.clone``: an unfitted copy; the scheduler and the callback are shared, not deep-copied."""
+        shared = ("scheduler", "callback")  # a distributed.Client cannot be deep-copied
+        return type(self)(**{k: v if k in shared else copy.deepcopy(v) for k, v in self.get_params().items()})
 
     def _clear_fitted(self):
         for name in self._FITTED:
@@ -257,20 +288,18 @@ class LSPI(ParamsMixin):
             report optimality.
         """
         gamma, regularizer, selector, impl, opts = _check_params(self)
-        data, step = _prepare(self, transitions, gamma)
+        data, step = _prepare(self, transitions, gamma, selector)
+        n_jobs = _n_jobs(self.n_jobs)
         ctx = _lam.FitContext(data=data, step=step, evaluation=self.evaluation, regularizer=regularizer,
                               scale=self.scale, psd=self.psd, solver=impl, solver_options=opts, seed=self.seed,
-                              policy0=lambda: _initial_policy(self.policy0, data.batch, getattr(self.basis_, 'n_actions', None),
-                                                              self.seed))
+                              policy0=functools.partial(_initial_policy, self.policy0, data.batch,
+                                                        getattr(self.basis_, 'n_actions', None), self.seed),
+                              n_jobs=n_jobs, scheduler=self.scheduler)
         notify = _chain([c for c in (print_record if self.verbose else None, self.callback) if c is not None])
-
-        def run(lam_at) -> Run:  # one policy iteration with the λ rule the selector gives
-            return policy_iteration(
-                data, step, evaluation=self.evaluation, regularizer=regularizer, lam_at=lam_at, solver=impl,
-                solver_options=opts, policy0=ctx.policy0(), max_iter=self.max_iter, tol=self.tol,
-                weight_tol=self.weight_tol, on_cycle=self.on_cycle, psd=self.psd, select=self.select,
-                callback=notify)
-
+        run = _Runner(data, step, ctx.policy0, notify, dict(
+            evaluation=self.evaluation, regularizer=regularizer, solver=impl, solver_options=opts,
+            max_iter=self.max_iter, tol=self.tol, weight_tol=self.weight_tol, on_cycle=self.on_cycle, psd=self.psd,
+            select=self.select))
         try:
             kept, search = selector.select(run, ctx)
         except Exception:
@@ -283,6 +312,7 @@ class LSPI(ParamsMixin):
         self.cycle_detected_, self.stop_reason_ = kept.cycle_detected, kept.reason
         self.cv_results_, self.cv_split_ = kept.cv_results, kept.cv_split
         self.lam_search_, self.selected_iteration_ = search, kept.selected_iteration
+        self.brm_route_ = ("gram" if data.chunk_size is not None else "rows") if self.evaluation == "brm" else None
         self._finish(kept.weights, len(kept.history), kept.converged, step.given_actions, step)
         return self
 
@@ -361,8 +391,84 @@ class LSPI(ParamsMixin):
         return cls.from_dict(_io.read_json(path))
 
 
-def _prepare(self, transitions, gamma):
+class _Runner:
+    """One policy iteration on the prepared data with a λ rule: ``run(lam_at) -> Run`` (what a λ selector calls).
+
+    A plain object, so that ``n_jobs`` can send it to worker processes; the callback stays here
+    (a run there records its iterations, and the selector hands them to :attr:`notify`).
+    """
+
+    def __init__(self, data, step, policy0, notify, settings: dict):
+        self.data, self.step, self.policy0, self.notify, self.settings = data, step, policy0, notify, settings
+
+    def __call__(self, lam_at, callback=None) -> Run:
+        return policy_iteration(self.data, self.step, lam_at=lam_at, policy0=self.policy0(),
+                                callback=self.notify if callback is None else callback, **self.settings)
+
+    def __getstate__(self):
+        return {**self.__dict__, "notify": None}  # the callback is not sent to a worker process
+
+
+def _n_jobs(n_jobs) -> int:
+    """``n_jobs`` as a count of parallel runs (-1: the machine's cores)."""
+    if n_jobs == -1:
+        return max(1, os.cpu_count() or 1)
+    return n_jobs
+
+
+def _bounding_batch(summary: dict, discrete: bool) -> BatchArrays:
+    """A few rows that span the batch: the column-wise min and max of states (with next states) and actions.
+
+    What the bases read from data when they are fitted (Laplace's max |x|, Fourier's box,
+    ActionBlocks' set of actions), so a basis fitted on them equals one fitted on the batch.
+    """
+    seen = summary["seen"]
+    k = max(2, 0 if seen is None else seen.size)
+    S = np.vstack([summary["lo"]] + [summary["hi"]] * (k - 1))
+    if discrete:
+        A = np.resize(seen, k).astype(np.int64)
+    else:
+        A = np.vstack([summary["a_lo"]] + [summary["a_hi"]] * (k - 1))
+    flags = np.zeros(k, dtype=bool)
+    return BatchArrays(S, A, np.zeros(k), S, flags, flags, None, discrete)
+
+
+def _prepare_shards(self, shards: ShardedTransitions, gamma, selector):
+    """:func:`_prepare` for a batch on disk: one pass over the shards for the basis' ranges, then the parts."""
+    what = [w for w, yes in (("lam='auto'", isinstance(selector, _lam.ModelReturnLambda)),
+                             ("select='model-return'", self.select == "model-return")) if yes]
+    if what:
+        raise ValueError(f"{what[0]} scores policies in a model of the whole batch, which needs it in memory, got a "
+                         "ShardedTransitions; pass a number as lam (and select='last' or 'average')")
+    if self.chunk_size is None:
+        raise ValueError("chunk_size must be 'auto' or an int for a ShardedTransitions (the batch is read chunk by "
+                         "chunk), got None")
+    if self.evaluation == "brm-double" and "next_states2" not in shards.optional_fields:
+        raise ValueError("evaluation='brm-double' needs next_states2 in every shard, got shards without it")
+    summary = batch_summary(Parts(shards, 1, self.scheduler))
+    bounds = _bounding_batch(summary, shards.discrete)
+    check_basis_matches(self.basis, bounds)
+    basis_ = copy.deepcopy(self.basis)
+    try:
+        basis_.fit(bounds.states, bounds.actions)
+    except ValueError as exc:
+        raise ValueError(f"basis does not fit the transitions: {exc}") from None
+    self._clear_fitted()
+    self.basis_ = basis_
+    self.n_features_ = basis_.n_features
+    self.chunk_size_ = (self.chunk_size if not isinstance(self.chunk_size, str)
+                        else max(1, int(CHUNK_BYTES // (8 * IN_MEMORY_ARRAYS * basis_.n_features))))
+    data = EvaluationData(shards, basis_, gamma, terminal=self.terminal, scale=self.scale, check_input=False,
+                          chunk_size=self.chunk_size_, scheduler=self.scheduler)
+    data._summary = summary
+    actions = greedy_candidates(self.actions, basis_, bounds.actions, self.greedy)
+    return data, GreedyStep(basis_, actions=actions, method=self.greedy)
+
+
+def _prepare(self, transitions, gamma, selector=None):
     """Validate the batch once and fit the LSPI ``self``'s basis copy; return the evaluation data and the greedy step."""
+    if isinstance(transitions, ShardedTransitions):
+        return _prepare_shards(self, transitions, gamma, selector)
     batch = BatchArrays.from_transitions(transitions)
     if self.evaluation == "brm-double" and batch.next_states2 is None:
         raise ValueError(
@@ -382,7 +488,7 @@ def _prepare(self, transitions, gamma):
     self.n_features_ = basis_.n_features
     self.chunk_size_ = _chunk_size(self, batch.n, basis_.n_features)
     data = EvaluationData(batch, basis_, gamma, terminal=self.terminal, scale=self.scale, check_input=False,
-                          chunk_size=self.chunk_size_)
+                          chunk_size=self.chunk_size_, scheduler=self.scheduler if self.chunk_size_ else None)
     actions = greedy_candidates(self.actions, basis_, batch.actions, self.greedy)
     return data, GreedyStep(basis_, actions=actions, method=self.greedy)
 
@@ -429,6 +535,15 @@ def _check_params(self, resolve_solver: bool = True):
         check_int(self.chunk_size, "chunk_size", minimum=1)
     if self.memory_limit is not None:
         check_real(self.memory_limit, "memory_limit", low=0.0, low_open=True)
+    check_scheduler(self.scheduler)
+    if self.scheduler is not None and self.chunk_size is None:
+        raise ValueError(f"scheduler={self.scheduler!r:.60} needs the chunked route (its workers compute the chunks' "
+                         "statistics), got chunk_size=None; use chunk_size='auto' or an int")
+    if isinstance(self.n_jobs, (bool, np.bool_)) or not isinstance(self.n_jobs, (int, np.integer)) or \
+            not (self.n_jobs >= 1 or self.n_jobs == -1):
+        raise (TypeError if not isinstance(self.n_jobs, (int, np.integer)) or isinstance(self.n_jobs, (bool, np.bool_))
+               else ValueError)(f"n_jobs must be an int >= 1 or -1 (one per core), got "
+                                f"{type(self.n_jobs).__name__} {self.n_jobs!r}")
     if self.callback is not None and not callable(self.callback):
         raise TypeError(f"callback must be a callable record -> None or None, got {type(self.callback).__name__}")
     if not isinstance(self.verbose, (bool, np.bool_)):
@@ -478,15 +593,21 @@ def _chunk_size(self, n: int, p: int) -> int | None:
         return self.chunk_size
     limit = self.memory_limit if self.memory_limit is not None else MEMORY_SHARE * (memory_bytes() or float("inf"))
     need = 8.0 * IN_MEMORY_ARRAYS * n * p
-    if need <= limit:
+    budget = max(1, min(n, int(CHUNK_BYTES // (8 * IN_MEMORY_ARRAYS * p))))
+    if self.scheduler is None and need <= limit:
         return None
     cv = (isinstance(self.lam, str) and self.lam == "cv") or (not isinstance(self.lam, str) and np.ndim(self.lam) == 1)
     needs = [what for what, yes in (("lam='cv'", cv), ("select='best-residual'", self.select == "best-residual")) if yes]
+    if needs and self.scheduler is not None:
+        raise ValueError(f"{needs[0]} needs the in-memory features, but scheduler={self.scheduler!r:.60} takes the "
+                         "chunked route; choose another λ or iterate selection, or scheduler=None")
     if needs:
         raise ValueError(f"{needs[0]} needs the in-memory features, about {need / 2**30:.3g} GiB for {n} transitions x "
                          f"{p} features, more than memory_limit={limit / 2**30:.3g} GiB; raise memory_limit or choose "
                          "another λ or iterate selection")
-    return max(1, min(n, int(CHUNK_BYTES // (8 * IN_MEMORY_ARRAYS * p))))
+    if self.scheduler is not None:  # the scheduler's workers need parts to work on
+        return min(budget, -(-n // SCHEDULER_PARTS))
+    return budget
 
 
 def _chain(callbacks: list):

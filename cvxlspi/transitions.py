@@ -14,7 +14,7 @@ import numpy as np
 from cvxlspi._files import atomic_path
 from cvxlspi._validation import as_array, check_flags, check_rows, check_seed
 
-__all__ = ["Transitions", "collect", "exploring_box", "FORMAT_VERSION", "EXPLORING_BOXES", "EXPLORING_HORIZONS"]
+__all__ = ["Transitions", "ShardedTransitions", "collect", "exploring_box", "FORMAT_VERSION", "EXPLORING_BOXES", "EXPLORING_HORIZONS"]
 
 #: Version of the ``.npz`` layout written by :meth:`Transitions.save`.
 FORMAT_VERSION = 1
@@ -236,6 +236,11 @@ class Transitions:
         extra = ", double-sampled" if self.next_states2 is not None else ""
         return f"Transitions(n={len(self)}, state_dim={self.n_states_dim}, actions={kind}{extra})"
 
+    @classmethod
+    def from_shards(cls, paths) -> ShardedTransitions:
+        """A batch read lazily from ``.npz`` shards written by :meth:`save` (see :class:`ShardedTransitions`)."""
+        return ShardedTransitions(paths)
+
     # ------------------------------------------------------------ combining
     @_hybridmethod
     def concatenate(cls, items: Iterable[Transitions]) -> Transitions:
@@ -375,6 +380,119 @@ class Transitions:
             lo, hi = self.actions.min(axis=0), self.actions.max(axis=0)
             lines.append("  actions: " + ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(lo, hi)))
         return "\n".join(lines)
+
+
+def _member_header(data, field: str, path: str) -> tuple[tuple, np.dtype]:
+    """Shape and dtype of one member of an open ``.npz``, read from its header (no array is loaded)."""
+    try:
+        with data.zip.open(field + ".npy") as fh:
+            version = np.lib.format.read_magic(fh)
+            shape, _, dtype = (np.lib.format.read_array_header_1_0(fh) if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0(fh))
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile, zlib.error, EOFError) as exc:
+        raise ValueError(f"{path}: field {field!r} is missing or unreadable ({exc})") from None
+    return tuple(shape), dtype
+
+
+class ShardedTransitions:
+    """A batch of transitions kept on disk as ``.npz`` shards (:meth:`Transitions.save`), read one shard at a time.
+
+    Only the shards' headers are read here (``allow_pickle=False``): their lengths, the state
+    and action layout and which optional fields they hold, which must agree across shards.
+    :meth:`shard` loads and validates one shard as a :class:`Transitions`. ``LSPI`` fits on
+    it with the chunked statistics; with ``LSPI(scheduler=...)`` the shards are loaded by
+    the dask workers, so the client never holds the batch (it holds the greedy actions, one
+    integer or action vector per transition, and p × p statistics).
+
+    Parameters
+    ----------
+    paths : sequence of str or os.PathLike
+        The shard files, in batch order (episodes may span consecutive shards).
+
+    Attributes
+    ----------
+    paths : tuple of str
+    lengths : ndarray of int
+        Transitions per shard.
+    state_dim, action_dim : int
+    discrete : bool
+    optional_fields : tuple of str
+        The optional fields every shard holds (``next_states2``, ``rewards2``, ``terminated2``).
+
+    Raises
+    ------
+    TypeError
+        ``paths`` is not a sequence of paths.
+    ValueError
+        No shard, a file that is not a Transitions ``.npz``, or shards that disagree (named).
+    """
+
+    def __init__(self, paths):
+        if isinstance(paths, (str, os.PathLike)) or not isinstance(paths, Iterable):
+            raise TypeError(f"paths must be a list of .npz shard paths, got {type(paths).__name__} {paths!r:.80}")
+        paths = list(paths)
+        if not paths:
+            raise ValueError("paths must hold at least one .npz shard, got an empty list")
+        for i, p in enumerate(paths):
+            if not isinstance(p, (str, os.PathLike)):
+                raise TypeError(f"paths[{i}] must be a file path (str or os.PathLike), got {type(p).__name__}")
+        self.paths = tuple(os.fspath(p) for p in paths)
+        layouts, lengths = [], []
+        for p in self.paths:
+            n, layout = self._layout(p)
+            lengths.append(n)
+            layouts.append(layout)
+        for i, layout in enumerate(layouts[1:], start=1):
+            if layout != layouts[0]:
+                raise ValueError(f"shard {i} ({self.paths[i]}) has layout {layout}, shard 0 ({self.paths[0]}) has "
+                                 f"{layouts[0]}: every shard must have the same state/action layout and optional fields")
+        self.lengths = np.array(lengths, dtype=np.int64)
+        self.state_dim, self.discrete, self.action_dim, self.optional_fields = layouts[0]
+
+    @staticmethod
+    def _layout(path: str):
+        """``(n, (state_dim, discrete, action_dim, optional fields))`` of one shard, from its headers."""
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"shard {path!r} does not exist (or is not a file)")
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise ValueError(f"{path} is not a cvxlspi Transitions .npz file: it is not an .npz archive") from exc
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError(f"{path} is not a cvxlspi Transitions .npz file: it holds a single array")
+        with data:
+            missing = [f for f in ("format_version", *_FIELDS) if f not in data.files]
+            if missing:
+                raise ValueError(f"{path} lacks the field(s) {missing}")
+            shape, _ = _member_header(data, "states", path)
+            ashape, adtype = _member_header(data, "actions", path)
+            discrete = bool(np.issubdtype(adtype, np.integer) or adtype == np.bool_)
+            if len(shape) not in (1, 2) or not shape[0]:
+                raise ValueError(f"{path}: states must have shape (n, state_dim) with n >= 1, got {shape}")
+            state_dim = 1 if len(shape) == 1 else shape[1]
+            action_dim = 1 if discrete or len(ashape) == 1 else ashape[1]
+            optional = tuple(f for f in _OPTIONAL_FIELDS if f in data.files)
+        return shape[0], (state_dim, discrete, action_dim, optional)
+
+    def __len__(self) -> int:
+        return int(self.lengths.sum())
+
+    @property
+    def n_shards(self) -> int:
+        return len(self.paths)
+
+    def shard(self, i: int) -> Transitions:
+        """Shard ``i`` loaded and validated (:meth:`Transitions.load`)."""
+        t = Transitions.load(self.paths[i])
+        if len(t) != self.lengths[i]:  # the file changed since its header was read
+            raise ValueError(f"shard {i} ({self.paths[i]}) holds {len(t)} transitions, its header said "
+                             f"{int(self.lengths[i])}")
+        return t
+
+    def __repr__(self) -> str:
+        kind = "discrete" if self.discrete else f"continuous(dim={self.action_dim})"
+        return (f"ShardedTransitions(n={len(self)}, shards={self.n_shards}, state_dim={self.state_dim}, "
+                f"actions={kind})")
 
 
 # ------------------------------------------------------------------ collect
