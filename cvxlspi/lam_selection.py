@@ -242,7 +242,8 @@ def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False,
     return _Candidate(r, score, caught, error, records)
 
 
-#: ``LSPI(n_jobs=...)`` without a scheduler: the joblib backend of the λ candidates
+#: ``LSPI(n_jobs=...)`` without a scheduler: the joblib backend of the λ candidates ("loky": processes,
+#: or "threading"); docs/bench_pi.json ("lam_candidates") has the two measured side by side
 N_JOBS_BACKEND = "loky"
 
 
@@ -252,7 +253,7 @@ def _parallel_candidates(run: Callable, ctx: FitContext, lams: list) -> list:
 
     ctx.model  # noqa: B018 - built once here, shared by the threads or sent to the processes
     notify = getattr(run, "notify", None)
-    if ctx.scheduler is not None:  # threads here; their chunk tasks go to the scheduler's workers
+    if ctx.scheduler is not None or N_JOBS_BACKEND == "threading":  # threads (their tasks go to the workers)
         with _warnings_per_thread():
             out = joblib.Parallel(n_jobs=ctx.n_jobs, backend="threading")(
                 joblib.delayed(_candidate)(run, ctx, lam, True) for lam in lams)
