@@ -102,6 +102,7 @@ R. Parr, "Least-squares policy iteration", JMLR 4 (2003).
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -183,6 +184,7 @@ class EvaluationData:
                              "chunk by chunk), got None")
         self.chunk_size = chunk_size
         self.scheduler = check_scheduler(scheduler)
+        self.batch: Any  # BatchArrays, or ShardedTransitions (self.sharded)
         if check_input:
             self.batch = transitions if sharded else BatchArrays.from_transitions(transitions)
             self.gamma = check_gamma(gamma)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import os
 import threading
 import warnings
 from collections.abc import Callable
@@ -231,9 +232,10 @@ def _warnings_per_thread():
 def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False, own_warnings: bool = False):
     """One λ of the search: its run and its model return (``record``: the records kept for a callback later)."""
     with _warnings_per_thread() if own_warnings else contextlib.nullcontext():
-        _caught.list, records, error = [], ([] if record else None), None
+        records: list | None = [] if record else None
+        _caught.list, error = [], None
         try:
-            r = run(lambda next_actions: lam, **({"callback": records.append} if record else {}))
+            r = run(lambda next_actions: lam, **({"callback": records.append} if records is not None else {}))
         except GreedyStepUndefined as exc:
             r, error = None, exc
         caught, _caught.list = _caught.list, None
@@ -242,19 +244,23 @@ def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False,
     return _Candidate(r, score, caught, error, records)
 
 
-#: ``LSPI(n_jobs=...)`` without a scheduler: the joblib backend of the λ candidates ("loky": processes,
-#: or "threading"); docs/bench_pi.json ("lam_candidates") has the two measured side by side
-N_JOBS_BACKEND = "loky"
+#: ``LSPI(n_jobs=...)`` without a scheduler: the joblib backend of the λ candidates, "threading" (BLAS
+#: limited to cores // n_jobs threads while they run) or "loky" (processes, one BLAS thread each);
+#: docs/bench_pi.json ("lam_candidates") has them measured side by side
+N_JOBS_BACKEND = "threading"
 
 
 def _parallel_candidates(run: Callable, ctx: FitContext, lams: list) -> list:
     """:func:`_candidate` for every λ, ``ctx.n_jobs`` at a time; the records reach the callback in grid order."""
     import joblib
+    from threadpoolctl import threadpool_limits
 
     ctx.model  # noqa: B018 - built once here, shared by the threads or sent to the processes
     notify = getattr(run, "notify", None)
     if ctx.scheduler is not None or N_JOBS_BACKEND == "threading":  # threads (their tasks go to the workers)
-        with _warnings_per_thread():
+        # n_jobs threads of BLAS threads each would oversubscribe the cores
+        blas = max(1, (os.cpu_count() or 1) // ctx.n_jobs)
+        with _warnings_per_thread(), threadpool_limits(limits=blas, user_api="blas"):
             out = joblib.Parallel(n_jobs=ctx.n_jobs, backend="threading")(
                 joblib.delayed(_candidate)(run, ctx, lam, True) for lam in lams)
     else:

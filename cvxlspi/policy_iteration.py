@@ -149,10 +149,11 @@ class LSPI(ParamsMixin):
         a :class:`~cvxlspi.transitions.ShardedTransitions` the workers read the shards. Not
         saved with the model (a saved model stores None).
     n_jobs : int, default 1
-        ``lam="auto"``: λ candidates run at the same time (joblib; -1: one per core). Without
-        a scheduler they run in worker processes (:data:`cvxlspi.lam_selection.N_JOBS_BACKEND`), with one BLAS
-        thread each; with a scheduler, in threads of this process that submit their tasks to
-        the scheduler's workers. The selected run is the same as with ``n_jobs=1``.
+        ``lam="auto"``: λ candidates run at the same time (joblib; -1: one per core), in
+        threads of this process (:data:`cvxlspi.lam_selection.N_JOBS_BACKEND`) with BLAS
+        limited to ``cores // n_jobs`` threads meanwhile; with a scheduler the threads submit
+        their tasks to its workers. The selected λ and weights are those of ``n_jobs=1`` (to
+        round-off when BLAS runs with another number of threads).
 
     Attributes
     ----------

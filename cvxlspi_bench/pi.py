@@ -20,6 +20,10 @@ Configurations (thesis §6.1.2 and §6.2):
 - The chunked route of ``chunk_size="auto"`` against the in-memory one, side by side
   (N = 10⁵; 2·10⁴ with ``--quick``), and with ``--max-n 1000000`` the peak memory of the
   defaults on 10⁶ LQR transitions × 401 features in a fresh process.
+- With ``--dask-n N``: N Cart-Pole transitions (the batch tiled, jittered) written as ``.npz``
+  shards and fitted from :meth:`~cvxlspi.Transitions.from_shards` on a ``LocalCluster`` of 2
+  worker processes with ``memory_limit="2GiB"`` each: wall time and the peak resident memory
+  of each worker and of this process (the client, with the scheduler) during the fit.
 - Greedy step, n = 2000 states, 201 actions, p = 401 (Laplace M = 20 on (s, a)): the
   separable route (``basis.q_grid``, and the LSPI path with the cached state factor)
   against building every feature vector (``method="naive"``).
@@ -321,11 +325,94 @@ def _defaults_at_scale(n: int) -> dict:
     return {"n_samples": n, **json.loads(out.stdout.strip().splitlines()[-1]), "target_peak_mib": 2048}
 
 
+def _write_shards(base, n: int, n_shards: int, directory) -> list:
+    """``n`` tiled Cart-Pole transitions as ``n_shards`` ``.npz`` files, one shard in memory at a time."""
+    import os
+
+    sizes = np.diff(np.linspace(0, n, n_shards + 1).astype(np.int64))
+    paths = []
+    for i, k in enumerate(sizes):
+        paths.append(_tiled_batch(base, int(k), seed=i).save(os.path.join(directory, f"shard{i:03d}.npz")))
+    return paths
+
+
+def _dask_at_scale(base, n: int, n_shards: int = 20, M: int = 10, max_iter: int = 3, n_workers: int = 2,
+                   memory_limit: str = "2GiB", interval: float = 0.25) -> dict:
+    """The fit of ``n`` transitions read from shards by the workers of a ``LocalCluster``.
+
+    LSPI (LSTD-Q, ridge λ = 0.1, γ = 0.95, ``max_iter`` iterations) with
+    ``ActionBlocks(Laplace(M=M), 2)`` on :func:`_tiled_batch` data written as ``n_shards``
+    shards; ``chunk_size="auto"``. Every ``interval`` seconds a thread samples the resident
+    memory of each worker (``client.run``) and of this process; the peaks over the fit are
+    reported, with the workers' memory before it.
+    """
+    import os
+    import tempfile
+    import threading
+
+    import distributed
+    import psutil
+
+    from cvxlspi.bases import ActionBlocks, Laplace
+    from cvxlspi.policy_iteration import LSPI
+    from cvxlspi.transitions import Transitions
+
+    rss = lambda: psutil.Process().memory_info().rss  # noqa: E731
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        paths = _write_shards(base, n, n_shards, tmp)
+        t_write = time.perf_counter() - t0
+        disk = sum(os.path.getsize(p) for p in paths)
+        cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                           memory_limit=memory_limit, dashboard_address=None)
+        with cluster, distributed.Client(cluster) as client:
+            before = client.run(rss)
+            peaks, client_peak, stop = dict(before), rss(), threading.Event()
+
+            def sample():
+                nonlocal client_peak
+                while not stop.is_set():
+                    try:
+                        for w, v in client.run(rss).items():
+                            peaks[w] = max(peaks.get(w, 0), v)
+                    except Exception:  # noqa: BLE001 - a worker restarting: the next sample sees it
+                        pass
+                    client_peak = max(client_peak, rss())
+                    stop.wait(interval)
+
+            sampler = threading.Thread(target=sample, daemon=True)
+            client_before = rss()
+            sampler.start()
+            model = LSPI(ActionBlocks(Laplace(M=M), 2), gamma=0.95, regularizer="ridge", lam=0.1,
+                         max_iter=max_iter, scheduler=client)
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                model.fit(Transitions.from_shards(paths))
+            elapsed = time.perf_counter() - t0
+            stop.set()
+            sampler.join()
+    h = model.history_
+    mib = 2.0**-20
+    return {"n_samples": n, "n_shards": n_shards, "n_features": int(model.n_features_), "chunk_size": model.chunk_size_,
+            "n_workers": n_workers, "threads_per_worker": 1, "worker_memory_limit": memory_limit,
+            "iterations": len(h), "fit_time": elapsed, "time_per_iteration": elapsed / max(1, len(h)),
+            "time_features": float(sum(r.time_features for r in h)), "time_solve": float(sum(r.time_solve for r in h)),
+            "time_greedy": float(sum(r.time_greedy for r in h)), "rows_updated": [r.rows_updated for r in h],
+            "shards_write_time": t_write, "shards_disk_mib": disk * mib,
+            "worker_rss_before_mib": sorted(v * mib for v in before.values()),
+            "worker_peak_rss_mib": sorted(v * mib for v in peaks.values()),
+            "client_rss_before_fit_mib": client_before * mib, "client_peak_rss_mib": client_peak * mib,
+            "load_average_1min": os.getloadavg()[0],
+            "note": f"peaks sampled every {interval:.2f} s (client.run of psutil RSS); the client process also runs "
+                    "the scheduler; it holds the greedy actions (O(N) integers) and p x p statistics"}
+
+
 #: the smallest N of the scaling section (``--max-n`` below it leaves nothing to scale)
 MIN_SCALE_N = 10**4
 
 
-def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dict:
+def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None, dask_n: int | None = None) -> dict:
     """Run the ``pi`` benchmark; return the results and write them as JSON to ``out`` (if given).
 
     Parameters
@@ -337,13 +424,15 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dic
     max_n : int, optional
         Largest N of the scaling section (N = 10⁴, 10⁵, 10⁶ up to it; default 10⁵, or 10⁴
         with ``quick``). ``max_n=10**6`` takes a few minutes.
+    dask_n : int, optional
+        N of the sharded fit on a ``LocalCluster`` (:func:`_dask_at_scale`); None: skipped.
 
     Returns
     -------
     dict
         ``{"meta": ..., "fits": [...], "greedy": {...}, "incremental": [...], "scale_with_n": [...],
-        "chunked_vs_in_memory": {...}, "defaults_at_scale": {...} or None}`` (the last with
-        ``max_n >= 10**6``).
+        "chunked_vs_in_memory": {...}, "defaults_at_scale": {...} or None, "dask_at_scale": {...} or None}``
+        (``defaults_at_scale`` with ``max_n >= 10**6``, ``dask_at_scale`` with ``dask_n``).
     """
     import cvxlspi
 
@@ -356,6 +445,7 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dic
     scale = _scale_with_n(data["cartpole"], [n for n in (10**4, 10**5, 10**6) if n <= max_n] or [max_n])
     routes = _chunked_vs_in_memory(data["cartpole"], 2 * 10**4 if quick else 10**5)
     defaults = _defaults_at_scale(10**6) if max_n >= 10**6 else None
+    on_dask = _dask_at_scale(data["cartpole"], int(dask_n)) if dask_n else None
     result = {
         "meta": {
             "benchmark": "pi",
@@ -372,6 +462,7 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None) -> dic
         "scale_with_n": scale,
         "chunked_vs_in_memory": routes,
         "defaults_at_scale": defaults,
+        "dask_at_scale": on_dask,
     }
     if out is not None:
         with open(out, "w", encoding="utf-8") as fh:
@@ -406,6 +497,12 @@ def _print(result: dict) -> None:
         print(f"\nchunked (chunk_size='auto' beyond its limit, {r['chunk_size']} rows) vs in memory, N={r['n_samples']}, "
               f"p={r['n_features']}: time per iteration {r['ratio_chunked_over_in_memory']:.2f}x (target <= "
               f"{r['target_ratio']}), weights agree to {r['max_rel_weight_diff']:.1e}")
+    d = result.get("dask_at_scale")
+    if d:
+        print(f"\nshards on a LocalCluster ({d['n_workers']} workers, {d['worker_memory_limit']} each), N={d['n_samples']}, "
+              f"p={d['n_features']}: fit {d['fit_time']:.1f} s ({d['iterations']} iterations), worker peaks "
+              f"{', '.join(f'{v:.0f}' for v in d['worker_peak_rss_mib'])} MiB, client peak "
+              f"{d['client_peak_rss_mib']:.0f} MiB")
     d = result.get("defaults_at_scale")
     if d:
         print(f"defaults at N={d['n_samples']}, p={d['n_features']}: chunk_size_={d['chunk_size']}, peak "
@@ -431,7 +528,12 @@ def main(argv=None) -> int:
     parser.add_argument("--max-n", type=int, default=None,
                         help=f"largest N of the scaling section, >= {MIN_SCALE_N} (default 1e5, 1e4 with --quick; "
                              "1000000 for 1e6)")
+    parser.add_argument("--dask-n", type=int, default=None,
+                        help="N of a sharded fit on a LocalCluster of 2 workers with 2 GiB each (default: skipped), "
+                             "e.g. 10000000")
     args = parser.parse_args(argv)
+    if args.dask_n is not None and args.dask_n < MIN_SCALE_N:
+        parser.error(f"--dask-n must be >= {MIN_SCALE_N}, got {args.dask_n}")
     if args.max_n is not None and args.max_n < MIN_SCALE_N:
         parser.error(f"--max-n must be >= {MIN_SCALE_N} (the smallest N of the scaling section), got {args.max_n}")
     out = args.out or ("bench_pi_quick.json" if args.quick else "bench_pi.json")
@@ -439,7 +541,7 @@ def main(argv=None) -> int:
         check_output_path(out, "--out")
     except ValueError as exc:
         parser.error(str(exc))
-    result = run_pi_bench(quick=args.quick, out=None, max_n=args.max_n)
+    result = run_pi_bench(quick=args.quick, out=None, max_n=args.max_n, dask_n=args.dask_n)
     with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         json.dump(result, fh, indent=1)
     _print(result)

@@ -134,35 +134,38 @@ def test_from_shards_reads_headers_and_names_bad_shards(tmp_path):
     np.testing.assert_array_equal(s.shard(1).states, t.states[:50])
 
 
-@pytest.mark.slow  # starts worker processes
-def test_parallel_lam_candidates_equal_the_serial_search():
-    t = _batch(n=500)
+def _same_search(serial, parallel, tol):
+    assert parallel.lam_search_.lam == serial.lam_search_.lam
+    np.testing.assert_array_equal(parallel.lam_search_.n_iter, serial.lam_search_.n_iter)
+    np.testing.assert_allclose(parallel.lam_search_.scores, serial.lam_search_.scores, rtol=tol)
+    assert np.abs(parallel.weights_ - serial.weights_).max() <= tol * np.abs(serial.weights_).max()
+
+
+@pytest.mark.parametrize("backend", ["threading", pytest.param("loky", marks=pytest.mark.slow)])
+def test_parallel_lam_candidates_equal_the_serial_search(backend, monkeypatch):
+    from cvxlspi import lam_selection
+
+    monkeypatch.setattr(lam_selection, "N_JOBS_BACKEND", backend)
+    t = _batch(n=300)
     seen = {1: [], 2: []}
-    kw = {"lam": "auto", "max_iter": 5}
+    kw = {"lam": "auto", "max_iter": 3}
     serial = _fit(t, n_jobs=1, callback=seen[1].append, **kw)
     parallel = _fit(t, n_jobs=2, callback=seen[2].append, **kw)
-    assert parallel.lam_search_.lam == serial.lam_search_.lam
-    np.testing.assert_array_equal(parallel.lam_search_.scores, serial.lam_search_.scores)
-    np.testing.assert_array_equal(parallel.lam_search_.n_iter, serial.lam_search_.n_iter)
-    assert np.abs(parallel.weights_ - serial.weights_).max() <= 1e-12 * np.abs(serial.weights_).max()
+    _same_search(serial, parallel, 1e-12)
     # every run's records reach the callback, in the grid's order
     assert [(r.lam, r.iteration) for r in seen[2]] == [(r.lam, r.iteration) for r in seen[1]]
-    with warnings.catch_warnings(record=True) as rec:  # the processes' warnings: the kept run's only
+    with warnings.catch_warnings(record=True) as rec:  # the kept run's warnings only, not one per λ
         warnings.simplefilter("always")
         m = LSPI(ActionBlocks(Laplace(3), 3), gamma=0.95, max_iter=1, n_jobs=2).fit(t)
     assert m.stop_reason_ == "max_iter" and sum(issubclass(w.category, ConvergenceWarning) for w in rec) == 1
 
 
-def test_parallel_lam_candidates_in_threads_equal_the_serial_search():
+def test_parallel_lam_candidates_with_a_scheduler_equal_the_serial_search():
     t = _batch(n=200)
-    seen = {1: [], 2: []}
     kw = {"lam": "auto", "max_iter": 2, "chunk_size": 100}
-    serial = _fit(t, callback=seen[1].append, **kw)
-    threads = _fit(t, scheduler="sync", n_jobs=2, callback=seen[2].append, **kw)  # threads submit the tasks
-    assert threads.lam_search_.lam == serial.lam_search_.lam
-    np.testing.assert_array_equal(threads.lam_search_.n_iter, serial.lam_search_.n_iter)
-    assert np.abs(threads.weights_ - serial.weights_).max() <= 1e-10 * np.abs(serial.weights_).max()
-    assert [(r.lam, r.iteration) for r in seen[2]] == [(r.lam, r.iteration) for r in seen[1]]
+    serial = _fit(t, **kw)
+    threads = _fit(t, scheduler="sync", n_jobs=2, **kw)  # threads here submit the tasks
+    _same_search(serial, threads, 1e-10)
 
 
 @pytest.mark.slow
@@ -170,17 +173,7 @@ def test_parallel_lam_candidates_on_a_cluster_equal_the_serial_search(client):
     t = _batch(n=400)
     serial = _fit(t, lam="auto", max_iter=4, chunk_size=80)
     on_dask = _fit(t, lam="auto", max_iter=4, chunk_size=80, scheduler=client, n_jobs=2)
-    assert on_dask.lam_search_.lam == serial.lam_search_.lam
-    assert np.abs(on_dask.weights_ - serial.weights_).max() <= 1e-10 * np.abs(serial.weights_).max()
-
-
-def test_only_the_kept_runs_warnings_are_shown_with_n_jobs():
-    t = _batch(n=300)
-    with warnings.catch_warnings(record=True) as rec:
-        warnings.simplefilter("always")
-        m = LSPI(ActionBlocks(Laplace(3), 3), gamma=0.95, max_iter=1, n_jobs=2, scheduler="sync").fit(t)
-    conv = [w for w in rec if issubclass(w.category, ConvergenceWarning)]
-    assert m.stop_reason_ == "max_iter" and len(conv) == 1  # one per fit, not one per λ
+    _same_search(serial, on_dask, 1e-10)
 
 
 def test_scheduler_and_n_jobs_are_validated_by_name():
