@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cvxlspi.transitions import Transitions
+
 __all__ = ["BatchArrays", "check_basis_matches"]
 
 
@@ -55,8 +57,6 @@ class BatchArrays:
         ``truncated`` mean False. An attribute ``discrete`` is honoured: ``discrete=True`` needs
         integer actions, ``discrete=False`` reads integer actions as real numbers.
         """
-        from cvxlspi.transitions import Transitions
-
         if isinstance(transitions, BatchArrays):
             return transitions
         if not isinstance(transitions, Transitions):

@@ -82,7 +82,9 @@ class Parts:
             n = source.n
             lengths = np.diff(np.r_[np.arange(0, n, self.chunk_size), n])
         self.offsets = np.concatenate([[0], np.cumsum(lengths)])
-        self._handles: list | None = None
+        # an in-memory batch is scattered to a cluster's workers once, here (threads may map at once)
+        self._handles = (scheduler.scatter([self._local_handle(j) for j in range(self.n_parts)])
+                         if is_client(scheduler) and not self.sharded else None)
 
     @property
     def n_parts(self) -> int:
@@ -112,11 +114,7 @@ class Parts:
         """What a task receives for part ``i``: the part, a scattered future of it, or the shards' description."""
         if self.sharded:
             return self.source
-        if is_client(self.scheduler):
-            if self._handles is None:  # scatter every part to the workers once
-                self._handles = self.scheduler.scatter([self._local_handle(j) for j in range(self.n_parts)])
-            return self._handles[i]
-        return self._local_handle(i)
+        return self._local_handle(i) if self._handles is None else self._handles[i]
 
     def map(self, fn, per_part=(), common=(), which=None, reduce: bool = False):
         """``fn(part, *per_part[k][i] for k, *common)`` for each part ``i`` (of ``which``, default all).

@@ -408,11 +408,63 @@ def _dask_at_scale(base, n: int, n_shards: int = 20, M: int = 10, max_iter: int 
                     "the scheduler; it holds the greedy actions (O(N) integers) and p x p statistics"}
 
 
+def _lam_candidates(base, repeat: int = 1, max_iter: int = 20) -> dict:
+    """``lam="auto"`` serial against ``n_jobs=2`` (threads, the default, and processes), side by side.
+
+    The ``bench control`` protocol on ``base`` (Cart-Pole, 200 random episodes):
+    ``ActionBlocks(Laplace(M=10), 2)``, γ = 0.95, the defaults (ridge, ``lam="auto"``, 8 λ).
+    Serial runs with the machine's BLAS threads and with one (threadpoolctl); ``n_jobs=2``
+    in threads (BLAS limited to cores // 2 meanwhile) and in processes (joblib's loky, one BLAS
+    thread each). Each configuration runs ``repeat`` times, in turn; the 1-minute load
+    average before each fit is recorded (the machine may be shared).
+    """
+    import contextlib
+    import os
+
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from cvxlspi import lam_selection
+    from cvxlspi.bases import ActionBlocks, Laplace
+    from cvxlspi.policy_iteration import LSPI
+
+    configs = [("serial", 1, "threading", None), ("serial, 1 BLAS thread", 1, "threading", 1),
+               ("n_jobs=2 threads", 2, "threading", None), ("n_jobs=2 processes", 2, "loky", None)]
+    rows, ref, default = [], None, lam_selection.N_JOBS_BACKEND
+    try:
+        for rep in range(repeat):
+            for name, n_jobs, backend, blas in configs:
+                lam_selection.N_JOBS_BACKEND = backend
+                model = LSPI(ActionBlocks(Laplace(M=10), 2), gamma=0.95, max_iter=max_iter, n_jobs=n_jobs)
+                load = os.getloadavg()[0]
+                t0 = time.perf_counter()
+                with warnings.catch_warnings(), threadpool_limits(blas) if blas else contextlib.nullcontext():
+                    warnings.simplefilter("ignore")
+                    model.fit(base)
+                elapsed = time.perf_counter() - t0
+                ref = model if ref is None else ref
+                rows.append({"config": name, "n_jobs": n_jobs, "backend": backend if n_jobs > 1 else None,
+                             "blas_threads": blas, "repeat": rep, "fit_time": elapsed, "lam": model.lam_search_.lam,
+                             "same_lam_as_serial": bool(model.lam_search_.lam == ref.lam_search_.lam),
+                             "max_rel_weight_diff": float(np.abs(model.weights_ - ref.weights_).max()
+                                                          / np.abs(ref.weights_).max()),
+                             "load_average_1min_before": load})
+    finally:
+        lam_selection.N_JOBS_BACKEND = default
+    best = {name: min(r["fit_time"] for r in rows if r["config"] == name) for name, *_ in configs}
+    return {"n_samples": len(base), "n_lams": len(ref.lam_search_.lams), "n_features": int(ref.n_features_),
+            "cpu_count": os.cpu_count(), "blas_threads_default": [i.get("num_threads") for i in threadpool_info()],
+            "runs": rows, "best_fit_time": best,
+            "speedup_threads_over_serial": best["serial"] / best["n_jobs=2 threads"],
+            "speedup_threads_over_serial_1_blas_thread": best["serial, 1 BLAS thread"] / best["n_jobs=2 threads"],
+            "speedup_processes_over_serial_1_blas_thread": best["serial, 1 BLAS thread"] / best["n_jobs=2 processes"]}
+
+
 #: the smallest N of the scaling section (``--max-n`` below it leaves nothing to scale)
 MIN_SCALE_N = 10**4
 
 
-def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None, dask_n: int | None = None) -> dict:
+def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None, dask_n: int | None = None,
+                 lam_candidates: bool = False) -> dict:
     """Run the ``pi`` benchmark; return the results and write them as JSON to ``out`` (if given).
 
     Parameters
@@ -426,6 +478,8 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None, dask_n
         with ``quick``). ``max_n=10**6`` takes a few minutes.
     dask_n : int, optional
         N of the sharded fit on a ``LocalCluster`` (:func:`_dask_at_scale`); None: skipped.
+    lam_candidates : bool, default False
+        Also time ``lam="auto"`` serial against ``n_jobs=2`` (:func:`_lam_candidates`, a few minutes).
 
     Returns
     -------
@@ -446,6 +500,7 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None, dask_n
     routes = _chunked_vs_in_memory(data["cartpole"], 2 * 10**4 if quick else 10**5)
     defaults = _defaults_at_scale(10**6) if max_n >= 10**6 else None
     on_dask = _dask_at_scale(data["cartpole"], int(dask_n)) if dask_n else None
+    candidates = _lam_candidates(_cartpole_data(90001)) if lam_candidates else None
     result = {
         "meta": {
             "benchmark": "pi",
@@ -463,6 +518,7 @@ def run_pi_bench(quick: bool = False, out=None, max_n: int | None = None, dask_n
         "chunked_vs_in_memory": routes,
         "defaults_at_scale": defaults,
         "dask_at_scale": on_dask,
+        "lam_candidates": candidates,
     }
     if out is not None:
         with open(out, "w", encoding="utf-8") as fh:
@@ -503,6 +559,10 @@ def _print(result: dict) -> None:
               f"p={d['n_features']}: fit {d['fit_time']:.1f} s ({d['iterations']} iterations), worker peaks "
               f"{', '.join(f'{v:.0f}' for v in d['worker_peak_rss_mib'])} MiB, client peak "
               f"{d['client_peak_rss_mib']:.0f} MiB")
+    c = result.get("lam_candidates")
+    if c:
+        print(f"\nlam='auto' on Cart-Pole ({c['n_samples']} transitions, {c['n_lams']} λ): best fit times "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in c["best_fit_time"].items()))
     d = result.get("defaults_at_scale")
     if d:
         print(f"defaults at N={d['n_samples']}, p={d['n_features']}: chunk_size_={d['chunk_size']}, peak "
@@ -531,6 +591,8 @@ def main(argv=None) -> int:
     parser.add_argument("--dask-n", type=int, default=None,
                         help="N of a sharded fit on a LocalCluster of 2 workers with 2 GiB each (default: skipped), "
                              "e.g. 10000000")
+    parser.add_argument("--lam-candidates", action="store_true",
+                        help="also time lam='auto' serial against n_jobs=2 (threads, processes)")
     args = parser.parse_args(argv)
     if args.dask_n is not None and args.dask_n < MIN_SCALE_N:
         parser.error(f"--dask-n must be >= {MIN_SCALE_N}, got {args.dask_n}")
@@ -541,7 +603,8 @@ def main(argv=None) -> int:
         check_output_path(out, "--out")
     except ValueError as exc:
         parser.error(str(exc))
-    result = run_pi_bench(quick=args.quick, out=None, max_n=args.max_n, dask_n=args.dask_n)
+    result = run_pi_bench(quick=args.quick, out=None, max_n=args.max_n, dask_n=args.dask_n,
+                          lam_candidates=args.lam_candidates)
     with atomic_path(out) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         json.dump(result, fh, indent=1)
     _print(result)
