@@ -114,3 +114,83 @@ def test_the_old_experiments_name_still_works_and_warns():
                          "assert reproduce is r.reproduce"], cwd=ROOT, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
     assert "cvxlspi.experiments is deprecated: import cvxlspi_reproduction instead" in ok.stderr
+
+
+# -- file sizes and import cycles ---------------------------------------------------------------
+
+#: the packages and scripts whose files are held to the size limit
+SOURCES = ("cvxlspi", "solvers", "cvxlspi_bench", "cvxlspi_reproduction", "notebooks", "docs/_scripts")
+MAX_LINES = 800
+#: files allowed above MAX_LINES, each with its reason
+LONG_FILES = {
+    "notebooks/_build.py": "the cells of the five example notebooks as plain Python, to review them in a diff; "
+                           "the builder itself is the last 50 lines",
+}
+
+
+def test_no_source_file_over_800_lines_without_a_stated_reason():
+    long = {}
+    for top in SOURCES:
+        for path in (ROOT / top).rglob("*.py"):
+            n = len(path.read_text(encoding="utf-8").splitlines())
+            if n > MAX_LINES:
+                long[str(path.relative_to(ROOT))] = n
+    assert set(long) <= set(LONG_FILES), {k: v for k, v in long.items() if k not in LONG_FILES}
+
+
+def _module_name(path: pathlib.Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: pathlib.Path, package: str) -> set[str]:
+    """Modules ``path`` imports, at module level or inside functions (a late import hides a
+    cycle from the interpreter, not from the reader)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)  # `from pkg import module`
+    return out
+
+
+def test_no_import_cycle_between_library_modules():
+    modules = {}
+    for top in ("cvxlspi", "solvers"):
+        for path in (ROOT / top).rglob("*.py"):
+            name = _module_name(path)
+            package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+            modules[name] = path, package
+    graph = {}
+    for name, (path, package) in modules.items():
+        deps = {m for m in _imports(path, package) if m in modules and m != name}
+        # importing a.b.c imports the packages a and a.b first; a package's own submodules are not a cycle
+        graph[name] = {d for d in deps if not name.startswith(d + ".")}
+    state, cycles = {}, []
+
+    def visit(node, stack):
+        state[node] = 1
+        stack.append(node)
+        for dep in sorted(graph[node]):
+            if state.get(dep) == 1:
+                cycles.append(stack[stack.index(dep):] + [dep])
+            elif dep not in state:
+                visit(dep, stack)
+        stack.pop()
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [])
+    assert cycles == []
