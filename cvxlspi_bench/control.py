@@ -20,10 +20,21 @@ The protocol, read top to bottom:
    datasets' medians, the share of all test episodes that reach 500, and the data seeds
    (``--data-seed``: choose on some seeds, report on others).
 
-MushroomRL's LSPI is reported as skipped, with the reason (:func:`run_mushroom`): the
-package cannot be installed next to numpy 2; its algorithm is the ``"none"`` setting.
+Anchors, on request, on the same data sets (the first ``--anchor-datasets`` of them) and the
+same test episodes:
 
-Run ``cvxlspi bench control [--quick] [--out FILE.json] [--n-datasets N] [--settings a,b]``.
+- ``--with-mushroom``: MushroomRL's own ``LSPI`` on the same batches and the same features, in a
+  virtualenv of its own (:mod:`cvxlspi_bench.mushroom`; made once under the user cache
+  directory): as it ships (``mushroomrl-lspi``) and with the features of terminal next states
+  zeroed (``mushroomrl-lspi-zeroed-terminal``, which is our ``"none"`` setting; its iterates are
+  compared with ours);
+- ``--with-fqi``: fitted Q-iteration with extremely randomized trees (:mod:`cvxlspi_bench.fqi`,
+  Ernst et al. 2005; the ``fqi`` extra, scikit-learn).
+
+Without the flag a row says it was not requested, or why it was skipped.
+
+Run ``cvxlspi bench control [--quick] [--out FILE.json] [--n-datasets N] [--settings a,b]
+[--data-seed S] [--with-mushroom] [--with-fqi] [--anchor-datasets K]``.
 ``--quick`` is a smoke run (2 datasets, 3 test episodes of up to 100 steps, 5 iterations).
 """
 
@@ -37,8 +48,8 @@ import warnings
 
 import numpy as np
 
-__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "main", "run", "run_setting", "test_episodes",
-           "wilson_interval"]
+__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "main", "run", "run_fqi", "run_mushroom", "run_setting",
+           "test_episodes", "tied_average", "wilson_interval"]
 
 ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
@@ -56,7 +67,13 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     "ridge-cv": ({"lam": "cv"}, "ridge, lam='cv': 5-fold CV by episode at every step (projected Bellman error)"),
     "ridge-cv-average": ({"lam": "cv", "select": "average"}, "ridge, lam='cv', select='average'"),
     "ridge-cv-best-residual": ({"lam": "cv", "select": "best-residual"}, "ridge, lam='cv', select='best-residual'"),
-    "none": ({"regularizer": "none"}, "unregularized LSTD-Q (what MushroomRL's LSPI computes)"),
+    "defaults-tied-average": ({"post": "tied-average"},
+                              "defaults, then the mean weights (so the mean Q) of the lam='auto' runs tied with the "
+                              "kept one (within one standard error of the best model return), each refitted at its λ"),
+    "defaults-M20": ({"M": 20}, "defaults on ActionBlocks(Laplace(M=20), 2) (802 features): the basis-size choice"),
+    "lasso-auto-M20": ({"regularizer": "lasso", "M": 20}, "LASSO, lam='auto', on ActionBlocks(Laplace(M=20), 2)"),
+    "none": ({"regularizer": "none"}, "unregularized LSTD-Q, terminal next states not bootstrapped (MushroomRL's LSPI "
+                                      "with terminal features zeroed computes the same iterates)"),
     "lstdq-wsqrt-lasso": ({"regularizer": "wsqrt-lasso"},
                           "hyper-parameter-free: SPICE-weighted sqrt-LASSO on the LSTD-Q system (former default)"),
     "thesis-lspi-l2": ({"regularizer": "ridge", "lam": 0.01, "scale": "sum"},
@@ -163,49 +180,178 @@ def _summary(name, description, per_dataset, protocol) -> dict:
     }
 
 
-def run_setting(name: str, kwargs: dict, protocol: ControlProtocol, description: str = "") -> dict:
-    """Fit and test one setting on every dataset of the protocol."""
+def _fit(kwargs: dict, data, protocol: ControlProtocol, M: int):
     from cvxlspi import LSPI
 
+    model = LSPI(make_basis(M), gamma=protocol.gamma, max_iter=protocol.max_iter, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # non-convergence is recorded in the run, not printed
+        model.fit(data)
+    return model
+
+
+def tied_average(model, data, protocol: ControlProtocol, M: int, kwargs: dict) -> tuple[np.ndarray, list[float]]:
+    """Mean weights of the ``lam="auto"`` runs tied with the kept one, each refitted at its fixed λ.
+
+    Tied: model return within one standard error of the best (``lam_search_.std_errors``, the
+    rule ``lam="auto"`` itself uses). Q is linear in w, so the mean weights give the mean Q.
+    """
+    search = model.lam_search_
+    if search is None:
+        raise ValueError(f"tied-average needs lam='auto' (a lam_search_), got lam={model.lam!r}")
+    best = float(np.max(search.scores))
+    tied = [float(lam) for lam, sc, se in zip(search.lams, search.scores, search.std_errors) if best - sc <= se]
+    W = []
+    for lam in tied:
+        refit = model.weights_ if lam == search.lam else _fit({**kwargs, "lam": lam}, data, protocol, M).weights_
+        W.append(refit)
+    return np.mean(W, axis=0), tied
+
+
+def _greedy(basis, w):
+    return lambda s: np.argmax(basis.q_values(w, s), axis=1)
+
+
+def run_setting(name: str, kwargs: dict, protocol: ControlProtocol, description: str = "") -> dict:
+    """Fit and test one setting on every dataset of the protocol.
+
+    ``kwargs`` are :class:`~cvxlspi.LSPI` keyword arguments, and optionally ``M`` (the Laplace
+    resolution, default ``protocol.M``) and ``post="tied-average"`` (:func:`tied_average`).
+    """
+    kwargs = dict(kwargs)
+    M = kwargs.pop("M", protocol.M)
+    post = kwargs.pop("post", None)
+    if post not in (None, "tied-average"):
+        raise ValueError(f"post must be None or 'tied-average', got {post!r}")
     per = []
     for i in range(protocol.n_datasets):
         data = control_dataset(protocol.n_episodes, protocol.data_seed + i)
-        model = LSPI(make_basis(protocol.M), gamma=protocol.gamma, max_iter=protocol.max_iter, **kwargs)
         t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # non-convergence is recorded in the run, not printed
-            model.fit(data)
+        model = _fit(kwargs, data, protocol, M)
+        extra = {}
+        predict = model.predict
+        if post == "tied-average":
+            w, tied = tied_average(model, data, protocol, M, kwargs)
+            predict, extra = _greedy(model.basis_, w), {"tied_lams": tied}
         t_fit = time.perf_counter() - t0
-        steps = test_episodes(model.predict, protocol.n_test, protocol.test_steps, protocol.test_seed)
+        steps = test_episodes(predict, protocol.n_test, protocol.test_steps, protocol.test_seed)
         lams = [getattr(r, "lam", None) for r in model.history_]
         per.append({"data_seed": protocol.data_seed + i, "n_samples": len(data), "steps": steps.tolist(),
                     "median": float(np.median(steps)), "n_iter": model.n_iter_, "converged": model.converged_,
                     "stop_reason": model.stop_reason_, "selected_iteration": getattr(model, "selected_iteration_", None),
-                    "lam": lams if any(v is not None for v in lams) else None, "fit_time": round(t_fit, 3)})
+                    "lam": lams if any(v is not None for v in lams) else None, "fit_time": round(t_fit, 3), **extra})
     return _summary(name, description, per, protocol)
 
 
-def run_mushroom(protocol: ControlProtocol) -> dict:
-    """MushroomRL's LSPI on the same data and features — or a ``skipped`` record saying why.
+def _anchor_protocol(protocol: ControlProtocol, n_datasets: int | None) -> ControlProtocol:
+    n = protocol.n_datasets if n_datasets is None else min(int(n_datasets), protocol.n_datasets)
+    return dataclasses.replace(protocol, n_datasets=n)
 
-    mushroom-rl 1.10 pins ``numpy==1.24.4`` and ``torch==2.5.1``, which cannot be installed
-    next to this project's numpy 2, so the row is skipped when the package is absent. Its
-    ``LSPI.fit`` (``mushroom_rl/algorithms/value/batch_td/lspi.py``) solves the unregularized
-    LSTD-Q system ``A = ΦᵀC`` (``np.linalg.solve``, ``pinv`` when singular) with the next
-    Q zeroed at absorbing states and stops when ``‖w − w_old‖ ≤ 0.01``: the ``"none"``
-    setting computes the same fixed points.
+
+def _fitted_basis(data, M: int):
+    """The basis LSPI fits (on states and next states), for the anchors' features."""
+    return make_basis(M).fit(np.vstack([data.states, data.next_states]), np.concatenate([data.actions] * 2))
+
+
+def run_mushroom(protocol: ControlProtocol, requested: bool = True, n_datasets: int | None = None,
+                 progress=print) -> list[dict]:
+    """MushroomRL's LSPI on the same data, features and test episodes — or ``skipped`` rows saying why.
+
+    Two rows: ``mushroomrl-lspi`` (as it ships: terminal next states bootstrap from φ(s', 0))
+    and ``mushroomrl-lspi-zeroed-terminal`` (ψ(s') = 0 at terminal next states: our ``"none"``
+    setting, whose iterates each run compares, ``max_rel_diff_to_none``). See
+    :mod:`cvxlspi_bench.mushroom`. Its ``epsilon`` stop (‖Δw‖ ≤ 0.01) is kept; the cap is
+    ``protocol.max_iter``.
     """
+    from cvxlspi_bench import mushroom as mr
+
+    names = ("mushroomrl-lspi", "mushroomrl-lspi-zeroed-terminal")
+    if not requested:
+        return [{"setting": n, "skipped": "not requested (--with-mushroom makes MushroomRL's own venv once and runs it)"}
+                for n in names]
     try:
-        import mushroom_rl  # noqa: F401  (optional)
-    except ImportError:
-        return {"setting": "mushroomrl-lspi", "skipped": (
-            "mushroom-rl is not installed (1.10 pins numpy==1.24.4 and torch==2.5.1, incompatible with numpy 2); "
-            "its LSPI is unregularized LSTD-Q, as in the 'none' setting")}
-    return {"setting": "mushroomrl-lspi", "skipped": "mushroom-rl is installed but no adapter to its "
-            "Dataset/Features API is shipped for this version; compare with the 'none' setting"}
+        python = mr.ensure_venv(create=True, progress=progress)
+    except mr.MushroomUnavailable as exc:
+        return [{"setting": n, "skipped": str(exc)} for n in names]
+    proto = _anchor_protocol(protocol, n_datasets)
+    datasets = [control_dataset(proto.n_episodes, proto.data_seed + i) for i in range(proto.n_datasets)]
+    bases = [_fitted_basis(d, proto.M) for d in datasets]
+    jobs = [(d, b, proto.gamma, proto.max_iter) for d, b in zip(datasets, bases)]
+    rows = []
+    for name, zero in zip(names, (False, True)):
+        t0 = time.perf_counter()
+        try:
+            results = mr.run_lspi(jobs, python=python, zero_terminal_features=zero)
+        except mr.MushroomUnavailable as exc:
+            rows.append({"setting": name, "skipped": str(exc)})
+            continue
+        per = []
+        for i, (d, b, r) in enumerate(zip(datasets, bases, results)):
+            steps = test_episodes(_greedy(b, r.weights[-1]), proto.n_test, proto.test_steps, proto.test_seed)
+            run = {"data_seed": proto.data_seed + i, "n_samples": len(d), "steps": steps.tolist(),
+                   "median": float(np.median(steps)), "n_iter": r.n_iter, "stop_reason": r.stop,
+                   "fit_time": round(r.fit_time, 3), "feature_rel_diff": r.feature_error}
+            if zero:  # the same LSTD-Q as our "none" setting: compare the iterates
+                ours = _fit({"regularizer": "none"}, d, proto, proto.M)
+                W = np.array([h.weights for h in ours.history_])
+                k = min(len(W), len(r.weights))
+                rel = np.linalg.norm(W[:k] - r.weights[:k], axis=1) / np.maximum(np.linalg.norm(W[:k], axis=1), 1e-300)
+                ours_steps = test_episodes(ours.predict, proto.n_test, proto.test_steps, proto.test_seed)
+                run.update(max_rel_diff_to_none=float(rel.max()), rel_diff_to_none=rel.tolist(),
+                           same_test_steps_as_none=bool(np.array_equal(ours_steps, steps)))
+            per.append(run)
+        desc = ("MushroomRL 1.10.2 LSPI as it ships (unregularized LSTD-Q; next-action Q zeroed at terminal states, "
+                "their features not), in its own venv" if not zero else
+                "MushroomRL 1.10.2 LSPI with ψ(s') = 0 at terminal next states: the iterates of our 'none' setting")
+        res = _summary(name, desc, per, proto)
+        res["versions"] = results[0].versions if results else {}
+        res["time"] = round(time.perf_counter() - t0, 2)
+        rows.append(res)
+    return rows
 
 
-def run(protocol: ControlProtocol, settings=None, mushroom: bool = True, progress=print) -> dict:
+def run_fqi(protocol: ControlProtocol, requested: bool = True, n_datasets: int | None = None, seed: int = 0) -> dict:
+    """Tree-based fitted Q-iteration (:class:`cvxlspi_bench.fqi.FQI`) on the same data and test episodes."""
+    from cvxlspi_bench.fqi import FQI, sklearn_missing
+
+    name = "fqi-extra-trees"
+    if not requested:
+        return {"setting": name, "skipped": "not requested (--with-fqi; needs the fqi extra, scikit-learn)"}
+    reason = sklearn_missing()
+    if reason:
+        return {"setting": name, "skipped": reason}
+    proto = _anchor_protocol(protocol, n_datasets)
+    t0 = time.perf_counter()
+    per = []
+    for i in range(proto.n_datasets):
+        data = control_dataset(proto.n_episodes, proto.data_seed + i)
+        model = FQI(proto.gamma, seed=seed).fit(data)
+        steps = test_episodes(model.predict, proto.n_test, proto.test_steps, proto.test_seed)
+        per.append({"data_seed": proto.data_seed + i, "n_samples": len(data), "steps": steps.tolist(),
+                    "median": float(np.median(steps)), "n_iter": model.n_iter, "fit_time": round(model.fit_time_, 3)})
+    desc = (f"fitted Q-iteration, ExtraTreesRegressor on (s, a): {FQI(proto.gamma).n_estimators} trees, K = all inputs, "
+            f"n_min = 2, N = {FQI(proto.gamma).n_iter} iterations, seed {seed} (Ernst, Geurts & Wehenkel 2005)")
+    res = _summary(name, desc, per, proto)
+    res["time"] = round(time.perf_counter() - t0, 2)
+    return res
+
+
+def _print_row(res: dict, protocol: ControlProtocol, progress) -> None:
+    if not progress:
+        return
+    if "skipped" in res:
+        progress(f"{res['setting']:18s} skipped: {res['skipped']}")
+        return
+    lo, hi = res["share_datasets_wilson95"]
+    progress(f"{res['setting']:18s} datasets at {protocol.test_steps}: {res['datasets_at_limit']}/{res['n_datasets']}"
+             f" (95 % {lo:.0%}-{hi:.0%})  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}"
+             f"  median of medians {res['median_of_medians']:.0f}, 10th pct {res['p10_of_medians']:.0f}"
+             f"  ({res.get('time', 0):.0f} s)")
+
+
+def run(protocol: ControlProtocol, settings=None, mushroom: bool = False, fqi: bool = False,
+        anchor_datasets: int | None = None, progress=print) -> dict:
+    """Every setting (all of :data:`SETTINGS` by default), then the anchors' rows (skipped unless requested)."""
     names = list(SETTINGS) if settings is None else list(settings)
     unknown = [n for n in names if n not in SETTINGS]
     if unknown:
@@ -217,21 +363,11 @@ def run(protocol: ControlProtocol, settings=None, mushroom: bool = True, progres
         res = run_setting(name, kwargs, protocol, desc)
         res["time"] = round(time.perf_counter() - t0, 2)
         out["settings"].append(res)
-        if progress:
-            lo, hi = res["share_datasets_wilson95"]
-            progress(f"{name:18s} datasets at {protocol.test_steps}: {res['datasets_at_limit']}/{res['n_datasets']}"
-                     f" (95 % {lo:.0%}-{hi:.0%})  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}"
-                     f"  median of medians {res['median_of_medians']:.0f}, 10th pct {res['p10_of_medians']:.0f}"
-                     f"  ({res['time']:.0f} s)")
-    if mushroom:
-        res = run_mushroom(protocol)
+        _print_row(res, protocol, progress)
+    for res in [*run_mushroom(protocol, mushroom, anchor_datasets, progress=progress),
+                run_fqi(protocol, fqi, anchor_datasets)]:
         out["settings"].append(res)
-        if progress:
-            if "skipped" in res:
-                progress(f"mushroomrl-lspi    skipped: {res['skipped']}")
-            else:
-                progress(f"mushroomrl-lspi    datasets at {protocol.test_steps}: {res['datasets_at_limit']}/"
-                         f"{res['n_datasets']}  episodes at {protocol.test_steps}: {res['share_episodes_at_limit']:.0%}")
+        _print_row(res, protocol, progress)
     return out
 
 
@@ -247,8 +383,15 @@ def main(argv=None) -> int:
     parser.add_argument("--data-seed", type=int, default=None,
                         help="seed of the first data set (default 90001); choose settings on some seeds, report "
                              "on others")
-    parser.add_argument("--no-mushroom", action="store_true", help="do not run MushroomRL even when installed")
+    parser.add_argument("--with-mushroom", action="store_true",
+                        help="also run MushroomRL's LSPI in its own venv (made once under the user cache directory)")
+    parser.add_argument("--with-fqi", action="store_true",
+                        help="also run fitted Q-iteration with extra trees (needs scikit-learn: the fqi extra)")
+    parser.add_argument("--anchor-datasets", type=int, default=None,
+                        help="run the anchors on the first K data sets only (default: all)")
     args = parser.parse_args(argv)
+    if args.anchor_datasets is not None and args.anchor_datasets < 1:
+        parser.error(f"--anchor-datasets must be >= 1, got {args.anchor_datasets}")
     protocol = ControlProtocol.quick() if args.quick else ControlProtocol()
     if args.n_datasets is not None:
         if args.n_datasets < 1:
@@ -264,7 +407,7 @@ def main(argv=None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     try:
-        out = run(protocol, names, mushroom=not args.no_mushroom)
+        out = run(protocol, names, mushroom=args.with_mushroom, fqi=args.with_fqi, anchor_datasets=args.anchor_datasets)
     except ValueError as exc:
         parser.error(str(exc))
     with atomic_path(args.out) as tmp, open(tmp, "w", encoding="utf-8") as fh:

@@ -28,12 +28,16 @@ Protocol (the same for every method compared):
 4. **Test**: ``test_episodes`` episodes from the task's own start distribution
    (``reset(seed=test_seed + k)``), within the task's own time limit.
 
-MushroomRL's LSPI runs on the same batch and the same features when ``mushroom-rl`` is
-installed; otherwise its row says why it was skipped.
+Anchors, on request, on the same batch and test episodes: ``--with-mushroom`` runs MushroomRL's own
+``LSPI`` on the same features in a virtualenv of its own (:mod:`cvxlspi_bench.mushroom`), as it
+ships and with the features of terminal next states zeroed (our ``"none"`` LSTD-Q);
+``--with-fqi`` runs fitted Q-iteration with extremely randomized trees (:mod:`cvxlspi_bench.fqi`)
+on the discrete tasks. Otherwise their rows say they were not requested, or why they were skipped.
 
 Usage::
 
     cvxlspi bench tasks [--quick] [--tasks CartPole-v1,Pendulum-v1] [--out bench_tasks.json]
+                        [--with-mushroom] [--with-fqi]
 """
 
 from __future__ import annotations
@@ -236,24 +240,71 @@ def _random(protocol, test_seed):
     return {"method": "uniformly random actions", **_score(protocol, L, R, T, limit)}
 
 
-def _mushroom(protocol, batch, test_seed):
-    """MushroomRL's LSPI on the same batch and the same (precomputed) features, when installed."""
+def _greedy_act(basis, w):
+    return lambda o: int(np.argmax(basis.q_values(w, np.asarray(o, dtype=np.float64)[None])[0]))
+
+
+def _mushroom(protocol, batch, test_seed, requested: bool = False):
+    """MushroomRL's LSPI on the same batch and features (:mod:`cvxlspi_bench.mushroom`), or skipped rows.
+
+    Two rows: as it ships, and with ψ(s') = 0 at terminated rows (the LSTD-Q of our ``"none"``).
+    """
+    from cvxlspi_bench import mushroom as mr
+
+    methods = ("MushroomRL LSPI", "MushroomRL LSPI (terminal features zeroed)")
+    if not requested:
+        return [{"method": m, "skipped": "not requested (--with-mushroom makes MushroomRL's own venv once and runs it)"}
+                for m in methods]
+    if not batch.discrete:
+        return [{"method": m, "skipped": "MushroomRL's LSPI has discrete actions only"} for m in methods]
     try:
-        import mushroom_rl  # noqa: F401
-        from mushroom_rl.algorithms.value import LSPI as MushroomLSPI  # noqa: F401
-    except ImportError as exc:
-        return {"method": "MushroomRL LSPI", "skipped": f"mushroom-rl is not installed ({exc.__class__.__name__}); "
-                "pip install mushroom-rl (it pins numpy<2 and pulls torch, so it is not in any extra)"}
-    return {"method": "MushroomRL LSPI", "skipped": "installed, but this version's adapter is not written yet"}
+        python = mr.ensure_venv(create=True)
+    except mr.MushroomUnavailable as exc:
+        return [{"method": m, "skipped": str(exc)} for m in methods]
+    basis = _features(protocol, batch)  # fitted on states and next states, as LSPI fits its copy
+    rows = []
+    for method, zero in zip(methods, (False, True)):
+        try:
+            (res,) = mr.run_lspi([(batch, basis, protocol.gamma, protocol.max_iter)], python=python,
+                                 zero_terminal_features=zero)
+        except mr.MushroomUnavailable as exc:
+            rows.append({"method": method, "skipped": str(exc)})
+            continue
+        L, R, T, limit = _rollout(protocol.env_id, _greedy_act(basis, res.weights[-1]), protocol.test_episodes, test_seed)
+        rows.append({"method": method, "iterations": res.n_iter, "stop_reason": res.stop, "fit_time_s": round(res.fit_time, 3),
+                     "feature_rel_diff": res.feature_error, "versions": res.versions, **_score(protocol, L, R, T, limit)})
+    return rows
 
 
-def run_task(protocol: TaskProtocol, *, seed: int = 0, test_seed: int = 1000, quick: bool = False) -> dict:
-    """Collect, fit and test one task; returns the protocol and one row per method."""
+def _fqi(protocol, batch, test_seed, requested: bool = False, seed: int = 0):
+    """Tree-based fitted Q-iteration (:class:`cvxlspi_bench.fqi.FQI`) on the same batch, or a skipped row."""
+    from cvxlspi_bench.fqi import FQI, sklearn_missing
+
+    method = "FQI extra trees (Ernst et al. 2005)"
+    if not requested:
+        return {"method": method, "skipped": "not requested (--with-fqi; needs the fqi extra, scikit-learn)"}
+    if not batch.discrete:
+        return {"method": method, "skipped": f"discrete tasks only here: the max over {protocol.action_points} candidate "
+                "actions would cost that many forest predictions per sample and iteration"}
+    reason = sklearn_missing()
+    if reason:
+        return {"method": method, "skipped": reason}
+    model = FQI(protocol.gamma, seed=seed).fit(batch)
+    L, R, T, limit = _rollout(protocol.env_id, lambda o: int(model.predict(np.asarray(o, dtype=np.float64))[0]),
+                              protocol.test_episodes, test_seed)
+    return {"method": method, "iterations": model.n_iter, "fit_time_s": round(model.fit_time_, 3),
+            **_score(protocol, L, R, T, limit)}
+
+
+def run_task(protocol: TaskProtocol, *, seed: int = 0, test_seed: int = 1000, quick: bool = False,
+             mushroom: bool = False, fqi: bool = False) -> dict:
+    """Collect, fit and test one task; returns the protocol and one row per method (anchors skipped unless requested)."""
     if quick:  # the same batch and fit, fewer test episodes
         protocol = dataclasses.replace(protocol, test_episodes=5)
     t0 = time.perf_counter()
     batch = explore(protocol, seed=seed)
-    rows = [_ours(protocol, batch, test_seed), _random(protocol, test_seed), _mushroom(protocol, batch, test_seed)]
+    rows = [_ours(protocol, batch, test_seed), _random(protocol, test_seed), *_mushroom(protocol, batch, test_seed, mushroom),
+            _fqi(protocol, batch, test_seed, fqi)]
     fourier = f"Fourier(order={protocol.order}, max_nonzero={protocol.max_nonzero})"
     features = (f"ActionBlocks({fourier}) on the observation" if batch.discrete else
                 f"{fourier} on [observation, action]; greedy over {protocol.action_points} actions per dimension "
@@ -275,6 +326,10 @@ def main(argv=None) -> int:
     parser.add_argument("--tasks", default=",".join(TASKS), help=f"comma-separated, from {', '.join(TASKS)}")
     parser.add_argument("--seed", type=seed_type, default=0, help="data seed, >= 0 (default: 0)")
     parser.add_argument("--out", default="bench_tasks.json", help="JSON output (default: bench_tasks.json)")
+    parser.add_argument("--with-mushroom", action="store_true",
+                        help="also run MushroomRL's LSPI in its own venv (made once under the user cache directory)")
+    parser.add_argument("--with-fqi", action="store_true",
+                        help="also run fitted Q-iteration with extra trees on the discrete tasks (the fqi extra)")
     args = parser.parse_args(argv)
     names = [t.strip() for t in args.tasks.split(",") if t.strip()]
     unknown = [t for t in names if t not in TASKS]
@@ -288,7 +343,7 @@ def main(argv=None) -> int:
     w = max(16, *(len(n) + 2 for n in names))
     print(f"{'task':{w}}{'method':34}{'success':>9}{'mean return':>13}{'mean steps':>12}")
     for name in names:
-        res = run_task(TASKS[name], seed=args.seed, quick=args.quick)
+        res = run_task(TASKS[name], seed=args.seed, quick=args.quick, mushroom=args.with_mushroom, fqi=args.with_fqi)
         out.append(res)
         for row in res["results"]:
             if "skipped" in row:

@@ -14,7 +14,8 @@ def test_quick_run_writes_json(tmp_path):
     d = json.loads(out.read_text())
     assert d["benchmark"] == "control" and d["protocol"]["n_datasets"] == 1
     names = [s["setting"] for s in d["settings"]]
-    assert names[:2] == ["defaults", "ridge-cv"] and names[2] == "mushroomrl-lspi"
+    assert names == ["defaults", "ridge-cv", "mushroomrl-lspi", "mushroomrl-lspi-zeroed-terminal", "fqi-extra-trees"]
+    assert all("not requested" in s["skipped"] for s in d["settings"][2:])  # the anchors run on request only
     for s in d["settings"][:2]:
         steps = np.array(s["runs"][0]["steps"])
         assert steps.shape == (3,) and 1 <= steps.min() and steps.max() <= 100
@@ -27,9 +28,35 @@ def test_quick_run_writes_json(tmp_path):
     assert lams is not None and all(v > 0 for v in lams)  # the chosen λ of every iteration
 
 
-def test_unknown_setting_is_a_usage_error(tmp_path):
+def test_unknown_setting_is_a_usage_error(tmp_path, capsys):
     with pytest.raises(SystemExit):
         bc.main(["--quick", "--settings", "nope", "--out", str(tmp_path / "x.json")])
+    with pytest.raises(SystemExit):
+        bc.main(["--quick", "--anchor-datasets", "0", "--out", str(tmp_path / "x.json")])
+    assert "--anchor-datasets must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_tied_average_refits_the_tied_runs():
+    import warnings
+
+    from cvxlspi import LSPI
+
+    protocol = bc.ControlProtocol.quick()
+    data = bc.control_dataset(protocol.n_episodes, protocol.data_seed)
+    model = bc._fit({}, data, protocol, protocol.M)
+    w, tied = bc.tied_average(model, data, protocol, protocol.M, {})
+    s = model.lam_search_
+    # independent route: the tie rule read off the search, and each tied λ fitted on its own
+    expected = [float(lam) for lam, sc in zip(s.lams, s.scores) if sc >= s.scores.max() - s.std_errors[list(s.lams).index(lam)]]
+    assert tied == expected and s.lam in tied
+    W = []
+    for lam in tied:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            W.append(LSPI(bc.make_basis(protocol.M), gamma=protocol.gamma, max_iter=protocol.max_iter, lam=lam).fit(data).weights_)
+    np.testing.assert_allclose(w, np.mean(W, axis=0), rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError, match="tied-average needs lam='auto'"):
+        bc.tied_average(bc._fit({"lam": 1e-4}, data, protocol, protocol.M), data, protocol, protocol.M, {})
 
 
 def test_test_episodes_are_seeded():

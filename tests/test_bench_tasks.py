@@ -36,11 +36,14 @@ def test_cartpole_exploration_covers_the_track():
 
 def test_mountaincar_is_learned_and_beats_random():
     res = run_task(TASKS["MountainCar-v0"], quick=True)
-    ours, rand, mush = res["results"]
+    ours, rand, *anchors = res["results"]
     assert ours["success_rate"] >= 0.8 and rand["success_rate"] == 0.0
     assert ours["mean_return"] > rand["mean_return"] + 50
     assert res["protocol"]["gamma"] == 0.99 and "Fourier(order=7" in res["protocol"]["features"]
-    assert mush["method"] == "MushroomRL LSPI"
+    # the anchors are run on request only: their rows say so
+    assert [a["method"] for a in anchors] == ["MushroomRL LSPI", "MushroomRL LSPI (terminal features zeroed)",
+                                             "FQI extra trees (Ernst et al. 2005)"]
+    assert all("not requested" in a["skipped"] for a in anchors)
 
 
 def test_main_prints_and_writes_json(tmp_path, capsys):
@@ -57,7 +60,7 @@ def test_main_prints_and_writes_json(tmp_path, capsys):
 @pytest.mark.slow
 def test_every_standard_task_reaches_its_target():
     for name, protocol in TASKS.items():
-        ours, rand, _ = run_task(protocol)["results"]
+        ours, rand, *_ = run_task(protocol)["results"]
         assert ours["success_rate"] >= 0.8, (name, ours)
         assert ours["mean_return"] > rand["mean_return"], (name, ours, rand)
 
@@ -92,5 +95,15 @@ def test_protocol_json_states_the_continuous_protocol(tmp_path, monkeypatch, cap
     task = json.loads(out.read_text())["tasks"][0]
     assert task["protocol"]["target_return"] == -250.0 and task["protocol"]["success"] == "return"
     assert "on [observation, action]; greedy over 41 actions" in task["protocol"]["features"]
-    ours, rand, _ = task["results"]
+    ours, rand, *anchors = task["results"]
     assert ours["mean_steps"] == rand["mean_steps"] == 200  # Pendulum never terminates
+    assert len(anchors) == 3 and all("skipped" in a for a in anchors)
+
+
+def test_anchors_skip_continuous_tasks_with_a_reason():
+    import cvxlspi_bench.tasks as tasks
+
+    batch = explore(dataclasses.replace(TASKS["Pendulum-v1"], n_samples=50), seed=0)
+    rows = tasks._mushroom(TASKS["Pendulum-v1"], batch, 0, requested=True)
+    assert [r["skipped"] for r in rows] == ["MushroomRL's LSPI has discrete actions only"] * 2
+    assert "discrete tasks only" in tasks._fqi(TASKS["Pendulum-v1"], batch, 0, requested=True)["skipped"]
