@@ -180,7 +180,7 @@ def _lstsq(M: np.ndarray, y: np.ndarray) -> np.ndarray:
     return d * x
 
 
-def _least_squares(problem: Problem) -> np.ndarray | None:
+def least_squares(problem: Problem) -> np.ndarray | None:
     """The minimizer of ``‖b − Aw‖`` (no penalty), refined twice with the residual of ``A`` and ``b``."""
     A, b = problem.A, problem.b
     comp = None
@@ -232,7 +232,7 @@ def polish(problem: Problem, w, dual=None) -> tuple[np.ndarray, dict]:
         # below 1e-12 of the status scale no solver's declared tolerance asks for more
         if g0 > 1e-12 * certificate_scale(problem, f0):
             with np.errstate(over="ignore", invalid="ignore"):
-                cand = _least_squares(problem)
+                cand = least_squares(problem)
             if cand is not None:
                 fc = problem.objective(cand)
                 gc = certificate(problem, cand)

@@ -65,6 +65,7 @@ from . import _cd_stages as stages
 from ._base import BaseSolver
 from ._certificate import certificate_scale, evaluate
 from ._exceptions import ConvergenceWarning
+from ._polish import least_squares
 from ._validation import check_options, check_real
 from ._problems import Problem
 from ._solution import Solution, Status
@@ -293,6 +294,12 @@ def _drive(st: stages.State, strategy: str, spent: dict) -> bool:
     if st.bb == 0.0:  # b = 0: w = 0 is optimal with objective 0
         st.w = np.zeros(st.p)
         return st.consider(st.w, None, "trivial")
+    if not np.any(st.lam > 0):  # nothing penalized (λ = 0): a least-squares problem, solved by SVD
+        w = least_squares(st.problem)
+        if w is not None:
+            st.w = w
+            if st.consider(w, None, "least-squares"):
+                return True
     plan = (("cd", lambda s, budget: stages.plain_cd(s, budget), None),) if strategy == "plain" else PLAN
     # the start point (w = 0 at λ ≥ λ_max, or a warm start at the optimum): screened by its
     # Gram gap, certified on A only when that is small. The active set screens it itself

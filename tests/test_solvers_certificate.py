@@ -138,6 +138,19 @@ def test_no_wrong_optimal_on_near_collinear_least_squares(seed, eps):
         assert dd_objective(A, b, sol.w) == pytest.approx(f_star, rel=1e-8), name
 
 
+@pytest.mark.parametrize("seed,eps", FAMILY)
+def test_cd_solves_the_l1_kinds_at_lam_zero_as_least_squares(seed, eps):
+    # λ = 0 leaves nothing penalized: cd solves the least-squares problem (SVD) and certifies it,
+    # where its active set on the near-singular Gram used to stop after a few steps, far above
+    A, b = near_collinear(seed, eps)
+    f_star = dd_least_squares(A, b)
+    for problem in (solvers.Lasso(A, b, lam=0.0), solvers.SqrtLasso(A, b, lam=0.0)):
+        sol = solvers.solve(problem, "cd")
+        assert sol.status is solvers.Status.OPTIMAL, problem.kind
+        assert sol.info["stage"] == "least-squares"
+        assert dd_objective(A, b, sol.w) == pytest.approx(f_star, rel=1e-9), problem.kind
+
+
 def test_issue_reproducer_is_polished_to_the_optimum():
     A, b = near_collinear(0, 1e-10)
     f_star = dd_least_squares(A, b)
