@@ -3,6 +3,12 @@
 Called from ``docs/conf.py`` at every build, so that each figure lives in one place, the JSON
 written by ``cvxlspi bench ...``; the generated pages (``docs/results/``) are not committed.
 Run it by hand to look at the Markdown: ``python docs/_scripts/bench_pages.py``.
+
+Each page opens with the run's targets next to its figures and whether each is reached
+(:func:`target_rows`): the ``targets`` / ``figures`` pair of a JSON (``bench solvers``) and
+every ``target_<what>`` field of a nested record beside the figure it bounds (``bench pi``).
+A target is an upper bound unless its name ends in ``_min`` (a lower bound on the least of
+the figures); a True/False figure is a check, reached when True.
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ def _number_list(value) -> bool:
     return isinstance(value, list) and all(_scalar(v) and not isinstance(v, str) for v in value)
 
 
+def _consecutive(value: list) -> bool:
+    return all(type(v) is int for v in value) and all(b == a + 1 for a, b in zip(value, value[1:]))
+
+
 def fmt(value) -> str:
     """One table cell: numbers to 4 significant digits, lists inline, Markdown escaped."""
     if isinstance(value, bool) or value is None:
@@ -45,7 +55,12 @@ def fmt(value) -> str:
         else:
             text = f"{value:.4g}"
     elif _number_list(value):
-        text = " ".join(fmt(v) for v in value) if len(value) <= MAX_INLINE else f"({len(value)} values)"
+        if len(value) <= MAX_INLINE:
+            text = " ".join(fmt(v) for v in value)
+        elif _consecutive(value):  # seeds: the range, not a count
+            text = f"{value[0]}–{value[-1]}"
+        else:
+            text = f"({len(value)} values)"
     elif isinstance(value, list):
         text = f"({len(value)} items)"
     elif isinstance(value, dict):
@@ -126,10 +141,70 @@ def render_tasks(data: dict) -> list[str]:
     return out
 
 
-def render_targets(targets: dict, figures: dict) -> list[str]:
-    """The figures of the run next to their targets, one row per figure."""
-    rows = [[f"`{k}`", fmt(targets.get(k, "")), fmt(v)] for k, v in figures.items()]
-    return ["## Targets and this run's figures", ""] + _table(["figure", "target", "this run"], rows)
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _target_row(name: str, target, figure) -> list[str]:
+    """``[figure name, target, this run, reached]``: the bound's direction from the name (see the module)."""
+    lower = name.split(".")[-1].endswith("_min")
+    if _number(target):
+        bound = f"{'≥' if lower else '≤'} {fmt(target)}"
+    else:
+        bound = "" if target is None else fmt(target)
+    if figure is None:
+        reached = "not measured"
+    elif isinstance(figure, bool):
+        bound, reached = bound or "True", "yes" if figure else "no"
+    elif _number(figure) and _number(target) and not math.isnan(figure):
+        reached = "yes" if (figure >= target if lower else figure <= target) else "no"
+    else:
+        reached = ""
+    return [f"`{name}`", bound, fmt(figure), reached]
+
+
+def _figure_for(record: dict, target_key: str) -> str | None:
+    """The field that ``target_<what>`` bounds: the shortest numeric sibling named with every word of <what>."""
+    words = set(target_key[len("target_"):].split("_"))
+    candidates = [k for k, v in record.items() if not k.startswith("target_") and (_number(v) or v is None)
+                  and words <= set(k.split("_"))]
+    return min(candidates, key=len) if candidates else None
+
+
+def _nested_targets(obj, path: str) -> list[list[str]]:
+    rows = []
+    if isinstance(obj, dict):
+        for key, value in obj.items():
+            if key.startswith("target_") and _number(value) and (figure := _figure_for(obj, key)) is not None:
+                rows.append(_target_row(f"{path}{figure}", value, obj[figure]))
+        for key, value in obj.items():
+            if isinstance(value, (dict, list)) and not (path == "" and key in ("targets", "figures")):
+                rows += _nested_targets(value, f"{path}{key}.")
+    elif isinstance(obj, list) and all(isinstance(v, dict) for v in obj):
+        for i, record in enumerate(obj):
+            rows += _nested_targets(record, f"{path}{_label(record, i)}.")
+    return rows
+
+
+def target_rows(data: dict) -> list[list[str]]:
+    """Every target of a benchmark's JSON with this run's figure and whether it is reached."""
+    rows = []
+    targets, figures = data.get("targets"), data.get("figures")
+    if isinstance(targets, dict) and isinstance(figures, dict):
+        rows += [_target_row(k, targets.get(k), v) for k, v in figures.items()]
+        rows += [_target_row(k, v, None) for k, v in targets.items() if k not in figures]
+    return rows + _nested_targets(data, "")
+
+
+def render_targets(data: dict) -> list[str]:
+    """The table of :func:`target_rows` (nothing when the JSON states no target)."""
+    rows = target_rows(data)
+    if not rows:
+        return []
+    note = ("A target is an upper bound unless its name ends in `_min` (a lower bound); "
+            "a True/False figure is a check, reached when True.")
+    return ["## Targets and this run's figures", "", note, ""] + _table(["figure", "target", "this run", "reached"],
+                                                                       rows)
 
 
 def page(name: str, data: dict) -> str:
@@ -139,11 +214,10 @@ def page(name: str, data: dict) -> str:
         "",
         f"Generated at build time from `docs/{name}.json`, written by `{command}`; "
         "to update this page, rerun the benchmark and replace the JSON. "
-        "The narrative and the targets are on the [Benchmarks](../benchmarks.md) page.",
+        "What it measures, its protocol and its targets are explained on the [Benchmarks](../benchmarks.md) page.",
         "",
     ]
-    if isinstance(data.get("targets"), dict) and isinstance(data.get("figures"), dict):
-        lines += render_targets(data["targets"], data["figures"])
+    lines += render_targets(data)
     lines += render_tasks(data) if name == "bench_tasks" else render(data)
     return "\n".join(lines).rstrip() + "\n"
 
