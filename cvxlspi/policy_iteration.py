@@ -133,10 +133,13 @@ class LSPI(ParamsMixin):
     cv : int >= 2, default 5
         Folds of a cross-validated λ, by episode (by transition, with a ``UserWarning``,
         when the batch has no episode boundaries).
-    select : {"last", "average", "best-residual", "model-return"}, default "last"
+    select : {"auto", "last", "average", "best-residual", "model-return"}, default "auto"
         The iterate returned when policy iteration cycles or stops at ``max_iter``: the last,
         the mean of the cycle, the lowest Bellman optimality residual, or the highest return in
-        the batch model (:func:`cvxlspi.model_selection.select_iterate`).
+        the batch model (:func:`cvxlspi.model_selection.select_iterate`). ``"auto"``:
+        ``"model-return"`` for a batch in memory, ``"last"`` for a
+        :class:`~cvxlspi.transitions.ShardedTransitions` (whose model is not formed). A
+        converged run returns its last iterate under every rule.
     callback : callable or None, default None
         ``callback(record)`` with each :class:`IterationRecord` as its iteration ends (every run
         of ``lam="auto"``; ``record.lam`` tells them apart; with ``n_jobs > 1`` each run's records
@@ -214,7 +217,7 @@ class LSPI(ParamsMixin):
                  solver_options: dict | None = None, verbose: bool = False, greedy: str = "auto", scale: str = "mean",
                  psd: str = "clip", on_cycle: str = "stop", weight_tol: float | None = None,
                  chunk_size: int | str | None = "auto", memory_limit: float | None = None, cv: int = 5,
-                 select: str = "last", callback: Callable[[IterationRecord], None] | None = None,
+                 select: str = "auto", callback: Callable[[IterationRecord], None] | None = None,
                  scheduler=None, n_jobs: int = 1) -> None:
         self.basis = basis
         self.gamma = gamma
@@ -290,6 +293,8 @@ class LSPI(ParamsMixin):
         """
         gamma, regularizer, selector, impl, opts = _check_params(self)
         data, step = _prepare(self, transitions, gamma, selector)
+        select = self.select if self.select != "auto" else (
+            "last" if isinstance(transitions, ShardedTransitions) else "model-return")
         n_jobs = _n_jobs(self.n_jobs)
         ctx = _lam.FitContext(data=data, step=step, evaluation=self.evaluation, regularizer=regularizer,
                               scale=self.scale, psd=self.psd, solver=impl, solver_options=opts, seed=self.seed,
@@ -300,13 +305,13 @@ class LSPI(ParamsMixin):
         run = _Runner(data, step, ctx.policy0, notify, dict(
             evaluation=self.evaluation, regularizer=regularizer, solver=impl, solver_options=opts,
             max_iter=self.max_iter, tol=self.tol, weight_tol=self.weight_tol, on_cycle=self.on_cycle, psd=self.psd,
-            select=self.select))
+            select=select))
         try:
             kept, search = selector.select(run, ctx)
         except Exception:
             self._clear_fitted()
             raise
-        if self.select == "model-return" and kept.reason in ("cycle", "max_iter"):  # a converged run is kept
+        if select == "model-return" and kept.reason in ("cycle", "max_iter"):  # a converged run is kept
             kept = _lam.best_iterate_by_model_return(kept, ctx)
         warn_run(kept, self.max_iter)
         self.history_, self.solutions_ = kept.history, kept.solutions

@@ -45,8 +45,9 @@ PSD_MODES = ("clip", "raise")
 GREEDY_METHODS = ("auto", "discrete", "grid", "closed-form", "naive")
 #: what policy iteration does when the greedy policy repeats an earlier one
 ON_CYCLE = ("stop", "continue")
-#: the iterate policy iteration returns when it does not converge (``LSPI(select=...)``)
-SELECT = ("last", "average", "best-residual", "model-return")
+#: the iterate policy iteration returns when it does not converge (``LSPI(select=...)``);
+#: "auto" is "model-return" for a batch in memory, "last" for shards on disk
+SELECT = ("auto", "last", "average", "best-residual", "model-return")
 #: seconds a dask scheduler address has to answer before it counts as unreachable
 SCHEDULER_TIMEOUT = 10.0
 #: why policy iteration stopped

@@ -56,13 +56,18 @@ ENV_ID = "cvxlspi/CartPoleBalance-v0"
 #: name -> (LSPI keyword arguments beyond basis and gamma, description)
 SETTINGS: dict[str, tuple[dict, str]] = {
     "defaults": ({}, "LSPI(basis, gamma): LSTD-Q, ridge, lam='auto' (one run per λ in {0, 1e-9, …, 1e-3} per sample; "
-                     "the policy with the best return in a linear model of the batch), closed form"),
+                     "the policy with the best return in a linear model of the batch), select='auto' (a run that "
+                     "does not converge returns its iterate with the best return in that model), closed form"),
+    "defaults-last": ({"select": "last"}, "defaults, select='last' (the last iterate of a run that does not "
+                                          "converge: the default before select='auto')"),
     "defaults-average": ({"select": "average"}, "defaults, select='average' (mean weights of the cycle)"),
     "defaults-best-residual": ({"select": "best-residual"},
                                "defaults, select='best-residual' (lowest Bellman optimality residual)"),
     "defaults-model-return": ({"select": "model-return"},
                               "defaults, select='model-return' (the iterate whose policy earns most in the batch model)"),
-    "ridge-1e-6": ({"lam": None}, "ridge, fixed λ = 1e-6 per sample (lam=None; the default before lam='auto')"),
+    "ridge-1e-6": ({"lam": None, "select": "last"},
+                   "ridge, fixed λ = 1e-6 per sample, the last iterate (lam=None, select='last': the defaults "
+                   "before lam='auto')"),
     "lasso-auto": ({"regularizer": "lasso"}, "LASSO on LSTD-Q, lam='auto' (7 λ from λ_max down to 1e-3·λ_max), cd"),
     "ridge-cv": ({"lam": "cv"}, "ridge, lam='cv': 5-fold CV by episode at every step (projected Bellman error)"),
     "ridge-cv-average": ({"lam": "cv", "select": "average"}, "ridge, lam='cv', select='average'"),
@@ -72,13 +77,14 @@ SETTINGS: dict[str, tuple[dict, str]] = {
                               "kept one (within one standard error of the best model return), each refitted at its λ"),
     "defaults-M20": ({"M": 20}, "defaults on ActionBlocks(Laplace(M=20), 2) (802 features): the basis-size choice"),
     "lasso-auto-M20": ({"regularizer": "lasso", "M": 20}, "LASSO, lam='auto', on ActionBlocks(Laplace(M=20), 2)"),
-    "none": ({"regularizer": "none"}, "unregularized LSTD-Q, terminal next states not bootstrapped (MushroomRL's LSPI "
-                                      "with terminal features zeroed computes the same iterates)"),
+    "none": ({"regularizer": "none", "select": "last"},
+             "unregularized LSTD-Q, terminal next states not bootstrapped, the last iterate (MushroomRL's LSPI "
+             "with terminal features zeroed computes the same iterates)"),
     "lstdq-wsqrt-lasso": ({"regularizer": "wsqrt-lasso"},
                           "hyper-parameter-free: SPICE-weighted sqrt-LASSO on the LSTD-Q system (former default)"),
-    "thesis-lspi-l2": ({"regularizer": "ridge", "lam": 0.01, "scale": "sum"},
+    "thesis-lspi-l2": ({"regularizer": "ridge", "lam": 0.01, "scale": "sum", "select": "last"},
                        "thesis: LSPI L2-0.01 on the unnormalised A (scale='sum')"),
-    "thesis-brpi-wl1": ({"evaluation": "brm", "regularizer": "wsqrt-lasso"},
+    "thesis-brpi-wl1": ({"evaluation": "brm", "regularizer": "wsqrt-lasso", "select": "last"},
                         "thesis: BRPI with the weighted square-root LASSO (SPICE weights, hyper-parameter-free)"),
 }
 
@@ -292,7 +298,7 @@ def run_mushroom(protocol: ControlProtocol, requested: bool = True, n_datasets: 
                    "median": float(np.median(steps)), "n_iter": r.n_iter, "stop_reason": r.stop,
                    "fit_time": round(r.fit_time, 3), "feature_rel_diff": r.feature_error}
             if zero:  # the same LSTD-Q as our "none" setting: compare the iterates
-                ours = _fit({"regularizer": "none"}, d, proto, proto.M)
+                ours = _fit(SETTINGS["none"][0], d, proto, proto.M)
                 W = np.array([h.weights for h in ours.history_])
                 k = min(len(W), len(r.weights))
                 rel = np.linalg.norm(W[:k] - r.weights[:k], axis=1) / np.maximum(np.linalg.norm(W[:k], axis=1), 1e-300)

@@ -29,7 +29,8 @@ def _batch(n=600, seed=0, double=False):
 
 
 def _fit(t, **kw):
-    kw = {"gamma": 0.95, "regularizer": "ridge", "lam": 1e-3, "max_iter": 6, **kw}
+    # select="last": shards have no batch model, so the in-memory fit returns its last iterate too
+    kw = {"gamma": 0.95, "regularizer": "ridge", "lam": 1e-3, "max_iter": 6, "select": "last", **kw}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         return LSPI(ActionBlocks(Laplace(3), 3), **kw).fit(t)
@@ -111,6 +112,14 @@ def test_shards_refuse_what_needs_the_batch_in_memory(tmp_path):
         _fit(shards, chunk_size=None)
     with pytest.raises(ValueError, match="select='model-return'"):
         _fit(shards, select="model-return")
+
+
+def test_select_auto_is_last_for_shards(tmp_path):
+    t = _batch(n=300)
+    shards = _shards(t, tmp_path, [150, 150])
+    auto, last = _fit(shards, select="auto", chunk_size=64), _fit(shards, select="last", chunk_size=64)
+    np.testing.assert_array_equal(auto.weights_, last.weights_)
+    assert auto.selected_iteration_ == last.selected_iteration_
 
 
 def test_from_shards_reads_headers_and_names_bad_shards(tmp_path):

@@ -325,9 +325,10 @@ def test_batch_model_chunked_equals_in_memory():
 
 def test_auto_keeps_the_run_whose_policy_scores_best(cartpole):
     """lam="auto": each score is the BatchModel return of a separate fixed-λ fit's policy; the kept run is
-    the best one, identical to fitting that λ directly; deterministic."""
+    the best one, identical to fitting that λ directly; deterministic. (select="last": each run's
+    policy is its last iterate, as the search scores it.)"""
     basis = ActionBlocks(Laplace(4, action_dim=0), 2)
-    kw = dict(gamma=0.95, max_iter=4)
+    kw = dict(gamma=0.95, max_iter=4, select="last")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         m = LSPI(basis, **kw).fit(cartpole)
@@ -422,6 +423,19 @@ def test_select_model_return_keeps_the_iterate_the_batch_model_prefers(cartpole)
     j = ms.choose_lambda(returns, reference=len(returns) - 1)
     assert m.selected_iteration_ == j + 1
     np.testing.assert_array_equal(m.weights_, m.history_[j].weights)
+
+
+def test_select_auto_is_model_return_for_a_batch_in_memory(cartpole):
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2)
+    kw = dict(gamma=0.95, lam=1e-6, max_iter=6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        auto = LSPI(basis, **kw).fit(cartpole)
+        mr = LSPI(basis, select="model-return", **kw).fit(cartpole)
+        last = LSPI(basis, select="last", **kw).fit(cartpole)
+    assert auto.select == "auto" and auto.selected_iteration_ == mr.selected_iteration_ < auto.n_iter_
+    np.testing.assert_array_equal(auto.weights_, mr.weights_)
+    assert not np.array_equal(auto.weights_, last.weights_)  # the rule matters on this run
 
 
 def test_cross_validation_cache_gives_the_same_result(cartpole):
