@@ -169,14 +169,8 @@ def gram_finish(st: State, steps: int = 2):
         rho = np.sqrt(eta)
         if not rho > 1e-6 * np.sqrt(st.bb):
             return None
-        q = zeta / rho
-        sol = _cho_solve(R, np.column_stack([c - q, q]))
-        Gi_g, Gi_q = sol[:, 0], sol[:, 1]
-        den = 1.0 - float(q @ Gi_q)
-        if not den > 1e-14:
-            break
-        x_new = x - rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
-        if np.any(x_new * sgn <= 0):
+        x_new = _newton_step(R, x, c, zeta / rho, rho)
+        if x_new is None or np.any(x_new * sgn <= 0):
             break
         f1, z1, e1 = F(x_new)
         if not f1 < f0:
@@ -185,6 +179,18 @@ def gram_finish(st: State, steps: int = 2):
     cand = np.zeros(w.size)
     cand[S] = x
     return cand
+
+
+def _newton_step(R, x, c, q, rho):
+    """One Newton step on ``‖r‖ + cᵀx`` with ``q = A_Sᵀr/‖r‖`` and ``rho = ‖r‖``: the Hessian
+    ``(G_SS − qqᵀ)/ρ`` inverted by Sherman–Morrison on the Cholesky factor ``R`` of ``G_SS``.
+    None when ``1 − qᵀG_SS⁻¹q`` is not positive (the step is undefined)."""
+    sol = _cho_solve(R, np.column_stack([c - q, q]))
+    Gi_g, Gi_q = sol[:, 0], sol[:, 1]
+    den = 1.0 - float(q @ Gi_q)
+    if not den > 1e-14:
+        return None
+    return x - rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
 
 
 def _newton_polish(st: State, R, AS, x, c, steps=2):
@@ -205,13 +211,9 @@ def _newton_polish(st: State, R, AS, x, c, steps=2):
         rho = float(np.linalg.norm(r))
         if rho <= 0:
             break
-        q = AS.T @ r / rho
-        sol = _cho_solve(R, np.column_stack([c - q, q]))
-        Gi_g, Gi_q = sol[:, 0], sol[:, 1]
-        den = 1.0 - float(q @ Gi_q)
-        if not den > 1e-14:
+        x_new = _newton_step(R, x, c, AS.T @ r / rho, rho)
+        if x_new is None:
             break
-        x_new = x - rho * (Gi_g + Gi_q * (float(q @ Gi_g) / den))
         f1, r1 = F(x_new)
         if not f1 < f0:
             break
