@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
 import solvers
 
-from cvxlspi._validation import check_choice
+from cvxlspi._validation import check_choice, check_real
 from cvxlspi.vocabulary import NEEDS_LAM, REGULARIZERS, problem_class
 
 __all__ = ["LinearSystem", "check_regularizer", "make_problem", "double_sampled_system", "spice"]
@@ -44,12 +43,7 @@ def check_regularizer(regularizer, lam):
     if regularizer in NEEDS_LAM:
         if lam is None:
             raise ValueError(f"lam is required for regularizer={regularizer!r} (a number >= 0), got None")
-        if isinstance(lam, (bool, np.bool_)) or not isinstance(lam, numbers.Real):
-            raise TypeError(f"lam must be a real number >= 0, got {type(lam).__name__} {lam!r}")
-        lam = float(lam)
-        if not (np.isfinite(lam) and lam >= 0):
-            raise ValueError(f"lam must be a finite number >= 0, got {lam!r}")
-        return regularizer, lam
+        return regularizer, check_real(lam, "lam", low=0)
     if lam is not None:
         why = ("it has no hyper-parameter (SPICE weights, docs/errata.md item 8)" if regularizer == "wsqrt-lasso"
                else "it is unregularized")

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxlspi._validation import check_int, check_matrix, check_seed
+from cvxlspi._validation import check_int, check_matrix, check_real, check_seed
 
 __all__ = [
     "Policy",
@@ -132,10 +132,7 @@ class Policy:
         if max_steps is not None:
             max_steps = check_int(max_steps, "max_steps", minimum=1)
         if gamma is not None:
-            if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):
-                raise TypeError(f"gamma must be a real number in [0, 1], got {type(gamma).__name__} {gamma!r}")
-            if not 0 <= gamma <= 1:
-                raise ValueError(f"gamma must be a number in [0, 1], got {gamma!r}")
+            gamma = check_real(gamma, "gamma", low=0, high=1)
         made = isinstance(env, str)
         if made:
             env = gymnasium.make(env)

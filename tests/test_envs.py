@@ -317,7 +317,7 @@ def test_cartpole_make_time_limit_can_lengthen_episodes():
 
 
 def test_cartpole_errors():
-    with pytest.raises(ValueError, match=r"theta_threshold_deg must be in \(0, 90\), got 95"):
+    with pytest.raises(ValueError, match=r"theta_threshold_deg must be a finite number in \(0, 90\), got 95"):
         CartPoleBalance(theta_threshold_deg=95)
     with pytest.raises(ValueError, match="reward_timing must be 'next' or 'current', got 'later'"):
         CartPoleBalance(reward_timing="later")

@@ -669,9 +669,9 @@ def test_loading_a_file_that_is_not_a_model_names_the_file(tmp_path):
 
 def test_policy_evaluate_gamma_type_error():
     pol = RandomPolicy(2, seed=0)
-    with pytest.raises(TypeError, match="gamma must be a real number in \\[0, 1\\], got str"):
+    with pytest.raises(TypeError, match="gamma must be a real number, got str"):
         pol.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=1, gamma="0.9")
-    with pytest.raises(ValueError, match="gamma must be a number in \\[0, 1\\], got 1.5"):
+    with pytest.raises(ValueError, match="gamma must be a finite number in \\[0, 1\\], got 1.5"):
         pol.evaluate("cvxlspi/CartPoleBalance-v0", n_episodes=1, gamma=1.5)
 
 

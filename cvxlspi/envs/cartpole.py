@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-import numbers
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-from cvxlspi._validation import check_max_steps
+from cvxlspi._validation import check_max_steps, check_real
 
 __all__ = ["CartPoleBalance"]
 
@@ -91,12 +90,8 @@ class CartPoleBalance(gym.Env):
         dtype=np.float64,
         render_mode: str | None = None,
     ):
-        if isinstance(theta_threshold_deg, bool) or not isinstance(theta_threshold_deg, numbers.Real):
-            raise TypeError(
-                f"theta_threshold_deg must be a real number, got {type(theta_threshold_deg).__name__}"
-            )
-        if not (0 < theta_threshold_deg < 90):
-            raise ValueError(f"theta_threshold_deg must be in (0, 90), got {theta_threshold_deg}")
+        theta_threshold_deg = check_real(theta_threshold_deg, "theta_threshold_deg", low=0, high=90,
+                                         low_open=True, high_open=True)
         if reward_timing not in ("next", "current"):
             raise ValueError(f"reward_timing must be 'next' or 'current', got {reward_timing!r}")
         dtype = np.dtype(dtype)
