@@ -374,7 +374,36 @@ def run(protocol: ControlProtocol, settings=None, mushroom: bool = False, fqi: b
                 run_fqi(protocol, fqi, anchor_datasets)]:
         out["settings"].append(res)
         _print_row(res, protocol, progress)
+    out.update(targets_and_figures(out["settings"]))
     return out
+
+
+#: what the defaults should reach on data sets that chose nothing (lower bounds)
+TARGETS = {"defaults_share_datasets_at_limit_min": 0.9, "defaults_share_episodes_at_limit_min": 0.9,
+           "defaults_p10_of_medians_min": 450.0, "defaults_ahead_of_every_anchor": True}
+#: the rows that count as anchors for ``defaults_ahead_of_every_anchor``
+ANCHORS = ("mushroomrl-lspi", "fqi-extra-trees")
+
+
+def targets_and_figures(rows: list[dict]) -> dict:
+    """``{"targets": TARGETS, "figures": ...}`` of the ``defaults`` row (empty without one).
+
+    Ahead of an anchor: more data sets at the limit, or as many and a larger share of episodes;
+    an anchor that was skipped or ran on fewer data sets does not count.
+    """
+    by_name = {r["setting"]: r for r in rows if "skipped" not in r}
+    d = by_name.get("defaults")
+    if d is None:
+        return {}
+    anchors = [by_name[a] for a in ANCHORS if a in by_name and by_name[a]["n_datasets"] == d["n_datasets"]]
+    ahead = all((d["datasets_at_limit"], d["share_episodes_at_limit"]) > (a["datasets_at_limit"],
+                                                                         a["share_episodes_at_limit"])
+                for a in anchors)
+    figures = {"defaults_share_datasets_at_limit_min": d["share_datasets_at_limit"],
+               "defaults_share_episodes_at_limit_min": d["share_episodes_at_limit"],
+               "defaults_p10_of_medians_min": d["p10_of_medians"],
+               "defaults_ahead_of_every_anchor": bool(ahead) if anchors else None}
+    return {"targets": dict(TARGETS), "figures": figures}
 
 
 def main(argv=None) -> int:

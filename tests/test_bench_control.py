@@ -70,3 +70,20 @@ def test_wilson_interval_matches_scipy(k, n):
     stats = pytest.importorskip("scipy.stats")
     ref = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")  # independent route
     assert bc.wilson_interval(k, n) == pytest.approx((ref.low, ref.high), abs=1e-12)
+
+
+def test_targets_and_figures_judge_the_defaults_row():
+    from cvxlspi_bench.control import targets_and_figures
+
+    def row(name, k, n, episodes, p10=500.0):
+        return {"setting": name, "datasets_at_limit": k, "n_datasets": n, "share_datasets_at_limit": k / n,
+                "share_episodes_at_limit": episodes, "p10_of_medians": p10}
+
+    out = targets_and_figures([row("defaults", 27, 30, 0.91, 455.0), row("mushroomrl-lspi", 1, 30, 0.1),
+                               row("fqi-extra-trees", 27, 30, 0.95), {"setting": "x", "skipped": "why"}])
+    assert out["figures"] == {"defaults_share_datasets_at_limit_min": 0.9, "defaults_share_episodes_at_limit_min": 0.91,
+                              "defaults_p10_of_medians_min": 455.0, "defaults_ahead_of_every_anchor": False}
+    # an anchor run on fewer data sets does not count; no anchor at all: not measured
+    assert targets_and_figures([row("defaults", 20, 30, 0.7), row("fqi-extra-trees", 10, 10, 1.0)])["figures"][
+        "defaults_ahead_of_every_anchor"] is None
+    assert targets_and_figures([row("none", 1, 2, 0.5)]) == {}
