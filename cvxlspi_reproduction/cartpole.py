@@ -16,7 +16,10 @@ policy (time limit 200), about 4500 transitions.
 Choices the thesis leaves open (stated in the outputs)
 -------------------------------------------------------
 - γ = 0.95 by default (measured against 0.99 in ``cartpole_ablation.md``);
-- terminal handling: ``"bootstrap"`` by default (measured against ``"zero"``);
+- terminal handling: ``"bootstrap"`` by default (measured against ``"zero"``). It decides the
+  thesis' BRPI WL1-Laplace802 (Fig 6.6): bootstrapped, it falls in about 10 steps on every data
+  set; with ``"zero"`` it balances, which is the reading :data:`READINGS` names
+  (``"fig66-wl1-terminal-zero"``, :func:`reading_config`; the runs are in docs/comparison.md);
 - the λ scale: the thesis' λ acts on the unnormalised sums (``scale="sum"``), ours by default
   on per-sample means (``"mean"``); both are run (``scales``). ``"none"`` and ``"wsqrt-lasso"``
   do not depend on the scale and run once, under the first scale, for both tables;
@@ -49,6 +52,7 @@ __all__ = [
     "THESIS_STEPS",
     "CRITERIA",
     "BEYOND",
+    "READINGS",
     "completed",
     "cartpole_dataset",
     "make_basis",
@@ -58,6 +62,7 @@ __all__ = [
     "ablation_plan",
     "beyond_plan",
     "lspi_defaults",
+    "reading_config",
     "run_cartpole",
 ]
 
@@ -93,6 +98,37 @@ BEYOND: dict[str, tuple[dict, str, tuple | None]] = {
                                  "ridge λ = 1e-6 with select='best-residual' (lowest Bellman optimality residual)",
                                  None),
 }
+
+
+#: readings of the thesis under which a setting it reports and the reproduction misses works:
+#: name -> (fields of :class:`CartPoleConfig` over the budget's protocol, what the reading is).
+#: Not part of ``run_cartpole``'s plan; build one with :func:`reading_config`.
+READINGS: dict[str, tuple[dict, str]] = {
+    # issue #24 item 3: on the Fig 6.6 data sets 3-12 (base seed 0), bootstrap 0/10 completed (median 11
+    # steps), zero 9/10 by any test episode (8 first, 9 median; median 219 steps); docs/comparison.md
+    "fig66-wl1-terminal-zero": (
+        {"evaluation": "brm", "basis": "laplace", "size": 802, "regularizer": "wsqrt-lasso", "lam": None,
+         "terminal": "zero"},
+        "the thesis' BRPI WL1-Laplace802 (Fig 6.6) with Q(terminal) = 0 (terminated rows of Φ' zero, as "
+        "LSPI's default) instead of bootstrapping through terminations; gymnasium's 12° termination"),
+}
+
+
+def reading_config(name: str, budget: CartPoleBudget | None = None) -> CartPoleConfig:
+    """The configuration of the reading ``name`` of :data:`READINGS` under ``budget``'s protocol.
+
+    The budget (default :meth:`CartPoleBudget.full`) gives the data sets' size, γ, the iteration
+    cap, the test episodes and the λ scale (its first); the reading overrides the fields it names.
+    Run it on data set ``i`` with ``cartpole_task(cfg, i, TaskSeeds(seed, cfg.key, i))`` (the
+    Fig 6.6 data sets are ``i = n_screen, ..., n_screen + n_fig66 - 1``).
+    """
+    from cvxlspi._validation import check_choice
+
+    check_choice(name, "name", tuple(READINGS))
+    budget = CartPoleBudget() if budget is None else budget
+    fields = dict(READINGS[name][0])
+    keys = ("evaluation", "basis", "size", "regularizer", "lam")
+    return _cfg(budget, *(fields.pop(k) for k in keys), **fields)
 
 
 def completed(steps, criterion: str = "any", threshold: int = THESIS_STEPS) -> bool:

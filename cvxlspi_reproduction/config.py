@@ -288,6 +288,8 @@ class CartPoleConfig(_ConfigIdentity):
         ``"zero"``: the standard Q(terminal) = 0 (terminated rows of Φ' are zero).
         ``"bootstrap"``: treat terminations like time limits (bootstrap from the post-failure
         state). With r = −θ² ≤ 0, zeroing makes failing early attractive (docs/errata.md item 26).
+        The choice decides the thesis' BRPI WL1-Laplace802: bootstrapped it falls in about 10 steps,
+        with ``"zero"`` it balances (``cartpole.READINGS``; docs/comparison.md).
     n_episodes : int, default 200
     n_test : int, default 10
         Greedy test episodes per learned policy (seeded, the same for every configuration).

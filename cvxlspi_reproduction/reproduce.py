@@ -362,6 +362,102 @@ def _scale_verdict(s: dict) -> str:
             + markdown_table(rows) + f"\nVerdict: {verdict}.\n")
 
 
+#: static text of comparison.md (issue #24 item 3): why the thesis' BRPI WL1-Laplace802 fails the screen. Its figures
+#: come from runs made by hand with the protocol it states, not from the run that writes the file.
+FIG66_WL1 = "\n".join([
+    "### The thesis' weighted square-root LASSO (Fig 6.6)",
+    "",
+    ("The thesis reports its own method, BRPI with the SPICE-weighted square-root LASSO on "
+     "`ActionBlocks(Laplace(M=20), 2)` (BRPI WL1-Laplace802), as 6/10 data sets completed with a median of 180 "
+     "steps; our screen fails it (its Fig 6.6 row above). **The cause is the terminal handling.** This "
+     "reproduction bootstraps through terminations (`terminal=\"bootstrap\"`, the Cart-Pole default of "
+     "`CartPoleBudget`); with it the greedy policy pushes one way and the pole falls after 10–25 steps (median "
+     "test episode) on every data set. With the standard Q(terminal) = 0 (`terminal=\"zero\"`: terminated rows of "
+     "Φ′ are zero, LSPI's own default and the standard choice of docs/errata.md item 26) the same fits on the "
+     "same data sets pass the screen (3/3) and complete 9/10 (by any test episode; 8 by the first, 9 by the "
+     "median), median 219 steps (10/10 and 227 on data sets 13–22): the regime the thesis reports, with more "
+     "completions than its 6. No other single factor the thesis leaves open or might have got wrong repairs the "
+     "bootstrapped fit, by either success criterion (the 15° of its text, γ = 0.99, wider Laplace bounds, SPICE "
+     "weights per action block, its ≈ 4100 samples, the λ scale, a higher iteration cap), except γ = 0.9 (which "
+     "the thesis does not give either). The reading under which the method works is the reproduction's named "
+     "configuration `fig66-wl1-terminal-zero` (`cvxlspi_reproduction.cartpole.READINGS`, built by "
+     "`reading_config`); it is not run by `cvxlspi reproduce`, whose Cart-Pole runs keep "
+     "`terminal=\"bootstrap\"`, so the rows above are unchanged; whether its default should become `zero` is left "
+     "open (it would change every Table 6.1 cell; see the open-choice rows above)."),
+    "",
+    ("Runs (by hand, `cartpole_task`'s protocol: base seed 0, data set i = "
+     "`collect(CartPoleBalance(max_episode_steps=200), n_episodes=200, seed=derive_seed(0, \"data:cartpole\", "
+     "i))`, screen i = 0–2, Fig 6.6 data sets i = 3–12 unless a row says 13–22; `evaluation=\"brm\"`, "
+     "`regularizer=\"wsqrt-lasso\"`, solver `cd`, `max_iter=10`, `select=\"last\"`; 10 greedy test episodes with "
+     "limit 500, reset seeds `derive_seed(0, \"test:cartpole\", i) + k`; completed = the any / first / median "
+     "test episode balances 200 steps; median steps = median over data sets of the median test episode; one "
+     "factor changed at a time, on the same data sets and test starts; `cartpole_task` on the reproduction's "
+     "configuration gives the same episodes):"),
+    "",
+    ("| factor | change from the reproduction | screen: data sets 0–2 completed (any) | completed: any / first "
+     "/ median (of 10) | median steps | median episode at 500 |"),
+    "|---|---|---|---|---|---|",
+    ("| none: the reproduction | `terminal=\"bootstrap\"`, 12°, γ = 0.95, per-column SPICE weights, box "
+     "1.1·max\\|s\\|, 200 episodes | 0/3 | 0 / 0 / 0 | 10.75 | 0/10 |"),
+    "|  | the same, data sets 13–22 | — | 0 / 0 / 0 | 14 | 0/10 |",
+    "| termination angle | 15° (data and test episodes) | 0/3 | 0 / 0 / 0 | 12 | 0/10 |",
+    "| γ | 0.99 | 0/3 | 0 / 0 / 0 | 10.25 | 0/10 |",
+    "| γ | 0.9 | 3/3 | 10 / 10 / 10 | 500 | 7/10 |",
+    "|  | 0.9, data sets 13–22 | — | 10 / 8 / 10 | 500 | 9/10 |",
+    "| Laplace bounds | box 1.5·max\\|s\\| | 0/3 | 0 / 0 / 0 | 10 | 0/10 |",
+    ("| SPICE weights | per action block: λᵢ = ‖aᵢ‖/√n_b, n_b = rows of A that block b touches | 0/3 | 0 / 0 / "
+     "0 | 11.75 | 0/10 |"),
+    "| SPICE weights (not in the thesis) | × 0.5 | 0/3 | 0 / 0 / 0 | 10.5 | 0/10 |",
+    "|  | × 0.2 | 0/3 | 0 / 0 / 0 | 10.75 | 0/10 |",
+    "| sample count | 185 episodes (≈ 4180 transitions, the thesis' ≈ 4100) | 0/3 | 0 / 0 / 0 | 10.75 | 0/10 |",
+    "| λ scale | `scale=\"sum\"` (same test episodes as \"mean\": WL1 is scale-free) | 0/3 | 0 / 0 / 0 | 10.75 | 0/10 |",
+    "| iteration cap | `max_iter=20` | 0/3 | 0 / 0 / 0 | 10.75 | 0/10 |",
+    "| basis size | Laplace202 (M = 10) | 0/3 | 1 / 1 / 1 | 10 | 1/10 |",
+    "| **terminal handling** | **`terminal=\"zero\"`** | 3/3 | 9 / 8 / 9 | 218.8 | 0/10 |",
+    "|  | `zero`, data sets 13–22 | — | 10 / 10 / 9 | 226.8 | 0/10 |",
+    "| `zero` and one more | 15° | 3/3 | 10 / 6 / 6 | 207.8 | 0/10 |",
+    "|  | γ = 0.99 | 3/3 | 10 / 8 / 9 | 500 | 7/10 |",
+    "|  | γ = 0.99, data sets 13–22 | — | 10 / 6 / 10 | 500 | 10/10 |",
+    "|  | γ = 0.9 | 3/3 | 10 / 10 / 10 | 272 | 0/10 |",
+    "|  | per-block SPICE weights | 3/3 | 10 / 9 / 10 | 230 | 0/10 |",
+    "|  | box 1.5·max\\|s\\| | 3/3 | 10 / 10 / 10 | 211 | 0/10 |",
+    "|  | 185 episodes | 3/3 | 10 / 8 / 9 | 229 | 0/10 |",
+    "|  | `scale=\"sum\"` (same test episodes as `zero`) | 3/3 | 9 / 8 / 9 | 218.8 | 0/10 |",
+    "|  | `max_iter=20` | 3/3 | 10 / 10 / 10 | 263.8 | 0/10 |",
+    "|  | Laplace202 (M = 10) | 3/3 | 10 / 10 / 10 | 234.8 | 0/10 |",
+    "|  | SPICE weights × 0.5 | 2/3 | 8 / 1 / 3 | 193.8 | 0/10 |",
+    "",
+    ("`cvxlspi bench control` (`run_setting`: data seeds 90001–90010, test seeds 12345 + k, γ = 0.95, "
+     "`max_iter=20`, LSPI's `terminal=\"zero\"`, `select=\"last\"`): `thesis-brpi-wl1` (M = 10) completes 8 / 7 / 5 "
+     "of 10 by the thesis' 200 steps (median 195) but only 1/10 reaches 500 by its median episode, which is "
+     "what the benchmark counts; with M = 20 (the thesis' 802 features) 10 / 10 / 10 at 200 (median 244.5), "
+     "3/10 at 500; bootstrapped, 0 / 0 / 0 at both sizes (medians 10 and 12 steps)."),
+    "",
+    ("Why the episodes stop near 200 steps: the state is [θ, θ̇], so nothing stops the cart's drift. With "
+     "`terminal=\"zero\"`, on data sets 3, 4 and 8 (5 test episodes each) every episode ended with the pole up "
+     "(|θ| ≤ 2.4°) and the cart off the track (|x| = 2.40–2.43) after 189–264 steps. So at γ = 0.95 the "
+     "500-step criterion fails the method (no `zero` row above at γ = 0.95 has a data set whose median episode "
+     "reaches 500; the benchmark's 1/10 and 3/10) while the thesis' 200-step criterion passes it; γ = 0.99 with "
+     "`zero` reaches 500 on 7/10 and 10/10 data sets (median episode), a choice the thesis does not state. Why "
+     "bootstrapping breaks it: a terminated transition then takes its target from the post-failure state, from "
+     "which no transition starts, so only extrapolation sets its value; on data set 3 the fitted WL1 Q gives "
+     "those states a greedy value of 0.062, above the 0.002 of the upright states (|θ| < 3°), and the greedy "
+     "policy pushes left on 87% of the batch's states. Unregularized BRPI bootstraps from the same states and "
+     "still balances (BRPI None-Laplace802: 10 / 10 / 10, median 296.5, in our run on data sets 3–12; "
+     "fig6_6.md), and smaller SPICE weights (× 0.5, × 0.2) do not repair WL1, so why the sparse fit is the one "
+     "that breaks is not settled here."),
+    "",
+    ("The thesis' own figures cannot both be per-run statistics of its 10 runs: six runs at 200 steps or more "
+     "force a median of at least 200, not 180, so it counts completions by another statistic than the one it "
+     "plots (as our any-criterion counts any test episode). Its 180 sits at the low end of the drift-limited "
+     "regime (per-data-set medians 192–241 on data sets 3–12 with `zero`). The 15° of its text is no "
+     "explanation: alone it leaves the bootstrapped fit at 0/10, with `zero` it gives 10 / 6 / 6 and a median "
+     "of 208, and the ≈ 4100 samples point to 12° (docs/errata.md item 25)."),
+])
+#: the Fig 6.6 setting :data:`FIG66_WL1` is about
+_WL1_SETTING = "BRPI WL1-Laplace802"
+
+
 def _cartpole_comparison(s: dict) -> str:
     t = s.get("table61", {})
     by_scale = t.get("by_scale") or {"mean": {"agree": dict.fromkeys(_CRIT, t.get("agree")),
@@ -392,7 +488,8 @@ def _cartpole_comparison(s: dict) -> str:
         rows.append({"quantity": f"Fig 6.6: {name}", "thesis": f"{claim['completed']}/10 completed"
                      + (f", median {claim['median']}" if "median" in claim else ""), "ours": "; ".join(parts),
                      "agreement / why not": "completed by any / first / median test episode ≥ 200 steps; random "
-                     "data sets and test starts"})
+                     "data sets and test starts" + ("; fails by terminal='bootstrap': see \"The thesis' weighted "
+                                                    "square-root LASSO\" below" if name == _WL1_SETTING else "")})
     for r in s.get("beyond", {}).get("rows", []):
         rows.append({"quantity": f"beyond the thesis: {r['row']}, {r['setting']}", "thesis": "—",
                      "ours": ("/".join(str(r[f"completed200_{c}"]) for c in _CRIT) + f" of {r['datasets']} "
@@ -404,7 +501,8 @@ def _cartpole_comparison(s: dict) -> str:
         rows.append({"quantity": f"open choice: γ = {a['gamma']}, terminal = {a['terminal']}", "thesis": "not given",
                      "ours": f"{a['success200']}/{a['runs']} runs succeed (200), {a['success500']} reach 500; "
                              f"median {a['median_steps']:.0f} steps", "agreement / why not": "cartpole_ablation.md"})
-    return markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"]) + _scale_verdict(s)
+    return (markdown_table(rows, ["quantity", "thesis", "ours", "agreement / why not"]) + _scale_verdict(s)
+            + "\n" + FIG66_WL1 + "\n")
 
 
 def write_comparison(od: OutputDir, summaries: dict) -> Path:
