@@ -104,8 +104,7 @@ BEYOND: dict[str, tuple[dict, str, tuple | None]] = {
 #: name -> (fields of :class:`CartPoleConfig` over the budget's protocol, what the reading is).
 #: Not part of ``run_cartpole``'s plan; build one with :func:`reading_config`.
 READINGS: dict[str, tuple[dict, str]] = {
-    # issue #24 item 3: on the Fig 6.6 data sets 3-12 (base seed 0), bootstrap 0/10 completed (median 11
-    # steps), zero 9/10 by any test episode (8 first, 9 median; median 219 steps); docs/comparison.md
+    # why the reproduction misses Fig 6.6's WL1 row: the runs are in docs/comparison.md
     "fig66-wl1-terminal-zero": (
         {"evaluation": "brm", "basis": "laplace", "size": 802, "regularizer": "wsqrt-lasso", "lam": None,
          "terminal": "zero"},

@@ -5,6 +5,7 @@ in the same directory (each must be idempotent: files are overwritten, nothing i
 twice). The shell block of the own-data section runs in a new shell, twice (a slow test).
 """
 
+import json
 import os
 import pathlib
 import re
@@ -38,6 +39,37 @@ def test_readme_is_a_front_page():
         assert heading in lines, heading
     for cited in ("Ruoqi Zhang", "Regularized Least-squares Policy Iteration", "Lagoudakis", "Belloni", "Stoica"):
         assert cited in README, cited
+
+
+def _results_row(prefix: str) -> str:
+    rows = [line for line in README.splitlines() if line.startswith("| " + prefix)]
+    assert len(rows) == 1, f"the README's results table needs one row starting with {prefix!r}"
+    return rows[0]
+
+
+def test_readme_results_are_the_figures_the_runs_wrote():
+    """Each figure of the results table is read from the file its run wrote (the benchmark's JSON,
+    the reproduction's comparison page): a rerun that changes a figure fails here until the
+    README says the same (figures live in one place)."""
+    control = json.loads((ROOT / "docs" / "bench_control.json").read_text(encoding="utf-8"))
+    rows = {r["setting"]: r for r in control["settings"] if "skipped" not in r}
+    row = _results_row("Cart-Pole balance")
+    seeds = rows["defaults"]["data_seeds"]
+    assert f"seeds {seeds[0]}–{seeds[-1]}" in row
+    for name in ("defaults", "mushroomrl-lspi", "fqi-extra-trees"):
+        r = rows[name]
+        assert r["data_seeds"] == seeds, name
+        assert re.search(rf"(?<!\d){r['datasets_at_limit']}/{r['n_datasets']}(?!\d)", row), name
+    tasks = json.loads((ROOT / "docs" / "bench_tasks.json").read_text(encoding="utf-8"))
+    row = _results_row("gymnasium")
+    for task in tasks["tasks"]:
+        ours, n = task["results"][0], task["protocol"]["test_episodes"]
+        assert ours["method"].startswith("cvxlspi")
+        assert re.search(rf"{task['task']} {round(ours['success_rate'] * n)}/{n}(?!\d)", row), task["task"]
+    comparison = (ROOT / "docs" / "comparison.md").read_text(encoding="utf-8")
+    for prefix in ("LQR optimal gain", "LSPI, exact basis", "BRPI, exact basis"):
+        figures = re.findall(r"\d\.\d{4,}", _results_row(prefix).split("|")[3])
+        assert figures and all(f in comparison for f in figures), (prefix, figures)
 
 
 def test_readme_links_resolve():
