@@ -219,8 +219,12 @@ def test_sigint_in_a_real_process_exits_130_without_traceback(tmp_path):
     code = ("import sys, cvxlspi.cli as c; print('ready', flush=True); "
             f"sys.exit(c.main(['collect', '--env', 'CartPole-v1', '--steps', '100000000', '--out', {str(out)!r}]))")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # SIGINT at its default disposition in the child, as in a terminal: a job started in the
+    # background of a non-interactive shell inherits it ignored, and Python then never raises
+    # KeyboardInterrupt (the user meant that: nohup, &)
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=tmp_path, env=env)
+                            text=True, cwd=tmp_path, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert proc.stdout.readline().strip() == "ready"
     time.sleep(1.0)  # inside main, collecting
     proc.send_signal(signal.SIGINT)

@@ -202,8 +202,6 @@ def test_scheduler_and_n_jobs_are_validated_by_name():
 
 
 def test_a_model_fitted_on_a_cluster_saves_no_client_and_clones_sharing_it(client, tmp_path):
-    from sklearn.base import clone
-
     t = _batch(n=300)
     m = _fit(t, chunk_size=100, scheduler=client, n_jobs=2, max_iter=2)
     assert m.get_params()["scheduler"] is client
@@ -213,7 +211,7 @@ def test_a_model_fitted_on_a_cluster_saves_no_client_and_clones_sharing_it(clien
     back = LSPI.load(tmp_path / "m.json")
     assert back.scheduler is None and back.n_jobs == 2
     np.testing.assert_array_equal(back.weights_, m.weights_)
-    c = clone(m)
+    c = m.__sklearn_clone__()  # what sklearn.base.clone calls (scikit-learn is not a test dependency)
     assert c.scheduler is client and not hasattr(c, "weights_") and c.basis is not m.basis
     assert c.set_params(scheduler=None).scheduler is None and m.scheduler is client
     with pytest.raises(TypeError):  # why clone shares it: a Client cannot be deep-copied
