@@ -286,6 +286,8 @@ class Problem:
     kind = "abstract"
     #: The loss of the model (:mod:`solvers._model`); set by each subclass.
     _loss: ClassVar[Loss] = SquaredLoss()
+    #: The penalty, built once by the validation (:meth:`_make_penalty`)
+    _penalty: Penalty = field(init=False, repr=False, compare=False)
 
     @property
     def loss(self) -> Loss:

@@ -196,12 +196,12 @@ def _at_level(problem: Problem, lam: float, base: Problem | None = None) -> Prob
     their statistics (the Gram, the QR). Weighted kinds scale the weights of ``base``
     (default ``problem``).
     """
-    shared = dict(copy=False, precomputed=problem.precomputed)
+    cls: Any = type(problem)  # a subclass: its own penalty parameter (weights or lam)
     if problem.kind == "wsqrt-lasso":
         wts = np.asarray((base if base is not None else problem).weights, dtype=np.float64) * lam
-        new = type(problem)(problem.A, problem.b, weights=wts, **shared)
+        new = cls(problem.A, problem.b, weights=wts, copy=False, precomputed=problem.precomputed)
     elif problem.kind in _SCALAR_LAM_KINDS:
-        new = type(problem)(problem.A, problem.b, lam=float(lam), **shared)
+        new = cls(problem.A, problem.b, lam=float(lam), copy=False, precomputed=problem.precomputed)
     else:  # pragma: no cover - defensive: _check_problem admits the kinds above only
         raise TypeError(f"cannot change the penalty level of a {type(problem).__name__}")
     return new
