@@ -1,11 +1,13 @@
 """Tree-based fitted Q-iteration (cvxlspi_bench.fqi): exact on a tiny batch, deterministic under a seed."""
 
+import os
 import sys
 
 import numpy as np
 import pytest
 
-pytest.importorskip("sklearn.ensemble")
+if not os.environ.get("CVXLSPI_REQUIRE_FQI"):  # .ci/run's step after installing the fqi extra: no skip
+    pytest.importorskip("sklearn.ensemble")
 
 from cvxlspi.transitions import Transitions  # noqa: E402
 from cvxlspi_bench import control as bc  # noqa: E402
