@@ -32,7 +32,8 @@ import numpy as np
 import solvers
 
 from cvxlspi import model_selection as _ms
-from cvxlspi._json import floats_from_json, int_from_json, json_float, json_floats, named_float
+from cvxlspi._json import json_float, json_floats
+from cvxlspi._schema import integer, json_field, number, numbers, parse, text
 from cvxlspi.evaluation import EvaluationData, Evaluator, make_problem
 from cvxlspi.greedy import GreedyStep, GreedyStepUndefined
 from cvxlspi.vocabulary import STOP_REASONS
@@ -89,25 +90,25 @@ class IterationRecord:
         ``"solver-failure"`` (see :attr:`LSPI.stop_reason_`).
     """
 
-    iteration: int
-    weights: np.ndarray
-    status: str
-    solver: str
-    solver_iterations: int
-    gap: float
-    objective: float
-    changed: float
-    action_change: float
-    weight_change: float
-    time_features: float
-    time_solve: float
-    time_greedy: float
-    gain: np.ndarray | None = None
-    cycle: int | None = None
-    n_clipped: int = 0
-    lam: float | None = None
-    rows_updated: float = 1.0
-    stop_reason: str | None = None
+    iteration: int = json_field(integer(1))
+    weights: np.ndarray = json_field(numbers(ndim=1))
+    status: str = json_field(text([str(s) for s in solvers.Status]))
+    solver: str = json_field(text())
+    solver_iterations: int = json_field(integer(0))
+    gap: float = json_field(number())
+    objective: float = json_field(number())
+    changed: float = json_field(number())
+    action_change: float = json_field(number())
+    weight_change: float = json_field(number())
+    time_features: float = json_field(number())
+    time_solve: float = json_field(number())
+    time_greedy: float = json_field(number())
+    gain: np.ndarray | None = json_field(numbers(), default=None, nullable=True)
+    cycle: int | None = json_field(integer(1), default=None, nullable=True)
+    n_clipped: int = json_field(integer(0), default=0)
+    lam: float | None = json_field(number(), default=None, nullable=True)
+    rows_updated: float = json_field(number(0.0, 1.0), default=1.0)
+    stop_reason: str | None = json_field(text(STOP_REASONS), default=None, nullable=True)
 
     def to_dict(self) -> dict:
         """The record as strict JSON (arrays as lists, non-finite floats as strings); inverse: :meth:`from_dict`."""
@@ -119,50 +120,12 @@ class IterationRecord:
         return d
 
     @classmethod
-    def from_dict(cls, r: dict) -> IterationRecord:
-        """Inverse of :meth:`to_dict`; named ``ValueError`` for malformed records."""
-        if not isinstance(r, dict):
-            raise ValueError(f"history record must be a dict, got {type(r).__name__}")
-        fields = [f.name for f in dataclasses.fields(cls)]
-        required = [f.name for f in dataclasses.fields(cls)
-                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
-        unknown = sorted(set(r) - set(fields))
-        missing = [k for k in required if k not in r]
-        if unknown or missing:
-            raise ValueError(f"malformed history record (unknown keys {unknown}, missing keys {missing})")
-        try:
-            out = dict(r)
-            out["iteration"] = int_from_json(r["iteration"], "iteration", 1)
-            for k in ("status", "solver"):
-                if not isinstance(r[k], str):
-                    raise ValueError(f"{k} must be a string, got {r[k]!r}")
-            statuses = [str(s) for s in solvers.Status]
-            if r["status"] not in statuses:
-                raise ValueError(f"status must be one of {statuses}, got {r['status']!r}")
-            out["solver_iterations"] = int_from_json(r["solver_iterations"], "solver_iterations", 0)
-            out["weights"] = floats_from_json(r["weights"], "weights")
-            if out["weights"].ndim != 1:
-                raise ValueError(f"weights must be a flat list of numbers, got shape {out['weights'].shape}")
-            out["gain"] = None if r.get("gain") is None else floats_from_json(r["gain"], "gain")
-            for k in (*_RECORD_FLOATS, "time_features", "time_solve", "time_greedy"):
-                out[k] = named_float(r[k], k)
-            if r.get("lam") is not None:
-                out["lam"] = named_float(r["lam"], "lam")
-            if r.get("cycle") is not None:
-                out["cycle"] = int_from_json(r["cycle"], "cycle", 1)
-            if "n_clipped" in r:
-                out["n_clipped"] = int_from_json(r["n_clipped"], "n_clipped", 0)
-            if "rows_updated" in r:
-                v = named_float(r["rows_updated"], "rows_updated")
-                if not 0.0 <= v <= 1.0:
-                    raise ValueError(f"rows_updated must be a number in [0, 1], got {r['rows_updated']!r}")
-                out["rows_updated"] = v
-            reason = r.get("stop_reason")
-            if reason is not None and (not isinstance(reason, str) or reason not in STOP_REASONS):
-                raise ValueError(f"stop_reason must be None or one of {list(STOP_REASONS)}, got {reason!r}")
-            return cls(**out)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"malformed history record {r.get('iteration')!r}: {exc}") from None
+    def from_dict(cls, r: dict, name: str = "history record") -> IterationRecord:
+        """Inverse of :meth:`to_dict`, read against the fields' declared JSON forms (:mod:`cvxlspi._schema`).
+
+        A malformed record is a ``ValueError`` naming ``name`` and the field.
+        """
+        return parse(cls, r, name)
 
 
 @dataclass(frozen=True, eq=False)

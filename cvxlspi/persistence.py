@@ -4,29 +4,37 @@ A saved model is ``{"format": "cvxlspi.LSPI", "version": 1, "params": {...}, "fi
 the constructor parameters (the basis as its description, a callable ``policy0`` or a Solver
 instance by ``repr``/name, a callback and a scheduler as None) and, for a fitted model, the fitted basis,
 the weights, the history and the λ search. Non-finite floats are the strings ``"nan"``,
-``"inf"`` and ``"-inf"`` (:mod:`cvxlspi._json`). Loading validates every field and names the
-one that is wrong.
+``"inf"`` and ``"-inf"`` (:mod:`cvxlspi._json`).
+
+Loading reads the fitted state against declared records, :class:`SavedFit`,
+:class:`SavedSearch` and :class:`~cvxlspi.loop.IterationRecord` (:mod:`cvxlspi._schema`), and
+the parameters through the estimator's own validation; an error names the field that is wrong.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 
 from cvxlspi import model_selection as _ms
-from cvxlspi._json import MAX_DEPTH, check_depth, float_from_json, floats_from_json, json_float, json_floats
+from cvxlspi._json import MAX_DEPTH, check_depth, floats_from_json, json_float, json_floats
+from cvxlspi._schema import boolean, integer, json_field, list_of, number, numbers, parse, raw, record, text
 from cvxlspi.bases import basis_from_dict, basis_to_dict
 from cvxlspi.greedy import _is_quadratic
 from cvxlspi.loop import IterationRecord
 from cvxlspi.vocabulary import STOP_REASONS
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "MAX_DEPTH", "model_to_dict", "model_from_dict", "read_json"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "MAX_DEPTH", "SavedFit", "SavedSearch", "model_to_dict", "model_from_dict",
+           "read_json"]
 
 #: the ``format`` key of a saved model
 FORMAT = "cvxlspi.LSPI"
 #: format version written by :func:`model_to_dict`
 FORMAT_VERSION = 1
+#: the value of a field absent from an older file
+ABSENT = type("Absent", (), {"__repr__": lambda self: "ABSENT"})()
 
 
 def read_json(path, what: str = "saved cvxlspi.LSPI model"):
@@ -60,31 +68,81 @@ def _search_to_json(search):
             "std_errors": json_floats(search.std_errors), "n_iter": [int(k) for k in search.n_iter]}
 
 
-def _search_from_json(d):
-    """A saved :class:`~cvxlspi.model_selection.LambdaSearch`, validated (None stays None)."""
-    if d is None:
-        return None
-    name = "saved model: fitted.lam_search_"
-    if not isinstance(d, dict) or set(d) != {"lam", "lams", "scores", "std_errors", "n_iter"}:
-        raise ValueError(f"{name} must be a dict with keys lam, lams, scores, std_errors, n_iter, got {d!r:.80}")
-    lams = floats_from_json(d["lams"], f"{name}.lams")
-    scores = floats_from_json(d["scores"], f"{name}.scores")
-    std_errors = floats_from_json(d["std_errors"], f"{name}.std_errors")
-    n_iter = d["n_iter"]
-    if not (isinstance(n_iter, list) and all(isinstance(k, int) and not isinstance(k, bool) and k >= 0
-                                             for k in n_iter)):
-        raise ValueError(f"{name}.n_iter must be a list of ints >= 0, got {n_iter!r:.80}")
-    if not (lams.ndim == 1 and lams.shape == scores.shape == std_errors.shape == (len(n_iter),)):
-        raise ValueError(f"{name}: lams, scores, std_errors and n_iter must be 1-D lists of one length, got "
-                         f"shapes {lams.shape}, {scores.shape}, {std_errors.shape}, {len(n_iter)}")
-    try:
-        lam = float_from_json(d["lam"])
-    except ValueError as exc:
-        raise ValueError(f"{name}.lam: {exc}") from None
-    if lam not in lams:
-        raise ValueError(f"{name}.lam={lam!r} is not on the saved grid {lams.tolist()}")
-    return _ms.LambdaSearch(lam=lam, lams=lams, scores=scores, std_errors=std_errors,
-                            n_iter=np.asarray(n_iter, dtype=np.int64))
+@dataclass(frozen=True)
+class SavedSearch:
+    """The saved form of a :class:`~cvxlspi.model_selection.LambdaSearch` (``fitted.lam_search_``)."""
+
+    lam: float = json_field(number())
+    lams: np.ndarray = json_field(numbers(ndim=1))
+    scores: np.ndarray = json_field(numbers(ndim=1))
+    std_errors: np.ndarray = json_field(numbers(ndim=1))
+    n_iter: list = json_field(list_of(integer(0)))
+
+    def __post_init__(self):
+        shapes = (self.lams.shape, self.scores.shape, self.std_errors.shape, (len(self.n_iter),))
+        if len(set(shapes)) != 1:
+            raise ValueError(f"lams, scores, std_errors and n_iter must have one length, got shapes {shapes}")
+        if self.lam not in self.lams:
+            raise ValueError(f"lam={self.lam!r} is not on the saved grid {self.lams.tolist()}")
+
+    def to_search(self) -> _ms.LambdaSearch:
+        """The :class:`~cvxlspi.model_selection.LambdaSearch` it saves."""
+        return _ms.LambdaSearch(lam=self.lam, lams=self.lams, scores=self.scores, std_errors=self.std_errors,
+                                n_iter=np.asarray(self.n_iter, dtype=np.int64))
+
+
+@dataclass(frozen=True)
+class SavedFit:
+    """The saved fitted state of a model (``fitted``); the basis is read by :func:`~cvxlspi.bases.basis_from_dict`.
+
+    ``actions_`` is absent in files written before the greedy grid came from the data's action
+    range, ``lam_search_`` in files written before ``lam="auto"``.
+    """
+
+    basis_: dict = json_field(raw(dict))
+    weights_: np.ndarray = json_field(numbers(ndim=1))
+    n_iter_: int = json_field(integer(0))
+    converged_: bool = json_field(boolean)
+    cycle_detected_: bool = json_field(boolean)
+    history_: list = json_field(list_of(record(IterationRecord)))
+    stop_reason_: str | None = json_field(text(STOP_REASONS), default=None, nullable=True)
+    gain_: np.ndarray | None = json_field(numbers(), default=None, nullable=True)
+    actions_: object = json_field(numbers(), default=ABSENT, nullable=True)
+    lam_search_: SavedSearch | None = json_field(record(SavedSearch), default=None, nullable=True)
+
+    def __post_init__(self):
+        history, reason = self.history_, self.stop_reason_
+        if not history:
+            raise ValueError("history_ must hold at least one record (a fit runs >= 1 iteration)")
+        for i, rec in enumerate(history, 1):
+            if rec.iteration != i:
+                raise ValueError(f"history_[{i - 1}].iteration must be {i} (records in order), got {rec.iteration}")
+        if self.n_iter_ != len(history):
+            raise ValueError(f"n_iter_ must equal the number of history records ({len(history)}), "
+                             f"got {self.n_iter_}")
+        if reason is not None and history[-1].stop_reason not in (None, reason):
+            raise ValueError(f"stop_reason_={reason!r} does not match the last history record's "
+                             f"stop_reason={history[-1].stop_reason!r}")
+        if self.converged_ and reason not in (None, "policy-stable", "weights-stable"):
+            raise ValueError(f"converged_ is true but stop_reason_={reason!r} "
+                             "(converged needs 'policy-stable' or 'weights-stable')")
+        if reason == "cycle" and not self.cycle_detected_:
+            raise ValueError("stop_reason_='cycle' but cycle_detected_ is false")
+        if not np.all(np.isfinite(self.weights_)) and reason != "solver-failure":
+            raise ValueError("weights_ must be finite (only a fit stopped by a solver failure saves non-finite "
+                             f"weights), got {np.count_nonzero(~np.isfinite(self.weights_))} non-finite")
+        if isinstance(self.actions_, np.ndarray) and not np.all(np.isfinite(self.actions_)):
+            raise ValueError("actions_ must be finite numbers")
+
+    def check_features(self, n_features: int) -> None:
+        """The weights and every record's weights have the saved basis's ``n_features``."""
+        if self.weights_.shape != (n_features,):
+            raise ValueError(f"fitted.weights_ must have length n_features={n_features} of the saved basis, "
+                             f"got shape {self.weights_.shape}")
+        for i, rec in enumerate(self.history_):
+            if rec.weights.shape != (n_features,):
+                raise ValueError(f"fitted.history_[{i}].weights must have length n_features={n_features}, "
+                                 f"got shape {rec.weights.shape}")
 
 
 def _basis_from_saved(d, where: str):
@@ -208,72 +266,33 @@ def model_from_dict(estimator_class, d: dict):
 def _load_fitted(model, f) -> None:
     if not isinstance(f, dict):
         raise ValueError(f"saved model: 'fitted' must be a dict or null, got {type(f).__name__} {f!r:.40}")
-    need = ["basis_", "weights_", "n_iter_", "converged_", "cycle_detected_", "history_"]
-    missing = [k for k in need if k not in f]
-    if missing:
-        raise ValueError(f"saved model: 'fitted' lacks the key(s) {missing}")
-    basis_ = _basis_from_saved(f["basis_"], "fitted.basis_")
+    try:
+        fit = parse(SavedFit, f, "fitted")
+    except ValueError as exc:
+        raise ValueError(f"saved model: {exc}") from None
+    basis_ = _basis_from_saved(fit.basis_, "fitted.basis_")
     if type(basis_) is not type(model.basis):
         raise ValueError(f"saved model: fitted.basis_ is a {type(basis_).__name__}, but params.basis is a "
                          f"{type(model.basis).__name__}")
-    n_features = basis_.n_features
-    w = floats_from_json(f["weights_"], "fitted.weights_")
-    if w.shape != (n_features,):
-        raise ValueError(f"saved model: fitted.weights_ must have length n_features={n_features} "
-                         f"of the saved basis, got shape {w.shape}")
-    if not np.all(np.isfinite(w)) and f.get("stop_reason_") != "solver-failure":
-        raise ValueError("saved model: fitted.weights_ must be finite (only a fit stopped by a solver failure "
-                         f"saves non-finite weights), got {np.count_nonzero(~np.isfinite(w))} non-finite")
-    if not isinstance(f["history_"], list):
-        raise ValueError(f"saved model: fitted.history_ must be a list, got {type(f['history_']).__name__}")
-    for key in ("converged_", "cycle_detected_"):
-        if not isinstance(f[key], bool):
-            raise ValueError(f"saved model: fitted.{key} must be true or false, got {f[key]!r}")
-    history = [IterationRecord.from_dict(r) for r in f["history_"]]
-    if not history:
-        raise ValueError("saved model: fitted.history_ must hold at least one record (a fit runs >= 1 iteration)")
-    for i, rec in enumerate(history, 1):
-        if rec.iteration != i:
-            raise ValueError(f"saved model: fitted.history_[{i - 1}].iteration must be {i} (records in order), "
-                             f"got {rec.iteration}")
-        if rec.weights.shape != (n_features,):
-            raise ValueError(f"saved model: fitted.history_[{i - 1}].weights must have length "
-                             f"n_features={n_features}, got shape {rec.weights.shape}")
-    reason = f.get("stop_reason_")
-    if reason is not None and reason not in STOP_REASONS:
-        raise ValueError(f"saved model: fitted.stop_reason_ must be one of {list(STOP_REASONS)}, got {reason!r}")
-    n_iter = f["n_iter_"]
-    if isinstance(n_iter, bool) or not isinstance(n_iter, int) or n_iter < 0:
-        raise ValueError(f"saved model: fitted.n_iter_ must be an int >= 0, got {n_iter!r:.40}")
-    if n_iter != len(history):
-        raise ValueError(f"saved model: fitted.n_iter_ must equal the number of history records "
-                         f"({len(history)}), got {n_iter}")
-    if reason is not None and history[-1].stop_reason not in (None, reason):
-        raise ValueError(f"saved model: fitted.stop_reason_={reason!r} does not match the last history record's "
-                         f"stop_reason={history[-1].stop_reason!r}")
-    if f["converged_"] and reason not in (None, "policy-stable", "weights-stable"):
-        raise ValueError(f"saved model: fitted.converged_ is true but fitted.stop_reason_={reason!r} "
-                         "(converged needs 'policy-stable' or 'weights-stable')")
-    if reason == "cycle" and not f["cycle_detected_"]:
-        raise ValueError("saved model: fitted.stop_reason_='cycle' but fitted.cycle_detected_ is false")
-    if "actions_" in f:  # absent in models saved before the data's action range was the default
-        actions_ = None if f["actions_"] is None else floats_from_json(f["actions_"], "fitted.actions_")
-        if actions_ is not None and not np.all(np.isfinite(actions_)):
-            raise ValueError("saved model: fitted.actions_ must be finite numbers")
-        if actions_ is not None and basis_.discrete:
-            if actions_.ndim != 1 or np.any(actions_ != np.round(actions_)):
-                raise ValueError(f"saved model: fitted.actions_ must be a list of action indices, got {f['actions_']!r:.80}")
-            actions_ = actions_.astype(np.int64)
-    else:
+    try:
+        fit.check_features(basis_.n_features)
+    except ValueError as exc:
+        raise ValueError(f"saved model: {exc}") from None
+    actions_ = fit.actions_
+    if actions_ is ABSENT:
         actions_ = model.actions
         closed = model.greedy == "closed-form" or (model.greedy == "auto" and _is_quadratic(basis_))
         if actions_ is None and not basis_.discrete and not closed:
             actions_ = "thesis"  # the default grid then
+    elif actions_ is not None and basis_.discrete:
+        if actions_.ndim != 1 or np.any(actions_ != np.round(actions_)):
+            raise ValueError(f"saved model: fitted.actions_ must be a list of action indices, got {f['actions_']!r:.80}")
+        actions_ = actions_.astype(np.int64)
     model.basis_ = basis_
-    model.n_features_ = n_features
-    model.history_ = history
+    model.n_features_ = basis_.n_features
+    model.history_ = fit.history_
     model.solutions_ = []
-    model.cycle_detected_ = f["cycle_detected_"]
-    model.stop_reason_ = reason
-    model.lam_search_ = _search_from_json(f.get("lam_search_"))  # absent in models saved before lam="auto"
-    model._finish(w, n_iter, f["converged_"], actions_)
+    model.cycle_detected_ = fit.cycle_detected_
+    model.stop_reason_ = fit.stop_reason_
+    model.lam_search_ = None if fit.lam_search_ is None else fit.lam_search_.to_search()
+    model._finish(fit.weights_, fit.n_iter_, fit.converged_, actions_)

@@ -600,7 +600,7 @@ def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
     # non-finite weights are refused at load, naming the key, unless a solver failure stopped the fit
     m.weights_ = m.weights_ * np.nan
     m.save(path)
-    with pytest.raises(ValueError, match=r"fitted.weights_ must be finite"):
+    with pytest.raises(ValueError, match=r"fitted: weights_ must be finite"):
         LSPI.load(path)
 
 
@@ -611,21 +611,21 @@ def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
     (lambda d: d["params"].update(basis={"type": "__import__"}), r"unknown basis type"),
     (lambda d: d["fitted"].update(weights_=[1.0, 2.0]), r"weights_ must have length n_features=4"),
     (lambda d: d["fitted"].update(weights_=["x", 1, 2, 3]), r"weights_.*'x'"),
-    (lambda d: d["fitted"].pop("history_"), r"'fitted' lacks the key\(s\) \['history_'\]"),
-    (lambda d: d["fitted"]["history_"][0].pop("status"), r"malformed history record.*missing keys \['status'\]"),
+    (lambda d: d["fitted"].pop("history_"), r"fitted lacks the key\(s\) \['history_'\]"),
+    (lambda d: d["fitted"]["history_"][0].pop("status"), r"fitted.history_\[0\] lacks the key\(s\) \['status'\]"),
     (lambda d: d["fitted"].update(stop_reason_="bored"), r"stop_reason_ must be one of"),
     (lambda d: d.update(params=[1]), r"'params' must be a dict"),
-    (lambda d: d["fitted"]["history_"][0].update(iteration="x"), r"record 'x'.*iteration must be an int >= 1"),
+    (lambda d: d["fitted"]["history_"][0].update(iteration="x"), r"fitted.history_\[0\].iteration must be an int >= 1, got 'x'"),
     (lambda d: d["fitted"]["history_"][0].update(status=5), r"status must be a string, got 5"),
     (lambda d: d["fitted"]["history_"][0].update(status="bogus"), r"status must be one of \['optimal'"),
-    (lambda d: d.update(fitted={}), r"'fitted' lacks the key"),
+    (lambda d: d.update(fitted={}), r"fitted lacks the key"),
     (lambda d: d.update(fitted=0), r"'fitted' must be a dict or null, got int"),
     (lambda d: d.update(fitted=[]), r"'fitted' must be a dict or null, got list"),
     (lambda d: d["fitted"].update(history_=[], n_iter_=0), r"history_ must hold at least one record"),
-    (lambda d: d["fitted"].update(weights_=["nan"] * 4), r"fitted.weights_ must be finite"),
+    (lambda d: d["fitted"].update(weights_=["nan"] * 4), r"fitted: weights_ must be finite"),
     (lambda d: d["fitted"].update(basis_={"type": "Polynomial", "degree": 2, "state_dim": 1, "action_dim": 1,
                                           "constant": True}), r"fitted.basis_ is a Polynomial, but params.basis is a Quadratic"),
-    (lambda d: d["fitted"]["history_"][0].update(stop_reason="bogus"), r"stop_reason must be None or one of"),
+    (lambda d: d["fitted"]["history_"][0].update(stop_reason="bogus"), r"history_\[0\].stop_reason must be one of"),
     (lambda d: d["fitted"]["history_"][0].update(cycle="two"), r"cycle must be an int >= 1, got 'two'"),
     (lambda d: d["fitted"]["history_"][0].update(rows_updated="x"), r"rows_updated: expected a number"),
     (lambda d: d["fitted"]["history_"][0].update(rows_updated=2.0), r"rows_updated must be a number in \[0, 1\]"),
@@ -637,6 +637,12 @@ def test_save_is_strict_json_with_non_finite_values(lqr_batches, tmp_path):
     (lambda d: (d["fitted"].update(stop_reason_="max_iter", converged_=True),
                 d["fitted"]["history_"][-1].update(stop_reason="max_iter")), r"converged_ is true but"),
     (lambda d: d["params"].update(actions=[[1.0, 2.0], [3.0]]), r"saved model: params.actions"),
+    (lambda d: d["fitted"].update(extra=1), r"fitted has unknown key\(s\) \['extra'\]"),
+    (lambda d: d["fitted"]["history_"][0].update(note="x"), r"fitted.history_\[0\] has unknown key\(s\) \['note'\]"),
+    (lambda d: d["fitted"].update(lam_search_={"lam": 1.0, "lams": [2.0], "scores": [0.0], "std_errors": [0.0],
+                                               "n_iter": [1]}), r"lam_search_: lam=1.0 is not on the saved grid"),
+    (lambda d: d["fitted"].update(lam_search_={"lam": 1.0, "lams": [1.0, 2.0], "scores": [0.0], "std_errors": [0.0],
+                                               "n_iter": [1]}), r"lam_search_: lams, scores, std_errors and n_iter"),
 ])
 def test_malformed_saved_models_raise_named_errors(lqr_batches, edit, match):
     m = LSPI(Quadratic(1, 1), regularizer="none", solver="closed-form").fit(lqr_batches[0])
