@@ -69,6 +69,12 @@ class NotFittedError(ValueError, AttributeError):
     """The estimator is used before :meth:`LSPI.fit` (sklearn's convention: ValueError + AttributeError)."""
 
 
+#: the fitted attributes, removed by a fit that fails
+_FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_", "gain_",
+           "_step_", "selected_iteration_", "cv_results_", "cv_split_", "lam_search_", "actions_", "chunk_size_",
+           "brm_route_")
+
+
 class LSPI(ParamsMixin):
     r"""Regularized least-squares policy iteration (LSPI, BRPI and double-sampled BRM).
 
@@ -92,15 +98,13 @@ class LSPI(ParamsMixin):
     solver : str or solvers.Solver, default "auto"
         A registered solver of the problem kind; ``"auto"``: closed form or ``"cd"``.
     actions : None, "thesis" or array_like, default None
-        Candidate actions of the greedy step. None: for continuous actions a 201-point grid
-        per action dimension over the batch's action range, all actions for discrete ones,
-        none for the closed form of :class:`~cvxlspi.bases.Quadratic`. ``"thesis"``: the
-        thesis' grid on [−3, 3]. :attr:`actions_` holds the candidates used.
+        Candidate actions of the greedy step. None: all discrete actions, the closed form of
+        :class:`~cvxlspi.bases.Quadratic`, else a 201-point grid per action dimension over the
+        batch's action range. ``"thesis"``: the thesis' grid on [−3, 3]. See :attr:`actions_`.
     max_iter : int >= 1, default 20
     tol : float >= 0, default 1e-6
-        Relative tolerance of the closed-form (Quadratic) greedy step, for changed actions,
-        stable weights (unless ``weight_tol`` is given) and equal gains of a cycle. Discrete and
-        grid steps compare actions exactly.
+        Relative tolerance of the closed-form greedy step for changed actions, stable weights
+        (unless ``weight_tol`` is given) and equal gains; discrete and grid actions compare exactly.
     policy0 : None, "random", Policy or callable, default None
         π0: the zero action / action 0 (K0 = 0 on the LQR, docs/errata.md item 24), random
         actions drawn with ``seed``, or a callable from states ``(n, state_dim)`` to actions.
@@ -134,29 +138,21 @@ class LSPI(ParamsMixin):
         Folds of a cross-validated λ, by episode (by transition, with a ``UserWarning``,
         when the batch has no episode boundaries).
     select : {"auto", "last", "average", "best-residual", "model-return"}, default "auto"
-        The iterate returned when policy iteration cycles or stops at ``max_iter``: the last,
-        the mean of the cycle, the lowest Bellman optimality residual, or the highest return in
-        the batch model (:func:`cvxlspi.model_selection.select_iterate`). ``"auto"``:
-        ``"model-return"`` for a batch in memory, ``"last"`` for a
-        :class:`~cvxlspi.transitions.ShardedTransitions` (whose model is not formed). A
-        converged run returns its last iterate under every rule.
+        The iterate returned by a run that cycles or stops at ``max_iter``: the last, the mean
+        of the cycle, the lowest Bellman residual, or the best return in the batch model
+        (:func:`cvxlspi.model_selection.select_iterate`). ``"auto"``: ``"model-return"``, or
+        ``"last"`` for a :class:`~cvxlspi.transitions.ShardedTransitions` (no batch model).
     callback : callable or None, default None
-        ``callback(record)`` with each :class:`IterationRecord` as its iteration ends (every run
-        of ``lam="auto"``; ``record.lam`` tells them apart; with ``n_jobs > 1`` each run's records
-        come when the run ends, in the grid's order). Not saved with the model.
+        ``callback(record)`` with each :class:`IterationRecord` as its iteration ends (of every
+        run of ``lam="auto"``, told apart by ``record.lam``). Not saved with the model.
     scheduler : distributed.Client, str or None, default None
-        Where the chunked statistics and greedy steps run: a ``distributed.Client`` (its
-        workers), or a dask scheduler name (``"threads"``, ``"processes"``, ``"sync"``), as
-        :class:`~cvxlspi.evaluation.Evaluator` takes it. It needs the chunked route:
-        ``chunk_size="auto"`` then always chunks (at least :data:`SCHEDULER_PARTS` parts). With
-        a :class:`~cvxlspi.transitions.ShardedTransitions` the workers read the shards. Not
-        saved with the model (a saved model stores None).
+        Where the chunked statistics and greedy steps run: a ``distributed.Client`` or a dask
+        scheduler name, as :class:`~cvxlspi.evaluation.Evaluator` takes it; ``chunk_size="auto"``
+        then chunks (at least :data:`SCHEDULER_PARTS` parts), and workers read the shards of a
+        :class:`~cvxlspi.transitions.ShardedTransitions`. Not saved with the model.
     n_jobs : int, default 1
-        ``lam="auto"``: λ candidates run at the same time (joblib; -1: one per core), in
-        threads of this process (:data:`cvxlspi.lam_selection.N_JOBS_BACKEND`) with BLAS
-        limited to ``cores // n_jobs`` threads meanwhile; with a scheduler the threads submit
-        their tasks to its workers. The selected λ and weights are those of ``n_jobs=1`` (to
-        round-off when BLAS runs with another number of threads).
+        λ candidates of ``lam="auto"`` run at once in threads (joblib, -1: one per core;
+        :data:`cvxlspi.lam_selection.N_JOBS_BACKEND`), with the λ and weights of ``n_jobs=1``.
 
     Attributes
     ----------
@@ -172,8 +168,7 @@ class LSPI(ParamsMixin):
         ``"optimal_inaccurate"``.
     stop_reason_ : str
         ``"policy-stable"``, ``"weights-stable"``, ``"cycle"``, ``"max_iter"`` or
-        ``"solver-failure"``, checked in the order cycle, policy, weights, cap; a solve with
-        status ``"error"`` stops at once.
+        ``"solver-failure"`` (a solve with status ``"error"`` stops at once).
     cycle_detected_ : bool
     history_ : list of IterationRecord
     selected_iteration_ : int or None
@@ -190,9 +185,8 @@ class LSPI(ParamsMixin):
     chunk_size_ : int or None
         The rows per chunk of the statistics (None: in memory).
     brm_route_ : {"rows", "gram"} or None
-        ``evaluation="brm"``: the evaluation problems were formed from the rows of C (in
-        memory) or from the Gram matrix CᵀC (chunked), which squares the condition number of
-        C; None for the other evaluations.
+        ``evaluation="brm"``: problems formed from the rows of C (in memory) or from CᵀC
+        (chunked, which squares the condition number of C); None otherwise.
 
     Examples
     --------
@@ -250,17 +244,13 @@ class LSPI(ParamsMixin):
     def _validate(self, resolve_solver: bool = True):
         return _check_params(self, resolve_solver)
 
-    _FITTED = ("weights_", "n_iter_", "converged_", "cycle_detected_", "stop_reason_", "history_", "solutions_",
-               "gain_", "_step_", "selected_iteration_", "cv_results_", "cv_split_", "lam_search_", "actions_",
-               "chunk_size_", "brm_route_")
-
     def __sklearn_clone__(self) -> LSPI:
         """``sklearn.base.clone``: an unfitted copy; the scheduler and the callback are shared, not deep-copied."""
         shared = ("scheduler", "callback")  # a distributed.Client cannot be deep-copied
         return type(self)(**{k: v if k in shared else copy.deepcopy(v) for k, v in self.get_params().items()})
 
     def _clear_fitted(self):
-        for name in self._FITTED:
+        for name in _FITTED:
             self.__dict__.pop(name, None)
 
     def fit(self, transitions) -> LSPI:
@@ -323,21 +313,9 @@ class LSPI(ParamsMixin):
         return self
 
     def _finish(self, w, n_iter, converged, actions, step=None):
-        self.weights_ = np.array(w, dtype=np.float64)
-        self.n_iter_ = int(n_iter)
-        self.converged_ = bool(converged)
-        if step is None:
-            if isinstance(actions, str):  # "thesis"
-                actions = greedy_candidates(actions, self.basis_, None, self.greedy)
-            step = GreedyStep(self.basis_, actions=actions, method=self.greedy)
-        self._step_ = step
-        self.actions_ = self._step_.given_actions
-        self.gain_ = None
-        if self._step_.method == "closed-form":
-            try:
-                self.gain_ = self._step_.gain(w)
-            except ValueError:  # GreedyStepUndefined, or non-finite weights of a loaded model
-                self.gain_ = None
+        self.weights_, self.n_iter_, self.converged_ = np.array(w, dtype=np.float64), int(n_iter), bool(converged)
+        self._step_ = _greedy_step(self.basis_, actions, self.greedy) if step is None else step
+        self.actions_, self.gain_ = self._step_.given_actions, _gain(self._step_, self.weights_)
 
     # ------------------------------------------------------------------ prediction
     def _check_fitted(self):
@@ -395,6 +373,23 @@ class LSPI(ParamsMixin):
     def load(cls, path) -> LSPI:
         """Read a model written by :meth:`save` (JSON; never pickle)."""
         return cls.from_dict(_io.read_json(path))
+
+
+def _greedy_step(basis, actions, method) -> GreedyStep:
+    """The greedy step of a loaded model: its saved candidates, or the named grid ("thesis")."""
+    if isinstance(actions, str):
+        actions = greedy_candidates(actions, basis, None, method)
+    return GreedyStep(basis, actions=actions, method=method)
+
+
+def _gain(step: GreedyStep, w):
+    """K of the closed-form greedy step; None for other steps or where it is undefined."""
+    if step.method != "closed-form":
+        return None
+    try:
+        return step.gain(w)
+    except ValueError:  # GreedyStepUndefined, or non-finite weights of a loaded model
+        return None
 
 
 class _Runner:

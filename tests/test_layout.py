@@ -194,3 +194,13 @@ def test_no_import_cycle_between_library_modules():
         if node not in state:
             visit(node, [])
     assert cycles == []
+
+
+#: the estimator holds its parameters and the loop; search, selection and persistence live beside it
+MAX_ESTIMATOR_LINES = 300
+
+
+def test_the_lspi_class_stays_an_estimator():
+    tree = ast.parse((ROOT / "cvxlspi" / "policy_iteration.py").read_text(encoding="utf-8"))
+    (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "LSPI"]
+    assert cls.end_lineno - cls.lineno + 1 <= MAX_ESTIMATOR_LINES
