@@ -125,6 +125,8 @@ MAX_LINES = 800
 LONG_FILES = {
     "notebooks/_build.py": "the cells of the five example notebooks as plain Python, to review them in a diff; "
                            "the builder itself is the last 50 lines",
+    "solvers/_cd_jit.py": "every compiled kernel of cd with every helper it calls: numba's cache keys a kernel "
+                          "by the file that defines it, so a helper in another file could go stale in the cache",
 }
 
 

@@ -1,5 +1,5 @@
 """Invariants of the stages of ``"cd"`` (solvers/_cd_stages.py and the modules it draws on:
-_cd_state.py, _cd_support.py, _cd_active.py, with the compiled steps of _cd_jit_active.py),
+_cd_state.py, _cd_support.py, _cd_active.py, with the compiled steps of _cd_jit.py),
 the composite ``"cd+clarabel"``, and the cold start (``import solvers`` compiles nothing).
 
 Expected values come from independent routes: :func:`solvers.certificate` on ``A`` for the

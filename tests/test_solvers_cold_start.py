@@ -1,4 +1,4 @@
-"""The compiled kernels of ``"cd"`` (solvers/_cd_jit.py, solvers/_cd_jit_active.py) and their cold start.
+"""The compiled kernels of ``"cd"`` (solvers/_cd_jit.py) and their cold start.
 
 The kernels are numba ``@njit(cache=True)`` functions. Checked here: the compiled code gives
 bit for bit what the same functions' Python source gives when run by the interpreter (their
@@ -25,7 +25,6 @@ import numpy as np
 import pytest
 
 from solvers import _cd_jit as J
-from solvers import _cd_jit_active as JA
 
 
 def _python_kernels(module=J):
@@ -167,7 +166,7 @@ def _assert_same_run(args1, args2, out1, out2):
 @pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("sqrt_loss", [True, False])
 def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss, residual):
-    py = _python_kernels(JA)
+    py = _python_kernels(J)
     for seed in range(3):
         for budget in (7, 400):  # stopped on the budget, and run to the KKT conditions
             args1 = _active_set_inputs(np.random.default_rng(seed), sqrt_loss, residual=residual)
@@ -182,7 +181,7 @@ def test_compiled_active_set_is_bit_identical_to_its_python_source(sqrt_loss, re
 def test_compiled_active_set_leaves_an_unbounded_face_as_its_python_source_does(seed):
     """From a face on which the objective is unbounded below (the descent to the first zero
     crossing, then the KKT steps), compiled and interpreted runs end on the same bits."""
-    py = _python_kernels(JA)
+    py = _python_kernels(J)
     pr, w0 = _unbounded_face(seed)
     for budget in (1, 3, 400):
         args1 = _stage_inputs(pr, w0)
@@ -247,7 +246,7 @@ def _drop_one_row_at_a_time(L, m, k, cs, sn):
 def test_a_deletion_rotates_grouped_rows_to_the_same_bits_and_keeps_the_factor(m):
     """The kernel's deletion (four rows at a time) gives the row-by-row result to the bit, and
     LLᵀ is G of the remaining columns (computed afresh from A)."""
-    py = _python_kernels(JA)
+    py = _python_kernels(J)
     rng = np.random.default_rng(m)
     p = 16
     A = rng.standard_normal((40, m))
@@ -272,7 +271,7 @@ def test_deleted_columns_leave_the_factor_of_the_rest_whatever_their_scaling(dro
     """Columns with norms over 10 orders (RBF features far from the data under SPICE weights):
     after the kernel's deletions, LLᵀ is the Gram of the remaining columns computed from A, to
     1e-12 once the columns are normalized (the accuracy of the factor is scale-free)."""
-    py = _python_kernels(JA)
+    py = _python_kernels(J)
     rng = np.random.default_rng(4)
     A = rng.standard_normal((100, 12)) * 10.0 ** rng.uniform(-10, 0, 12)
     p, m = 12, 12
@@ -295,7 +294,7 @@ def test_the_arc_objective_equals_the_objective_formed_from_the_point(sqrt_loss,
     minimum's ``G_SS x = A_Sᵀb − f·c``, against ``bᵀb − 2A_Sᵀb·v + vᵀG_SS v`` formed from ``v``
     itself, with none, one, three and half of the coordinates zeroed (fails if a term of the
     expansion or the corrections ``e`` on ``Z`` is wrong), from the Gram or from the columns."""
-    py = _python_kernels(JA)
+    py = _python_kernels(J)
     rng = np.random.default_rng(7)
     n, p = 70, 24
     G, Atb, bb, _, A, b = _gram_problem(rng, n, p, data=True)
@@ -334,7 +333,7 @@ def test_the_active_set_keeps_g_equal_to_the_gram_times_w_along_its_steps(sqrt_l
     """``gw[:m]``, which the projected arc reads, equals ``G_SS w_S`` computed afresh after every
     step that leaves a face to solve (cut steps, set-aside steps, KKT checks that add): fails if
     an update along a cut step, a shift at a deletion or the reset from ζ is wrong."""
-    py = _python_kernels(JA)
+    py = _python_kernels(J)
     made = []  # the kernel's work arrays, as it allocates them (in the interpreter)
 
     def empty(shape, dtype=np.float64):
@@ -521,16 +520,15 @@ def test_bench_cold_start_measures_a_fresh_cache_and_later_processes():
 def test_the_cd_modules_import_each_other_without_a_cycle():
     """The modules of ``"cd"`` form a layered graph (every import counted, those inside
     functions included): ``cd`` → ``_cd_stages`` → the active set, the support finish and the
-    state → ``_cd_jit`` → ``_cd_jit_active``, which imports nothing from the package; and the
-    kernels' modules import no module of the stages (numba's cache keys a kernel by its file:
-    its helpers stay beside it)."""
+    state → ``_cd_jit``, which imports nothing from the package (numba's cache keys a kernel by
+    its file: its helpers stay beside it)."""
     import ast
     import pathlib
 
     import solvers
 
     root = pathlib.Path(solvers.__file__).parent
-    names = ("cd", "_cd_stages", "_cd_active", "_cd_support", "_cd_state", "_cd_jit", "_cd_jit_active")
+    names = ("cd", "_cd_stages", "_cd_active", "_cd_support", "_cd_state", "_cd_jit")
     graph = {}
     for name in names:
         tree = ast.parse((root / f"{name}.py").read_text())
@@ -547,9 +545,9 @@ def test_the_cd_modules_import_each_other_without_a_cycle():
         "_cd_active": {"_cd_state", "_cd_support"},
         "_cd_support": {"_cd_state"},
         "_cd_state": {"_cd_jit"},
-        "_cd_jit": {"_cd_jit_active"},
-        "_cd_jit_active": set(),
+        "_cd_jit": set(),
     }
     # the graph is acyclic: each module imports only modules later in ``names``
     assert all(names.index(d) > names.index(n) for n, ds in graph.items() for d in ds)
     assert not (root / "_cd_kernels.py").exists()  # the loader is gone
+    assert not (root / "_cd_jit_active.py").exists()  # every kernel in one file
