@@ -51,14 +51,15 @@ class BatchModel:
 
         s' - s \approx \psi(s, a)^\top B_s, \qquad r \approx \psi(s, a)^\top B_r,
 
-    and the residual rows :math:`e_i = (s'_i - s_i - \psi_i^\top B_s,\ r_i - \psi_i^\top B_r)`
-    are kept as the model's noise. :meth:`score` rolls a policy out in the model from the
-    batch's episode start states (at most ``max_starts``; random batch states when the batch
-    has no episode boundaries), drawing residual rows with replacement (a residual
-    bootstrap), and returns the mean discounted return over ``horizon`` steps (default: the
-    first :math:`H` with :math:`\gamma^H \le 10^{-3}`). Every policy is scored with the same
-    random numbers (common random numbers), so differences between policies are not noise
-    of the draws.
+    (for chunked statistics, from the R factor of :math:`[\psi\ Y]` built chunk by chunk: the
+    same fit without an N × p matrix), and the residual rows
+    :math:`e_i = (s'_i - s_i - \psi_i^\top B_s,\ r_i - \psi_i^\top B_r)` are kept as the model's
+    noise. :meth:`score` rolls a policy out in the model from the batch's episode start states
+    (at most ``max_starts``; random batch states when the batch has no episode boundaries),
+    drawing residual rows with replacement (a residual bootstrap), and returns the mean
+    discounted return over ``horizon`` steps (default: the first :math:`H` with
+    :math:`\gamma^H \le 10^{-3}`). Every policy is scored with the same random numbers (common
+    random numbers), so differences between policies are not noise of the draws.
 
     Termination is learned from the batch by its nearest neighbour: with
     ``terminal="zero"``, a simulated next state ends the episode when the batch's next state
@@ -96,14 +97,13 @@ class BatchModel:
             Psi = self._design(S, b.actions, data.Phi)
             self.B, *_ = scipy.linalg.lstsq(Psi, Y, cond=1e-12, lapack_driver="gelsd")
             self.noise = Y - Psi @ self.B
-        else:  # chunked: the normal equations, summed over row chunks (no N x p matrix)
-            q = data.basis.n_features + 1 + S.shape[1] + (1 if b.actions.ndim == 1 else b.actions.shape[1])
-            G, H = np.zeros((q, q)), np.zeros((q, Y.shape[1]))
+        else:  # chunked: the same fit from the R factor of [ψ Y], one chunk of rows at a time (TSQR)
+            R = None
             for c in data.chunks():
-                P = self._design(S[c], b.actions[c])
-                G += P.T @ P
-                H += P.T @ Y[c]
-            self.B = np.linalg.pinv(G, rcond=1e-12, hermitian=True) @ H
+                block = np.hstack([self._design(S[c], b.actions[c]), Y[c]])
+                R = np.linalg.qr(block if R is None else np.vstack([R, block]), mode="r")
+            q = R.shape[1] - Y.shape[1]  # ψ = QR[:, :q], so R has ψ's singular values and Qᵀ[ψ Y] = R
+            self.B, *_ = scipy.linalg.lstsq(R[:, :q], R[:, q:], cond=1e-12, lapack_driver="gelsd")
             self.noise = np.empty_like(Y)
             for c in data.chunks():
                 self.noise[c] = Y[c] - self._design(S[c], b.actions[c]) @ self.B

@@ -385,7 +385,7 @@ def test_auto_search_is_saved_and_checked_on_load(cartpole, tmp_path):
     np.testing.assert_array_equal(back.lam_search_.scores, m.lam_search_.scores)
     d = json.loads(path.read_text())
     d["fitted"]["lam_search_"]["lam"] = 0.5
-    with pytest.raises(ValueError, match="lam_search_.lam=0.5 is not on the saved grid"):
+    with pytest.raises(ValueError, match="lam_search_: lam=0.5 is not on the saved grid"):
         LSPI.from_dict(d)
     del d["fitted"]["lam_search_"]  # a model saved before lam="auto" loads without it
     assert LSPI.from_dict(d).lam_search_ is None
@@ -466,3 +466,18 @@ def test_auto_raises_the_greedy_error_when_every_lambda_fails():
         LSPI(Quadratic(1, 1), lam=1e-6).fit(t)
     with pytest.raises(GreedyStepUndefined, match="greedy step undefined"):
         LSPI(Quadratic(1, 1)).fit(t)
+
+
+def test_batch_model_chunked_equals_in_memory_on_a_rank_deficient_design(cartpole):
+    """More features than the design's rank (Laplace M=12 on both actions): the chunked model is the
+    same minimum-norm least-squares fit as the in-memory one (a Gram pseudo-inverse would truncate at
+    the square root of the tolerance and fit another model), so both score every policy alike."""
+    basis = ActionBlocks(Laplace(12), 2).fit(np.vstack([cartpole.states, cartpole.next_states]))
+    a = ms.BatchModel(EvaluationData(cartpole, basis, 0.95), seed=3)
+    b = ms.BatchModel(EvaluationData(cartpole, basis, 0.95, chunk_size=97), seed=3)
+    psi = a._design(cartpole.states, cartpole.actions)
+    assert np.linalg.matrix_rank(psi) < psi.shape[1]
+    np.testing.assert_allclose(psi @ b.B, psi @ a.B, rtol=0, atol=1e-8 * np.abs(psi @ a.B).max())
+    np.testing.assert_allclose(b.B, a.B, rtol=0, atol=1e-6 * np.abs(a.B).max())
+    policy = lambda S: (S[:, 0] + 0.3 * S[:, 1] > 0).astype(np.int64)  # noqa: E731
+    assert b.score(policy) == pytest.approx(a.score(policy), rel=1e-9)
