@@ -253,8 +253,10 @@ class GreedyStep:
             else:
                 Q = self.basis.q_values(w, states)
             return Q if self.candidates.size == self.basis.n_actions else Q[:, self.candidates]
-        if state_factor is None or (self._own_q_grid and states is not None):
+        if self._own_q_grid and states is not None:
             return self.basis.q_grid(w, states, self.candidates)
+        if state_factor is None:  # the candidates' action factor is built once, in __init__
+            state_factor = self.basis.state_factor(states)
         return (state_factor * w) @ self._af
 
     def _naive_table(self, w, states) -> np.ndarray:
