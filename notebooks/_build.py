@@ -216,7 +216,9 @@ S_GRID = np.linspace(-4, 4, 81)[:, None]
 LSPI (LSTD-Q) with the RBF basis and BRPI (Bellman residual) with the Laplace basis — the pairings
 of the thesis' Fig. 6.3 and 6.4. `solver="auto"` picks the closed form for none/ridge and
 coordinate descent (`"cd"`) for the L1 kinds. Policy iteration with a grid greedy step may not
-settle within `max_iter` (it can chatter between nearby policies); we keep the last iterate.
+settle within `max_iter` (it can chatter between nearby policies); as in the thesis we keep the
+last iterate (`select="last"`; the default, `"auto"`, keeps the iterate whose policy earns most in
+a linear model of the batch).
 """),
     ("code", r"""
 BASES = {
@@ -231,7 +233,7 @@ for bname, (basis, evaluation) in BASES.items():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             model = LSPI(basis, gamma=m.gamma, evaluation=evaluation, regularizer=reg, lam=lam,
-                         solver="auto", max_iter=10).fit(t)
+                         solver="auto", max_iter=10, select="last").fit(t)
         err = model.predict(S_GRID)[:, 0] + K_star * S_GRID[:, 0]
         models[bname, reg] = model
         rows.append((bname, reg, np.sqrt(np.mean(err ** 2)), np.abs(err).max(),
