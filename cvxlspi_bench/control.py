@@ -424,6 +424,9 @@ def main(argv=None) -> int:
                         help="also run fitted Q-iteration with extra trees (needs scikit-learn: the fqi extra)")
     parser.add_argument("--anchor-datasets", type=int, default=None,
                         help="run the anchors on the first K data sets only (default: all)")
+    parser.add_argument("--role", default=None,
+                        help="what the seeds are for, written to the JSON, e.g. 'choice: ...' or 'held-out: ...' "
+                             "(choose settings on some seeds, report on others)")
     args = parser.parse_args(argv)
     if args.anchor_datasets is not None and args.anchor_datasets < 1:
         parser.error(f"--anchor-datasets must be >= 1, got {args.anchor_datasets}")
@@ -445,6 +448,8 @@ def main(argv=None) -> int:
         out = run(protocol, names, mushroom=args.with_mushroom, fqi=args.with_fqi, anchor_datasets=args.anchor_datasets)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.role is not None:
+        out = {"benchmark": out.pop("benchmark"), "role": args.role, **out}
     with atomic_path(args.out) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         json.dump(out, fh, indent=1)
     print(f"wrote {args.out}")

@@ -10,9 +10,11 @@ from cvxlspi_bench import control as bc
 
 def test_quick_run_writes_json(tmp_path):
     out = tmp_path / "control.json"
-    assert bc.main(["--quick", "--n-datasets", "1", "--settings", "defaults,ridge-cv", "--out", str(out)]) == 0
+    assert bc.main(["--quick", "--n-datasets", "1", "--settings", "defaults,ridge-cv", "--out", str(out),
+                    "--role", "held-out: a smoke run"]) == 0
     d = json.loads(out.read_text())
     assert d["benchmark"] == "control" and d["protocol"]["n_datasets"] == 1
+    assert d["role"] == "held-out: a smoke run"  # what the seeds were for, written by the run itself
     names = [s["setting"] for s in d["settings"]]
     assert names == ["defaults", "ridge-cv", "mushroomrl-lspi", "mushroomrl-lspi-zeroed-terminal", "fqi-extra-trees"]
     assert all("not requested" in s["skipped"] for s in d["settings"][2:])  # the anchors run on request only
