@@ -143,30 +143,67 @@ class BatchModel:
         return float(np.mean(self.returns(policy)))
 
     def returns(self, policy) -> np.ndarray:
-        """Discounted return of ``policy`` from every start state, shape ``(len(starts),)``."""
+        """Discounted return of ``policy`` (states ``(m, d)`` -> actions) from every start state, shape ``(len(starts),)``."""
+        return self.returns_many([policy])[0]
+
+    def returns_many(self, policies) -> np.ndarray:
+        """:meth:`returns` of several policies, shape ``(len(policies), len(starts))``.
+
+        The rollouts run side by side, one simulated step of every policy at a time (each
+        policy called on its own states), with the same random numbers as :meth:`returns`.
+        """
+        policies = list(policies)
+
+        def act(groups, X):
+            parts = [np.asarray(pol(X[g])) for pol, g in zip(policies, groups) if g.size]
+            return (parts[0] if len(parts) == 1 else np.concatenate(parts)), None
+        return self._rollouts(len(policies), act)
+
+    def greedy_returns(self, step, weights) -> np.ndarray:
+        """:meth:`returns_many` of the greedy policies ``step(w, ·)`` of every ``w`` in ``weights``.
+
+        A discrete or grid step on a basis without a ``q_grid`` of its own evaluates the state
+        factor of all simulated states once per step and takes every policy's actions, and the
+        model's features, from it (the LSPI loop's route); other steps call ``step`` per policy.
+        """
+        weights = [np.asarray(w, dtype=np.float64) for w in weights]
+        if step.method not in ("discrete", "grid") or step._own_q_grid:
+            return self.returns_many([lambda S, w=w: step(w, S) for w in weights])
+
+        def act(groups, X):
+            sf = step.basis.state_factor(X)
+            idx = np.empty(X.shape[0], dtype=np.int64)
+            for w, g in zip(weights, groups):
+                if g.size:
+                    idx[g] = step.indices(w, None, sf[g])
+            a = step.candidates[idx]
+            return a, sf * step.basis.action_factor(a)
+        return self._rollouts(len(weights), act)
+
+    def _rollouts(self, K: int, act) -> np.ndarray:
+        """K rollouts side by side; ``act(groups, X)`` gives the actions at the live states ``X`` (rows
+        ``groups[k]`` of policy k) and their features (or None: the basis computes them)."""
+        m, d = self.starts.shape
+        s = np.tile(self.starts, (K, 1))  # rows k*m ... k*m + m - 1: policy k
+        ret = np.zeros(K * m)
+        alive = np.ones(K * m, dtype=bool)
+        width = self.hi - self.lo
         with warnings.catch_warnings():
             # a rollout may pass beyond the basis' bounds (e.g. Laplace) before it counts as diverging
             warnings.simplefilter("ignore", UserWarning)
-            return self._rollout(policy)
-
-    def _rollout(self, policy) -> np.ndarray:
-        s = self.starts.copy()
-        m, d = s.shape
-        ret = np.zeros(m)
-        alive = np.ones(m, dtype=bool)
-        width = self.hi - self.lo
-        for t in range(self.horizon):
-            idx = np.flatnonzero(alive)
-            if idx.size == 0:
-                break
-            a = np.asarray(policy(s[idx]))
-            y = self._design(s[idx], a) @ self.B + self.noise[self._draws[t, idx]]
-            ret[idx] += self.gamma**t * y[:, d]
-            s[idx] = s[idx] + y[:, :d]
-            x = s[idx]
-            ended = np.zeros(idx.size, dtype=bool) if self._tree is None else \
-                self._term[self._tree.query((x - self._mu) / self._sd)[1]]
-            diverged = ~ended & np.any((x < self.lo - width) | (x > self.hi + width), axis=1)
-            ret[idx[diverged]] += self.gamma ** (t + 1) * self.tail
-            alive[idx[ended | diverged]] = False
-        return ret
+            for t in range(self.horizon):
+                idx = np.flatnonzero(alive)
+                if idx.size == 0:
+                    break
+                x = s[idx]
+                a, Phi = act(np.split(np.arange(idx.size), np.searchsorted(idx, np.arange(1, K) * m)), x)
+                y = self._design(x, a, Phi) @ self.B + self.noise[self._draws[t, idx % m]]
+                ret[idx] += self.gamma**t * y[:, d]
+                x = x + y[:, :d]
+                s[idx] = x
+                ended = np.zeros(idx.size, dtype=bool) if self._tree is None else \
+                    self._term[self._tree.query((x - self._mu) / self._sd)[1]]
+                diverged = ~ended & np.any((x < self.lo - width) | (x > self.hi + width), axis=1)
+                ret[idx[diverged]] += self.gamma ** (t + 1) * self.tail
+                alive[idx[ended | diverged]] = False
+        return ret.reshape(K, m)

@@ -78,7 +78,7 @@ class FitContext:
 
     def model_returns(self, weights) -> np.ndarray:
         """Returns of the greedy policy of ``weights`` in :attr:`model`."""
-        return self.model.returns(lambda S: self.step(weights, S))
+        return self.model.greedy_returns(self.step, [weights])[0]
 
 
 @dataclass(frozen=True)
@@ -168,7 +168,8 @@ class ModelReturnLambda:
         lams = self._grid(ctx)
         if ctx.n_jobs == 1 or len(lams) == 1:
             with _warnings_per_thread():
-                out = [_candidate(run, ctx, float(lam)) for lam in lams]
+                out = [_candidate(run, ctx, float(lam), score=False) for lam in lams]
+            out = _scored(out, ctx)  # every run's policy rolled out side by side
         else:
             out = _parallel_candidates(run, ctx, [float(lam) for lam in lams])
         runs = [o.run for o in out]
@@ -229,8 +230,23 @@ def _warnings_per_thread():
         yield
 
 
-def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False, own_warnings: bool = False):
-    """One λ of the search: its run and its model return (``record``: the records kept for a callback later)."""
+def _scorable(r) -> bool:
+    return r is not None and r.reason != "solver-failure"  # a failed run has no policy to score
+
+
+def _scored(out: list, ctx: FitContext) -> list:
+    """The candidates with the model returns of their runs, rolled out side by side."""
+    ok = [i for i, o in enumerate(out) if _scorable(o.run)]
+    returns = ctx.model.greedy_returns(ctx.step, [out[i].run.weights for i in ok]) if ok else []
+    for i, ret in zip(ok, returns):
+        out[i] = dataclasses.replace(out[i], score=ret)
+    return out
+
+
+def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False, own_warnings: bool = False,
+               score: bool = True):
+    """One λ of the search: its run and (``score``) its model return (``record``: the records kept for a
+    callback later)."""
     with _warnings_per_thread() if own_warnings else contextlib.nullcontext():
         records: list | None = [] if record else None
         _caught.list, error = [], None
@@ -239,9 +255,8 @@ def _candidate(run: Callable, ctx: FitContext, lam: float, record: bool = False,
         except GreedyStepUndefined as exc:
             r, error = None, exc
         caught, _caught.list = _caught.list, None
-    ok = r is not None and r.reason != "solver-failure"  # a failed run has no policy to score
-    score = ctx.model_returns(r.weights) if ok else None
-    return _Candidate(r, score, caught, error, records)
+    returns = ctx.model_returns(r.weights) if score and _scorable(r) else None
+    return _Candidate(r, returns, caught, error, records)
 
 
 #: ``LSPI(n_jobs=...)`` without a scheduler: the joblib backend of the λ candidates, "threading" (BLAS
@@ -288,7 +303,7 @@ def best_iterate_by_model_return(run, ctx: FitContext):
     cvxlspi.loop.Run
         The same run with :attr:`~cvxlspi.loop.Run.weights` and ``selected_iteration`` replaced.
     """
-    returns = [ctx.model_returns(r.weights) for r in run.history]
+    returns = list(ctx.model.greedy_returns(ctx.step, [r.weights for r in run.history]))
     w, it, _ = _ms.select_iterate("model-return", [r.weights for r in run.history], [], run.reason,
                                   run.history[-1].cycle, returns)
     return dataclasses.replace(run, weights=w, selected_iteration=it)

@@ -481,3 +481,38 @@ def test_batch_model_chunked_equals_in_memory_on_a_rank_deficient_design(cartpol
     np.testing.assert_allclose(b.B, a.B, rtol=0, atol=1e-6 * np.abs(a.B).max())
     policy = lambda S: (S[:, 0] + 0.3 * S[:, 1] > 0).astype(np.int64)  # noqa: E731
     assert b.score(policy) == pytest.approx(a.score(policy), rel=1e-9)
+
+
+def test_rollouts_side_by_side_equal_each_policy_rolled_out_alone(cartpole):
+    """returns_many runs K policies in lock step (some of them ending early): each row is that policy's
+    own returns; greedy_returns, which shares the state factor, gives the same numbers."""
+    from cvxlspi.greedy import GreedyStep
+
+    basis = ActionBlocks(Laplace(4), 2).fit(np.vstack([cartpole.states, cartpole.next_states]))
+    model = ms.BatchModel(EvaluationData(cartpole, basis, 0.95), seed=5)
+    rng = np.random.default_rng(0)
+    weights = [rng.standard_normal(basis.n_features) for _ in range(3)]
+    step = GreedyStep(basis)
+    policies = [lambda S, w=w: step(w, S) for w in weights] + [lambda S: np.zeros(len(S), dtype=np.int64)]
+    alone = np.array([model.returns(p) for p in policies])
+    assert len({float(r.mean()) for r in alone}) == 4  # four different policies
+    np.testing.assert_allclose(model.returns_many(policies), alone, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(model.greedy_returns(step, weights), alone[:3], rtol=1e-12, atol=1e-12)
+
+
+def test_greedy_returns_of_a_continuous_grid_step_match_the_policies():
+    """A grid step on a separable continuous basis: greedy_returns (state factor × action factor) equals
+    the rollouts of the policies themselves (the basis' own features) to round-off."""
+    from cvxlspi.bases import GaussianRBF
+    from cvxlspi.greedy import GreedyStep
+
+    m, t = _lqr_batch(1000, 2)
+    basis = GaussianRBF.uniform(30, low=[-6, -3], high=[6, 3], seed=0)
+    basis.fit(t.states, t.actions)
+    model = ms.BatchModel(EvaluationData(t, basis, m.gamma), seed=1)
+    step = GreedyStep(basis, actions=np.linspace(-3, 3, 41)[:, None])
+    assert step.method == "grid" and not step._own_q_grid
+    rng = np.random.default_rng(1)
+    weights = [rng.standard_normal(basis.n_features) for _ in range(2)]
+    alone = np.array([model.returns(lambda S, w=w: step(w, S)) for w in weights])
+    np.testing.assert_allclose(model.greedy_returns(step, weights), alone, rtol=1e-9)
