@@ -176,8 +176,8 @@ class BatchModel:
             for w, g in zip(weights, groups):
                 if g.size:
                     idx[g] = step.indices(w, None, sf[g])
-            a = step.candidates[idx]
-            return a, sf * step.basis.action_factor(a)
+            a = step.candidates[idx]  # a grid step holds its candidates' action factor
+            return a, sf * (step.basis.action_factor(a) if step._af is None else step._af.T[idx])
         return self._rollouts(len(weights), act)
 
     def _rollouts(self, K: int, act) -> np.ndarray:
