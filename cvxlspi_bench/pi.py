@@ -402,6 +402,7 @@ def _dask_at_scale(base, n: int, n_shards: int = 20, M: int = 10, max_iter: int 
             "shards_write_time": t_write, "shards_disk_mib": disk * mib,
             "worker_rss_before_mib": sorted(v * mib for v in before.values()),
             "worker_peak_rss_mib": sorted(v * mib for v in peaks.values()),
+            "max_worker_peak_rss_mib": max(peaks.values()) * mib, "target_worker_peak_mib": 2048,
             "client_rss_before_fit_mib": client_before * mib, "client_peak_rss_mib": client_peak * mib,
             "load_average_1min": os.getloadavg()[0],
             "note": f"peaks sampled every {interval:.2f} s (client.run of psutil RSS); the client process also runs "

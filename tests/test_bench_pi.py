@@ -24,3 +24,4 @@ def test_dask_at_scale_row_fits_shards_on_a_local_cluster():
     assert row["n_samples"] == 20_000 and row["n_shards"] == 3 and row["n_features"] == 202
     assert row["iterations"] >= 1 and len(row["worker_peak_rss_mib"]) == 2
     assert all(p >= b for p, b in zip(row["worker_peak_rss_mib"], row["worker_rss_before_mib"]))
+    assert row["max_worker_peak_rss_mib"] == max(row["worker_peak_rss_mib"]) and row["target_worker_peak_mib"] == 2048
