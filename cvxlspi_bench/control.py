@@ -48,8 +48,8 @@ import warnings
 
 import numpy as np
 
-__all__ = ["SETTINGS", "ControlProtocol", "control_dataset", "main", "run", "run_fqi", "run_mushroom", "run_setting",
-           "test_episodes", "tied_average", "wilson_interval"]
+__all__ = ["SETTINGS", "TIE_RULES", "ControlProtocol", "choose_tie", "control_dataset", "main", "run", "run_fqi",
+           "run_mushroom", "run_setting", "run_tie_setting", "test_episodes", "tie_table", "tied_average", "wilson_interval"]
 
 ENV_ID = "cvxlspi/CartPoleBalance-v0"
 
@@ -75,6 +75,18 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     "defaults-tied-average": ({"post": "tied-average"},
                               "defaults, then the mean weights (so the mean Q) of the lam='auto' runs tied with the "
                               "kept one (within one standard error of the best model return), each refitted at its λ"),
+    "tie-defaults": ({"tie": "defaults"},
+                     "defaults' tie rule re-derived from every (λ, iterate) model score of the lam='auto' runs "
+                     "(λ: tied within one paired SE, nearest 1e-6; iterate: latest tied); checked equal to the fit"),
+    "tie-argmax": ({"tie": "argmax"}, "defaults without the tie rule: the λ run with the best model return, then its "
+                                      "iterate with the best model return (plain argmax at both levels)"),
+    "tie-larger-lam": ({"tie": "larger-lam"}, "defaults, ties for λ go to the largest tied λ (iterate: latest tied)"),
+    "tie-larger-lam-best-iter": ({"tie": "larger-lam-best-iter"},
+                                 "ties for λ go to the largest tied λ; the iterate is the best-scored one (argmax)"),
+    "tie-joint-argmax": ({"tie": "joint-argmax"},
+                         "the best model return over every iterate of every lam='auto' run (plain argmax)"),
+    "tie-joint": ({"tie": "joint"}, "every iterate of every lam='auto' run, tied within one paired SE of the best; "
+                                    "kept: the λ nearest 1e-6, then the latest iterate"),
     "defaults-M20": ({"M": 20}, "defaults on ActionBlocks(Laplace(M=20), 2) (802 features): the basis-size choice"),
     "lasso-auto-M20": ({"regularizer": "lasso", "M": 20}, "LASSO, lam='auto', on ActionBlocks(Laplace(M=20), 2)"),
     "none": ({"regularizer": "none", "select": "last"},
@@ -214,6 +226,132 @@ def tied_average(model, data, protocol: ControlProtocol, M: int, kwargs: dict) -
     return np.mean(W, axis=0), tied
 
 
+#: the ``tie`` rules of a setting (:func:`choose_tie`)
+TIE_RULES = ("defaults", "argmax", "larger-lam", "larger-lam-best-iter", "joint-argmax", "joint")
+
+
+def _pick(returns: list, key, tie: bool) -> int:
+    """Position among ``returns`` (per-start model returns): the best mean, or (``tie``) any within one paired
+    standard error of it (:func:`cvxlspi.model_selection.paired_std_errors`); among those, ``min(key)``."""
+    from cvxlspi.model_selection import paired_std_errors
+
+    means = np.array([-np.inf if r is None else float(np.mean(r)) for r in returns])
+    se = paired_std_errors(returns) if tie else np.zeros(len(returns))
+    cands = [j for j in range(len(returns)) if returns[j] is not None and means.max() - means[j] <= se[j]]
+    return min(cands, key=key)
+
+
+def choose_tie(rule: str, returns: list, movable: list, reference: int) -> tuple[int, int]:
+    """``(λ position, iterate position)`` kept by a tie rule.
+
+    ``returns[j][k]``: per-start model returns of iterate k of the run of the j-th λ (grid order, decreasing
+    λ); ``movable[j]``: run j did not converge (the library then may return an earlier iterate);
+    ``reference``: the grid position of the default λ. Exact ties of an argmax go as the tie rule's would
+    (λ nearest the reference, the latest iterate).
+    """
+    if rule not in TIE_RULES:
+        raise ValueError(f"tie must be one of {list(TIE_RULES)}, got {rule!r}")
+    if rule.startswith("joint"):
+        pairs = [(j, k) for j, r in enumerate(returns) for k in range(len(r))]
+        p = _pick([returns[j][k] for j, k in pairs], lambda i: (abs(pairs[i][0] - reference), -pairs[i][1]),
+                  tie=rule == "joint")
+        return pairs[p]
+    last = [r[-1] for r in returns]
+    if rule in ("larger-lam", "larger-lam-best-iter"):
+        j = _pick(last, lambda i: i, tie=True)
+    else:
+        j = _pick(last, lambda i: (abs(i - reference), i), tie=rule == "defaults")
+    if not movable[j]:
+        return j, len(returns[j]) - 1
+    return j, _pick(returns[j], lambda k: -k, tie=rule in ("defaults", "larger-lam"))
+
+
+_TIE_TABLES: dict = {}
+
+
+def tie_table(data_seed: int, protocol: ControlProtocol, M: int) -> dict:
+    """The defaults' fit on one data set and the model return of every iterate of every ``lam="auto"`` run.
+
+    Cached per process (every tie setting reads the same fit). Keys: ``lams`` (per sample), ``returns``,
+    ``movable``, ``weights``, ``n_iter``, ``reasons``, ``kept`` (the fit's own (λ, iterate) positions),
+    ``fit_time`` (the defaults' fit), ``score_time`` (scoring every iterate), ``step``, ``tests`` (a cache).
+    """
+    from cvxlspi.lam_selection import ModelReturnLambda
+    from cvxlspi.model_selection import AUTO_RIDGE_LAMS
+
+    key = (data_seed, dataclasses.astuple(protocol), M)
+    if key in _TIE_TABLES:
+        return _TIE_TABLES[key]
+
+    @dataclasses.dataclass(frozen=True, eq=False)
+    class Recording(ModelReturnLambda):  # lam='auto' itself, keeping every run and the fit's context
+        seen: dict = dataclasses.field(default_factory=dict)
+
+        def select(self, run, ctx):
+            runs = self.seen.setdefault("runs", [])
+            self.seen["ctx"] = ctx
+
+            def recording(lam_at, **kw):
+                out = run(lam_at, **kw)
+                runs.append(out)
+                return out
+
+            return super().select(recording, ctx)
+
+    data = control_dataset(protocol.n_episodes, data_seed)
+    rec = Recording()
+    t0 = time.perf_counter()
+    model = _fit({"lam": rec}, data, protocol, M)
+    fit_time = time.perf_counter() - t0
+    runs, ctx, search = rec.seen["runs"], rec.seen["ctx"], model.lam_search_
+    t0 = time.perf_counter()
+    returns = [[np.asarray(ctx.model_returns(h.weights)) for h in r.history] for r in runs]
+    score_time = time.perf_counter() - t0
+    for j, r in enumerate(returns):  # the λ search scored each run's last iterate: the same draws here
+        if not np.isclose(np.mean(r[-1]), search.scores[j], rtol=1e-12, atol=1e-12):
+            raise AssertionError(f"data seed {data_seed}: run {j} rescored {np.mean(r[-1])}, the search {search.scores[j]}")
+    kept_j = search.index
+    table = {"lams": list(AUTO_RIDGE_LAMS[::-1]), "returns": returns,
+             "movable": [r.reason in ("cycle", "max_iter") for r in runs],
+             "weights": [[h.weights for h in r.history] for r in runs], "n_iter": [len(r.history) for r in runs],
+             "reasons": [r.reason for r in runs], "kept": (kept_j, model.selected_iteration_ - 1),
+             "reference": AUTO_RIDGE_LAMS[::-1].index(1e-6), "fit_time": fit_time, "score_time": score_time,
+             "step": model._step_, "n_samples": len(data), "tests": {}}
+    _TIE_TABLES[key] = table
+    return table
+
+
+def run_tie_setting(name: str, rule: str, protocol: ControlProtocol, description: str = "", M: int | None = None) -> dict:
+    """One tie rule on every dataset of the protocol, from :func:`tie_table` (the fit shared by the tie settings).
+
+    A run's ``fit_time`` is the defaults' fit, plus the scoring of every iterate for the joint rules.
+    """
+    M = protocol.M if M is None else M
+    per, total = [], 0.0
+    for i in range(protocol.n_datasets):
+        seed = protocol.data_seed + i
+        t = tie_table(seed, protocol, M)
+        j, k = choose_tie(rule, t["returns"], t["movable"], t["reference"])
+        if rule == "defaults" and (j, k) != tuple(t["kept"]):
+            raise AssertionError(f"tie='defaults' kept {(j, k)} on data seed {seed}, the fit kept {t['kept']}")
+        t0 = time.perf_counter()
+        if (j, k) not in t["tests"]:
+            w, step = t["weights"][j][k], t["step"]
+            t["tests"][(j, k)] = test_episodes(lambda S, w=w, step=step: step(w, S), protocol.n_test,
+                                               protocol.test_steps, protocol.test_seed)
+        steps = t["tests"][(j, k)]
+        fit_time = t["fit_time"] + (t["score_time"] if rule.startswith("joint") else 0.0)
+        total += fit_time + time.perf_counter() - t0
+        per.append({"data_seed": seed, "n_samples": t["n_samples"], "steps": steps.tolist(),
+                    "median": float(np.median(steps)), "lam": t["lams"][j], "iterate": k + 1,
+                    "n_iter": t["n_iter"][j], "stop_reason": t["reasons"][j],
+                    "model_return": float(np.mean(t["returns"][j][k])),
+                    "same_as_defaults": (j, k) == tuple(t["kept"]), "fit_time": round(fit_time, 3)})
+    res = _summary(name, description, per, protocol)
+    res["time"] = round(total, 2)
+    return res
+
+
 def _greedy(basis, w):
     return lambda s: np.argmax(basis.q_values(w, s), axis=1)
 
@@ -226,6 +364,8 @@ def run_setting(name: str, kwargs: dict, protocol: ControlProtocol, description:
     """
     kwargs = dict(kwargs)
     M = kwargs.pop("M", protocol.M)
+    if "tie" in kwargs:
+        return run_tie_setting(name, kwargs.pop("tie"), protocol, description, M)
     post = kwargs.pop("post", None)
     if post not in (None, "tied-average"):
         raise ValueError(f"post must be None or 'tied-average', got {post!r}")
@@ -367,7 +507,7 @@ def run(protocol: ControlProtocol, settings=None, mushroom: bool = False, fqi: b
         kwargs, desc = SETTINGS[name]
         t0 = time.perf_counter()
         res = run_setting(name, kwargs, protocol, desc)
-        res["time"] = round(time.perf_counter() - t0, 2)
+        res.setdefault("time", round(time.perf_counter() - t0, 2))  # a tie setting times its own share of the fit
         out["settings"].append(res)
         _print_row(res, protocol, progress)
     for res in [*run_mushroom(protocol, mushroom, anchor_datasets, progress=progress),

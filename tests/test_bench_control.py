@@ -87,3 +87,40 @@ def test_targets_and_figures_judge_the_defaults_row():
     assert targets_and_figures([row("defaults", 20, 30, 0.7), row("fqi-extra-trees", 10, 10, 1.0)])["figures"][
         "defaults_ahead_of_every_anchor"] is None
     assert targets_and_figures([row("none", 1, 2, 0.5)]) == {}
+
+
+def test_choose_tie_rules_on_a_known_table():
+    from cvxlspi.model_selection import choose_lambda, select_iterate
+
+    base = np.random.default_rng(0).normal(size=50)
+    e = 2.0 * (-1.0) ** np.arange(50)  # paired-difference noise: one standard error is 0.29
+
+    def r(m, noisy=False):  # per-start returns of mean m, paired with every other run by the shared base
+        return base - base.mean() + m + (e if noisy else 0.0)
+
+    # λ runs in grid order (decreasing λ); the reference (default λ) is position 2
+    returns = [[r(0.0), r(9.9, True)],                 # 0: the largest λ, its last iterate tied with the best
+               [r(1.0), r(2.0)],                       # 1
+               [r(3.0), r(10.1, True), r(10.0)],       # 2: the reference, the best last iterate; iterate 1 the best
+               [r(10.2, True), r(0.0)]]                # 3: its first iterate the best of all pairs
+    movable = [True, True, True, True]
+    last = [x[-1] for x in returns]
+    j = choose_lambda(last, 2)
+    _, it, _ = select_iterate("model-return", [np.zeros(1)] * len(returns[j]), [], "max_iter", None, returns[j])
+    assert bc.choose_tie("defaults", returns, movable, 2) == (j, it - 1) == (2, 2)
+    assert bc.choose_tie("argmax", returns, movable, 2) == (2, 1)
+    assert bc.choose_tie("larger-lam", returns, movable, 2) == (0, 1)
+    assert bc.choose_tie("larger-lam-best-iter", returns, movable, 2) == (0, 1)
+    assert bc.choose_tie("joint-argmax", returns, movable, 2) == (3, 0)
+    assert bc.choose_tie("joint", returns, movable, 2) == (2, 2)  # tied with (3, 0): λ nearest the reference, latest
+    assert bc.choose_tie("argmax", returns, [True, True, False, True], 2) == (2, 2)  # a converged run keeps its last
+    with pytest.raises(ValueError, match="tie must be one of"):
+        bc.choose_tie("nope", returns, movable, 2)
+
+
+def test_tie_defaults_reproduces_the_fit():
+    protocol = bc.ControlProtocol.quick()
+    res = bc.run_tie_setting("tie-defaults", "defaults", protocol)  # raises unless it keeps the fit's (λ, iterate)
+    t = bc.tie_table(protocol.data_seed, protocol, protocol.M)
+    assert [len(x) for x in t["returns"]] == t["n_iter"] and len(t["lams"]) == 8
+    assert all(run["same_as_defaults"] for run in res["runs"])
