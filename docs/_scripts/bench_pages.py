@@ -24,6 +24,13 @@ PAGES = {
     "bench_pi": ("Policy iteration: the last run", "cvxlspi bench pi --out bench_pi.json"),
     "bench_control": ("Cart-Pole control: the last run", "cvxlspi bench control --out bench_control.json"),
     "bench_tasks": ("Standard tasks: the last run", "cvxlspi bench tasks --out bench_tasks.json"),
+    "bench_control_tie_choice": ("Cart-Pole control: tie-rule variants on the choice seeds",
+                                 "cvxlspi bench control --n-datasets 20 --data-seed 92001 --settings defaults,"
+                                 "tie-defaults,tie-argmax,tie-larger-lam,tie-larger-lam-best-iter,tie-joint-argmax,"
+                                 "tie-joint --out bench_control_tie_choice.json"),
+    "bench_control_tie_heldout": ("Cart-Pole control: the chosen tie-rule variant on held-out seeds",
+                                  "cvxlspi bench control --n-datasets 30 --data-seed 98001 --settings defaults,tie-joint "
+                                  "--out bench_control_tie_heldout.json"),
 }
 TRANSPOSE_AT = 12  # tables with more columns than this are printed one row per field
 MAX_INLINE = 12  # lists of numbers up to this length are printed inline
