@@ -5,7 +5,7 @@
     cvxlspi reproduce [lqr|cartpole|all] [--quick] [--out DIR] [--n-jobs N] [--scale both|mean|sum]
                       [--backend loky|dask] [--scheduler ADDRESS] [--seed S]
     cvxlspi run --env lqr --evaluation lstdq --basis quadratic --regularizer none --solver closed-form
-                [--scale mean|sum] [--select auto|last|average|best-residual|model-return]
+                [--scale mean|sum] [--select auto|last|average|best-residual|model-return|joint]
     cvxlspi run --env CartPole-v1                      # any gymnasium id: collect, fit, evaluate
     cvxlspi collect --env CartPole-v1 --episodes 200 [--exploring-starts] [--seed S] --out batch.npz
     cvxlspi fit --data batch.npz|minari:DATASET_ID [--basis fourier:3] [--regularizer ridge] [--lam 1e-3]
@@ -225,7 +225,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--scale", type=_choice("scale"), default=None,
                      help="mean | sum: λ acts on per-sample means (default) or on the thesis' unnormalised sums")
     run.add_argument("--select", type=_choice("select"), default=None,
-                     help="auto | last | average | best-residual | model-return: the iterate returned without "
+                     help="auto | last | average | best-residual | model-return | joint: the iterate returned without "
                           "convergence (default: last, as in the thesis)")
     run.add_argument("--seed", type=_seed, default=0, help="seed of data collection and evaluation, >= 0 (default: 0)")
     run.add_argument("--save", default=None, help="write the fitted model and summary as JSON to this path")

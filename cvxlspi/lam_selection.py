@@ -56,6 +56,8 @@ class FitContext:
         Runs of a search at the same time (``LSPI(n_jobs=)``).
     scheduler : distributed.Client, str or None
         ``LSPI(scheduler=)``: with one, parallel runs are threads here (their tasks go to the workers).
+    joint : bool
+        ``LSPI(select="joint")``: a search keeps the (λ, iterate) pair with the best model return.
     """
 
     data: EvaluationData
@@ -70,6 +72,7 @@ class FitContext:
     policy0: Callable
     n_jobs: int = 1
     scheduler: object = None
+    joint: bool = False
 
     @functools.cached_property
     def model(self) -> _ms.BatchModel:
@@ -174,6 +177,8 @@ class ModelReturnLambda:
             out = _parallel_candidates(run, ctx, [float(lam) for lam in lams])
         runs = [o.run for o in out]
         scores = [o.score for o in out]
+        if ctx.joint and any(s is not None for s in scores):
+            return _joint(runs, scores, lams, ctx, [o.warnings for o in out])
         caught = [o.warnings for o in out]
         last_exc = next((o.error for o in reversed(out) if o.error is not None), None)
         if all(s is None for s in scores):
@@ -183,15 +188,42 @@ class ModelReturnLambda:
             std_errors = np.full(len(runs), np.inf)
         else:
             std_errors = _ms.paired_std_errors(scores)
-            # ties go to the default λ of ridge, to the sparsest λ of the L1 kinds
-            ref = _ms.AUTO_RIDGE_LAMS[::-1].index(_ms.DEFAULT_RIDGE_LAM) if ctx.regularizer == "ridge" else 0
-            best = _ms.choose_lambda(scores, ref)
+            best = _ms.choose_lambda(scores, _reference(ctx))
         means = np.array([-np.inf if s is None else float(np.mean(s)) for s in scores])
         for w in caught[best]:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         search = _ms.LambdaSearch(lam=float(lams[best]), lams=lams, scores=means, std_errors=std_errors,
                                   n_iter=np.array([0 if r is None else len(r.history) for r in runs]))
         return runs[best], search
+
+
+def _reference(ctx: FitContext) -> int:
+    """Grid position that statistical ties go to: the default λ of ridge, the sparsest λ of the L1 kinds."""
+    return _ms.AUTO_RIDGE_LAMS[::-1].index(_ms.DEFAULT_RIDGE_LAM) if ctx.regularizer == "ridge" else 0
+
+
+def _joint(runs: list, scores: list, lams, ctx: FitContext, caught: list):
+    """``select="joint"``: of every iterate of every scored run, the pair with the best model return.
+
+    Pairs within one paired standard error of the best are tied; of those the λ nearest the
+    reference position is kept, then its latest iterate (:func:`~cvxlspi.model_selection.choose_lambda`
+    on the pairs). The search records each run's last-iterate score, as without ``joint``.
+    """
+    pairs = [(j, k) for j, r in enumerate(runs) if scores[j] is not None for k in range(len(r.history))]
+    returns = list(ctx.model.greedy_returns(ctx.step, [runs[j].history[k].weights for j, k in pairs]))
+    means = np.array([float(np.mean(r)) for r in returns])
+    se = _ms.paired_std_errors(returns)
+    ref = _reference(ctx)
+    tied = [i for i in range(len(pairs)) if means.max() - means[i] <= se[i]]
+    j, k = pairs[min(tied, key=lambda i: (abs(pairs[i][0] - ref), -pairs[i][1], i))]
+    for w in caught[j]:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    kept = dataclasses.replace(runs[j], weights=runs[j].history[k].weights, selected_iteration=k + 1)
+    search = _ms.LambdaSearch(lam=float(lams[j]), lams=lams,
+                              scores=np.array([-np.inf if s is None else float(np.mean(s)) for s in scores]),
+                              std_errors=_ms.paired_std_errors(scores),
+                              n_iter=np.array([0 if r is None else len(r.history) for r in runs]))
+    return kept, search
 
 
 @dataclass(frozen=True, eq=False)

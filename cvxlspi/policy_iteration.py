@@ -137,11 +137,12 @@ class LSPI(ParamsMixin):
     cv : int >= 2, default 5
         Folds of a cross-validated λ, by episode (by transition, with a ``UserWarning``,
         when the batch has no episode boundaries).
-    select : {"auto", "last", "average", "best-residual", "model-return"}, default "auto"
+    select : {"auto", "last", "average", "best-residual", "model-return", "joint"}, default "auto"
         The iterate returned by a run that cycles or stops at ``max_iter``: the last, the mean
         of the cycle, the lowest Bellman residual, or the best return in the batch model
         (:func:`cvxlspi.model_selection.select_iterate`). ``"auto"``: ``"model-return"``, or
         ``"last"`` for a :class:`~cvxlspi.transitions.ShardedTransitions` (no batch model).
+        ``"joint"``: with ``lam="auto"``, the best (λ, iterate) pair over every iterate of every run.
     callback : callable or None, default None
         ``callback(record)`` with each :class:`IterationRecord` as its iteration ends (of every
         run of ``lam="auto"``, told apart by ``record.lam``). Not saved with the model.
@@ -278,19 +279,20 @@ class LSPI(ParamsMixin):
         Warns
         -----
         ConvergenceWarning
-            ``max_iter`` reached without convergence, a policy cycle, or a solver that did not
-            report optimality.
+            ``max_iter`` reached without convergence, a policy cycle, or a solver not optimal.
         """
         gamma, regularizer, selector, impl, opts = _check_params(self)
         data, step = _prepare(self, transitions, gamma, selector)
         select = self.select if self.select != "auto" else (
             "last" if isinstance(transitions, ShardedTransitions) else "model-return")
+        joint = select == "joint" and isinstance(selector, _lam.ModelReturnLambda)
+        select = "model-return" if select == "joint" else select  # without lam="auto": the same rule
         n_jobs = _n_jobs(self.n_jobs)
         ctx = _lam.FitContext(data=data, step=step, evaluation=self.evaluation, regularizer=regularizer,
                               scale=self.scale, psd=self.psd, solver=impl, solver_options=opts, seed=self.seed,
                               policy0=functools.partial(_initial_policy, self.policy0, data.batch,
                                                         getattr(self.basis_, 'n_actions', None), self.seed),
-                              n_jobs=n_jobs, scheduler=self.scheduler)
+                              n_jobs=n_jobs, scheduler=self.scheduler, joint=joint)
         notify = _chain([c for c in (print_record if self.verbose else None, self.callback) if c is not None])
         run = _Runner(data, step, ctx.policy0, notify, dict(
             evaluation=self.evaluation, regularizer=regularizer, solver=impl, solver_options=opts,
@@ -301,7 +303,7 @@ class LSPI(ParamsMixin):
         except Exception:
             self._clear_fitted()
             raise
-        if select == "model-return" and kept.reason in ("cycle", "max_iter"):  # a converged run is kept
+        if select == "model-return" and kept.reason in ("cycle", "max_iter") and not joint:  # converged: kept
             kept = _lam.best_iterate_by_model_return(kept, ctx)
         warn_run(kept, self.max_iter)
         self.history_, self.solutions_ = kept.history, kept.solutions
@@ -437,7 +439,7 @@ def _bounding_batch(summary: dict, discrete: bool) -> BatchArrays:
 def _prepare_shards(self, shards: ShardedTransitions, gamma, selector):
     """:func:`_prepare` for a batch on disk: one pass over the shards for the basis' ranges, then the parts."""
     what = [w for w, yes in (("lam='auto'", isinstance(selector, _lam.ModelReturnLambda)),
-                             ("select='model-return'", self.select == "model-return")) if yes]
+                             (f"select={self.select!r}", self.select in ("model-return", "joint"))) if yes]
     if what:
         raise ValueError(f"{what[0]} scores policies in a model of the whole batch, which needs it in memory, got a "
                          "ShardedTransitions; pass a number as lam (and select='last' or 'average')")

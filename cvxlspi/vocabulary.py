@@ -47,7 +47,7 @@ GREEDY_METHODS = ("auto", "discrete", "grid", "closed-form", "naive")
 ON_CYCLE = ("stop", "continue")
 #: the iterate policy iteration returns when it does not converge (``LSPI(select=...)``);
 #: "auto" is "model-return" for a batch in memory, "last" for shards on disk
-SELECT = ("auto", "last", "average", "best-residual", "model-return")
+SELECT = ("auto", "last", "average", "best-residual", "model-return", "joint")
 #: seconds a dask scheduler address has to answer before it counts as unreachable
 SCHEDULER_TIMEOUT = 10.0
 #: why policy iteration stopped

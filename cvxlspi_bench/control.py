@@ -61,6 +61,9 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     "defaults-last": ({"select": "last"}, "defaults, select='last' (the last iterate of a run that does not "
                                           "converge: the default before select='auto')"),
     "defaults-average": ({"select": "average"}, "defaults, select='average' (mean weights of the cycle)"),
+    "defaults-joint": ({"select": "joint"}, "defaults, select='joint': the (λ, iterate) pair with the best model "
+                                            "return over every iterate of every lam='auto' run (tie-joint's rule, "
+                                            "in the library)"),
     "defaults-best-residual": ({"select": "best-residual"},
                                "defaults, select='best-residual' (lowest Bellman optimality residual)"),
     "defaults-model-return": ({"select": "model-return"},

@@ -516,3 +516,36 @@ def test_greedy_returns_of_a_continuous_grid_step_match_the_policies():
     weights = [rng.standard_normal(basis.n_features) for _ in range(2)]
     alone = np.array([model.returns(lambda S, w=w: step(w, S)) for w in weights])
     np.testing.assert_allclose(model.greedy_returns(step, weights), alone, rtol=1e-9)
+
+
+def test_select_joint_keeps_the_best_lambda_and_iterate_pair(cartpole):
+    """select="joint": every iterate of every λ run is scored (recomputed here from separate fixed-λ fits,
+    one policy rolled out at a time); of the pairs within one paired standard error of the best, the
+    λ nearest the default λ, then its latest iterate, is returned."""
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2)
+    kw = dict(gamma=0.95, max_iter=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = LSPI(basis, select="joint", **kw).fit(cartpole)
+        lams = m.lam_search_.lams
+        fits = [LSPI(basis, lam=float(lam), select="last", **kw).fit(cartpole) for lam in lams]
+    model = ms.BatchModel(EvaluationData(cartpole, fits[0].basis_, 0.95))
+    pairs = [(j, k) for j, f in enumerate(fits) for k in range(f.n_iter_)]
+    returns = [model.returns(lambda S, w=fits[j].history_[k].weights: fits[j]._step_(w, S)) for j, k in pairs]
+    means, se = np.array([r.mean() for r in returns]), ms.paired_std_errors(returns)
+    ref = list(lams).index(ms.DEFAULT_RIDGE_LAM)
+    tied = [i for i in range(len(pairs)) if means.max() - means[i] <= se[i]]
+    j, k = pairs[min(tied, key=lambda i: (abs(pairs[i][0] - ref), -pairs[i][1], i))]
+    assert (m.lam_search_.lam, m.selected_iteration_) == (lams[j], k + 1)
+    np.testing.assert_array_equal(m.weights_, fits[j].history_[k].weights)
+    assert len({f.n_iter_ for f in fits}) >= 1 and len(pairs) > len(fits)  # more than one iterate per run
+
+
+def test_select_joint_without_a_search_is_model_return(cartpole):
+    basis = ActionBlocks(Laplace(4, action_dim=0), 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = LSPI(basis, gamma=0.95, lam=1e-6, max_iter=6, select="joint").fit(cartpole)
+        b = LSPI(basis, gamma=0.95, lam=1e-6, max_iter=6, select="model-return").fit(cartpole)
+    assert a.selected_iteration_ == b.selected_iteration_
+    np.testing.assert_array_equal(a.weights_, b.weights_)
