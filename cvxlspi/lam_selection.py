@@ -269,7 +269,7 @@ def _scorable(r) -> bool:
 def _scored(out: list, ctx: FitContext) -> list:
     """The candidates with the model returns of their runs, rolled out side by side."""
     ok = [i for i, o in enumerate(out) if _scorable(o.run)]
-    returns = ctx.model.greedy_returns(ctx.step, [out[i].run.weights for i in ok]) if ok else []
+    returns = ctx.model.greedy_returns(ctx.step, [out[i].run.weights for i in ok]) if ok else np.empty((0, 0))
     for i, ret in zip(ok, returns):
         out[i] = dataclasses.replace(out[i], score=ret)
     return out

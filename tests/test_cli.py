@@ -54,7 +54,7 @@ def test_run_lqr_exact_basis_reaches_the_oracle_gain(tmp_path, capsys):
                                                  "LQR part runs at 'mean': expected scale='mean' or no scale with "
                                                  "which='lqr', got scale='sum'"),
         (["run", "--scale", "both"], "argument --scale: must be one of mean, sum, got 'both'"),
-        (["run", "--select", "best"], "argument --select: must be one of auto, last, average, best-residual, model-return, "
+        (["run", "--select", "best"], "argument --select: must be one of auto, last, average, best-residual, model-return, joint, "
                                       "got 'best'"),
         (["run", "--regularizer", "ridge", "--lam", "soon"],
          "argument --lam: must be a finite number >= 0, 'auto' or 'cv', got 'soon'"),

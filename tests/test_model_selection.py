@@ -531,7 +531,8 @@ def test_select_joint_keeps_the_best_lambda_and_iterate_pair(cartpole):
         fits = [LSPI(basis, lam=float(lam), select="last", **kw).fit(cartpole) for lam in lams]
     model = ms.BatchModel(EvaluationData(cartpole, fits[0].basis_, 0.95))
     pairs = [(j, k) for j, f in enumerate(fits) for k in range(f.n_iter_)]
-    returns = [model.returns(lambda S, w=fits[j].history_[k].weights: fits[j]._step_(w, S)) for j, k in pairs]
+    step = fits[0]._step_
+    returns = [model.returns(lambda S, w=fits[j].history_[k].weights: step(w, S)) for j, k in pairs]
     means, se = np.array([r.mean() for r in returns]), ms.paired_std_errors(returns)
     ref = list(lams).index(ms.DEFAULT_RIDGE_LAM)
     tied = [i for i in range(len(pairs)) if means.max() - means[i] <= se[i]]
