@@ -31,6 +31,9 @@ PAGES = {
     "bench_control_tie_heldout": ("Cart-Pole control: the chosen tie-rule variant on held-out seeds",
                                   "cvxlspi bench control --n-datasets 30 --data-seed 98001 --settings defaults,tie-joint "
                                   "--out bench_control_tie_heldout.json"),
+    "bench_control_joint_choice": ("Cart-Pole control: select='joint' on the choice seeds",
+                                   "cvxlspi bench control --n-datasets 20 --data-seed 92001 --settings defaults-joint "
+                                   "--role 'choice: ...' --out bench_control_joint_choice.json"),
 }
 TRANSPOSE_AT = 12  # tables with more columns than this are printed one row per field
 MAX_INLINE = 12  # lists of numbers up to this length are printed inline
