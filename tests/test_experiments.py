@@ -157,7 +157,8 @@ def test_config_scale_select_and_lspi_options():
         LQRConfig(scale="both")
     with pytest.raises(TypeError, match="scale must be a string"):
         CartPoleConfig(scale=1)
-    with pytest.raises(ValueError, match=r"select must be one of \['auto', 'last', 'average', 'best-residual', 'model-return'\], got 'best'"):
+    with pytest.raises(ValueError, match=r"select must be one of \['auto', 'last', 'average', 'best-residual', "
+                                         r"'model-return', 'joint'\], got 'best'"):
         CartPoleConfig(select="best")
     with pytest.raises(ValueError, match="lam must be a number > 0, 'auto' .* or 'cv' .*got 'CV!'"):
         LQRConfig(regularizer="ridge", lam="CV!")
