@@ -34,6 +34,9 @@ PAGES = {
     "bench_control_joint_choice": ("Cart-Pole control: select='joint' on the choice seeds",
                                    "cvxlspi bench control --n-datasets 20 --data-seed 92001 --settings defaults-joint "
                                    "--role 'choice: ...' --out bench_control_joint_choice.json"),
+    "bench_control_joint_heldout": ("Cart-Pole control: select='joint' on a second held-out set",
+                                    "cvxlspi bench control --n-datasets 30 --data-seed 99001 --settings "
+                                    "defaults,defaults-joint --role 'held-out: ...' --out bench_control_joint_heldout.json"),
 }
 TRANSPOSE_AT = 12  # tables with more columns than this are printed one row per field
 MAX_INLINE = 12  # lists of numbers up to this length are printed inline
