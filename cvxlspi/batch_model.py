@@ -167,7 +167,7 @@ class BatchModel:
         model's features, from it (the LSPI loop's route); other steps call ``step`` per policy.
         """
         weights = [np.asarray(w, dtype=np.float64) for w in weights]
-        if step.method not in ("discrete", "grid") or step._own_q_grid:
+        if not step.reads_state_factor:
             return self.returns_many([lambda S, w=w: step(w, S) for w in weights])
 
         def act(groups, X):
@@ -176,8 +176,7 @@ class BatchModel:
             for w, g in zip(weights, groups):
                 if g.size:
                     idx[g] = step.indices(w, None, sf[g])
-            a = step.candidates[idx]  # a grid step holds its candidates' action factor
-            return a, sf * (step.basis.action_factor(a) if step._af is None else step._af.T[idx])
+            return step.candidates[idx], sf * step.candidate_factor(idx)
         return self._rollouts(len(weights), act)
 
     def _rollouts(self, K: int, act) -> np.ndarray:

@@ -239,6 +239,17 @@ class GreedyStep:
             raise ValueError(f"gain is only defined for method='closed-form', this step uses {self.method!r}")
         return np.asarray(self.basis.greedy_gain(w), dtype=np.float64)
 
+    @property
+    def reads_state_factor(self) -> bool:
+        """Whether :meth:`indices` with ``state_factor=`` is this step's own route: discrete actions, or a
+        grid on a basis without a ``q_grid`` of its own (:meth:`candidate_factor` then gives the rest)."""
+        return self.method in ("discrete", "grid") and not self._own_q_grid
+
+    def candidate_factor(self, idx) -> np.ndarray:
+        """Action factor of ``candidates[idx]``, shape ``(len(idx), n_features)``: rows of the factor cached
+        in ``__init__`` for a grid, else the basis' own (the one-hot blocks of discrete actions)."""
+        return self.basis.action_factor(self.candidates[idx]) if self._af is None else self._af.T[idx]
+
     def q_table(self, w, states, state_factor=None) -> np.ndarray:
         """Q-values of all candidate actions, shape ``(n, m)`` (not for closed form)."""
         if self.method == "closed-form":

@@ -511,7 +511,7 @@ def test_greedy_returns_of_a_continuous_grid_step_match_the_policies():
     basis.fit(t.states, t.actions)
     model = ms.BatchModel(EvaluationData(t, basis, m.gamma), seed=1)
     step = GreedyStep(basis, actions=np.linspace(-3, 3, 41)[:, None])
-    assert step.method == "grid" and not step._own_q_grid
+    assert step.method == "grid" and step.reads_state_factor
     rng = np.random.default_rng(1)
     weights = [rng.standard_normal(basis.n_features) for _ in range(2)]
     alone = np.array([model.returns(lambda S, w=w: step(w, S)) for w in weights])
