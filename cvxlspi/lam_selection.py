@@ -172,13 +172,14 @@ class ModelReturnLambda:
         if ctx.n_jobs == 1 or len(lams) == 1:
             with _warnings_per_thread():
                 out = [_candidate(run, ctx, float(lam), score=False) for lam in lams]
-            out = _scored(out, ctx)  # every run's policy rolled out side by side
         else:
             out = _parallel_candidates(run, ctx, [float(lam) for lam in lams])
+        if ctx.joint and any(_scorable(o.run) for o in out):
+            return _joint(out, lams, ctx)
+        if ctx.n_jobs == 1 or len(lams) == 1:
+            out = _scored(out, ctx)  # every run's policy rolled out side by side
         runs = [o.run for o in out]
         scores = [o.score for o in out]
-        if ctx.joint and any(s is not None for s in scores):
-            return _joint(runs, scores, lams, ctx, [o.warnings for o in out])
         caught = [o.warnings for o in out]
         last_exc = next((o.error for o in reversed(out) if o.error is not None), None)
         if all(s is None for s in scores):
@@ -202,21 +203,24 @@ def _reference(ctx: FitContext) -> int:
     return _ms.AUTO_RIDGE_LAMS[::-1].index(_ms.DEFAULT_RIDGE_LAM) if ctx.regularizer == "ridge" else 0
 
 
-def _joint(runs: list, scores: list, lams, ctx: FitContext, caught: list):
-    """``select="joint"``: of every iterate of every scored run, the pair with the best model return.
+def _joint(out: list, lams, ctx: FitContext):
+    """``select="joint"``: of every iterate of every scorable run, the pair with the best model return.
 
-    Pairs within one paired standard error of the best are tied; of those the λ nearest the
-    reference position is kept, then its latest iterate (:func:`~cvxlspi.model_selection.choose_lambda`
-    on the pairs). The search records each run's last-iterate score, as without ``joint``.
+    Every pair is rolled out once, side by side. Pairs within one paired standard error of the
+    best are tied; of those the λ nearest the reference position is kept, then its latest
+    iterate. The search records each run's last-iterate score, as without ``joint``.
     """
-    pairs = [(j, k) for j, r in enumerate(runs) if scores[j] is not None for k in range(len(r.history))]
+    runs = [o.run for o in out]
+    pairs = [(j, k) for j, r in enumerate(runs) if _scorable(r) for k in range(len(r.history))]
     returns = list(ctx.model.greedy_returns(ctx.step, [runs[j].history[k].weights for j, k in pairs]))
+    last = {j: returns[i] for i, (j, k) in enumerate(pairs) if k == len(runs[j].history) - 1}
+    scores = [last.get(j) for j in range(len(runs))]  # a run's weights are its last iterate's
     means = np.array([float(np.mean(r)) for r in returns])
     se = _ms.paired_std_errors(returns)
     ref = _reference(ctx)
     tied = [i for i in range(len(pairs)) if means.max() - means[i] <= se[i]]
     j, k = pairs[min(tied, key=lambda i: (abs(pairs[i][0] - ref), -pairs[i][1], i))]
-    for w in caught[j]:
+    for w in out[j].warnings:
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     kept = dataclasses.replace(runs[j], weights=runs[j].history[k].weights, selected_iteration=k + 1)
     search = _ms.LambdaSearch(lam=float(lams[j]), lams=lams,
@@ -309,10 +313,10 @@ def _parallel_candidates(run: Callable, ctx: FitContext, lams: list) -> list:
         blas = max(1, (os.cpu_count() or 1) // ctx.n_jobs)
         with _warnings_per_thread(), threadpool_limits(limits=blas, user_api="blas"):
             out = joblib.Parallel(n_jobs=ctx.n_jobs, backend="threading")(
-                joblib.delayed(_candidate)(run, ctx, lam, True) for lam in lams)
+                joblib.delayed(_candidate)(run, ctx, lam, True, score=not ctx.joint) for lam in lams)
     else:
         out = joblib.Parallel(n_jobs=ctx.n_jobs, backend=N_JOBS_BACKEND)(
-            joblib.delayed(_candidate)(run, ctx, lam, True, True) for lam in lams)
+            joblib.delayed(_candidate)(run, ctx, lam, True, True, score=not ctx.joint) for lam in lams)
     if notify is not None:
         for o in out:
             for rec in o.records:
